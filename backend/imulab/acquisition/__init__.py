@@ -1,0 +1,1 @@
+"""Acquisition: plans, the executor that runs them, its documents, and their storage."""

@@ -1,0 +1,82 @@
+"""The document stream of a run: the one source of truth that storage and the UI subscribe to.
+
+start → (pose | remount | fault)* → stop. A `pose` document carries the rows recorded since
+the previous one: the samples taken while moving and settling (pose = −1) and the pose's
+static samples.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+from imulab.acquisition.sweep_csv import Row
+
+ExitStatus = Literal["success", "aborted", "failed"]
+
+
+@dataclass(frozen=True)
+class RunStart:
+    run_id: str
+    plan: dict[str, Any]
+    rig: dict[str, Any]
+    poses_total: int
+    truth: dict[str, Any] | None = None
+    kind: Literal["start"] = "start"
+    time: float = field(default_factory=time.time)
+
+
+@dataclass(frozen=True)
+class PoseDone:
+    run_id: str
+    pose: int
+    mount: int
+    q_cmd_deg: tuple[float, float]
+    q_deg: tuple[float, float]
+    poses_done: int
+    poses_total: int
+    rows: list[Row]
+    kind: Literal["pose"] = "pose"
+    time: float = field(default_factory=time.time)
+
+
+@dataclass(frozen=True)
+class RemountNeeded:
+    run_id: str
+    mount: int
+    instruction: str
+    kind: Literal["remount"] = "remount"
+    time: float = field(default_factory=time.time)
+
+
+@dataclass(frozen=True)
+class Fault:
+    run_id: str
+    message: str
+    kind: Literal["fault"] = "fault"
+    time: float = field(default_factory=time.time)
+
+
+@dataclass(frozen=True)
+class RunStop:
+    run_id: str
+    exit_status: ExitStatus
+    reason: str
+    poses_done: int
+    kind: Literal["stop"] = "stop"
+    time: float = field(default_factory=time.time)
+
+
+Document = RunStart | PoseDone | RemountNeeded | Fault | RunStop
+
+
+def summary(doc: Document) -> dict[str, Any]:
+    """The document as JSON-ready data without its bulky rows (for websockets and history)."""
+    data = asdict(doc)
+    if isinstance(doc, PoseDone):
+        data.pop("rows")
+        data["samples"] = sum(1 for r in doc.rows if r[2] is not None and r[2] >= 0)
+    if isinstance(doc, RunStart):
+        data.pop("truth")
+    return data

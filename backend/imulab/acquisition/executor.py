@@ -1,0 +1,266 @@
+"""Runs a sweep plan on a rig back-end and emits the run's documents.
+
+One thread owns the devices for the whole run. Other threads steer it through a
+SweepControl (pause, resume, abort, confirm a remount); the executor honours those requests
+at checkpoints between poses, and keeps reading the IMU while it waits so live views go on.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from imulab.acquisition.documents import (
+    Document,
+    ExitStatus,
+    Fault,
+    PoseDone,
+    RemountNeeded,
+    RunStart,
+    RunStop,
+)
+from imulab.acquisition.plans import PlannedPose, SweepPlan, expand
+from imulab.acquisition.sweep_csv import Row
+from imulab.devices.ax12 import speed_unit_from_rpm
+from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend
+from imulab.rig.config import RigConfig
+
+log = logging.getLogger(__name__)
+
+# Called for every sample read, with the latest measured joint angles (deg) if known.
+SampleHook = Callable[[ImuSample, tuple[float, float] | None], None]
+MOVE_TIMEOUT_S = 30.0
+
+
+class SweepAborted(Exception):
+    """Raised inside the executor when the operator aborts."""
+
+
+class SweepControl:
+    """Thread-safe requests from the operator to a running sweep."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._paused = False
+        self._aborted = False
+        self._remount_confirmed = -1
+        self.state = "queued"
+
+    def pause(self) -> None:
+        with self._lock:
+            self._paused = True
+
+    def resume(self) -> None:
+        with self._lock:
+            self._paused = False
+
+    def abort(self) -> None:
+        with self._lock:
+            self._aborted = True
+
+    def confirm_remount(self, mount: int) -> None:
+        with self._lock:
+            self._remount_confirmed = max(self._remount_confirmed, mount)
+
+    @property
+    def paused(self) -> bool:
+        with self._lock:
+            return self._paused
+
+    @property
+    def aborted(self) -> bool:
+        with self._lock:
+            return self._aborted
+
+    def remount_confirmed(self, mount: int) -> bool:
+        with self._lock:
+            return self._remount_confirmed >= mount
+
+
+@dataclass
+class _Progress:
+    done: int = 0
+    t0: float | None = None
+
+
+class SweepExecutor:
+    """Drives one run: servos to each pose, settle, record, emit documents."""
+
+    def __init__(
+        self,
+        rig: RigBackend,
+        config: RigConfig,
+        plan: SweepPlan,
+        run_id: str,
+        emit: Callable[[Document], None],
+        control: SweepControl | None = None,
+        on_sample: SampleHook | None = None,
+        auto_remount: bool = False,
+        truth: dict[str, Any] | None = None,
+    ) -> None:
+        plan.check_against(config)
+        self.rig, self.config, self.plan, self.run_id = rig, config, plan, run_id
+        self.emit = emit
+        self.control = control or SweepControl()
+        self.on_sample = on_sample
+        self.auto_remount = auto_remount
+        self.truth = truth
+        self.poses = expand(plan)
+        self._progress = _Progress()
+        self._ids = [j.servo_id for j in config.joints]
+
+    # --- the run -------------------------------------------------------------------------
+    def run(self) -> RunStop:
+        """Execute the whole plan; always ends with a stop document, which it returns."""
+        self.emit(
+            RunStart(
+                self.run_id,
+                self.plan.model_dump(),
+                self.rig.describe(),
+                len(self.poses),
+                self.truth,
+            )
+        )
+        self.control.state = "running"
+        status: ExitStatus = "success"
+        reason = "all poses done"
+        try:
+            self._prepare_servos()
+            mount = 0
+            for pose in self.poses:
+                if pose.mount != mount:
+                    mount = pose.mount
+                    self._wait_for_remount(mount)
+                self._checkpoint()
+                self.emit(self._measure_pose(pose))
+        except SweepAborted:
+            status, reason = "aborted", "aborted by the operator"
+        except DeviceError as exc:
+            status, reason = "failed", str(exc)
+            self.emit(Fault(self.run_id, str(exc)))
+        except Exception as exc:
+            log.exception("sweep %s failed", self.run_id)
+            status, reason = "failed", f"internal error: {exc}"
+            self.emit(Fault(self.run_id, reason))
+        self.control.state = {"success": "completed", "aborted": "cancelled", "failed": "failed"}[
+            status
+        ]
+        stop = RunStop(self.run_id, status, reason, self._progress.done)
+        self.emit(stop)
+        return stop
+
+    def _prepare_servos(self) -> None:
+        speed_unit = speed_unit_from_rpm(self.plan.speed_rpm)
+        for servo_id in self._ids:
+            self.rig.servos.ping(servo_id)
+            self.rig.servos.set_moving_speed(servo_id, speed_unit)
+            self.rig.servos.set_torque(servo_id, True)
+
+    # --- steering ------------------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        """Honour abort and pause between poses (reading the IMU while paused)."""
+        if self.control.aborted:
+            raise SweepAborted
+        if self.control.paused:
+            self.control.state = "paused"
+            while self.control.paused:
+                self._read()
+                if self.control.aborted:
+                    raise SweepAborted
+            self.control.state = "running"
+
+    def _wait_for_remount(self, mount: int) -> None:
+        name = self.config.mounts[mount].name
+        self.emit(
+            RemountNeeded(
+                self.run_id,
+                mount,
+                f"Remount the IMU as mount {mount} ({name}), then continue the sweep.",
+            )
+        )
+        if self.auto_remount:
+            self.control.confirm_remount(mount)
+        self.control.state = "waiting_remount"
+        while not self.control.remount_confirmed(mount):
+            self._read()
+            if self.control.aborted:
+                raise SweepAborted
+        self.rig.remounted(mount)
+        self.control.state = "running"
+
+    # --- one pose ------------------------------------------------------------------------
+    def _read(self, q: tuple[float, float] | None = None) -> ImuSample:
+        sample = self.rig.imu.read()
+        if self._progress.t0 is None:
+            self._progress.t0 = sample.t_s
+        if self.on_sample is not None:
+            self.on_sample(sample, q)
+        return sample
+
+    def _measured_q(self) -> tuple[float, float]:
+        j1, j2 = self.config.joints
+        return (
+            j1.deg_from_unit(self.rig.servos.present_position(j1.servo_id)),
+            j2.deg_from_unit(self.rig.servos.present_position(j2.servo_id)),
+        )
+
+    def _row(self, s: ImuSample, pose: PlannedPose, index: int, q: tuple[float, float]) -> Row:
+        assert self._progress.t0 is not None
+        return (
+            s.t_s - self._progress.t0,
+            pose.mount,
+            index,
+            pose.q1_deg,
+            pose.q2_deg,
+            q[0],
+            q[1],
+            *s.acc_g,
+            *s.gyro_dps,
+            *s.mag_uT,
+            s.temp_c,
+        )
+
+    def _measure_pose(self, pose: PlannedPose) -> PoseDone:
+        j1, j2 = self.config.joints
+        goals = {
+            j1.servo_id: round(j1.unit_from_deg(pose.q1_deg)),
+            j2.servo_id: round(j2.unit_from_deg(pose.q2_deg)),
+        }
+        self.rig.servos.set_goals(goals)
+        rows: list[Row] = []
+        t_command = self._read().t_s
+        stopped_at: float | None = None
+        while True:  # move, then settle: recorded as pose −1
+            q = self._measured_q()
+            s = self._read(q)
+            rows.append(self._row(s, pose, -1, q))
+            moving = any(self.rig.servos.is_moving(i) for i in self._ids)
+            if moving:
+                stopped_at = None
+                if s.t_s - t_command > MOVE_TIMEOUT_S:
+                    raise DeviceError(
+                        f"servos did not reach pose {pose.index} "
+                        f"(q1={pose.q1_deg:g}°, q2={pose.q2_deg:g}°) within {MOVE_TIMEOUT_S:g} s"
+                    )
+                continue
+            if stopped_at is None:
+                stopped_at = s.t_s
+            if s.t_s - stopped_at >= self.plan.settle_s:
+                break
+        q = self._measured_q()
+        for _ in range(self.plan.samples_per_pose):
+            rows.append(self._row(self._read(q), pose, pose.index, q))
+        self._progress.done += 1
+        return PoseDone(
+            self.run_id,
+            pose.index,
+            pose.mount,
+            (pose.q1_deg, pose.q2_deg),
+            q,
+            self._progress.done,
+            len(self.poses),
+            rows,
+        )

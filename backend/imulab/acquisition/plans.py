@@ -1,0 +1,153 @@
+"""Sweep plans: a grid over q1 × q2, repeated per mount, checked against the rig's limits."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from imulab.rig.config import RigConfig
+
+MAX_POSES = 20000
+
+
+class PlanError(ValueError):
+    """A plan that cannot run on this rig; the message names the problem."""
+
+
+class GridAxis(BaseModel):
+    """Angles start, start+step, … up to stop (inclusive), degrees in the DH convention."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    start_deg: float
+    stop_deg: float
+    step_deg: Annotated[float, Field(gt=0)]
+
+    @model_validator(mode="after")
+    def _check(self) -> GridAxis:
+        if self.stop_deg < self.start_deg:
+            raise ValueError("stop_deg must not be below start_deg")
+        return self
+
+    def values(self) -> list[float]:
+        n = int(np.floor((self.stop_deg - self.start_deg) / self.step_deg + 1e-9)) + 1
+        return [round(self.start_deg + i * self.step_deg, 9) for i in range(n)]
+
+
+class SweepPlan(BaseModel):
+    """A static-pose sweep: the grid, samples per pose, settling, speed and mounts."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str = "custom"
+    q1: GridAxis
+    q2: GridAxis
+    samples_per_pose: Annotated[int, Field(ge=1, le=10000)]
+    settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 0.5
+    speed_rpm: Annotated[float, Field(gt=0.0, le=59.0)] = 30.0
+    serpentine: bool = True
+    mounts: Annotated[int, Field(ge=1, le=16)] = 1
+
+    def grid(self) -> list[tuple[float, float]]:
+        """(q1, q2) of one mount's poses, in the order they are visited.
+
+        Serpentine order reverses q2 on every other q1 row, so consecutive poses are
+        neighbours and servo 2 never swings back across its whole range.
+        """
+        poses: list[tuple[float, float]] = []
+        for row, q1 in enumerate(self.q1.values()):
+            q2s = self.q2.values()
+            if self.serpentine and row % 2 == 1:
+                q2s = q2s[::-1]
+            poses.extend((q1, q2) for q2 in q2s)
+        return poses
+
+    def poses_per_mount(self) -> int:
+        return len(self.q1.values()) * len(self.q2.values())
+
+    def check_against(self, rig: RigConfig) -> None:
+        """Raise PlanError if any pose is outside a joint's limits or mounts are undefined."""
+        for axis, joint in zip((self.q1, self.q2), rig.joints, strict=True):
+            for q in (axis.start_deg, axis.values()[-1]):
+                if not joint.min_deg - 1e-9 <= q <= joint.max_deg + 1e-9:
+                    raise PlanError(
+                        f"plan {self.name!r}: {joint.name} = {q:g}° is outside the joint's "
+                        f"limits {joint.min_deg:g}–{joint.max_deg:g}°"
+                    )
+        if self.mounts > len(rig.mounts):
+            raise PlanError(
+                f"plan {self.name!r} asks for {self.mounts} mounts; rig {rig.name!r} "
+                f"defines {len(rig.mounts)}"
+            )
+        total = self.poses_per_mount() * self.mounts
+        if total > MAX_POSES:
+            raise PlanError(f"plan {self.name!r} has {total} poses; the limit is {MAX_POSES}")
+
+
+PRESETS: dict[str, SweepPlan] = {
+    # The thesis: 10° steps, servo 1 over 270°, servo 2 over 300°, 20 samples per pose.
+    "seed": SweepPlan(
+        name="seed",
+        q1=GridAxis(start_deg=0, stop_deg=270, step_deg=10),
+        q2=GridAxis(start_deg=0, stop_deg=300, step_deg=10),
+        samples_per_pose=20,
+        settle_s=0.5,
+    ),
+    # Small enough for tests and demos; still spreads gravity and the field for a fit.
+    "quick": SweepPlan(
+        name="quick",
+        q1=GridAxis(start_deg=0, stop_deg=270, step_deg=90),
+        q2=GridAxis(start_deg=0, stop_deg=300, step_deg=60),
+        samples_per_pose=10,
+        settle_s=0.3,
+    ),
+}
+
+
+@dataclass(frozen=True)
+class PlannedPose:
+    """One static pose of a sweep; `index` is unique across the whole run."""
+
+    index: int
+    mount: int
+    q1_deg: float
+    q2_deg: float
+
+
+def expand(plan: SweepPlan) -> list[PlannedPose]:
+    """Every pose of the run in order, mount by mount."""
+    grid = plan.grid()
+    return [
+        PlannedPose(mount * len(grid) + i, mount, q1, q2)
+        for mount in range(plan.mounts)
+        for i, (q1, q2) in enumerate(grid)
+    ]
+
+
+def resolve_plan(spec: str, mounts: int | None = None) -> SweepPlan:
+    """A preset name or a TOML file path into a plan; `mounts` overrides the plan's count."""
+    if spec in PRESETS:
+        plan = PRESETS[spec]
+    else:
+        path = Path(spec)
+        if not path.is_file():
+            known = ", ".join(PRESETS)
+            raise PlanError(f"plan {spec!r} is neither a preset ({known}) nor a file")
+        try:
+            raw = tomllib.loads(path.read_text())
+            plan = SweepPlan.model_validate({"name": path.stem, **raw})
+        except tomllib.TOMLDecodeError as exc:
+            raise PlanError(f"plan file {spec} is not valid TOML: {exc}") from exc
+        except ValidationError as exc:
+            raise PlanError(f"plan file {spec} is invalid: {exc}") from exc
+    if mounts is not None:
+        try:
+            plan = SweepPlan.model_validate({**plan.model_dump(), "mounts": mounts})
+        except ValidationError as exc:
+            raise PlanError(f"invalid mount count {mounts}: {exc}") from exc
+    return plan

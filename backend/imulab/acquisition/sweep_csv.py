@@ -1,0 +1,204 @@
+"""Contract 1: the sweep CSV, written by sweeps and read by fits.
+
+Columns (order free, extras ignored): t, mount, pose, q1_cmd, q2_cmd, q1, q2, ax, ay, az,
+gx, gy, gz, mx, my, mz, optional temp. Joint columns may be empty (data without a rig).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+Arr = NDArray[np.float64]
+
+COLUMNS = (
+    "t", "mount", "pose", "q1_cmd", "q2_cmd", "q1", "q2",
+    "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz", "temp",
+)  # fmt: skip
+REQUIRED = COLUMNS[:-1]
+JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
+OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, "temp")
+
+# One row in COLUMNS order; None for an empty cell.
+Row = tuple[float | int | None, ...]
+
+
+class SweepCsvError(ValueError):
+    """A sweep CSV that breaks the contract; the message names the file, row and column."""
+
+
+@dataclass(frozen=True)
+class SweepData:
+    """A sweep as columns; joint columns are NaN where the file left them empty."""
+
+    t: Arr
+    mount: NDArray[np.int64]
+    pose: NDArray[np.int64]
+    q_cmd_deg: Arr  # (n, 2)
+    q_deg: Arr  # (n, 2)
+    acc_g: Arr  # (n, 3)
+    gyro_dps: Arr  # (n, 3)
+    mag_uT: Arr  # (n, 3)
+    temp_c: Arr
+    source: str = "sweep"
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def has_joint_angles(self) -> bool:
+        return bool(np.isfinite(self.q_deg[self.pose >= 0]).all()) and len(self) > 0
+
+
+def _cell(value: float | int | None) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:.9g}"
+
+
+def write_rows(
+    stream: TextIO,
+    rows: Iterable[Sequence[float | int | None]],
+    header: bool = True,
+) -> int:
+    """Write rows (COLUMNS order) as CSV text; returns how many rows were written."""
+    writer = csv.writer(stream, lineterminator="\n")
+    if header:
+        writer.writerow(COLUMNS)
+    n = 0
+    for row in rows:
+        writer.writerow([_cell(v) for v in row])
+        n += 1
+    return n
+
+
+def write_sweep_csv(path: str | Path, rows: Iterable[Sequence[float | int | None]]) -> int:
+    """Write a sweep CSV atomically (a crash never leaves half a file under the name)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
+    with tmp.open("w", newline="") as f:
+        n = write_rows(f, rows)
+    tmp.replace(path)
+    return n
+
+
+def _parse(text: str, source: str) -> SweepData:
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise SweepCsvError(f"{source} is empty: no header row") from None
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        raise SweepCsvError(f"{source} is missing column(s): {', '.join(missing)}")
+    index = {name: header.index(name) for name in COLUMNS if name in header}
+    values: dict[str, list[float]] = {name: [] for name in COLUMNS}
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header):
+            raise SweepCsvError(
+                f"{source} line {line_no}: {len(row)} fields, the header has {len(header)}"
+            )
+        for name in COLUMNS:
+            cell = row[index[name]].strip() if name in index else ""
+            if cell == "":
+                if name not in OPTIONAL_VALUE_COLUMNS:
+                    raise SweepCsvError(f"{source} line {line_no}: column {name} is empty")
+                values[name].append(math.nan)
+                continue
+            try:
+                v = float(cell)
+            except ValueError:
+                raise SweepCsvError(
+                    f"{source} line {line_no}: column {name} holds {cell!r}, not a number"
+                ) from None
+            if not math.isfinite(v):
+                raise SweepCsvError(f"{source} line {line_no}: column {name} is {cell}")
+            values[name].append(v)
+    if not values["t"]:
+        raise SweepCsvError(f"{source} has a header but no samples")
+    col = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+    for name in ("mount", "pose"):
+        if not np.all(col[name] == np.round(col[name])):
+            raise SweepCsvError(f"{source}: column {name} must hold whole numbers")
+    return SweepData(
+        t=col["t"],
+        mount=col["mount"].astype(np.int64),
+        pose=col["pose"].astype(np.int64),
+        q_cmd_deg=np.column_stack([col["q1_cmd"], col["q2_cmd"]]),
+        q_deg=np.column_stack([col["q1"], col["q2"]]),
+        acc_g=np.column_stack([col["ax"], col["ay"], col["az"]]),
+        gyro_dps=np.column_stack([col["gx"], col["gy"], col["gz"]]),
+        mag_uT=np.column_stack([col["mx"], col["my"], col["mz"]]),
+        temp_c=col["temp"],
+        source=source,
+    )
+
+
+def parse_sweep_csv(text: str, source: str = "sweep CSV") -> SweepData:
+    """Parse sweep CSV text, with errors that name the line and column."""
+    return _parse(text, source)
+
+
+def read_sweep_csv(path: str | Path) -> SweepData:
+    """Read a sweep CSV file."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise SweepCsvError(f"cannot read {path}: {exc.strerror}") from exc
+    return _parse(text, str(path))
+
+
+def concat(sweeps: Sequence[SweepData]) -> SweepData:
+    """Several sweeps as one session: later files' mounts and poses are renumbered after
+    the earlier ones' (each file's mount 0 is a different physical mounting)."""
+    if len(sweeps) == 1:
+        return sweeps[0]
+    parts: list[SweepData] = []
+    pose_offset = mount_offset = 0
+    for s in sweeps:
+        pose = np.where(s.pose >= 0, s.pose + pose_offset, -1)
+        mount = s.mount + mount_offset
+        parts.append(
+            SweepData(
+                s.t,
+                mount,
+                pose,
+                s.q_cmd_deg,
+                s.q_deg,
+                s.acc_g,
+                s.gyro_dps,
+                s.mag_uT,
+                s.temp_c,
+                s.source,
+            )
+        )
+        pose_offset = int(pose.max()) + 1 if (pose >= 0).any() else pose_offset
+        mount_offset = int(mount.max()) + 1
+
+    def cat(name: str) -> Any:
+        return np.concatenate([getattr(p, name) for p in parts])
+
+    return SweepData(
+        cat("t"),
+        cat("mount"),
+        cat("pose"),
+        cat("q_cmd_deg"),
+        cat("q_deg"),
+        cat("acc_g"),
+        cat("gyro_dps"),
+        cat("mag_uT"),
+        cat("temp_c"),
+        " + ".join(s.source for s in sweeps),
+    )

@@ -1,0 +1,1 @@
+"""Calibration: the JSON contract (load/save/apply) and the fitting methods."""

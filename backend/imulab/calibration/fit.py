@@ -1,0 +1,42 @@
+"""Fitting entry point: sweeps in, a calibration with its provenance out."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from imulab import __version__
+from imulab.acquisition.sweep_csv import SweepData, concat
+from imulab.calibration.contract import Calibration
+from imulab.calibration.poses import FitError, PoseStats, pose_stats
+from imulab.calibration.seed_method import fit_seed
+
+Method = Callable[[PoseStats], tuple[Calibration, dict[str, Any]]]
+METHODS: dict[str, Method] = {"seed": fit_seed}
+
+
+def fit(
+    sweeps: Sequence[SweepData], method: str, sources: Sequence[dict[str, str]] = ()
+) -> Calibration:
+    """Fit `method` on one or more sweeps (fitted jointly) and stamp the result."""
+    try:
+        fitter = METHODS[method]
+    except KeyError:
+        raise FitError(f"unknown method {method!r}; available: {', '.join(METHODS)}") from None
+    data = concat(sweeps)
+    cal, report = fitter(pose_stats(data))
+    extra = {
+        "method": method,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "software": f"imulab {__version__}",
+        "sources": list(sources),
+        "report": report,
+    }
+    return Calibration.model_validate({**cal.model_dump(), **extra})
+
+
+def source_entry(name: str, content: bytes) -> dict[str, str]:
+    """Provenance of one input sweep: its name and SHA-256."""
+    return {"name": name, "sha256": hashlib.sha256(content).hexdigest()}

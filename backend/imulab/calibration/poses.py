@@ -1,0 +1,71 @@
+"""Per-pose statistics of a sweep's static samples, the input of the rig-referenced fits."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imulab.acquisition.sweep_csv import SweepData
+
+Arr = NDArray[np.float64]
+MIN_DISTINCT_POSES = 6
+DISTINCT_ACC_G = 0.05  # poses whose mean gravity differs by less are the same pose
+
+
+class FitError(ValueError):
+    """Data that cannot support the requested fit; the message says what is missing."""
+
+
+@dataclass(frozen=True)
+class PoseStats:
+    """Robust per-pose means (medians) of the static samples, one row per pose."""
+
+    pose: NDArray[np.int64]
+    mount: NDArray[np.int64]
+    q_deg: Arr  # (k, 2), measured; NaN without a rig
+    acc_g: Arr  # (k, 3)
+    gyro_dps: Arr
+    mag_uT: Arr
+    n_samples: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.pose)
+
+
+def pose_stats(data: SweepData) -> PoseStats:
+    """Group static samples (pose ≥ 0) by pose; medians resist corrupted serial lines."""
+    static = data.pose >= 0
+    if not static.any():
+        raise FitError(f"{data.source} has no static samples (every row has pose = -1)")
+    poses, inverse = np.unique(data.pose[static], return_inverse=True)
+
+    def median_by_pose(values: Arr) -> Arr:
+        v = values[static]
+        return np.array([np.median(v[inverse == i], axis=0) for i in range(len(poses))])
+
+    stats = PoseStats(
+        pose=poses,
+        mount=np.array([data.mount[static][inverse == i][0] for i in range(len(poses))]),
+        q_deg=median_by_pose(data.q_deg),
+        acc_g=median_by_pose(data.acc_g),
+        gyro_dps=median_by_pose(data.gyro_dps),
+        mag_uT=median_by_pose(data.mag_uT),
+        n_samples=np.bincount(inverse),
+    )
+    distinct = _count_distinct(stats.acc_g)
+    if distinct < MIN_DISTINCT_POSES:
+        raise FitError(
+            f"{data.source} has {distinct} distinct static pose(s); a fit needs at least "
+            f"{MIN_DISTINCT_POSES} orientations that differ by more than {DISTINCT_ACC_G} g"
+        )
+    return stats
+
+
+def _count_distinct(acc: Arr) -> int:
+    kept: list[Arr] = []
+    for a in acc:
+        if all(np.linalg.norm(a - k) > DISTINCT_ACC_G for k in kept):
+            kept.append(a)
+    return len(kept)

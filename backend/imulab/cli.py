@@ -1,0 +1,206 @@
+"""The `imulab` command: sweep, fit and serve."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from imulab import __version__
+from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
+from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.plans import PlanError, resolve_plan
+from imulab.acquisition.sweep_csv import COLUMNS, SweepCsvError, read_sweep_csv, write_rows
+from imulab.calibration.contract import CalibrationError
+from imulab.calibration.fit import METHODS, fit, source_entry
+from imulab.calibration.poses import FitError
+from imulab.devices.interfaces import DeviceError
+from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
+from imulab.rig.config import RigConfigError, load_rig_config
+from imulab.server.settings import UnsafeBindError
+
+log = logging.getLogger("imulab")
+USER_ERRORS = (
+    PlanError,
+    SweepCsvError,
+    FitError,
+    CalibrationError,
+    RigConfigError,
+    UnknownRigError,
+    DeviceError,
+    UnsafeBindError,
+)
+
+
+class _CsvWriter:
+    """Document subscriber that appends each pose's rows to `OUT.partial` as it completes,
+    and renames it to OUT when the run ends (so a crash keeps every finished pose)."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.partial = out.with_name(out.name + ".partial")
+        self.file = self.partial.open("w", newline="")
+        self.file.write(",".join(COLUMNS) + "\n")
+
+    def __call__(self, doc: Document) -> None:
+        if isinstance(doc, PoseDone):
+            write_rows(self.file, doc.rows, header=False)
+            self.file.flush()
+            if doc.poses_done % max(1, doc.poses_total // 20) == 0 or (
+                doc.poses_done == doc.poses_total
+            ):
+                log.info("pose %d/%d", doc.poses_done, doc.poses_total)
+        elif isinstance(doc, RemountNeeded):
+            log.info("remount: %s", doc.instruction)
+        elif isinstance(doc, Fault):
+            log.error("fault: %s", doc.message)
+
+    def finish(self) -> None:
+        self.file.close()
+        self.partial.replace(self.out)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    config = load_rig_config(args.rig_config)
+    plan = resolve_plan(args.plan, args.mounts)
+    plan.check_against(config)
+    speed = math.inf if args.speed == 0 else args.speed
+    rig = open_rig(args.rig, config, seed=args.seed, speed=speed)
+    truth_of = getattr(rig, "truth", None)
+    truth = truth_of() if callable(truth_of) else None
+    out = Path(args.out)
+    writer = _CsvWriter(out)
+    log.info(
+        "sweep %r on rig %s: %d poses × %d mount(s)",
+        plan.name,
+        args.rig,
+        plan.poses_per_mount(),
+        plan.mounts,
+    )
+    # A simulated rig remounts itself; a real one would wait for the operator.
+    stop = SweepExecutor(
+        rig, config, plan, out.stem, writer, auto_remount=args.rig == "sim", truth=truth
+    ).run()
+    writer.finish()
+    rig.close()
+    if truth is not None:
+        truth_path = out.with_suffix(".truth.json")
+        truth_path.write_text(json.dumps(truth, indent=2) + "\n")
+        log.info("ground truth of the simulated IMU: %s", truth_path)
+    log.info("%s: %d poses written to %s", stop.exit_status, stop.poses_done, out)
+    return 0 if stop.exit_status == "success" else 1
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    sweeps, sources = [], []
+    for path in args.sweeps:
+        sweeps.append(read_sweep_csv(path))
+        sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
+    cal = fit(sweeps, args.method, sources)
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(cal.to_json())
+    tmp.replace(out)
+    report = cal.model_dump().get("report", {})
+    log.info(
+        "%s fit of %d pose(s): accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
+        args.method,
+        report.get("poses", 0),
+        report.get("accelerometer_norm_residual_mg_rms", math.nan),
+        report.get("magnetometer_norm_residual_uT_rms", math.nan),
+    )
+    for note in report.get("notes", []):
+        log.warning("%s", note)
+    log.info("calibration written to %s", out)
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from imulab.server.app import create_app
+    from imulab.server.settings import ServerSettings
+
+    settings = ServerSettings(
+        host=args.host,
+        port=args.port,
+        db_path=Path(args.db),
+        rig_config=Path(args.rig_config) if args.rig_config else None,
+        frontend_dir=Path(args.frontend),
+        viser_port=None if args.no_3d else args.viser_port,
+        token=args.token or os.environ.get("IMULAB_TOKEN") or None,
+        connect_rig=args.rig or None,
+        sim_seed=args.seed,
+        sim_speed=args.sim_speed,
+    )
+    if args.rig and args.rig not in rig_kinds():
+        raise UnknownRigError(f"unknown rig {args.rig!r}; available: {', '.join(rig_kinds())}")
+    app = create_app(settings)
+    log.info("imulab %s at http://%s:%d", __version__, args.host, args.port)
+    uvicorn.run(app, host=args.host, port=args.port, log_level="info")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="imulab", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"imulab {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sweep = sub.add_parser("sweep", help="run a sweep and write the sweep CSV")
+    sweep.add_argument("--rig", default="sim", help=f"rig back-end: {', '.join(rig_kinds())}")
+    sweep.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    sweep.add_argument("--plan", default="quick", help="preset (quick, seed) or PLAN.toml")
+    sweep.add_argument("--mounts", type=int, help="number of mounts (overrides the plan)")
+    sweep.add_argument("--seed", type=int, default=0, help="simulator seed")
+    sweep.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        help="simulated clock speed (× real time); 0 = as fast as possible",
+    )
+    sweep.add_argument("--out", required=True, help="sweep CSV to write")
+    sweep.set_defaults(func=cmd_sweep)
+
+    fitp = sub.add_parser("fit", help="fit a calibration from sweep CSVs")
+    fitp.add_argument("sweeps", nargs="+", help="sweep CSV file(s), fitted jointly")
+    fitp.add_argument("--method", default="seed", choices=sorted(METHODS))
+    fitp.add_argument("--out", required=True, help="calibration JSON to write")
+    fitp.set_defaults(func=cmd_fit)
+
+    serve = sub.add_parser("serve", help="start the web server")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--rig", default="sim", help="connect this rig at start ('' for none)")
+    serve.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    serve.add_argument("--seed", type=int, default=0, help="simulator seed")
+    serve.add_argument("--sim-speed", type=float, default=1.0, help="simulated clock speed")
+    serve.add_argument("--db", default="var/imulab.sqlite", help="SQLite database file")
+    serve.add_argument("--frontend", default="frontend/dist", help="built frontend folder")
+    serve.add_argument("--viser-port", type=int, default=8081, help="port of the 3D view")
+    serve.add_argument("--no-3d", action="store_true", help="do not start the 3D view")
+    serve.add_argument("--token", help="access token (required off 127.0.0.1)")
+    serve.set_defaults(func=cmd_serve)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="imulab: %(message)s", stream=sys.stderr)
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except USER_ERRORS as exc:
+        log.error("error: %s", exc)
+        return 2
+    except KeyboardInterrupt:
+        log.error("interrupted")
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

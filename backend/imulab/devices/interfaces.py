@@ -1,0 +1,98 @@
+"""What the acquisition code needs from a rig, whatever drives it (sim, emulator, hardware)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+
+class DeviceError(RuntimeError):
+    """A device that does not answer or reports a fault; the message is for the operator."""
+
+
+@dataclass(frozen=True, slots=True)
+class ImuSample:
+    """One IMU line, converted with the datasheet's nominal sensitivities only.
+
+    t_s is sensor time in seconds; acc_g, gyro_dps, mag_uT are in the accelerometer's axes
+    (the magnetometer already remapped from the AK8963's axes), uncalibrated.
+    """
+
+    t_s: float
+    acc_g: tuple[float, float, float]
+    gyro_dps: tuple[float, float, float]
+    mag_uT: tuple[float, float, float]
+    temp_c: float
+
+
+class Clock(Protocol):
+    """Time as the devices see it; a simulator's clock may run faster than real time."""
+
+    def now(self) -> float:
+        """Seconds since an arbitrary origin."""
+        ...
+
+    def sleep(self, seconds: float) -> None:
+        """Let `seconds` of device time pass."""
+        ...
+
+
+class ServoBus(Protocol):
+    """The servo bus, owned by one thread at a time (dynamixel-sdk is not thread-safe)."""
+
+    def ping(self, servo_id: int) -> int:
+        """Model number of the servo, or DeviceError if it does not answer."""
+        ...
+
+    def set_torque(self, servo_id: int, enabled: bool) -> None: ...
+
+    def set_moving_speed(self, servo_id: int, speed_unit: int) -> None:
+        """AX-12A moving speed, 1–1023 (≈0.111 rpm each); 0 means the maximum."""
+        ...
+
+    def set_goals(self, goals: dict[int, int]) -> None:
+        """Goal positions in units (0–1023) for several servos at once."""
+        ...
+
+    def present_position(self, servo_id: int) -> int:
+        """Present position in units."""
+        ...
+
+    def is_moving(self, servo_id: int) -> bool: ...
+
+
+class ImuStream(Protocol):
+    """The IMU's sample stream, in order; read() blocks until the next line arrives."""
+
+    @property
+    def sample_rate_hz(self) -> float: ...
+
+    def read(self) -> ImuSample:
+        """The next sample; DeviceError when the stream stalls or the device is gone."""
+        ...
+
+
+class RigBackend(Protocol):
+    """A connected rig: its servo bus, IMU stream and clock."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def clock(self) -> Clock: ...
+
+    @property
+    def servos(self) -> ServoBus: ...
+
+    @property
+    def imu(self) -> ImuStream: ...
+
+    def remounted(self, mount: int) -> None:
+        """Told once the operator has remounted the IMU (the simulator moves its IMU)."""
+        ...
+
+    def describe(self) -> dict[str, object]:
+        """What the server shows about this rig (and, for a simulator, its true parameters)."""
+        ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,42 @@
+"""Rig back-ends by name: what `--rig NAME` and the server's connect call accept."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from imulab.devices.interfaces import RigBackend
+from imulab.rig.config import RigConfig
+
+
+class UnknownRigError(ValueError):
+    """A rig name that no back-end answers to."""
+
+
+def _open_sim(config: RigConfig, seed: int, speed: float) -> RigBackend:
+    from imulab.devices.sim.rig import SimRig
+
+    return SimRig(config, seed=seed, speed=speed)
+
+
+_BACKENDS: dict[str, tuple[str, Callable[[RigConfig, int, float], RigBackend]]] = {
+    "sim": (
+        "simulated rig in-process (AX-12A servos and an MPU-9250 with a known error model)",
+        _open_sim,
+    ),
+}
+
+
+def rig_kinds() -> dict[str, str]:
+    """Available rig names and what each is."""
+    return {name: text for name, (text, _) in _BACKENDS.items()}
+
+
+def open_rig(name: str, config: RigConfig, seed: int = 0, speed: float = math.inf) -> RigBackend:
+    """Connect the named rig back-end."""
+    try:
+        _, factory = _BACKENDS[name]
+    except KeyError:
+        known = ", ".join(sorted(_BACKENDS))
+        raise UnknownRigError(f"unknown rig {name!r}; available: {known}") from None
+    return factory(config, seed, speed)

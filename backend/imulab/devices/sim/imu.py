@@ -1,0 +1,118 @@
+"""Simulated MPU-9250 on the rig's tool, streamed as the Teensy would at the link's line rate."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imulab.devices.imu_format import (
+    ACC_LSB_PER_G,
+    GYRO_LSB_PER_DPS,
+    MAG_UT_PER_LSB,
+    TEMP_LSB_PER_C,
+    TEMP_OFFSET_C,
+    ak8963_from_accel_axes,
+    clip_int16,
+    sample_from_counts,
+)
+from imulab.devices.interfaces import Clock, ImuSample
+from imulab.devices.sim.error_model import ImuErrorModel
+
+Arr = NDArray[np.float64]
+G_MPS2 = 9.80665
+DIFF_STEP_S = 1e-3
+MAX_BACKLOG_S = 1.0  # the serial buffer holds about this much before lines are lost
+
+# (t) -> T_world_imu, 4×4: where the IMU box is at simulated time t.
+PoseAt = Callable[[float], Arr]
+
+
+class SimImu:
+    """An IMU stream whose every sample follows the true pose of the box on the rig."""
+
+    def __init__(
+        self,
+        clock: Clock,
+        pose_at: PoseAt,
+        is_still_at: Callable[[float], bool],
+        error_model: ImuErrorModel,
+        field_world_uT: Arr,
+        sample_rate_hz: float,
+        rng: np.random.Generator,
+        temp_c: float = 30.0,
+    ) -> None:
+        self.clock = clock
+        self._pose_at = pose_at
+        self._is_still_at = is_still_at
+        self.error_model = error_model
+        self.field_world_uT = np.asarray(field_world_uT, dtype=float)
+        self._rate = sample_rate_hz
+        self._rng = rng
+        self._temp_c = temp_c
+        self._next_index = int(np.ceil(clock.now() * sample_rate_hz))
+        self.dropped_lines = 0
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self._rate
+
+    def read(self) -> ImuSample:
+        """The next sample in time order, waiting (in simulated time) until it exists."""
+        now = self.clock.now()
+        t = self._next_index / self._rate
+        if now - t > MAX_BACKLOG_S:  # nobody read for a while: the oldest lines were lost
+            skip = int((now - t - MAX_BACKLOG_S) * self._rate) + 1
+            self._next_index += skip
+            self.dropped_lines += skip
+            t = self._next_index / self._rate
+        if t > now:
+            self.clock.sleep(t - now)
+        self._next_index += 1
+        return self._sample_at(t)
+
+    def truth_at(self, t: float) -> tuple[Arr, Arr, Arr]:
+        """(specific force in g, angular rate in deg/s, field in µT), all in the box frame."""
+        T = self._pose_at(t)
+        R_world_imu = T[:3, :3]
+        accel_world = np.zeros(3)
+        omega_imu = np.zeros(3)
+        if not self._is_still_at(t):
+            h = DIFF_STEP_S
+            T_minus, T_plus = self._pose_at(t - h), self._pose_at(t + h)
+            accel_world = (T_plus[:3, 3] - 2 * T[:3, 3] + T_minus[:3, 3]) / h**2 / G_MPS2
+            dR = R_world_imu.T @ (T_plus[:3, :3] - T_minus[:3, :3]) / (2 * h)
+            omega_imu = np.degrees(np.array([dR[2, 1], dR[0, 2], dR[1, 0]]))
+        specific_force_world = accel_world + np.array([0.0, 0.0, 1.0])
+        return (
+            R_world_imu.T @ specific_force_world,
+            omega_imu,
+            R_world_imu.T @ self.field_world_uT,
+        )
+
+    def _sample_at(self, t: float) -> ImuSample:
+        acc_true, omega_true, field_true = self.truth_at(t)
+        model, rng = self.error_model, self._rng
+        acc = model.raw_acc(acc_true, rng)
+        gyro = model.raw_gyro(omega_true, acc_true, rng)
+        mag_chip = ak8963_from_accel_axes(tuple(model.raw_mag(field_true, rng)))
+        return sample_from_counts(
+            t,
+            (
+                clip_int16(acc[0] * ACC_LSB_PER_G),
+                clip_int16(acc[1] * ACC_LSB_PER_G),
+                clip_int16(acc[2] * ACC_LSB_PER_G),
+            ),
+            (
+                clip_int16(gyro[0] * GYRO_LSB_PER_DPS),
+                clip_int16(gyro[1] * GYRO_LSB_PER_DPS),
+                clip_int16(gyro[2] * GYRO_LSB_PER_DPS),
+            ),
+            (
+                clip_int16(mag_chip[0] / MAG_UT_PER_LSB),
+                clip_int16(mag_chip[1] / MAG_UT_PER_LSB),
+                clip_int16(mag_chip[2] / MAG_UT_PER_LSB),
+            ),
+            clip_int16((self._temp_c + rng.normal(0, 0.05) - TEMP_OFFSET_C) * TEMP_LSB_PER_C),
+        )

@@ -1,0 +1,144 @@
+"""Simulated AX-12A servos on one bus: slew at the moving speed, settle, quantised readback.
+
+Physics per servo, as a function of simulated time:
+- the potentiometer slews linearly from where it was to the goal at the moving speed, then
+  stops within the compliance margin (±1 unit) of the goal;
+- after stopping, the arm rings briefly (a damped oscillation scaled by the speed);
+- the output link lags the potentiometer by half the gear play, against the last motion;
+- present position is the potentiometer rounded to whole units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from imulab.devices.ax12 import AX12_MODEL_NUMBER, rpm_from_speed_unit
+from imulab.devices.interfaces import Clock, DeviceError
+from imulab.rig.config import AX12_DEG_PER_UNIT, AX12_UNITS
+
+GEAR_PLAY_DEG = 0.15
+RING_TIME_CONSTANT_S = 0.06
+RING_FREQUENCY_HZ = 6.0
+RING_DEG_PER_DPS = 0.002
+
+
+def speed_units_per_s(speed_unit: int) -> float:
+    """Slew rate in position units per second for an AX-12A moving-speed value."""
+    return rpm_from_speed_unit(speed_unit) * 6.0 / AX12_DEG_PER_UNIT
+
+
+@dataclass
+class _Segment:
+    start_unit: float
+    goal_unit: float
+    t_start: float
+    rate_units_s: float
+    rest_offset_unit: float
+
+    @property
+    def end_unit(self) -> float:
+        return self.goal_unit + self.rest_offset_unit
+
+    @property
+    def t_stop(self) -> float:
+        return self.t_start + abs(self.end_unit - self.start_unit) / self.rate_units_s
+
+    @property
+    def direction(self) -> float:
+        return math.copysign(1.0, self.end_unit - self.start_unit)
+
+
+class _SimServo:
+    def __init__(self, start_unit: float) -> None:
+        self.speed_unit = 0
+        self.torque = False
+        self.direction = 1.0
+        self.segment = _Segment(start_unit, start_unit, 0.0, speed_units_per_s(0), 0.0)
+
+    def pot_unit(self, t: float) -> float:
+        s = self.segment
+        if t <= s.t_start:
+            return s.start_unit
+        if t >= s.t_stop:
+            return s.end_unit
+        return s.start_unit + s.direction * s.rate_units_s * (t - s.t_start)
+
+    def link_unit(self, t: float) -> float:
+        """Where the output link really is (what the IMU feels), in units."""
+        s = self.segment
+        unit = self.pot_unit(t) - s.direction * GEAR_PLAY_DEG / 2 / AX12_DEG_PER_UNIT
+        since_stop = t - s.t_stop
+        if since_stop > 0 and s.end_unit != s.start_unit:
+            ring_deg = RING_DEG_PER_DPS * s.rate_units_s * AX12_DEG_PER_UNIT
+            decay = math.exp(-since_stop / RING_TIME_CONSTANT_S)
+            unit += (
+                s.direction
+                * ring_deg
+                / AX12_DEG_PER_UNIT
+                * decay
+                * math.sin(2 * math.pi * RING_FREQUENCY_HZ * since_stop)
+            )
+        return unit
+
+    def is_quiet(self, t: float) -> bool:
+        """True once motion and ringing have died out (no need to differentiate)."""
+        return t >= self.segment.t_stop + 8 * RING_TIME_CONSTANT_S
+
+
+class SimServoBus:
+    """A bus of simulated AX-12As, implementing the ServoBus interface."""
+
+    def __init__(self, clock: Clock, start_units: dict[int, int], rng: np.random.Generator) -> None:
+        self.clock = clock
+        self._rng = rng
+        self._servos = {sid: _SimServo(float(u)) for sid, u in start_units.items()}
+
+    def _servo(self, servo_id: int) -> _SimServo:
+        try:
+            return self._servos[servo_id]
+        except KeyError:
+            raise DeviceError(f"servo {servo_id} does not answer (no such id on the bus)") from None
+
+    def ping(self, servo_id: int) -> int:
+        self._servo(servo_id)
+        return AX12_MODEL_NUMBER
+
+    def set_torque(self, servo_id: int, enabled: bool) -> None:
+        self._servo(servo_id).torque = enabled
+
+    def set_moving_speed(self, servo_id: int, speed_unit: int) -> None:
+        if not 0 <= speed_unit < AX12_UNITS:
+            raise DeviceError(f"servo {servo_id}: moving speed {speed_unit} is outside 0–1023")
+        self._servo(servo_id).speed_unit = speed_unit
+
+    def set_goals(self, goals: dict[int, int]) -> None:
+        t = self.clock.now()
+        for servo_id, goal in goals.items():
+            servo = self._servo(servo_id)
+            if not 0 <= goal < AX12_UNITS:
+                raise DeviceError(f"servo {servo_id}: goal {goal} is outside 0–1023 (range error)")
+            if not servo.torque:
+                continue
+            start = servo.pot_unit(t)
+            rest = float(self._rng.uniform(-1.0, 1.0)) if abs(goal - start) > 0.5 else 0.0
+            servo.segment = _Segment(
+                start, float(goal), t, speed_units_per_s(servo.speed_unit), rest
+            )
+
+    def present_position(self, servo_id: int) -> int:
+        return round(self._servo(servo_id).pot_unit(self.clock.now()))
+
+    def is_moving(self, servo_id: int) -> bool:
+        return self.clock.now() < self._servo(servo_id).segment.t_stop
+
+    # Simulator-only views (the IMU model reads the truth from here).
+    def link_unit(self, servo_id: int, t: float) -> float:
+        """True output-link position in units at simulated time t."""
+        return self._servo(servo_id).link_unit(t)
+
+    def all_quiet(self, t: float) -> bool:
+        """True when no servo moves or rings at time t."""
+        return all(s.is_quiet(t) for s in self._servos.values())

@@ -1,0 +1,118 @@
+"""Rig configuration: DH links, joints (servo ids, limits, unit mapping), IMU mounts."""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+AX12_UNITS = 1024
+AX12_RANGE_DEG = 300.0
+AX12_DEG_PER_UNIT = AX12_RANGE_DEG / (AX12_UNITS - 1)
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class RigConfigError(ValueError):
+    """A rig config file that is missing, unreadable or inconsistent."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class DHLink(_Strict):
+    """One standard-DH link: A = Rz(q + theta_offset) Tz(d) Tx(a) Rx(alpha)."""
+
+    d_m: float
+    a_m: float
+    alpha_rad: float
+    theta_offset_deg: float = 0.0
+
+
+class JointConfig(_Strict):
+    """A servo-driven joint; q_deg = sign * (unit - zero_unit) * AX12_DEG_PER_UNIT."""
+
+    name: str
+    servo_id: Annotated[int, Field(ge=0, le=253)]
+    min_deg: float
+    max_deg: float
+    zero_unit: Annotated[int, Field(ge=0, lt=AX12_UNITS)]
+    sign: Annotated[int, Field(ge=-1, le=1)] = 1
+
+    @model_validator(mode="after")
+    def _check_range(self) -> JointConfig:
+        if self.sign == 0:
+            raise ValueError(f"joint {self.name}: sign must be +1 or -1")
+        if self.min_deg >= self.max_deg:
+            raise ValueError(f"joint {self.name}: min_deg must be below max_deg")
+        for q in (self.min_deg, self.max_deg):
+            unit = self.unit_from_deg(q)
+            if not 0 <= round(unit) < AX12_UNITS:
+                raise ValueError(
+                    f"joint {self.name}: {q}° maps to servo unit {unit:.0f}, outside 0–1023"
+                )
+        return self
+
+    def unit_from_deg(self, q_deg: float) -> float:
+        """Servo position units (unrounded) for the DH angle q_deg."""
+        return self.zero_unit + self.sign * q_deg / AX12_DEG_PER_UNIT
+
+    def deg_from_unit(self, unit: float) -> float:
+        """DH angle in degrees for a servo position in units."""
+        return self.sign * (unit - self.zero_unit) * AX12_DEG_PER_UNIT
+
+
+class MountConfig(_Strict):
+    """One physical mounting of the IMU on the tool: R_tool_imu as intrinsic xyz rpy, degrees."""
+
+    name: str
+    rpy_deg: Vec3
+    offset_m: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+class ImuLinkConfig(_Strict):
+    """The IMU's serial link; its line rate caps the sample rate."""
+
+    model: str = "MPU-9250"
+    baud: Annotated[int, Field(gt=0)] = 57600
+    line_bytes: Annotated[int, Field(gt=0)] = 85
+
+    @property
+    def sample_rate_hz(self) -> float:
+        """Samples per second the link carries (8N1: 10 bits per byte)."""
+        return self.baud / 10.0 / self.line_bytes
+
+
+class RigConfig(_Strict):
+    """A whole rig: its DH chain, two joints and the IMU mounts it supports."""
+
+    name: str
+    description: str = ""
+    links: Annotated[list[DHLink], Field(min_length=2, max_length=2)]
+    joints: Annotated[list[JointConfig], Field(min_length=2, max_length=2)]
+    mounts: Annotated[list[MountConfig], Field(min_length=1)]
+    imu: ImuLinkConfig = Field(default_factory=ImuLinkConfig)
+
+
+def load_rig_config(path: str | Path | None = None) -> RigConfig:
+    """Read a rig config TOML; None reads the seed rig shipped with imulab."""
+    try:
+        if path is None:
+            text = resources.files("imulab.rig").joinpath("configs/seed.toml").read_text()
+            source = "built-in seed rig"
+        else:
+            text = Path(path).read_text()
+            source = str(path)
+        raw = tomllib.loads(text)
+    except FileNotFoundError as exc:
+        raise RigConfigError(f"rig config not found: {path}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise RigConfigError(f"rig config {source} is not valid TOML: {exc}") from exc
+    try:
+        return RigConfig.model_validate(raw)
+    except ValidationError as exc:
+        raise RigConfigError(f"rig config {source} is invalid: {exc}") from exc

@@ -1,0 +1,1 @@
+"""The FastAPI server: REST, websockets, the rig session thread and the viser scene."""

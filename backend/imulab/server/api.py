@@ -1,0 +1,252 @@
+"""REST routes: rigs, sweeps (as resources), runs, fits and calibrations."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import Response, StreamingResponse
+from pydantic import BaseModel, Field
+
+from imulab.acquisition.plans import PRESETS, SweepPlan, resolve_plan
+from imulab.acquisition.storage import NotFound
+from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
+from imulab.calibration.fit import METHODS, fit, source_entry
+from imulab.devices.registry import rig_kinds
+from imulab.server.errors import BadUpload, UploadTooLarge
+from imulab.server.session import SweepJob
+from imulab.server.state import AppState
+
+router = APIRouter(prefix="/api")
+
+
+def _state(request: Request) -> AppState:
+    state: AppState = request.app.state.imulab
+    return state
+
+
+class ConnectRequest(BaseModel):
+    kind: str = "sim"
+    seed: int = 0
+    speed: Annotated[float, Field(gt=0, le=1000, description="simulated clock speed")] = 1.0
+
+
+class SweepRequest(BaseModel):
+    plan: str | SweepPlan = "quick"
+    mounts: Annotated[int, Field(ge=1, le=16)] | None = None
+
+
+class FitRequest(BaseModel):
+    method: str = "seed"
+
+
+@router.get("/health")
+def health() -> dict[str, str]:
+    return {"status": "ok"}
+
+
+@router.get("/rigs")
+def rigs(request: Request) -> dict[str, Any]:
+    state = _state(request)
+    session = state.session
+    return {
+        "kinds": rig_kinds(),
+        "config": state.rig_config.model_dump(),
+        "connected": session.describe() if session is not None else None,
+    }
+
+
+@router.post("/rig/connect")
+def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
+    return _state(request).connect(body.kind, body.seed, body.speed).describe()
+
+
+@router.post("/rig/disconnect")
+def disconnect(request: Request) -> dict[str, str]:
+    _state(request).disconnect()
+    return {"status": "disconnected"}
+
+
+@router.get("/viz")
+def viz(request: Request) -> dict[str, Any]:
+    scene = _state(request).scene
+    return {"port": scene.port if scene is not None else None}
+
+
+@router.get("/plans")
+def plans() -> dict[str, Any]:
+    return {
+        name: {**p.model_dump(), "poses": p.poses_per_mount() * p.mounts}
+        for name, p in PRESETS.items()
+    }
+
+
+# --- sweeps --------------------------------------------------------------------------------
+def _job(request: Request, job_id: str) -> SweepJob:
+    session = _state(request).require_session()
+    try:
+        return session.jobs[job_id]
+    except KeyError:
+        raise NotFound(f"no sweep {job_id!r} on the connected rig") from None
+
+
+@router.post("/sweeps", status_code=201)
+def start_sweep(body: SweepRequest, request: Request) -> dict[str, Any]:
+    session = _state(request).require_session()
+    if isinstance(body.plan, str):
+        plan = resolve_plan_preset(body.plan, body.mounts)
+    else:
+        plan = (
+            body.plan
+            if body.mounts is None
+            else body.plan.model_copy(update={"mounts": body.mounts})
+        )
+    return session.start_sweep(plan).as_dict()
+
+
+def resolve_plan_preset(name: str, mounts: int | None) -> SweepPlan:
+    """Presets only: the API never opens a plan file by a path the client names."""
+    if name not in PRESETS:
+        raise NotFound(f"no plan preset {name!r}; presets: {', '.join(PRESETS)}")
+    return resolve_plan(name, mounts)
+
+
+@router.get("/sweeps")
+def list_sweeps(request: Request) -> list[dict[str, Any]]:
+    session = _state(request).session
+    return [j.as_dict() for j in session.jobs.values()] if session is not None else []
+
+
+@router.get("/sweeps/{job_id}")
+def get_sweep(job_id: str, request: Request) -> dict[str, Any]:
+    return _job(request, job_id).as_dict()
+
+
+@router.post("/sweeps/{job_id}/pause")
+def pause_sweep(job_id: str, request: Request) -> dict[str, Any]:
+    job = _job(request, job_id)
+    job.control.pause()
+    return job.as_dict()
+
+
+@router.post("/sweeps/{job_id}/resume")
+def resume_sweep(job_id: str, request: Request) -> dict[str, Any]:
+    job = _job(request, job_id)
+    job.control.resume()
+    return job.as_dict()
+
+
+@router.post("/sweeps/{job_id}/remounted")
+def confirm_remount(job_id: str, request: Request) -> dict[str, Any]:
+    job = _job(request, job_id)
+    if job.remount is None:
+        raise NotFound(f"sweep {job_id} is not waiting for a remount")
+    job.control.confirm_remount(int(job.remount["mount"]))
+    return job.as_dict()
+
+
+@router.delete("/sweeps/{job_id}")
+@router.post("/sweeps/{job_id}/abort")
+def abort_sweep(job_id: str, request: Request) -> dict[str, Any]:
+    job = _job(request, job_id)
+    job.control.abort()
+    return job.as_dict()
+
+
+# --- runs and fits -------------------------------------------------------------------------
+@router.get("/runs")
+def list_runs(request: Request) -> list[dict[str, Any]]:
+    return [r.as_dict() for r in _state(request).storage.runs()]
+
+
+@router.get("/runs/{run_id}")
+def get_run(run_id: str, request: Request) -> dict[str, Any]:
+    storage = _state(request).storage
+    return {**storage.run(run_id).as_dict(), "calibrations": storage.calibrations(run_id)}
+
+
+@router.get("/runs/{run_id}/documents")
+def run_documents(run_id: str, request: Request) -> list[dict[str, Any]]:
+    return _state(request).storage.documents(run_id)
+
+
+@router.get("/runs/{run_id}/truth")
+def run_truth(run_id: str, request: Request) -> dict[str, Any]:
+    truth = _state(request).storage.truth(run_id)
+    if truth is None:
+        raise NotFound(f"run {run_id} was not simulated: it has no ground truth")
+    return truth
+
+
+def _run_csv_text(request: Request, run_id: str) -> str:
+    buffer = io.StringIO()
+    write_rows(buffer, _state(request).storage.rows(run_id))
+    return buffer.getvalue()
+
+
+@router.get("/runs/{run_id}/csv")
+def run_csv(run_id: str, request: Request) -> StreamingResponse:
+    text = _run_csv_text(request, run_id)
+
+    def chunks() -> Iterator[str]:
+        yield text
+
+    return StreamingResponse(
+        chunks(),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{run_id}.csv"'},
+    )
+
+
+@router.post("/runs/{run_id}/fit", status_code=201)
+def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
+    storage = _state(request).storage
+    record = storage.run(run_id)
+    text = _run_csv_text(request, run_id)
+    data = parse_sweep_csv(text, f"run {run_id}")
+    cal = fit([data], body.method, [source_entry(f"run {record.id}", text.encode())])
+    cal_id = storage.add_calibration(run_id, body.method, cal.to_json())
+    return {
+        "id": cal_id,
+        "run_id": run_id,
+        "method": body.method,
+        "calibration": cal.model_dump(mode="json", exclude_none=True),
+    }
+
+
+@router.post("/fits", status_code=200)
+async def fit_upload(request: Request, method: Annotated[str, Query()] = "seed") -> dict[str, Any]:
+    """Fit an uploaded sweep CSV (the request body); nothing is stored."""
+    limit = _state(request).settings.max_upload_bytes
+    body = await request.body()
+    if len(body) > limit:
+        raise UploadTooLarge(f"upload of {len(body)} bytes exceeds the {limit}-byte limit")
+    try:
+        text = body.decode()
+    except UnicodeDecodeError:
+        raise BadUpload("the upload is not UTF-8 text (a sweep CSV)") from None
+    data = parse_sweep_csv(text, "uploaded CSV")
+    cal = fit([data], method, [source_entry("upload", body)])
+    return {"method": method, "calibration": cal.model_dump(mode="json", exclude_none=True)}
+
+
+@router.get("/methods")
+def methods() -> list[str]:
+    return list(METHODS)
+
+
+@router.get("/calibrations")
+def list_calibrations(request: Request, run_id: str | None = None) -> list[dict[str, Any]]:
+    return _state(request).storage.calibrations(run_id)
+
+
+@router.get("/calibrations/{cal_id}")
+def get_calibration(cal_id: str, request: Request) -> Response:
+    text = _state(request).storage.calibration_json(cal_id)
+    return Response(
+        text,
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="{cal_id}.json"'},
+    )

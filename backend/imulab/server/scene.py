@@ -1,0 +1,90 @@
+"""The viser 3D view of the rig: the DH chain posed at the measured joint angles.
+
+Scene frames: /world (rig base), /world/link1 (after joint 1), /world/tool (after joint 2),
+/world/tool/imu (the IMU box on its nominal mount).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import viser
+
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics, mount_transform, wxyz_from_matrix
+
+MIN_UPDATE_INTERVAL_S = 0.05
+
+
+class RigScene:
+    """Owns a viser server on its own port and keeps the rig model in it up to date."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.server = viser.ViserServer(host=host, port=port, label="imulab rig", verbose=False)
+        self.port = int(self.server.get_port())
+        self._lock = threading.Lock()
+        self._last_update = 0.0
+        self.q_deg: tuple[float, float] | None = None
+        self._kin: RigKinematics | None = None
+        self._handles: dict[str, Any] = {}
+        scene = self.server.scene
+        scene.set_up_direction("+z")
+        scene.add_grid("/ground", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
+        self.label = scene.add_label("/status", "no rig connected", position=(0.0, 0.0, 0.7))
+
+    def show_rig(self, config: RigConfig, mount: int = 0) -> None:
+        """Build the rig's bodies for a config (called on connect)."""
+        with self._lock:
+            self._kin = RigKinematics(config)
+            scene = self.server.scene
+            d1 = config.links[0].d_m
+            self._handles["base"] = scene.add_cylinder(
+                "/world/base", radius=0.03, height=d1, color=(90, 90, 110), position=(0, 0, d1 / 2)
+            )
+            self._handles["link1"] = scene.add_frame(
+                "/world/link1", axes_length=0.08, axes_radius=0.004
+            )
+            self._handles["servo2"] = scene.add_box(
+                "/world/link1/servo2", color=(40, 40, 50), dimensions=(0.05, 0.035, 0.04)
+            )
+            self._handles["tool"] = scene.add_frame(
+                "/world/tool", axes_length=0.1, axes_radius=0.005
+            )
+            T = mount_transform(config.mounts[mount])
+            self._handles["imu"] = scene.add_box(
+                "/world/tool/imu",
+                color=(30, 120, 200),
+                dimensions=(0.06, 0.04, 0.015),
+                position=tuple(T[:3, 3]),
+                wxyz=wxyz_from_matrix(T[:3, :3]),
+            )
+            self.label.text = f"{config.name}"
+        self.update(0.0, 0.0, force=True)
+
+    def update(self, q1_deg: float, q2_deg: float, force: bool = False) -> None:
+        """Pose the model at measured joint angles; rate-limited unless forced."""
+        now = time.monotonic()
+        if not force and now - self._last_update < MIN_UPDATE_INTERVAL_S:
+            return
+        with self._lock:
+            if self._kin is None:
+                return
+            self._last_update = now
+            self.q_deg = (q1_deg, q2_deg)
+            T1, T_tool = self._kin.link_transforms(q1_deg, q2_deg)
+            for name, T in (("link1", T1), ("tool", T_tool)):
+                handle = self._handles[name]
+                handle.wxyz = wxyz_from_matrix(T[:3, :3])
+                handle.position = tuple(T[:3, 3])
+            self.label.text = f"q1 = {q1_deg:6.1f}°   q2 = {q2_deg:6.1f}°"
+
+    def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(wxyz, position) of the tool frame as the scene holds it (for tests)."""
+        handle = self._handles["tool"]
+        return np.asarray(handle.wxyz), np.asarray(handle.position)
+
+    def close(self) -> None:
+        self.server.stop()

@@ -1,0 +1,44 @@
+"""Server settings, from the command line (or tests)."""
+
+from __future__ import annotations
+
+import ipaddress
+from dataclasses import dataclass
+from pathlib import Path
+
+
+class UnsafeBindError(ValueError):
+    """Binding beyond this machine without an access token."""
+
+
+@dataclass(frozen=True)
+class ServerSettings:
+    host: str = "127.0.0.1"
+    port: int = 8000
+    db_path: Path = Path("var/imulab.sqlite")
+    rig_config: Path | None = None
+    frontend_dir: Path | None = None
+    viser_port: int | None = 8081  # None: no 3D view
+    token: str | None = None
+    max_upload_bytes: int = 64 * 1024 * 1024
+    connect_rig: str | None = None  # a rig back-end to connect at start-up
+    sim_seed: int = 0
+    sim_speed: float = 1.0
+
+    def check_safe(self) -> None:
+        """Refuse a non-loopback bind without a token (a lab network is not a safe place)."""
+        if is_loopback(self.host) or self.token:
+            return
+        raise UnsafeBindError(
+            f"refusing to listen on {self.host} without an access token: pass --token or set "
+            "IMULAB_TOKEN (or listen on 127.0.0.1)"
+        )
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False

@@ -1,0 +1,71 @@
+"""What the server holds: storage, the hubs, the 3D scene and the connected rig session."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from imulab.acquisition.storage import Storage
+from imulab.devices.registry import open_rig
+from imulab.rig.config import RigConfig, load_rig_config
+from imulab.server.hubs import Hub
+from imulab.server.scene import RigScene
+from imulab.server.session import BusyError, LiveSample, RigSession
+from imulab.server.settings import ServerSettings
+
+LIVE_BUFFER_SAMPLES = 20000
+DOCUMENT_BUFFER = 5000
+
+
+class NotConnectedError(RuntimeError):
+    """No rig is connected."""
+
+
+class AppState:
+    def __init__(self, settings: ServerSettings) -> None:
+        self.settings = settings
+        self.rig_config: RigConfig = load_rig_config(settings.rig_config)
+        self.storage = Storage(settings.db_path)
+        self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
+        self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
+        self.scene = (
+            RigScene(settings.host, settings.viser_port)
+            if settings.viser_port is not None
+            else None
+        )
+        self.session: RigSession | None = None
+        self._lock = threading.Lock()
+
+    def connect(self, kind: str, seed: int, speed: float) -> RigSession:
+        """Connect a rig back-end, replacing an idle one."""
+        with self._lock:
+            if self.session is not None:
+                if self.session.busy:
+                    raise BusyError("the connected rig is running a sweep; abort it first")
+                self.session.close()
+                self.session = None
+            backend = open_rig(kind, self.rig_config, seed=seed, speed=speed)
+            self.session = RigSession(
+                backend, self.rig_config, self.storage, self.live, self.documents, self.scene
+            )
+            return self.session
+
+    def disconnect(self) -> None:
+        with self._lock:
+            if self.session is not None:
+                self.session.close()
+                self.session = None
+
+    def require_session(self) -> RigSession:
+        session = self.session
+        if session is None:
+            raise NotConnectedError(
+                "no rig is connected: connect one first (POST /api/rig/connect)"
+            )
+        return session
+
+    def close(self) -> None:
+        self.disconnect()
+        if self.scene is not None:
+            self.scene.close()
+        self.storage.close()

@@ -1,0 +1,94 @@
+"""Websockets: live IMU samples and run documents, each client at its own pace.
+
+Each client polls the hubs on its own timer and gets what is new, decimated to its
+requested rate; a slow client only skips samples, it never holds up acquisition.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+
+from imulab.server.state import AppState
+
+router = APIRouter()
+SEND_INTERVAL_S = 0.05
+
+
+def _state(ws: WebSocket) -> AppState:
+    state: AppState = ws.app.state.imulab
+    return state
+
+
+async def _serve(
+    ws: WebSocket, next_messages: Callable[[], list[dict[str, Any]]], interval_s: float
+) -> None:
+    """Send what `next_messages` yields every interval until the client goes away."""
+
+    async def sender() -> None:
+        while True:
+            await asyncio.sleep(interval_s)
+            for message in next_messages():
+                await ws.send_json(message)
+
+    async def receiver() -> None:
+        with contextlib.suppress(WebSocketDisconnect):
+            while True:
+                await ws.receive_text()
+
+    await ws.accept()
+    tasks = [asyncio.create_task(sender()), asyncio.create_task(receiver())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+                await task
+
+
+@router.websocket("/ws/live")
+async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 100.0) -> None:
+    """Batches of {"samples": [[t, ax, ay, az, gx, gy, gz, mx, my, mz], …], "q": [q1, q2]}."""
+    hub = _state(ws).live
+    cursor = hub.seq
+    per_batch = max(1, round(max_hz * SEND_INTERVAL_S))
+
+    def batch() -> list[dict[str, Any]]:
+        nonlocal cursor
+        cursor, items, lost = hub.since(cursor)
+        if not items:
+            return []
+        picked = items[:: max(1, len(items) // per_batch)]
+        q = next((i.q_deg for i in reversed(items) if i.q_deg is not None), None)
+        return [
+            {
+                "samples": [
+                    [i.sample.t_s, *i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT]
+                    for i in picked
+                ],
+                "q": q,
+                "skipped": len(items) - len(picked) + lost,
+            }
+        ]
+
+    await _serve(ws, batch, SEND_INTERVAL_S)
+
+
+@router.websocket("/ws/documents")
+async def documents(ws: WebSocket) -> None:
+    """Every run document (without sample rows) as it is emitted."""
+    hub = _state(ws).documents
+    cursor = hub.seq
+
+    def new_documents() -> list[dict[str, Any]]:
+        nonlocal cursor
+        cursor, items, _ = hub.since(cursor)
+        return items
+
+    await _serve(ws, new_documents, SEND_INTERVAL_S * 2)
