@@ -139,6 +139,10 @@ class SimServoBus:
         """True output-link position in units at simulated time t."""
         return self._servo(servo_id).link_unit(t)
 
+    def pot_unit(self, servo_id: int, t: float) -> float:
+        """Unrounded potentiometer position in units at simulated time t."""
+        return self._servo(servo_id).pot_unit(t)
+
     def all_quiet(self, t: float) -> bool:
         """True when no servo moves or rings at time t."""
         return all(s.is_quiet(t) for s in self._servos.values())

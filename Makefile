@@ -1,0 +1,48 @@
+# imulab — `make run` installs and serves on the simulated rig; `make test` runs everything.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+HOST ?= 127.0.0.1
+PORT ?= 8000
+
+.PHONY: install frontend run test lint pytest bench chromium clean
+
+install: $(VENV)/.installed frontend
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $@
+
+frontend/node_modules/.installed: frontend/package.json frontend/package-lock.json
+	cd frontend && npm ci --no-audit --no-fund
+	touch $@
+
+frontend: frontend/node_modules/.installed
+	cd frontend && npm run build
+
+run: install
+	mkdir -p var
+	$(BIN)/imulab serve --host $(HOST) --port $(PORT) --rig sim --db var/imulab.sqlite --frontend frontend/dist
+
+# Debian's Chromium drives the browser tests (Playwright's own download does not work here).
+chromium:
+	@command -v chromium >/dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
+
+lint: $(VENV)/.installed frontend/node_modules/.installed
+	$(BIN)/ruff check backend tests bench
+	$(BIN)/ruff format --check backend tests bench
+	$(BIN)/mypy
+	cd frontend && npm run typecheck
+
+pytest: install chromium
+	$(BIN)/pytest
+
+test: install chromium lint pytest
+
+bench: $(VENV)/.installed
+	$(BIN)/python bench/bench_sweep.py
+
+clean:
+	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

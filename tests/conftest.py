@@ -1,0 +1,86 @@
+"""Shared fixtures: the seed rig, simulated sweeps, a running server, the shared data folder."""
+
+from __future__ import annotations
+
+import io
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from imulab.acquisition.documents import Document, PoseDone
+from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.plans import PRESETS, SweepPlan
+from imulab.acquisition.sweep_csv import SweepData, parse_sweep_csv, write_rows
+from imulab.devices.sim.rig import SimRig
+from imulab.rig.config import RigConfig, load_rig_config
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+ARTIFACTS = REPO / "test-artifacts"
+
+
+@pytest.fixture(scope="session")
+def rig_config() -> RigConfig:
+    return load_rig_config()
+
+
+def run_sim_sweep(config: RigConfig, plan: SweepPlan, seed: int = 0) -> tuple[SimRig, SweepData]:
+    """Run `plan` on a fast simulated rig; returns the rig (its truth) and the sweep."""
+    rig = SimRig(config, seed=seed)
+    rows = []
+
+    def collect(doc: Document) -> None:
+        if isinstance(doc, PoseDone):
+            rows.extend(doc.rows)
+
+    stop = SweepExecutor(rig, config, plan, f"test-{seed}", collect, auto_remount=True).run()
+    assert stop.exit_status == "success", stop.reason
+    text = io.StringIO()
+    write_rows(text, rows)
+    return rig, parse_sweep_csv(text.getvalue(), f"sim seed {seed}")
+
+
+@pytest.fixture(scope="session")
+def seed_sweep(rig_config: RigConfig) -> tuple[SimRig, SweepData]:
+    """One mount of the thesis's full plan (868 poses × 20 samples)."""
+    return run_sim_sweep(rig_config, PRESETS["seed"], seed=7)
+
+
+@pytest.fixture(scope="session")
+def quick_sweep(rig_config: RigConfig) -> tuple[SimRig, SweepData]:
+    return run_sim_sweep(rig_config, PRESETS["quick"], seed=3)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"real-sensor data folder {SHARED_DATA} is absent (only beside the repo)")
+    return SHARED_DATA
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads() -> Iterator[None]:
+    """Fail a test that leaves imulab's device threads running."""
+    before = set(threading.enumerate())
+    yield
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        leaked = [
+            t
+            for t in threading.enumerate()
+            if t not in before and t.name.startswith("rig-") and t.is_alive()
+        ]
+        if not leaked:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"device threads left running: {[t.name for t in leaked]}")

@@ -1,0 +1,139 @@
+"""The sweep engine: documents, pausing, aborting, remounting, and storage as it goes."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imulab.acquisition.documents import Document, PoseDone
+from imulab.acquisition.executor import SweepControl, SweepExecutor
+from imulab.acquisition.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
+from imulab.acquisition.storage import Storage
+from imulab.devices.sim.rig import SimRig
+from imulab.rig.config import RigConfig
+
+TINY = SweepPlan(
+    name="tiny",
+    q1=GridAxis(start_deg=0, stop_deg=90, step_deg=90),
+    q2=GridAxis(start_deg=0, stop_deg=120, step_deg=60),
+    samples_per_pose=4,
+    settle_s=0.2,
+)
+
+
+def test_document_stream_of_a_quick_sweep(rig_config: RigConfig) -> None:
+    rig = SimRig(rig_config, seed=1)
+    docs: list[Document] = []
+    stop = SweepExecutor(rig, rig_config, PRESETS["quick"], "r", docs.append).run()
+    kinds = [d.kind for d in docs]
+    assert kinds[0] == "start" and kinds[-1] == "stop" and kinds.count("pose") == 24
+    assert stop.exit_status == "success" and stop.poses_done == 24
+    poses = [d for d in docs if isinstance(d, PoseDone)]
+    for doc in poses:
+        static = [r for r in doc.rows if r[2] == doc.pose]
+        assert len(static) == 10
+        # measured angles sit within the compliance margin of the command
+        assert abs(doc.q_deg[0] - doc.q_cmd_deg[0]) < 0.7
+        assert abs(doc.q_deg[1] - doc.q_cmd_deg[1]) < 0.7
+
+
+def test_static_samples_start_a_settle_time_after_the_servos_stop(rig_config: RigConfig) -> None:
+    rig = SimRig(rig_config, seed=1)
+    moving_seen: list[float] = []
+    is_moving = rig.servos.is_moving
+
+    def spy(servo_id: int) -> bool:
+        moving = is_moving(servo_id)
+        if moving:
+            moving_seen.append(rig.clock.now())
+        return moving
+
+    rig.servos.is_moving = spy  # type: ignore[method-assign]
+    docs: list[Document] = []
+    SweepExecutor(rig, rig_config, TINY, "r", docs.append).run()
+    period = 1 / rig.imu.sample_rate_hz
+    for doc in (d for d in docs if isinstance(d, PoseDone)):
+        t_static = min(float(r[0]) for r in doc.rows if r[2] == doc.pose)  # type: ignore[arg-type]
+        last_moving = max(t for t in moving_seen if t < t_static)
+        # sensor time starts at the simulator's zero, so row times compare with the clock
+        assert t_static - last_moving >= TINY.settle_s - period
+
+
+def _run_in_thread(executor: SweepExecutor) -> threading.Thread:
+    thread = threading.Thread(target=executor.run, name="test-sweep")
+    thread.start()
+    return thread
+
+
+def _wait_for(predicate, timeout: float = 10.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def test_pause_resume_and_abort_keep_completed_poses(rig_config: RigConfig, tmp_path: Path) -> None:
+    rig = SimRig(rig_config, seed=1, speed=50.0)
+    storage = Storage(tmp_path / "db.sqlite")
+    control = SweepControl()
+    executor = SweepExecutor(rig, rig_config, PRESETS["quick"], "run-1", storage, control)
+    thread = _run_in_thread(executor)
+    _wait_for(lambda: storage.run("run-1").poses_done >= 2)
+    control.pause()
+    _wait_for(lambda: control.state == "paused")
+    done_at_pause = storage.run("run-1").poses_done
+    time.sleep(0.3)
+    assert storage.run("run-1").poses_done == done_at_pause  # nothing moves while paused
+    control.resume()
+    _wait_for(lambda: storage.run("run-1").poses_done > done_at_pause)
+    control.abort()
+    thread.join(10)
+    record = storage.run("run-1")
+    assert record.status == "aborted" and 0 < record.poses_done < 24
+    stored_poses = {r[2] for r in storage.rows("run-1") if r[2] >= 0}  # type: ignore[operator]
+    assert stored_poses == set(range(record.poses_done))
+    storage.close()
+
+
+def test_remount_waits_for_the_operator(rig_config: RigConfig) -> None:
+    rig = SimRig(rig_config, seed=4, speed=200.0)
+    docs: list[Document] = []
+    control = SweepControl()
+    executor = SweepExecutor(
+        rig, rig_config, resolve_plan("quick", mounts=2), "r", docs.append, control
+    )
+    thread = _run_in_thread(executor)
+    _wait_for(lambda: control.state == "waiting_remount")
+    assert docs[-1].kind == "remount" and rig.mount == 0
+    time.sleep(0.2)
+    assert control.state == "waiting_remount"
+    control.confirm_remount(1)
+    thread.join(10)
+    assert docs[-1].kind == "stop" and docs[-1].exit_status == "success"  # type: ignore[union-attr]
+    assert rig.mount == 1
+    second = [d for d in docs if isinstance(d, PoseDone) and d.mount == 1]
+    assert len(second) == 24 and second[0].pose == 24
+
+
+def test_two_mounts_put_gravity_on_every_axis(rig_config: RigConfig) -> None:
+    rig = SimRig(rig_config, seed=4)
+    docs: list[Document] = []
+    SweepExecutor(
+        rig, rig_config, resolve_plan("quick", mounts=2), "r", docs.append, auto_remount=True
+    ).run()
+    acc = np.array([r[7:10] for d in docs if isinstance(d, PoseDone) for r in d.rows if r[2] >= 0])  # type: ignore[operator]
+    assert np.all(acc.max(axis=0) - acc.min(axis=0) > 1.5)
+
+
+def test_a_plan_the_rig_cannot_run_is_refused_before_anything_moves(rig_config: RigConfig) -> None:
+    from imulab.acquisition.plans import PlanError
+
+    rig = SimRig(rig_config, seed=0)
+    plan = TINY.model_copy(update={"q2": GridAxis(start_deg=0, stop_deg=310, step_deg=155)})
+    with pytest.raises(PlanError, match="q2 = 310°"):
+        SweepExecutor(rig, rig_config, plan, "r", lambda d: None)
+    assert rig.clock.now() == 0.0

@@ -1,0 +1,81 @@
+"""DH forward kinematics of the seed rig, and the domain fact that drives the design."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics, dh_transform, mount_transform, wxyz_from_matrix
+
+angles = st.floats(min_value=-360, max_value=360, allow_nan=False)
+
+
+def test_zero_pose_matches_the_dh_table(rig_config: RigConfig) -> None:
+    T = RigKinematics(rig_config).T_world_tool(0.0, 0.0)
+    np.testing.assert_allclose(T[:3, 3], [0.0, 0.0, 0.41], atol=1e-12)
+    # alpha = −90°: the tool's z axis (servo 2's axis) is horizontal, along world +y.
+    np.testing.assert_allclose(T[:3, 2], [0.0, 1.0, 0.0], atol=1e-3)
+
+
+def test_joint1_turns_about_world_z(rig_config: RigConfig) -> None:
+    kin = RigKinematics(rig_config)
+    T = kin.T_world_tool(90.0, 0.0)
+    np.testing.assert_allclose(T[:3, 2], [-1.0, 0.0, 0.0], atol=1e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(q1=angles, q2=angles)
+def test_transforms_are_rigid(rig_config: RigConfig, q1: float, q2: float) -> None:
+    R = RigKinematics(rig_config).T_world_tool(q1, q2)[:3, :3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) > 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(q1=angles, q2=angles, other_q1=angles)
+def test_gravity_in_the_imu_frame_ignores_joint1(
+    rig_config: RigConfig, q1: float, q2: float, other_q1: float
+) -> None:
+    """Servo 1's axis is vertical: it never changes gravity's direction in the sensor."""
+    kin = RigKinematics(rig_config)
+    R_tool_imu = mount_transform(rig_config.mounts[0])[:3, :3]
+    np.testing.assert_allclose(
+        kin.up_in_imu(q1, q2, R_tool_imu), kin.up_in_imu(other_q1, q2, R_tool_imu), atol=1e-12
+    )
+
+
+def test_one_mount_sweeps_gravity_in_a_plane_two_mounts_do_not(rig_config: RigConfig) -> None:
+    kin = RigKinematics(rig_config)
+    q2s = np.arange(0, 301, 10.0)
+
+    def ups(mount: int) -> np.ndarray:
+        R = mount_transform(rig_config.mounts[mount])[:3, :3]
+        return np.array([kin.up_in_imu(0.0, q2, R) for q2 in q2s])
+
+    def thickness(points: np.ndarray) -> float:
+        """Smallest singular value of the centred points: 0 when they lie in one plane."""
+        return float(np.linalg.svd(points - points.mean(axis=0), compute_uv=False)[-1])
+
+    one = ups(0)
+    assert thickness(one) < 1e-9  # one plane (a circle; great up to alpha = −1.571 ≠ −π/2)
+    assert thickness(np.vstack([one, ups(1)])) > 1.0  # two planes span the sphere
+
+
+def test_dh_transform_composes_rotation_and_translation() -> None:
+    from imulab.rig.config import DHLink
+
+    T = dh_transform(np.pi / 2, DHLink(d_m=0.1, a_m=0.2, alpha_rad=0.0))
+    np.testing.assert_allclose(T[:3, 3], [0.0, 0.2, 0.1], atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-180, 180, allow_nan=False), min_size=3, max_size=3))
+def test_quaternion_of_a_rotation_is_unit_and_faithful(rpy: list[float]) -> None:
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_euler("xyz", rpy, degrees=True).as_matrix()
+    w, x, y, z = wxyz_from_matrix(R)
+    assert abs(w * w + x * x + y * y + z * z - 1) < 1e-12
+    np.testing.assert_allclose(Rotation.from_quat([x, y, z, w]).as_matrix(), R, atol=1e-12)
