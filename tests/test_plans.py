@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
@@ -19,7 +20,7 @@ def test_seed_preset_is_the_thesis_grid() -> None:
 
 def test_serpentine_order_moves_one_step_at_a_time() -> None:
     grid = PRESETS["seed"].grid()
-    steps = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in zip(grid, grid[1:], strict=False)]
+    steps = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in itertools.pairwise(grid)]
     assert max(steps) == pytest.approx(10.0)
 
 

@@ -53,8 +53,8 @@ def test_round_trip_of_a_simulated_sweep(quick_sweep: tuple[SimRig, SweepData]) 
 
 
 def test_column_order_is_free_and_extras_ignored() -> None:
-    cols = list(COLUMNS) + ["note"]
-    values = GOOD_ROW.split(",") + ["hello"]
+    cols = [*list(COLUMNS), "note"]
+    values = [*GOOD_ROW.split(","), "hello"]
     order = list(reversed(range(len(cols))))
     text = ",".join(cols[i] for i in order) + "\n" + ",".join(values[i] for i in order) + "\n"
     data = parse_sweep_csv(text)

@@ -266,6 +266,7 @@ async function init(): Promise<void> {
   }, 1000);
   setInterval(() => void refreshJob(), 1000);
   await refreshRuns();
+  document.body.dataset.ready = "true";
 }
 
 void init();

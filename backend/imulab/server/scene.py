@@ -30,6 +30,10 @@ class RigScene:
         self.q_deg: tuple[float, float] | None = None
         self._kin: RigKinematics | None = None
         self._handles: dict[str, Any] = {}
+        self.server.gui.configure_theme(control_layout="collapsible", show_logo=False,
+                                        show_share_button=False)
+        self.server.initial_camera.position = (0.9, -0.9, 0.75)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.3)
         scene = self.server.scene
         scene.set_up_direction("+z")
         scene.add_grid("/ground", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
@@ -81,10 +85,11 @@ class RigScene:
                 handle.position = tuple(T[:3, 3])
             self.label.text = f"q1 = {q1_deg:6.1f}°   q2 = {q2_deg:6.1f}°"
 
-    def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """(wxyz, position) of the tool frame as the scene holds it (for tests)."""
-        handle = self._handles["tool"]
-        return np.asarray(handle.wxyz), np.asarray(handle.position)
+    def tool_pose(self) -> tuple[tuple[float, float] | None, np.ndarray, np.ndarray]:
+        """(joint angles shown, tool wxyz, tool position) as the scene holds them, at once."""
+        with self._lock:
+            handle = self._handles["tool"]
+            return self.q_deg, np.asarray(handle.wxyz), np.asarray(handle.position)
 
     def close(self) -> None:
         self.server.stop()

@@ -6,7 +6,7 @@ import threading
 from typing import Any
 
 from imulab.acquisition.storage import Storage
-from imulab.devices.registry import open_rig
+from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.rig.config import RigConfig, load_rig_config
 from imulab.server.hubs import Hub
 from imulab.server.scene import RigScene
@@ -38,6 +38,8 @@ class AppState:
 
     def connect(self, kind: str, seed: int, speed: float) -> RigSession:
         """Connect a rig back-end, replacing an idle one."""
+        if kind not in rig_kinds():
+            raise UnknownRigError(f"unknown rig {kind!r}; available: {', '.join(rig_kinds())}")
         with self._lock:
             if self.session is not None:
                 if self.session.busy:
@@ -51,6 +53,8 @@ class AppState:
             return self.session
 
     def disconnect(self) -> None:
+        if kind not in rig_kinds():
+            raise UnknownRigError(f"unknown rig {kind!r}; available: {', '.join(rig_kinds())}")
         with self._lock:
             if self.session is not None:
                 self.session.close()

@@ -1,0 +1,165 @@
+"""The server's API: the operator flow end to end, and 4xx answers for bad input."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from imulab.acquisition.sweep_csv import parse_sweep_csv
+from imulab.calibration.contract import parse_calibration
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings, UnsafeBindError
+
+SIM_SPEED = 100.0
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[TestClient]:
+    settings = ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None)
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+def connect(client: TestClient, seed: int = 0) -> dict[str, Any]:
+    response = client.post("/api/rig/connect", json={"kind": "sim", "seed": seed,
+                                                     "speed": SIM_SPEED})
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def wait_for_sweep(client: TestClient, job_id: str, timeout: float = 30.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/api/sweeps/{job_id}").json()
+        if job["exit_status"] is not None:
+            return job
+        time.sleep(0.05)
+    raise AssertionError(f"sweep {job_id} did not finish")
+
+
+def test_quick_sweep_fit_and_download(client: TestClient) -> None:
+    assert connect(client, seed=9)["kind"] == "sim"
+    started = client.post("/api/sweeps", json={"plan": "quick"})
+    assert started.status_code == 201
+    job = wait_for_sweep(client, started.json()["id"])
+    assert job["exit_status"] == "success" and job["poses_done"] == 24
+    run_id = job["run_id"]
+    assert client.get("/api/runs").json()[0]["id"] == run_id
+
+    csv = client.get(f"/api/runs/{run_id}/csv")
+    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
+    data = parse_sweep_csv(csv.text)
+    assert len(np.unique(data.pose[data.pose >= 0])) == 24
+
+    fitted = client.post(f"/api/runs/{run_id}/fit", json={"method": "seed"})
+    assert fitted.status_code == 201, fitted.text
+    cal_id = fitted.json()["id"]
+    download = client.get(f"/api/calibrations/{cal_id}")
+    assert "attachment" in download.headers["content-disposition"]
+    cal = parse_calibration(download.text)
+    truth = client.get(f"/api/runs/{run_id}/truth").json()
+    np.testing.assert_allclose(cal.gyroscope.bias, truth["calibration"]["gyroscope"]["bias"],
+                               atol=0.1)
+    assert client.get(f"/api/runs/{run_id}").json()["calibrations"][0]["id"] == cal_id
+
+
+def test_live_and_document_websockets(client: TestClient) -> None:
+    connect(client)
+    with client.websocket_connect("/ws/live?max_hz=50") as live:
+        batch = live.receive_json()
+        assert len(batch["samples"][0]) == 10 and batch["q"] is not None
+        assert np.linalg.norm(batch["samples"][0][1:4]) == pytest.approx(1.0, abs=0.15)
+        assert len(batch["samples"]) <= 3  # decimated to 50/s in 50 ms batches
+    with client.websocket_connect("/ws/documents") as docs:
+        job = client.post("/api/sweeps", json={"plan": "quick"}).json()
+        kinds = []
+        while not kinds or kinds[-1] != "stop":
+            doc = docs.receive_json()
+            assert doc["run_id"] == job["id"]
+            kinds.append(doc["kind"])
+    assert kinds[0] == "start" and kinds.count("pose") == 24
+
+
+def test_pause_resume_abort_over_the_api(client: TestClient) -> None:
+    connect(client)
+    job = client.post("/api/sweeps", json={"plan": "seed"}).json()
+    assert client.post("/api/sweeps", json={"plan": "quick"}).status_code == 409
+    client.post(f"/api/sweeps/{job['id']}/pause")
+    deadline = time.monotonic() + 10
+    while client.get(f"/api/sweeps/{job['id']}").json()["state"] != "paused":
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    client.post(f"/api/sweeps/{job['id']}/resume")
+    assert client.delete(f"/api/sweeps/{job['id']}").status_code == 200
+    final = wait_for_sweep(client, job["id"])
+    assert final["exit_status"] == "aborted"
+    assert client.get(f"/api/runs/{job['id']}").json()["status"] == "aborted"
+
+
+def test_remount_prompt_and_confirmation(client: TestClient) -> None:
+    connect(client)
+    job = client.post("/api/sweeps", json={"plan": "quick", "mounts": 2}).json()
+    deadline = time.monotonic() + 20
+    while (state := client.get(f"/api/sweeps/{job['id']}").json())["remount"] is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    assert state["state"] == "waiting_remount" and "mount 1" in state["remount"]["instruction"]
+    client.post(f"/api/sweeps/{job['id']}/remounted")
+    assert wait_for_sweep(client, job["id"])["poses_done"] == 48
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "body", "status", "message"),
+    [
+        ("post", "/api/rig/connect", {"kind": "robot"}, 404, "unknown rig 'robot'"),
+        ("post", "/api/sweeps", {"plan": "quick"}, 409, "no rig is connected"),
+        ("get", "/api/runs/nope", None, 404, "no run 'nope'"),
+        ("get", "/api/calibrations/nope", None, 404, "no calibration 'nope'"),
+        ("post", "/api/rig/connect", {"kind": "sim", "speed": 0}, 422, "greater than 0"),
+    ],
+)
+def test_bad_requests_get_clear_4xx(client: TestClient, method: str, path: str,
+                                    body: dict[str, Any] | None, status: int,
+                                    message: str) -> None:
+    response = getattr(client, method)(path, **({"json": body} if body is not None else {}))
+    assert response.status_code == status
+    assert message in response.text
+
+
+def test_plan_outside_the_joint_limits_is_422(client: TestClient) -> None:
+    connect(client)
+    plan = {"q1": {"start_deg": 0, "stop_deg": 300, "step_deg": 100},
+            "q2": {"start_deg": 0, "stop_deg": 100, "step_deg": 50}, "samples_per_pose": 3}
+    response = client.post("/api/sweeps", json={"plan": plan})
+    assert response.status_code == 422
+    assert "q1 = 300° is outside the joint's limits 0–270°" in response.json()["detail"]
+    assert client.get("/api/runs").json() == []  # nothing was started or stored
+    bad_preset = client.post("/api/sweeps", json={"plan": "../etc/passwd"})
+    assert bad_preset.status_code == 404
+
+
+def test_uploaded_csv_missing_columns_is_422(client: TestClient) -> None:
+    response = client.post("/api/fits", content=b"t,mount,pose\n0,0,0\n")
+    assert response.status_code == 422
+    assert "missing column(s): q1_cmd" in response.json()["detail"]
+    assert client.post("/api/fits", content=b"\xff\xfe").status_code == 422
+
+
+def test_token_guards_every_call(tmp_path: Path) -> None:
+    settings = ServerSettings(host="0.0.0.0", db_path=tmp_path / "db.sqlite", viser_port=None,
+                              token="s3cret")
+    with TestClient(create_app(settings)) as c:
+        assert c.get("/api/health").status_code == 401
+        assert c.get("/api/health", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert c.get("/api/health", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+        page = c.get("/?token=s3cret")
+        assert page.status_code == 200 and "imulab_token" in page.headers["set-cookie"]
+        assert c.get("/api/health").status_code == 200  # the cookie now carries it
+    with pytest.raises(UnsafeBindError):
+        create_app(ServerSettings(host="0.0.0.0", viser_port=None))

@@ -1,0 +1,44 @@
+"""The viser 3D view follows the rig's measured joint angles through the DH chain."""
+
+from __future__ import annotations
+
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+from fastapi.testclient import TestClient
+from scipy.spatial.transform import Rotation
+
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings
+
+from .conftest import free_port
+
+
+def test_scene_poses_the_tool_at_the_measured_angles(rig_config: RigConfig,
+                                                     tmp_path: Path) -> None:
+    settings = ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=free_port())
+    with TestClient(create_app(settings)) as client:
+        scene = client.app.state.imulab.scene  # type: ignore[attr-defined]
+        client.post("/api/rig/connect", json={"kind": "sim", "speed": 50})
+        client.post("/api/sweeps", json={"plan": "quick"})
+        deadline = time.monotonic() + 20
+        seen: set[tuple[float, float]] = set()
+        while len(seen) < 4 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            if scene.q_deg is not None:
+                seen.add((round(scene.q_deg[0]), round(scene.q_deg[1])))
+        assert len(seen) >= 4, "the 3D view did not follow the sweep"
+        q, wxyz, position = scene.tool_pose()
+        assert q is not None
+        q1, q2 = q
+        T = RigKinematics(rig_config).T_world_tool(q1, q2)
+        R_scene = Rotation.from_quat([*wxyz[1:], wxyz[0]]).as_matrix()
+        np.testing.assert_allclose(R_scene, T[:3, :3], atol=1e-6)
+        np.testing.assert_allclose(position, T[:3, 3], atol=1e-9)
+        assert client.get("/api/viz").json()["port"] == scene.port
+        with urllib.request.urlopen(f"http://127.0.0.1:{scene.port}/", timeout=5) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
