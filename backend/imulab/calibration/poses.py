@@ -36,23 +36,24 @@ class PoseStats:
 
 def pose_stats(data: SweepData) -> PoseStats:
     """Group static samples (pose ≥ 0) by pose; medians resist corrupted serial lines."""
-    static = data.pose >= 0
-    if not static.any():
+    static = np.flatnonzero(data.pose >= 0)
+    if len(static) == 0:
         raise FitError(f"{data.source} has no static samples (every row has pose = -1)")
-    poses, inverse = np.unique(data.pose[static], return_inverse=True)
+    order = static[np.argsort(data.pose[static], kind="stable")]
+    poses, starts, counts = np.unique(data.pose[order], return_index=True, return_counts=True)
+    groups = np.split(order, starts[1:])
 
     def median_by_pose(values: Arr) -> Arr:
-        v = values[static]
-        return np.array([np.median(v[inverse == i], axis=0) for i in range(len(poses))])
+        return np.array([np.median(values[g], axis=0) for g in groups])
 
     stats = PoseStats(
         pose=poses,
-        mount=np.array([data.mount[static][inverse == i][0] for i in range(len(poses))]),
+        mount=data.mount[order[starts]],
         q_deg=median_by_pose(data.q_deg),
         acc_g=median_by_pose(data.acc_g),
         gyro_dps=median_by_pose(data.gyro_dps),
         mag_uT=median_by_pose(data.mag_uT),
-        n_samples=np.bincount(inverse),
+        n_samples=counts,
     )
     distinct = _count_distinct(stats.acc_g)
     if distinct < MIN_DISTINCT_POSES:

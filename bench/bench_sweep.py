@@ -1,0 +1,50 @@
+"""How fast the simulated seed sweep and the seed fit run on this machine.
+
+Prints the simulated duration of one mount of the thesis's plan, the wall time it takes on
+the fast clock (the speed-up over real time), and the seed fit's time. Figures, not
+pass/fail: the machine is shared and noisy, so the speed-up ratio is the number to compare.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+
+from imulab.acquisition.documents import Document, PoseDone
+from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.plans import PRESETS
+from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
+from imulab.calibration.fit import fit
+from imulab.devices.sim.rig import SimRig
+from imulab.rig.config import load_rig_config
+
+
+def main() -> None:
+    config = load_rig_config()
+    rig = SimRig(config, seed=0)
+    rows: list[tuple[float | int | None, ...]] = []
+
+    def collect(doc: Document) -> None:
+        if isinstance(doc, PoseDone):
+            rows.extend(doc.rows)
+
+    t0 = time.perf_counter()
+    SweepExecutor(rig, config, PRESETS["seed"], "bench", collect).run()
+    sweep_s = time.perf_counter() - t0
+    simulated_s = rig.clock.now()
+    print(f"seed sweep, 1 mount: {simulated_s:.0f} s simulated ({simulated_s / 60:.1f} min on "
+          f"the real rig), {sweep_s:.2f} s wall: {simulated_s / sweep_s:.0f}× real time, "
+          f"{len(rows)} rows")
+
+    text = io.StringIO()
+    write_rows(text, rows)
+    data = parse_sweep_csv(text.getvalue())
+    t0 = time.perf_counter()
+    repeats = 5
+    for _ in range(repeats):
+        fit([data], "seed")
+    print(f"seed fit of 868 poses: {(time.perf_counter() - t0) / repeats * 1000:.0f} ms")
+
+
+if __name__ == "__main__":
+    main()
