@@ -1,5 +1,5 @@
 # imulab — `make run` installs and serves on the simulated rig; `make test` runs everything.
-PYTHON ?= python3.11
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
