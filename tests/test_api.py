@@ -69,6 +69,14 @@ def test_quick_sweep_fit_and_download(client: TestClient) -> None:
     assert client.get(f"/api/runs/{run_id}").json()["calibrations"][0]["id"] == cal_id
 
 
+def test_disconnect_stops_the_device_thread(client: TestClient) -> None:
+    connect(client)
+    assert client.get("/api/rigs").json()["connected"]["kind"] == "sim"
+    assert client.post("/api/rig/disconnect").status_code == 200
+    assert client.get("/api/rigs").json()["connected"] is None
+    assert client.post("/api/sweeps", json={"plan": "quick"}).status_code == 409
+
+
 def test_live_and_document_websockets(client: TestClient) -> None:
     connect(client)
     with client.websocket_connect("/ws/live?max_hz=50") as live:

@@ -53,8 +53,6 @@ class AppState:
             return self.session
 
     def disconnect(self) -> None:
-        if kind not in rig_kinds():
-            raise UnknownRigError(f"unknown rig {kind!r}; available: {', '.join(rig_kinds())}")
         with self._lock:
             if self.session is not None:
                 self.session.close()
