@@ -32,9 +32,11 @@ def main() -> None:
     SweepExecutor(rig, config, PRESETS["seed"], "bench", collect).run()
     sweep_s = time.perf_counter() - t0
     simulated_s = rig.clock.now()
-    print(f"seed sweep, 1 mount: {simulated_s:.0f} s simulated ({simulated_s / 60:.1f} min on "
-          f"the real rig), {sweep_s:.2f} s wall: {simulated_s / sweep_s:.0f}× real time, "
-          f"{len(rows)} rows")
+    print(
+        f"seed sweep, 1 mount: {simulated_s:.0f} s simulated ({simulated_s / 60:.1f} min on "
+        f"the real rig), {sweep_s:.2f} s wall: {simulated_s / sweep_s:.0f}× real time, "
+        f"{len(rows)} rows"
+    )
 
     text = io.StringIO()
     write_rows(text, rows)

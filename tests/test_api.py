@@ -27,8 +27,9 @@ def client(tmp_path: Path) -> Iterator[TestClient]:
 
 
 def connect(client: TestClient, seed: int = 0) -> dict[str, Any]:
-    response = client.post("/api/rig/connect", json={"kind": "sim", "seed": seed,
-                                                     "speed": SIM_SPEED})
+    response = client.post(
+        "/api/rig/connect", json={"kind": "sim", "seed": seed, "speed": SIM_SPEED}
+    )
     assert response.status_code == 200, response.text
     return response.json()
 
@@ -64,8 +65,9 @@ def test_quick_sweep_fit_and_download(client: TestClient) -> None:
     assert "attachment" in download.headers["content-disposition"]
     cal = parse_calibration(download.text)
     truth = client.get(f"/api/runs/{run_id}/truth").json()
-    np.testing.assert_allclose(cal.gyroscope.bias, truth["calibration"]["gyroscope"]["bias"],
-                               atol=0.1)
+    np.testing.assert_allclose(
+        cal.gyroscope.bias, truth["calibration"]["gyroscope"]["bias"], atol=0.1
+    )
     assert client.get(f"/api/runs/{run_id}").json()["calibrations"][0]["id"] == cal_id
 
 
@@ -132,9 +134,14 @@ def test_remount_prompt_and_confirmation(client: TestClient) -> None:
         ("post", "/api/rig/connect", {"kind": "sim", "speed": 0}, 422, "greater than 0"),
     ],
 )
-def test_bad_requests_get_clear_4xx(client: TestClient, method: str, path: str,
-                                    body: dict[str, Any] | None, status: int,
-                                    message: str) -> None:
+def test_bad_requests_get_clear_4xx(
+    client: TestClient,
+    method: str,
+    path: str,
+    body: dict[str, Any] | None,
+    status: int,
+    message: str,
+) -> None:
     response = getattr(client, method)(path, **({"json": body} if body is not None else {}))
     assert response.status_code == status
     assert message in response.text
@@ -142,8 +149,11 @@ def test_bad_requests_get_clear_4xx(client: TestClient, method: str, path: str,
 
 def test_plan_outside_the_joint_limits_is_422(client: TestClient) -> None:
     connect(client)
-    plan = {"q1": {"start_deg": 0, "stop_deg": 300, "step_deg": 100},
-            "q2": {"start_deg": 0, "stop_deg": 100, "step_deg": 50}, "samples_per_pose": 3}
+    plan = {
+        "q1": {"start_deg": 0, "stop_deg": 300, "step_deg": 100},
+        "q2": {"start_deg": 0, "stop_deg": 100, "step_deg": 50},
+        "samples_per_pose": 3,
+    }
     response = client.post("/api/sweeps", json={"plan": plan})
     assert response.status_code == 422
     assert "q1 = 300° is outside the joint's limits 0–270°" in response.json()["detail"]
@@ -160,8 +170,9 @@ def test_uploaded_csv_missing_columns_is_422(client: TestClient) -> None:
 
 
 def test_token_guards_every_call(tmp_path: Path) -> None:
-    settings = ServerSettings(host="0.0.0.0", db_path=tmp_path / "db.sqlite", viser_port=None,
-                              token="s3cret")
+    settings = ServerSettings(
+        host="0.0.0.0", db_path=tmp_path / "db.sqlite", viser_port=None, token="s3cret"
+    )
     with TestClient(create_app(settings)) as c:
         assert c.get("/api/health").status_code == 401
         assert c.get("/api/health", headers={"Authorization": "Bearer wrong"}).status_code == 401

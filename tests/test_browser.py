@@ -23,8 +23,14 @@ from imulab.calibration.contract import parse_calibration
 from .conftest import ARTIFACTS, REPO, free_port
 
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 pytestmark = pytest.mark.browser
 
 
@@ -38,9 +44,22 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     ARTIFACTS.mkdir(exist_ok=True)
     log = (ARTIFACTS / "browser-server.log").open("w")
     proc = subprocess.Popen(
-        [str(exe), "serve", "--port", str(port), "--viser-port", str(viser_port),
-         "--db", str(db), "--frontend", str(dist), "--rig", ""],
-        stdout=log, stderr=subprocess.STDOUT,
+        [
+            str(exe),
+            "serve",
+            "--port",
+            str(port),
+            "--viser-port",
+            str(viser_port),
+            "--db",
+            str(db),
+            "--frontend",
+            str(dist),
+            "--rig",
+            "",
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
         env={**os.environ, "IMULAB_TOKEN": ""},
     )
     url = f"http://127.0.0.1:{port}"
@@ -67,8 +86,9 @@ def page() -> Iterator[Page]:
     ARTIFACTS.mkdir(exist_ok=True)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
-        context = browser.new_context(viewport={"width": 1400, "height": 1000},
-                                      accept_downloads=True)
+        context = browser.new_context(
+            viewport={"width": 1400, "height": 1000}, accept_downloads=True
+        )
         yield context.new_page()
         browser.close()
 
@@ -78,8 +98,9 @@ def open_page(page: Page, url: str) -> None:
     expect(page.locator("body")).to_have_attribute("data-ready", "true")
 
 
-def test_operator_flow_connect_sweep_watch_fit_download(server: str, page: Page,
-                                                        tmp_path: Path) -> None:
+def test_operator_flow_connect_sweep_watch_fit_download(
+    server: str, page: Page, tmp_path: Path
+) -> None:
     open_page(page, server)
     expect(page.locator("#rig-status")).to_have_text("no rig")
     page.fill("#rig-seed", "5")
@@ -120,8 +141,9 @@ def test_operator_flow_connect_sweep_watch_fit_download(server: str, page: Page,
     with urllib.request.urlopen(f"{server}/api/runs/{run_id}/truth") as response:
         truth = json.loads(response.read())["calibration"]
     np.testing.assert_allclose(cal.gyroscope.bias, truth["gyroscope"]["bias"], atol=0.1)
-    np.testing.assert_allclose(cal.accelerometer.bias[:2], truth["accelerometer"]["bias"][:2],
-                               atol=0.01)
+    np.testing.assert_allclose(
+        cal.accelerometer.bias[:2], truth["accelerometer"]["bias"][:2], atol=0.01
+    )
 
 
 def test_a_bad_connect_shows_the_servers_message(server: str, page: Page) -> None:

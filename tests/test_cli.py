@@ -25,8 +25,9 @@ def test_sweep_then_fit(tmp_path: Path) -> None:
     cal_path = tmp_path / "cal.json"
     assert main(["fit", str(out), "--method", "seed", "--out", str(cal_path)]) == 0
     cal = load_calibration(cal_path)
-    np.testing.assert_allclose(cal.gyroscope.bias, truth["calibration"]["gyroscope"]["bias"],
-                               atol=0.1)
+    np.testing.assert_allclose(
+        cal.gyroscope.bias, truth["calibration"]["gyroscope"]["bias"], atol=0.1
+    )
     assert cal.model_dump()["sources"][0]["name"] == "run.csv"
 
 
@@ -67,8 +68,12 @@ def test_fit_of_a_csv_missing_columns_keeps_the_old_calibration(
 
 def test_the_installed_command_reports_errors_without_a_traceback(tmp_path: Path) -> None:
     exe = Path(sys.executable).with_name("imulab")
-    result = subprocess.run([str(exe), "fit", str(tmp_path / "none.csv"), "--out", "c.json"],
-                            capture_output=True, text=True, check=False)
+    result = subprocess.run(
+        [str(exe), "fit", str(tmp_path / "none.csv"), "--out", "c.json"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert result.returncode == 2
     assert "cannot read" in result.stderr and "Traceback" not in result.stderr
 

@@ -17,5 +17,4 @@ def test_compose_file_structure() -> None:
     assert all(p.startswith("127.0.0.1:") for p in service["ports"])
     assert "/api/health" in " ".join(service["healthcheck"]["test"])
     dockerfile = (REPO / "Dockerfile").read_text()
-    assert "--db\", \"/data/imulab.sqlite\"" in dockerfile and "dialout" in dockerfile
-
+    assert '--db", "/data/imulab.sqlite"' in dockerfile and "dialout" in dockerfile
