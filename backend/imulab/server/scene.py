@@ -30,9 +30,8 @@ class RigScene:
         self.q_deg: tuple[float, float] | None = None
         self._kin: RigKinematics | None = None
         self._handles: dict[str, Any] = {}
-        self.server.gui.configure_theme(
-            control_layout="collapsible", show_logo=False, show_share_button=False
-        )
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        self.server.gui.main_panel.minimize()  # the rig, not viser's controls, fills the view
         self.server.initial_camera.position = (0.9, -0.9, 0.75)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.3)
         scene = self.server.scene
