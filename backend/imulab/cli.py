@@ -17,7 +17,7 @@ from imulab.acquisition.executor import SweepExecutor
 from imulab.acquisition.plans import PlanError, resolve_plan
 from imulab.acquisition.sweep_csv import COLUMNS, SweepCsvError, read_sweep_csv, write_rows
 from imulab.calibration.contract import CalibrationError
-from imulab.calibration.fit import METHODS, fit, source_entry
+from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.calibration.poses import FitError
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
@@ -101,7 +101,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for path in args.sweeps:
         sweeps.append(read_sweep_csv(path))
         sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
-    cal = fit(sweeps, args.method, sources)
+    cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config))
     out = Path(args.out)
     tmp = out.with_name(out.name + ".partial")
     tmp.write_text(cal.to_json())
@@ -168,7 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     fitp = sub.add_parser("fit", help="fit a calibration from sweep CSVs")
     fitp.add_argument("sweeps", nargs="+", help="sweep CSV file(s), fitted jointly")
-    fitp.add_argument("--method", default="seed", choices=sorted(METHODS))
+    fitp.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHODS))
+    fitp.add_argument("--rig-config", help="rig config TOML the sweeps ran on (default: seed)")
     fitp.add_argument("--out", required=True, help="calibration JSON to write")
     fitp.set_defaults(func=cmd_fit)
 

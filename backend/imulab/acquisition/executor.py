@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 # Called for every sample read, with the latest measured joint angles (deg) if known.
 SampleHook = Callable[[ImuSample, tuple[float, float] | None], None]
 MOVE_TIMEOUT_S = 30.0
+ARRIVAL_UNITS = 2  # compliance margin (1) plus one unit of rounding
 
 
 class SweepAborted(Exception):
@@ -231,14 +232,21 @@ class SweepExecutor:
         }
         self.rig.servos.set_goals(goals)
         rows: list[Row] = []
-        t_command = self._read().t_s
+        t_command: float | None = None
         stopped_at: float | None = None
         while True:  # move, then settle: recorded as pose −1
-            q = self._measured_q()
+            units = {i: self.rig.servos.present_position(i) for i in self._ids}
+            q = (j1.deg_from_unit(units[j1.servo_id]), j2.deg_from_unit(units[j2.servo_id]))
             s = self._read(q)
             rows.append(self._row(s, pose, -1, q))
-            moving = any(self.rig.servos.is_moving(i) for i in self._ids)
-            if moving:
+            t_command = s.t_s if t_command is None else t_command
+            # A servo may raise its moving flag a little after the command: arrival is
+            # "not moving" and within the compliance margin of the goal.
+            arrived = all(
+                not self.rig.servos.is_moving(i) and abs(units[i] - goals[i]) <= ARRIVAL_UNITS
+                for i in self._ids
+            )
+            if not arrived:
                 stopped_at = None
                 if s.t_s - t_command > MOVE_TIMEOUT_S:
                     raise DeviceError(

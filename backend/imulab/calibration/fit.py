@@ -10,15 +10,27 @@ from typing import Any
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
 from imulab.calibration.contract import Calibration
+from imulab.calibration.full import fit_full
 from imulab.calibration.poses import FitError, PoseStats, pose_stats
 from imulab.calibration.seed_method import fit_seed
+from imulab.rig.config import RigConfig, load_rig_config
 
-Method = Callable[[PoseStats], tuple[Calibration, dict[str, Any]]]
-METHODS: dict[str, Method] = {"seed": fit_seed}
+Method = Callable[[SweepData, PoseStats, RigConfig], tuple[Calibration, dict[str, Any]]]
+
+
+def _seed(data: SweepData, stats: PoseStats, rig: RigConfig) -> tuple[Calibration, dict[str, Any]]:
+    return fit_seed(stats)
+
+
+METHODS: dict[str, Method] = {"full": fit_full, "seed": _seed}
+DEFAULT_METHOD = "full"
 
 
 def fit(
-    sweeps: Sequence[SweepData], method: str, sources: Sequence[dict[str, str]] = ()
+    sweeps: Sequence[SweepData],
+    method: str = DEFAULT_METHOD,
+    sources: Sequence[dict[str, str]] = (),
+    rig: RigConfig | None = None,
 ) -> Calibration:
     """Fit `method` on one or more sweeps (fitted jointly) and stamp the result."""
     try:
@@ -26,7 +38,7 @@ def fit(
     except KeyError:
         raise FitError(f"unknown method {method!r}; available: {', '.join(METHODS)}") from None
     data = concat(sweeps)
-    cal, report = fitter(pose_stats(data))
+    cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
     extra = {
         "method": method,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

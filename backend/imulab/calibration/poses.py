@@ -11,6 +11,8 @@ from imulab.acquisition.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 MIN_DISTINCT_POSES = 6
+# The variance of a median of n Gaussian samples is about π/2 times that of their mean.
+MEDIAN_VARIANCE_FACTOR = np.pi / 2
 DISTINCT_ACC_G = 0.05  # poses whose mean gravity differs by less are the same pose
 
 
@@ -29,9 +31,17 @@ class PoseStats:
     gyro_dps: Arr
     mag_uT: Arr
     n_samples: NDArray[np.int64]
+    # per-sample noise (1σ, robust, pooled over poses and axes), measured within the poses
+    acc_noise_g: float
+    gyro_noise_dps: float
+    mag_noise_uT: float
 
     def __len__(self) -> int:
         return len(self.pose)
+
+    def mean_sigma(self, per_sample_sigma: float) -> Arr:
+        """1σ of each pose's median, from the per-sample σ."""
+        return np.sqrt(MEDIAN_VARIANCE_FACTOR / self.n_samples) * per_sample_sigma
 
 
 def pose_stats(data: SweepData) -> PoseStats:
@@ -46,6 +56,17 @@ def pose_stats(data: SweepData) -> PoseStats:
     def median_by_pose(values: Arr) -> Arr:
         return np.array([np.median(values[g], axis=0) for g in groups])
 
+    def within_pose_noise(values: Arr) -> float:
+        """Robust per-sample σ: the median absolute deviation within each pose, pooled."""
+        mads = [
+            np.median(np.abs(values[g] - np.median(values[g], axis=0)), axis=0)
+            for g in groups
+            if len(g) >= 3
+        ]
+        if not mads:
+            return float("nan")
+        return float(1.4826 * np.sqrt(np.mean(np.square(mads))))
+
     stats = PoseStats(
         pose=poses,
         mount=data.mount[order[starts]],
@@ -54,6 +75,9 @@ def pose_stats(data: SweepData) -> PoseStats:
         gyro_dps=median_by_pose(data.gyro_dps),
         mag_uT=median_by_pose(data.mag_uT),
         n_samples=counts,
+        acc_noise_g=within_pose_noise(data.acc_g),
+        gyro_noise_dps=within_pose_noise(data.gyro_dps),
+        mag_noise_uT=within_pose_noise(data.mag_uT),
     )
     distinct = _count_distinct(stats.acc_g)
     if distinct < MIN_DISTINCT_POSES:

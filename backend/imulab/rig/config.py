@@ -87,6 +87,30 @@ class ImuLinkConfig(_Strict):
         return self.baud / 10.0 / self.line_bytes
 
 
+class FitConfig(_Strict):
+    """What the rig-referenced fit assumes about the rig and the site."""
+
+    # Measured joint angles are noisy: rounding to whole units (0.085° RMS) plus half the
+    # gear play, so the reference itself is uncertain.
+    joint_noise_deg: Annotated[float, Field(ge=0.0)] = 0.12
+    # How far the box may sit from its nominal mount (1σ, per axis).
+    mount_uncertainty_deg: Annotated[float, Field(gt=0.0)] = 2.0
+    # Local field magnitude (e.g. from the World Magnetic Model). Without it the
+    # magnetometer's overall scale is fixed by keeping the soft-iron matrix's determinant 1.
+    earth_field_uT: Annotated[float, Field(gt=0.0)] | None = None
+
+
+class QualityGates(_Strict):
+    """Pass/fail thresholds per sensor, reported with every calibration."""
+
+    acc_norm_residual_mg: Annotated[float, Field(gt=0.0)] = 3.0
+    mag_fit_error_percent: Annotated[float, Field(gt=0.0)] = 3.0  # MotionCal's "fit error"
+    mag_coverage_percent: Annotated[float, Field(gt=0.0, le=100.0)] = 50.0
+    mag_wobble_percent: Annotated[float, Field(gt=0.0)] = 5.0
+    mag_variance_percent: Annotated[float, Field(gt=0.0)] = 5.0
+    dip_spread_deg: Annotated[float, Field(gt=0.0)] = 1.5
+
+
 class RigConfig(_Strict):
     """A whole rig: its DH chain, two joints and the IMU mounts it supports."""
 
@@ -96,6 +120,8 @@ class RigConfig(_Strict):
     joints: Annotated[list[JointConfig], Field(min_length=2, max_length=2)]
     mounts: Annotated[list[MountConfig], Field(min_length=1)]
     imu: ImuLinkConfig = Field(default_factory=ImuLinkConfig)
+    fit: FitConfig = Field(default_factory=FitConfig)
+    gates: QualityGates = Field(default_factory=QualityGates)
 
 
 def load_rig_config(path: str | Path | None = None) -> RigConfig:

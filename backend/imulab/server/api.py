@@ -13,7 +13,7 @@ from pydantic import BaseModel, Field
 from imulab.acquisition.plans import PRESETS, SweepPlan, resolve_plan
 from imulab.acquisition.storage import NotFound
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
-from imulab.calibration.fit import METHODS, fit, source_entry
+from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.devices.registry import rig_kinds
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.session import SweepJob
@@ -39,7 +39,7 @@ class SweepRequest(BaseModel):
 
 
 class FitRequest(BaseModel):
-    method: str = "seed"
+    method: str = DEFAULT_METHOD
 
 
 @router.get("/health")
@@ -206,7 +206,12 @@ def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
     record = storage.run(run_id)
     text = _run_csv_text(request, run_id)
     data = parse_sweep_csv(text, f"run {run_id}")
-    cal = fit([data], body.method, [source_entry(f"run {record.id}", text.encode())])
+    cal = fit(
+        [data],
+        body.method,
+        [source_entry(f"run {record.id}", text.encode())],
+        rig=_state(request).rig_config,
+    )
     cal_id = storage.add_calibration(run_id, body.method, cal.to_json())
     return {
         "id": cal_id,
@@ -217,7 +222,9 @@ def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
 
 
 @router.post("/fits", status_code=200)
-async def fit_upload(request: Request, method: Annotated[str, Query()] = "seed") -> dict[str, Any]:
+async def fit_upload(
+    request: Request, method: Annotated[str, Query()] = DEFAULT_METHOD
+) -> dict[str, Any]:
     """Fit an uploaded sweep CSV (the request body); nothing is stored."""
     limit = _state(request).settings.max_upload_bytes
     body = await request.body()
@@ -228,7 +235,7 @@ async def fit_upload(request: Request, method: Annotated[str, Query()] = "seed")
     except UnicodeDecodeError:
         raise BadUpload("the upload is not UTF-8 text (a sweep CSV)") from None
     data = parse_sweep_csv(text, "uploaded CSV")
-    cal = fit([data], method, [source_entry("upload", body)])
+    cal = fit([data], method, [source_entry("upload", body)], rig=_state(request).rig_config)
     return {"method": method, "calibration": cal.model_dump(mode="json", exclude_none=True)}
 
 

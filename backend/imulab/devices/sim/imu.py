@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from imulab.devices.imu_format import (
     ACC_LSB_PER_G,
@@ -30,7 +31,12 @@ PoseAt = Callable[[float], Arr]
 
 
 class SimImu:
-    """An IMU stream whose every sample follows the true pose of the box on the rig."""
+    """An IMU stream whose every sample follows the true pose of the box on the rig.
+
+    The gyroscope reports the mean rate over each line's interval (the firmware averages
+    the chip's 1 kHz samples between lines), so the samples' rates times their intervals
+    add up to the rotation exactly, as on the real stream.
+    """
 
     def __init__(
         self,
@@ -91,8 +97,17 @@ class SimImu:
             R_world_imu.T @ self.field_world_uT,
         )
 
+    def mean_rate(self, t: float) -> Arr:
+        """Mean angular rate (deg/s, box frame) over the line interval ending at t."""
+        dt = 1.0 / self._rate
+        if self._is_still_at(t) and self._is_still_at(t - dt):
+            return np.zeros(3)
+        R_then, R_now = self._pose_at(t - dt)[:3, :3], self._pose_at(t)[:3, :3]
+        return np.degrees(Rotation.from_matrix(R_then.T @ R_now).as_rotvec()) / dt
+
     def _sample_at(self, t: float) -> ImuSample:
-        acc_true, omega_true, field_true = self.truth_at(t)
+        acc_true, _, field_true = self.truth_at(t)
+        omega_true = self.mean_rate(t)
         model, rng = self.error_model, self._rng
         acc = model.raw_acc(acc_true, rng)
         gyro = model.raw_gyro(omega_true, acc_true, rng)

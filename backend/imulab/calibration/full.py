@@ -1,0 +1,178 @@
+"""The `full` method: rig-referenced accelerometer + magnetometer, and the gyroscope,
+with a standard deviation for every parameter, observability words and quality gates."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imulab.acquisition.sweep_csv import SweepData
+from imulab.calibration.contract import Calibration, GyroCalibration, SensorCalibration
+from imulab.calibration.full_method import TRIU, AccMagSolution, fit_acc_mag
+from imulab.calibration.gyro_fit import fit_gyro
+from imulab.calibration.observability import describe, sensor_observability
+from imulab.calibration.poses import PoseStats
+from imulab.calibration.quality import gates, residual_figures
+from imulab.calibration.rig_reference import RigReference, rig_reference
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import mount_transform
+
+Arr = NDArray[np.float64]
+DATASHEET_ACC_NOISE_G = 300e-6 * np.sqrt(41.0)
+DATASHEET_MAG_NOISE_UT = 0.6
+
+
+def _or(value: float, fallback: float) -> float:
+    return value if np.isfinite(value) and value > 0 else fallback
+
+
+def _remount_advice(rig: RigConfig, used: NDArray[np.int64]) -> str:
+    """Name the rig's mount whose gravity plane differs most from the ones recorded."""
+
+    def normal(i: int) -> Arr:  # gravity sweeps the plane normal to the tool's z axis
+        return mount_transform(rig.mounts[i])[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+
+    candidates = [i for i in range(len(rig.mounts)) if i not in set(used.tolist())]
+    if not candidates:
+        return "Add a mount whose gravity plane differs from those recorded (rig config)."
+    best = max(
+        candidates, key=lambda c: min(np.linalg.norm(np.cross(normal(c), normal(u))) for u in used)
+    )
+    return (
+        f"Remount the IMU as mount {best} ({rig.mounts[best].name}), sweep again and fit "
+        "both sweeps together."
+    )
+
+
+def _R_world_imu(ref: RigReference, sol: AccMagSolution) -> Arr:
+    return ref.R_world_tool @ sol.R_tool_imu[ref.mount_index]
+
+
+def fit_full(
+    data: SweepData, stats: PoseStats, rig: RigConfig
+) -> tuple[Calibration, dict[str, Any]]:
+    ref = rig_reference(stats, rig)
+    acc_noise = _or(stats.acc_noise_g, DATASHEET_ACC_NOISE_G)
+    mag_noise = _or(stats.mag_noise_uT, DATASHEET_MAG_NOISE_UT)
+    sol = fit_acc_mag(stats, ref, rig.fit, acc_noise, mag_noise)
+    std = sol.std()
+    acc_cal = (stats.acc_g - sol.acc_bias) @ sol.acc_matrix.T
+    mag_cal = (stats.mag_uT - sol.mag_bias) @ sol.mag_matrix.T
+    R_wi = _R_world_imu(ref, sol)
+    up_expected = R_wi[:, 2, :]  # R_imu_world e_z = third row of R_world_imu
+    field_expected = np.einsum("kji,j->ki", R_wi, sol.field_world)
+    gyro = fit_gyro(
+        data,
+        stats,
+        acc_cal,
+        (data.acc_g - sol.acc_bias) @ sol.acc_matrix.T,
+        {int(p): R_wi[i] for i, p in enumerate(stats.pose)},
+        rig.fit.joint_noise_deg,
+    )
+
+    field = float(np.linalg.norm(sol.field_world))
+    figures = residual_figures(acc_cal, mag_cal, field, up_expected, field_expected)
+    static = data.pose >= 0
+    per_sample = np.linalg.norm((data.acc_g[static] - sol.acc_bias) @ sol.acc_matrix.T, axis=1)
+    figures["acc_norm_residual_mg_rms_per_sample"] = float(
+        1000 * np.sqrt(np.mean((per_sample - 1.0) ** 2))
+    )
+    if gyro.move_residual_deg is not None:
+        figures["gyro_move_residual_deg_rms"] = gyro.move_residual_deg
+
+    names = sol.names
+    observability = {
+        "accelerometer": sensor_observability(names, sol.fisher_data, sol.prior_sigma, std, "acc "),
+        "magnetometer": sensor_observability(names, sol.fisher_data, sol.prior_sigma, std, "mag "),
+    }
+    notes = [
+        n
+        for n in (
+            describe(
+                "accelerometer", observability["accelerometer"], _remount_advice(rig, ref.mount_ids)
+            ),
+            describe(
+                "magnetometer", observability["magnetometer"], "Sweep more of both joints' ranges."
+            ),
+        )
+        if n is not None
+    ] + gyro.notes
+
+    def block(sl: slice) -> Arr:
+        return std[sl]
+
+    acc_matrix_std = np.zeros((3, 3))
+    acc_matrix_std[TRIU] = block(slice(3, 9))
+    mounts = []
+    for j, m in enumerate(ref.mount_ids):
+        sl = slice(24 + 3 * j, 27 + 3 * j)
+        mounts.append(
+            {
+                "mount": int(m),
+                "name": rig.mounts[m].name,
+                "R_tool_imu": sol.R_tool_imu[j].tolist(),
+                "rotation_from_nominal_deg": np.degrees(sol.params[sl]).tolist(),
+                "rotation_std_deg": np.degrees(std[sl]).tolist(),
+            }
+        )
+    dip = float(np.degrees(np.arcsin(-sol.field_world[2] / field)))
+    cal = Calibration(
+        accelerometer=SensorCalibration(
+            unit="g",
+            bias=sol.acc_bias.tolist(),
+            matrix=sol.acc_matrix.tolist(),
+            bias_std=block(slice(0, 3)).tolist(),
+            matrix_std=acc_matrix_std.tolist(),
+        ),
+        gyroscope=GyroCalibration(
+            unit="deg/s",
+            bias=gyro.bias.tolist(),
+            matrix=gyro.matrix.tolist(),
+            g_sensitivity=gyro.g_sensitivity.tolist(),
+            bias_std=gyro.bias_std.tolist(),
+            matrix_std=gyro.matrix_std.tolist(),
+            g_sensitivity_std=gyro.g_sensitivity_std.tolist(),
+        ),
+        magnetometer=SensorCalibration(
+            unit="uT",
+            bias=sol.mag_bias.tolist(),
+            matrix=sol.mag_matrix.tolist(),
+            bias_std=block(slice(9, 12)).tolist(),
+            matrix_std=block(slice(12, 21)).reshape(3, 3).tolist(),
+        ),
+        frame=(
+            "the accelerometer's axes: x along its x axis, y in its xy plane "
+            "(upper-triangular accelerometer matrix); gyroscope and magnetometer "
+            "expressed in the same frame"
+        ),
+        mounts=mounts,
+        earth_field={
+            "world_uT": sol.field_world.tolist(),
+            "world_std_uT": block(slice(21, 24)).tolist(),
+            "magnitude_uT": field,
+            "dip_deg": dip,
+        },
+        noise={
+            "acc_g": acc_noise,
+            "mag_uT": mag_noise,
+            "gyro_dps": stats.gyro_noise_dps,
+            "joint_deg": rig.fit.joint_noise_deg,
+        },
+    )
+    report = {
+        "poses": len(stats),
+        "mounts": len(ref.mount_ids),
+        "gyro_moves_used": gyro.moves_used,
+        "chi2_per_dof": sol.chi2_per_dof,
+        "residuals": figures,
+        "quality": gates(figures, rig.gates),
+        "observability": observability,
+        "notes": notes,
+        # the figures the page and the CLI show for every method
+        "accelerometer_norm_residual_mg_rms": figures["acc_norm_residual_mg_rms"],
+        "magnetometer_norm_residual_uT_rms": figures["mag_fit_error_percent"] * field / 100,
+        "field_magnitude_uT": field,
+    }
+    return cal, report

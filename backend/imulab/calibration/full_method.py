@@ -1,0 +1,227 @@
+"""The rig-referenced full calibration of accelerometer and magnetometer.
+
+Model, per static pose k on mount m (frames: world = rig base, tool = last DH frame,
+imu = the common sensor frame):
+    T_a (ā_k − b_a) = R_imu_tool_m R_tool_world(q_k) up            (1 g)
+    M_m (m̄_k − b_m) = R_imu_tool_m R_tool_world(q_k) B_world       (µT)
+Unknowns: accelerometer bias and upper-triangular matrix T_a (the common frame is the
+accelerometer's own: its x axis, then its xy plane — the three remaining rotational degrees
+of freedom live in the mount rotations); magnetometer bias and full matrix M_m; one
+rotation per mount (a small rotation of the nominal mount); the Earth field B_world.
+
+Measured joint angles are noisy, so each pose's 6 residuals are whitened with their own
+covariance: the sensors' noise over the pose's samples plus the joint noise pushed
+through the kinematics (J Σ_q Jᵀ). Datasheet priors keep what a sweep cannot see (one
+mount leaves the accelerometer's out-of-plane axis) at the datasheet value, with its
+uncertainty. A soft-L1 loss limits what a corrupted pose can do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from imulab.calibration import priors
+from imulab.calibration.poses import FitError, PoseStats
+from imulab.calibration.rig_reference import RigReference
+from imulab.rig.config import FitConfig
+
+Arr = NDArray[np.float64]
+TRIU = np.triu_indices(3)
+ROBUST_SCALE = 3.0  # whitened residuals beyond ~3σ count less than quadratically
+
+
+@dataclass(frozen=True)
+class AccMagSolution:
+    acc_bias: Arr
+    acc_matrix: Arr
+    mag_bias: Arr
+    mag_matrix: Arr
+    field_world: Arr
+    R_tool_imu: Arr  # (mounts, 3, 3)
+    params: Arr
+    cov: Arr  # parameter covariance (priors included)
+    fisher_data: Arr  # information from the data alone, for observability
+    names: list[str]
+    prior_sigma: Arr
+    chi2_per_dof: float
+    acc_noise: float  # per-sample noise measured within poses, g
+    mag_noise: float  # µT
+
+    def std(self) -> Arr:
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+
+class _Layout:
+    """Slices of the parameter vector."""
+
+    def __init__(self, n_mounts: int) -> None:
+        self.acc_bias = slice(0, 3)
+        self.acc_T = slice(3, 9)
+        self.mag_bias = slice(9, 12)
+        self.mag_M = slice(12, 21)
+        self.field = slice(21, 24)
+        self.mounts = slice(24, 24 + 3 * n_mounts)
+        self.size = 24 + 3 * n_mounts
+        self.n_mounts = n_mounts
+
+    def names(self, mount_ids: NDArray[np.int64]) -> list[str]:
+        tri = [f"acc M[{priors.AXES[i]},{priors.AXES[j]}]" for i, j in zip(*TRIU, strict=True)]
+        mounts = [f"mount {m} rotation {a}" for m in mount_ids for a in priors.AXES]
+        return [
+            *priors.vector_names("acc bias"),
+            *tri,
+            *priors.vector_names("mag bias"),
+            *priors.matrix_names("mag"),
+            *priors.vector_names("field"),
+            *mounts,
+        ]
+
+
+def fit_acc_mag(
+    stats: PoseStats, ref: RigReference, config: FitConfig, acc_noise: float, mag_noise: float
+) -> AccMagSolution:
+    """Joint least-squares fit; acc_noise/mag_noise are per-sample 1σ (g, µT)."""
+    n_mounts = len(ref.mount_ids)
+    lay = _Layout(n_mounts)
+    a, m = stats.acc_g, stats.mag_uT
+    sigma_q = np.radians(config.joint_noise_deg)
+
+    prior_mean = np.zeros(lay.size)
+    prior_sigma = np.zeros(lay.size)
+    prior_mean[lay.acc_T] = np.eye(3)[TRIU]
+    prior_sigma[lay.acc_bias] = priors.ACC_BIAS_SIGMA_G
+    prior_sigma[lay.acc_T] = np.where(
+        TRIU[0] == TRIU[1], priors.ACC_SCALE_SIGMA, priors.ACC_CROSS_SIGMA
+    )
+    prior_sigma[lay.mag_bias] = priors.MAG_BIAS_SIGMA_UT
+    prior_mean[lay.mag_M] = np.eye(3).ravel()
+    prior_sigma[lay.mag_M] = priors.MAG_MATRIX_SIGMA
+    prior_sigma[lay.field] = priors.FIELD_SIGMA_UT
+    prior_sigma[lay.mounts] = np.radians(config.mount_uncertainty_deg)
+
+    def unpack(p: Arr) -> tuple[Arr, Arr, Arr, Arr, Arr, Arr]:
+        T = np.zeros((3, 3))
+        T[TRIU] = p[lay.acc_T]
+        deltas = Rotation.from_rotvec(p[lay.mounts].reshape(n_mounts, 3)).as_matrix()
+        R_tool_imu = ref.R_tool_imu_nominal @ deltas
+        return (
+            p[lay.acc_bias],
+            T,
+            p[lay.mag_bias],
+            p[lay.mag_M].reshape(3, 3),
+            p[lay.field],
+            R_tool_imu,
+        )
+
+    def raw_predictions(p: Arr) -> tuple[Arr, Arr]:
+        """What each pose's raw accelerometer and magnetometer should read.
+
+        Residuals live in the raw readings' space, where the noise does not depend on the
+        unknowns: compared after calibration, shrinking a matrix would shrink the noise
+        with it, and the fit would shrink what the data cannot pin down.
+        """
+        b_a, T, b_m, M, B, R_ti = unpack(p)
+        R_pose = R_ti[ref.mount_index]  # (k, 3, 3) R_tool_imu of each pose
+        up = np.einsum("kji,kj->ki", R_pose, ref.up_tool)
+        B_tool = np.einsum("kji,j->ki", ref.R_world_tool, B)
+        field = np.einsum("kji,kj->ki", R_pose, B_tool)
+        return np.linalg.solve(T, up.T).T + b_a, np.linalg.solve(M, field.T).T + b_m
+
+    def whitening(p: Arr) -> Arr:
+        """Per-pose 6×6 inverse Cholesky factor of the raw residuals' covariance."""
+        _, T, _, M, B, R_ti = unpack(p)
+        R_pose = R_ti[ref.mount_index]
+        d_up = np.einsum("kji,kqj->kqi", R_pose, ref.dup_tool) @ np.linalg.inv(T).T
+        d_field = np.einsum("kji,kqlj,l->kqi", R_pose, ref.dR_world_tool, B) @ np.linalg.inv(M).T
+        J = np.concatenate([d_up, d_field], axis=2).transpose(0, 2, 1)  # (k, 6, 2)
+        C = sigma_q**2 * J @ J.transpose(0, 2, 1)
+        diag = np.column_stack(
+            [
+                np.repeat(stats.mean_sigma(acc_noise)[:, None] ** 2, 3, axis=1),
+                np.repeat(stats.mean_sigma(mag_noise)[:, None] ** 2, 3, axis=1),
+            ]
+        )
+        C += np.einsum("ki,ij->kij", diag, np.eye(6))
+        return np.linalg.inv(np.linalg.cholesky(C))
+
+    def gauge_residual(p: Arr) -> Arr:
+        if config.earth_field_uT is not None:
+            field = np.linalg.norm(p[lay.field])
+            return np.array([(field - config.earth_field_uT) / (1e-4 * config.earth_field_uT)])
+        return np.array([np.log(abs(np.linalg.det(p[lay.mag_M].reshape(3, 3)))) / 1e-4])
+
+    def data_residuals(p: Arr, W: Arr) -> Arr:
+        a_pred, m_pred = raw_predictions(p)
+        r = np.concatenate([a - a_pred, m - m_pred], axis=1)
+        return np.einsum("kij,kj->ki", W, r).ravel()
+
+    def all_residuals(p: Arr, W: Arr) -> Arr:
+        # The robust loss acts on the data only: priors and the gauge stay quadratic.
+        return np.concatenate(
+            [_soft_l1(data_residuals(p, W)), (p - prior_mean) / prior_sigma, gauge_residual(p)]
+        )
+
+    p = _initial_guess(stats, ref, lay, prior_mean, config)
+    for _ in range(2):  # the whitening depends (weakly) on the mounts and the field
+        W = whitening(p)
+        result = least_squares(all_residuals, p, args=(W,), method="trf", x_scale="jac")
+        p = result.x
+    if not result.success:
+        raise FitError(f"the full fit did not converge: {result.message}")
+    n_data = 6 * len(stats)
+    J = result.jac
+    J_data = J[:n_data]
+    r_data = data_residuals(p, W)
+    dof = max(1, n_data - lay.size)
+    chi2 = float(r_data @ r_data) / dof
+    cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2)
+    b_a, T, b_m, M, B, R_ti = unpack(p)
+    return AccMagSolution(
+        acc_bias=b_a,
+        acc_matrix=T,
+        mag_bias=b_m,
+        mag_matrix=M,
+        field_world=B,
+        R_tool_imu=R_ti,
+        params=p,
+        cov=cov,
+        fisher_data=J_data.T @ J_data,
+        names=lay.names(ref.mount_ids),
+        prior_sigma=prior_sigma,
+        chi2_per_dof=chi2,
+        acc_noise=acc_noise,
+        mag_noise=mag_noise,
+    )
+
+
+def _soft_l1(r: Arr, c: float = ROBUST_SCALE) -> Arr:
+    """Residuals whose squares are the soft-L1 cost: ≈ r near 0, growing as √|r| past c."""
+    return np.sign(r) * c * np.sqrt(2.0 * (np.sqrt(1.0 + (r / c) ** 2) - 1.0))
+
+
+def _initial_guess(
+    stats: PoseStats, ref: RigReference, lay: _Layout, prior_mean: Arr, config: FitConfig
+) -> Arr:
+    """Datasheet values for the accelerometer; a sphere fit and the mean field for the rest."""
+    p = prior_mean.copy()
+    m = stats.mag_uT
+    # Sphere fit |m − c|² = r²: linear in (c, r² − |c|²).
+    A = np.column_stack([2 * m, np.ones(len(m))])
+    sol, *_ = np.linalg.lstsq(A, (m**2).sum(axis=1), rcond=None)
+    center = sol[:3]
+    radius = np.sqrt(max(sol[3] + center @ center, 1e-9))
+    target = config.earth_field_uT or radius
+    p[lay.mag_bias] = center
+    p[lay.mag_M] = (np.eye(3) * target / radius).ravel()
+    R_pose = ref.R_tool_imu_nominal[ref.mount_index]
+    field_imu = (m - center) * target / radius
+    field_world = np.einsum("kij,kjl,kl->ki", ref.R_world_tool, R_pose, field_imu)
+    p[lay.field] = field_world.mean(axis=0)
+    if not np.isfinite(p).all():
+        raise FitError("could not start the full fit: the magnetometer data are degenerate")
+    return p

@@ -1,0 +1,46 @@
+"""What a sweep determines, in numbers (rank, conditioning) and in plain words.
+
+Each parameter's information from the data is compared with its datasheet prior: where
+the posterior uncertainty is still most of the prior's, the sweep did not determine it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+Arr = NDArray[np.float64]
+UNDETERMINED_RATIO = 0.7  # posterior σ above this share of the prior σ: the prior decides
+
+
+def sensor_observability(
+    names: Sequence[str], fisher_data: Arr, prior_sigma: Arr, posterior_std: Arr, prefix: str
+) -> dict[str, Any]:
+    """Rank, conditioning and the undetermined parameters of one sensor's block."""
+    idx = [i for i, n in enumerate(names) if n.startswith(prefix)]
+    D = np.diag(prior_sigma[idx])
+    info = D @ fisher_data[np.ix_(idx, idx)] @ D  # in units of the prior: 1 = as good as it
+    eig = np.clip(np.linalg.eigvalsh(info), 0.0, None)
+    rank = int(np.sum(eig > 1.0))
+    condition = float(np.sqrt(eig.max() / eig.min())) if eig.min() > 0 else float("inf")
+    undetermined = [names[i] for i in idx if posterior_std[i] > UNDETERMINED_RATIO * prior_sigma[i]]
+    return {
+        "parameters": len(idx),
+        "rank": rank,
+        "condition": condition,
+        "undetermined": undetermined,
+    }
+
+
+def describe(sensor: str, block: dict[str, Any], advice: str) -> str | None:
+    """A sentence for the operator, or None when the sweep determined everything."""
+    if not block["undetermined"]:
+        return None
+    listed = ", ".join(n.split(" ", 1)[1] for n in block["undetermined"])
+    return (
+        f"{sensor}: this sweep does not determine {listed}; those stay at the datasheet "
+        f"prior, with its uncertainty. {advice}"
+    )
