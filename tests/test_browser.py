@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -128,7 +129,15 @@ def test_operator_flow_connect_sweep_watch_fit_download(
     expect(row).to_have_class("selected")
     page.click("#fit")
     expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=20000)
-    expect(page.locator("#fit-result")).to_contain_text("accelerometer z axis is not excited")
+    # one mount: the full method says what it cannot determine and which remount fixes it
+    result = page.locator("#fit-result")
+    expect(result).to_contain_text("this sweep does not determine M[x,z], M[y,z], M[z,z]")
+    expect(result).to_contain_text("Remount the IMU as mount 1")
+    # 24 poses visit too few directions for the magnetometer's coverage gate
+    mag_gate = page.locator(".gate[data-sensor=magnetometer]")
+    expect(mag_gate).to_contain_text("FAIL")
+    expect(mag_gate.locator("li.fail")).to_have_text(re.compile(r"^coverage percent"))
+    expect(page.locator(".gate[data-sensor=accelerometer]")).to_contain_text("PASS")
     page.screenshot(path=str(ARTIFACTS / "operator-fit.png"), full_page=True)
 
     with page.expect_download() as info:
@@ -136,6 +145,10 @@ def test_operator_flow_connect_sweep_watch_fit_download(
     path = tmp_path / "calibration.json"
     info.value.save_as(path)
     cal = parse_calibration(path.read_text())
+
+    with page.expect_download() as header_info:
+        page.click("#download-header")
+    assert "IMULAB_ACC_MATRIX" in Path(header_info.value.path()).read_text()
 
     run_id = row.get_attribute("data-run")
     with urllib.request.urlopen(f"{server}/api/runs/{run_id}/truth") as response:

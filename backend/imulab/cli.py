@@ -15,12 +15,21 @@ from imulab import __version__
 from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
 from imulab.acquisition.executor import SweepExecutor
 from imulab.acquisition.plans import PlanError, resolve_plan
-from imulab.acquisition.sweep_csv import COLUMNS, SweepCsvError, read_sweep_csv, write_rows
-from imulab.calibration.contract import CalibrationError
+from imulab.acquisition.sweep_csv import (
+    COLUMNS,
+    SweepCsvError,
+    read_sweep_csv,
+    write_rows,
+    write_sweep_csv,
+)
+from imulab.calibration.contract import CalibrationError, load_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.calibration.poses import FitError
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
+from imulab.interop.exports import c_header, imucal_json
+from imulab.interop.imu_tk import CountsToUnits, import_imu_tk
+from imulab.interop.imucal import import_imucal
 from imulab.rig.config import RigConfigError, load_rig_config
 from imulab.server.settings import UnsafeBindError
 
@@ -103,9 +112,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
     cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config))
     out = Path(args.out)
-    tmp = out.with_name(out.name + ".partial")
-    tmp.write_text(cal.to_json())
-    tmp.replace(out)
+    _write_atomically(out, cal.to_json())
     report = cal.model_dump().get("report", {})
     log.info(
         "%s fit of %d pose(s): accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
@@ -117,6 +124,62 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for note in report.get("notes", []):
         log.warning("%s", note)
     log.info("calibration written to %s", out)
+    return 0
+
+
+def _write_atomically(path: str | Path, text: str) -> None:
+    out = Path(path)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(text)
+    tmp.replace(out)
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    if args.format == "imu-tk":
+        if len(args.inputs) != 2:
+            raise SweepCsvError("imu-tk import takes two files: ACC.mat GYRO.mat")
+        units = CountsToUnits(
+            acc_counts_per_g=args.acc_counts_per_g, gyro_counts_per_dps=args.gyro_counts_per_dps
+        )
+        rows = import_imu_tk(args.inputs[0], args.inputs[1], units)
+    else:
+        if len(args.inputs) != 2:
+            raise SweepCsvError("imucal import takes two files: SESSION.csv SECTIONS.json")
+        rows = import_imucal(args.inputs[0], args.inputs[1], args.sampling_hz)
+    n = write_sweep_csv(args.out, rows)
+    poses = len({r[2] for r in rows if r[2] is not None and r[2] >= 0})
+    log.info("%d rows, %d still intervals written to %s", n, poses, args.out)
+    return 0
+
+
+def cmd_apply(args: argparse.Namespace) -> int:
+    cal = load_calibration(args.calibration)
+    data = read_sweep_csv(args.sweep)
+    acc, gyro, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    rows = [
+        (
+            float(data.t[i]),
+            int(data.mount[i]),
+            int(data.pose[i]),
+            *data.q_cmd_deg[i],
+            *data.q_deg[i],
+            *acc[i],
+            *gyro[i],
+            *mag[i],
+            float(data.temp_c[i]),
+        )
+        for i in range(len(data))
+    ]
+    n = write_sweep_csv(args.out, rows)
+    log.info("%d calibrated rows written to %s", n, args.out)
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    cal = load_calibration(args.calibration)
+    text = c_header(cal) if args.format == "c-header" else imucal_json(cal)
+    _write_atomically(args.out, text)
+    log.info("%s written to %s", args.format, args.out)
     return 0
 
 
@@ -172,6 +235,29 @@ def build_parser() -> argparse.ArgumentParser:
     fitp.add_argument("--rig-config", help="rig config TOML the sweeps ran on (default: seed)")
     fitp.add_argument("--out", required=True, help="calibration JSON to write")
     fitp.set_defaults(func=cmd_fit)
+
+    imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
+    imp.add_argument("format", choices=["imu-tk", "imucal"])
+    imp.add_argument(
+        "inputs", nargs="+", help="imu-tk: ACC.mat GYRO.mat; imucal: SESSION.csv SECTIONS.json"
+    )
+    imp.add_argument("--acc-counts-per-g", type=float, default=CountsToUnits.acc_counts_per_g)
+    imp.add_argument("--gyro-counts-per-dps", type=float, default=CountsToUnits.gyro_counts_per_dps)
+    imp.add_argument("--sampling-hz", type=float, default=102.4, help="imucal session rate")
+    imp.add_argument("--out", required=True, help="sweep CSV to write")
+    imp.set_defaults(func=cmd_import)
+
+    app = sub.add_parser("apply", help="calibrate a sweep CSV's sensor columns")
+    app.add_argument("calibration", help="calibration JSON")
+    app.add_argument("sweep", help="sweep CSV with raw readings")
+    app.add_argument("--out", required=True, help="calibrated CSV (same columns) to write")
+    app.set_defaults(func=cmd_apply)
+
+    exp = sub.add_parser("export", help="a calibration for firmware or another tool")
+    exp.add_argument("calibration", help="calibration JSON")
+    exp.add_argument("--format", required=True, choices=["c-header", "imucal"])
+    exp.add_argument("--out", required=True)
+    exp.set_defaults(func=cmd_export)
 
     serve = sub.add_parser("serve", help="start the web server")
     serve.add_argument("--host", default="127.0.0.1")

@@ -42,10 +42,11 @@ export interface Calibration {
   magnetometer: SensorCal;
   report?: {
     accelerometer_norm_residual_mg_rms: number;
-    magnetometer_norm_residual_uT_rms: number;
-    field_magnitude_uT: number;
+    magnetometer_norm_residual_uT_rms?: number;
+    field_magnitude_uT?: number;
     poses: number;
     notes: string[];
+    quality?: Record<string, { pass: boolean; checks: Record<string, { value: number; limit: number; pass: boolean }> }>;
   };
 }
 

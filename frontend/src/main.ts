@@ -152,31 +152,53 @@ function selectRun(id: string): void {
 
 const fmt = (v: number, digits = 4): string => v.toFixed(digits);
 
+function valueWithStd(v: number, s: number | undefined): string {
+  return s === undefined || s === 0 ? fmt(v) : `${fmt(v)}<span class="std"> ± ${s.toPrecision(2)}</span>`;
+}
+
 function sensorTable(name: string, cal: SensorCal): string {
-  const pm = (v: number, s: number | undefined): string =>
-    s === undefined || s === 0 ? fmt(v) : `${fmt(v)} <span class="std">± ${s.toPrecision(2)}</span>`;
   const axes = ["x", "y", "z"];
   const rows = axes
     .map(
       (axis, i) =>
-        `<tr><th>${axis}</th><td>${pm(cal.bias[i], cal.bias_std?.[i])}</td>` +
-        `<td>${pm(cal.matrix[i][i], cal.matrix_std?.[i][i])}</td></tr>`,
+        `<tr><th>${axis}</th><td>${valueWithStd(cal.bias[i], cal.bias_std?.[i])}</td>` +
+        cal.matrix[i].map((v, j) => `<td>${valueWithStd(v, cal.matrix_std?.[i][j])}</td>`).join("") +
+        "</tr>",
     )
     .join("");
-  return `<table class="params"><caption>${name} (${cal.unit})</caption>
-    <thead><tr><th></th><th>bias</th><th>scale</th></tr></thead><tbody>${rows}</tbody></table>`;
+  return `<table class="params"><caption>${name} (${cal.unit}): calibrated = M (raw − b)</caption>
+    <thead><tr><th></th><th>b</th><th>M[·,x]</th><th>M[·,y]</th><th>M[·,z]</th></tr></thead><tbody>${rows}</tbody></table>`;
+}
+
+function qualityBadges(cal: Calibration): string {
+  const quality = cal.report?.quality;
+  if (!quality) return "";
+  return Object.entries(quality)
+    .map(([sensor, q]) => {
+      const checks = Object.entries(q.checks)
+        .map(([name, c]) => `<li class="${c.pass ? "pass" : "fail"}">${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})</li>`)
+        .join("");
+      return `<div class="gate ${q.pass ? "pass" : "fail"}" data-sensor="${sensor}"><strong>${sensor}: ${q.pass ? "PASS" : "FAIL"}</strong><ul>${checks}</ul></div>`;
+    })
+    .join("");
 }
 
 function showCalibration(cal: Calibration): void {
   const report = cal.report;
   const notes = report?.notes.map((n) => `<li>${n}</li>`).join("") ?? "";
+  const residuals = report
+    ? `<p>Residuals over ${report.poses} poses: accelerometer norm ${fmt(report.accelerometer_norm_residual_mg_rms, 2)} mg RMS` +
+      (report.magnetometer_norm_residual_uT_rms !== undefined
+        ? `, magnetometer ${fmt(report.magnetometer_norm_residual_uT_rms, 3)} µT RMS; field ${fmt(report.field_magnitude_uT ?? 0, 2)} µT`
+        : "") +
+      ".</p>"
+    : "";
   $("fit-result").innerHTML =
-    `<div class="tables">${sensorTable("Accelerometer", cal.accelerometer)}` +
-    `${sensorTable("Gyroscope", cal.gyroscope)}${sensorTable("Magnetometer", cal.magnetometer)}</div>` +
-    (report
-      ? `<p>Residuals over ${report.poses} poses: accelerometer norm ${fmt(report.accelerometer_norm_residual_mg_rms, 2)} mg RMS,
-         magnetometer ${fmt(report.magnetometer_norm_residual_uT_rms, 3)} µT RMS; field ${fmt(report.field_magnitude_uT, 2)} µT.</p>`
-      : "") +
+    `<div class="gates">${qualityBadges(cal)}</div>` +
+    sensorTable("Accelerometer", cal.accelerometer) +
+    sensorTable("Gyroscope", cal.gyroscope) +
+    sensorTable("Magnetometer", cal.magnetometer) +
+    residuals +
     (notes ? `<ul class="notes">${notes}</ul>` : "");
 }
 
@@ -188,10 +210,17 @@ async function fitSelected(): Promise<void> {
     const result = await api.fit(selectedRun, method);
     setStatus("fit-status", `calibration ${result.id} (${result.method})`, "ok");
     showCalibration(result.calibration);
-    const link = $<HTMLAnchorElement>("download-json");
-    link.href = `/api/calibrations/${result.id}`;
-    link.download = `${result.id}.json`;
-    link.hidden = false;
+    const downloads: [string, string, string][] = [
+      ["download-json", `/api/calibrations/${result.id}`, `${result.id}.json`],
+      ["download-header", `/api/calibrations/${result.id}/export?format=c-header`, `${result.id}.h`],
+      ["download-imucal", `/api/calibrations/${result.id}/export?format=imucal`, `${result.id}.imucal.json`],
+    ];
+    for (const [id, href, name] of downloads) {
+      const link = $<HTMLAnchorElement>(id);
+      link.href = href;
+      link.download = name;
+      link.hidden = false;
+    }
   } catch (err) {
     setStatus("fit-status", String((err as Error).message), "error");
   }

@@ -25,7 +25,9 @@ COLUMNS = (
 )  # fmt: skip
 REQUIRED = COLUMNS[:-1]
 JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
-OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, "temp")
+MAG_COLUMNS = ("mx", "my", "mz")
+# Empty cells allowed: no rig (joints), no temperature sensor, or a 6-axis IMU (no mag).
+OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, *MAG_COLUMNS, "temp")
 
 # One row in COLUMNS order; None for an empty cell.
 Row = tuple[float | int | None, ...]
@@ -52,6 +54,10 @@ class SweepData:
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def has_magnetometer(self) -> bool:
+        return bool(np.isfinite(self.mag_uT).all()) and len(self) > 0
 
     @property
     def has_joint_angles(self) -> bool:
@@ -129,6 +135,13 @@ def _parse(text: str, source: str) -> SweepData:
     if not values["t"]:
         raise SweepCsvError(f"{source} has a header but no samples")
     col = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+    mag_empty = np.isnan(np.column_stack([col[c] for c in MAG_COLUMNS]))
+    if mag_empty.any() and not mag_empty.all():
+        line = int(np.flatnonzero(mag_empty.any(axis=1) & ~mag_empty.all())[0]) + 2
+        raise SweepCsvError(
+            f"{source}: the magnetometer columns are empty on some rows only (first near "
+            f"data row {line - 1}); leave them empty everywhere for a 6-axis IMU"
+        )
     for name in ("mount", "pose"):
         if not np.all(col[name] == np.round(col[name])):
             raise SweepCsvError(f"{source}: column {name} must hold whole numbers")

@@ -5,14 +5,17 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
 from imulab.calibration.contract import Calibration
+from imulab.calibration.ellipsoid import fit_ellipsoid
 from imulab.calibration.full import fit_full
 from imulab.calibration.poses import FitError, PoseStats, pose_stats
 from imulab.calibration.seed_method import fit_seed
+from imulab.calibration.static_detection import label_poses
 from imulab.rig.config import RigConfig, load_rig_config
 
 Method = Callable[[SweepData, PoseStats, RigConfig], tuple[Calibration, dict[str, Any]]]
@@ -22,8 +25,9 @@ def _seed(data: SweepData, stats: PoseStats, rig: RigConfig) -> tuple[Calibratio
     return fit_seed(stats)
 
 
-METHODS: dict[str, Method] = {"full": fit_full, "seed": _seed}
+METHODS: dict[str, Method] = {"full": fit_full, "seed": _seed, "ellipsoid": fit_ellipsoid}
 DEFAULT_METHOD = "full"
+NEEDS_MAGNETOMETER = ("full", "seed")
 
 
 def fit(
@@ -38,6 +42,15 @@ def fit(
     except KeyError:
         raise FitError(f"unknown method {method!r}; available: {', '.join(METHODS)}") from None
     data = concat(sweeps)
+    if method in NEEDS_MAGNETOMETER and not data.has_magnetometer:
+        raise FitError(
+            f"{data.source} has no magnetometer data; the {method} method needs it "
+            "(use --method ellipsoid for a 6-axis IMU)"
+        )
+    if method == "ellipsoid" and not (data.pose >= 0).any():
+        data = replace(
+            data, pose=label_poses(data.t, data.acc_g, data.gyro_dps)
+        )  # find the still intervals
     cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
     extra = {
         "method": method,

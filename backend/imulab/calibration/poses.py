@@ -6,13 +6,17 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import trim_mean
 
 from imulab.acquisition.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 MIN_DISTINCT_POSES = 6
-# The variance of a median of n Gaussian samples is about π/2 times that of their mean.
-MEDIAN_VARIANCE_FACTOR = np.pi / 2
+# Each pose is summarised by a 20 % trimmed mean: corrupted serial lines cannot move it,
+# quantised readings do not bias it (a median would snap to a count), and on Gaussian noise
+# its variance is only about 1/0.94 of the mean's.
+TRIM = 0.2
+TRIMMED_VARIANCE_FACTOR = 1 / 0.94
 DISTINCT_ACC_G = 0.05  # poses whose mean gravity differs by less are the same pose
 
 
@@ -22,7 +26,7 @@ class FitError(ValueError):
 
 @dataclass(frozen=True)
 class PoseStats:
-    """Robust per-pose means (medians) of the static samples, one row per pose."""
+    """Robust per-pose means (trimmed) of the static samples, one row per pose."""
 
     pose: NDArray[np.int64]
     mount: NDArray[np.int64]
@@ -41,11 +45,11 @@ class PoseStats:
 
     def mean_sigma(self, per_sample_sigma: float) -> Arr:
         """1σ of each pose's median, from the per-sample σ."""
-        return np.sqrt(MEDIAN_VARIANCE_FACTOR / self.n_samples) * per_sample_sigma
+        return np.sqrt(TRIMMED_VARIANCE_FACTOR / self.n_samples) * per_sample_sigma
 
 
 def pose_stats(data: SweepData) -> PoseStats:
-    """Group static samples (pose ≥ 0) by pose; medians resist corrupted serial lines."""
+    """Group static samples (pose ≥ 0) by pose; trimmed means resist corrupted lines."""
     static = np.flatnonzero(data.pose >= 0)
     if len(static) == 0:
         raise FitError(f"{data.source} has no static samples (every row has pose = -1)")
@@ -53,8 +57,8 @@ def pose_stats(data: SweepData) -> PoseStats:
     poses, starts, counts = np.unique(data.pose[order], return_index=True, return_counts=True)
     groups = np.split(order, starts[1:])
 
-    def median_by_pose(values: Arr) -> Arr:
-        return np.array([np.median(values[g], axis=0) for g in groups])
+    def mean_by_pose(values: Arr) -> Arr:
+        return np.array([trim_mean(values[g], TRIM, axis=0) for g in groups])
 
     def within_pose_noise(values: Arr) -> float:
         """Robust per-sample σ: the median absolute deviation within each pose, pooled."""
@@ -70,10 +74,10 @@ def pose_stats(data: SweepData) -> PoseStats:
     stats = PoseStats(
         pose=poses,
         mount=data.mount[order[starts]],
-        q_deg=median_by_pose(data.q_deg),
-        acc_g=median_by_pose(data.acc_g),
-        gyro_dps=median_by_pose(data.gyro_dps),
-        mag_uT=median_by_pose(data.mag_uT),
+        q_deg=mean_by_pose(data.q_deg),
+        acc_g=mean_by_pose(data.acc_g),
+        gyro_dps=mean_by_pose(data.gyro_dps),
+        mag_uT=mean_by_pose(data.mag_uT),
         n_samples=counts,
         acc_noise_g=within_pose_noise(data.acc_g),
         gyro_noise_dps=within_pose_noise(data.gyro_dps),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Iterator
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response, StreamingResponse
@@ -13,8 +13,10 @@ from pydantic import BaseModel, Field
 from imulab.acquisition.plans import PRESETS, SweepPlan, resolve_plan
 from imulab.acquisition.storage import NotFound
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
+from imulab.calibration.contract import parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.devices.registry import rig_kinds
+from imulab.interop.exports import c_header, imucal_json
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.session import SweepJob
 from imulab.server.state import AppState
@@ -247,6 +249,25 @@ def methods() -> list[str]:
 @router.get("/calibrations")
 def list_calibrations(request: Request, run_id: str | None = None) -> list[dict[str, Any]]:
     return _state(request).storage.calibrations(run_id)
+
+
+@router.get("/calibrations/{cal_id}/export")
+def export_calibration(
+    cal_id: str, request: Request, format: Literal["c-header", "imucal"]
+) -> Response:
+    """The calibration as a C header for firmware, or as imucal's JSON."""
+    cal = parse_calibration(_state(request).storage.calibration_json(cal_id), cal_id)
+    if format == "c-header":
+        return Response(
+            c_header(cal),
+            media_type="text/x-c",
+            headers={"Content-Disposition": f'attachment; filename="{cal_id}.h"'},
+        )
+    return Response(
+        imucal_json(cal),
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="{cal_id}.imucal.json"'},
+    )
 
 
 @router.get("/calibrations/{cal_id}")

@@ -1,0 +1,1 @@
+"""Other tools' data in, imulab calibrations out (imu_tk, imucal, firmware headers)."""
