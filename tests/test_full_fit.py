@@ -23,7 +23,7 @@ MEDIUM = SweepPlan(
     q1=GridAxis(start_deg=0, stop_deg=270, step_deg=30),
     q2=GridAxis(start_deg=0, stop_deg=300, step_deg=20),
     samples_per_pose=20,
-    settle_s=0.3,
+    settle_s=0.5,  # as the seed preset: the arm's ringing must die out below the gyro's noise
 )
 
 
