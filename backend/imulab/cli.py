@@ -24,6 +24,7 @@ from imulab.acquisition.sweep_csv import (
 )
 from imulab.calibration.contract import CalibrationError, load_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
+from imulab.calibration.plan_check import check_plan
 from imulab.calibration.poses import FitError
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
@@ -183,6 +184,29 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plan_check(args: argparse.Namespace) -> int:
+    config = load_rig_config(args.rig_config)
+    report = check_plan(resolve_plan(args.plan, args.mounts), config)
+    if args.json:
+        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+        return 0
+    minutes = report["duration_s"] / 60
+    lines = [
+        f"plan {report['plan']}: {report['poses']} poses, {minutes:.1f} min at least "
+        "(moves + settling + samples at the line rate; remounts not counted)",
+        "predicted 1σ (Cramér–Rao bound of the full method):",
+    ]
+    lines += [
+        f"  {name:24s} {std:.3g}"
+        for name, std in report["std"].items()
+        if not name.startswith(("mount", "field"))
+    ]
+    lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
+    lines += [f"note: {n}" for n in report["notes"]]
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -258,6 +282,15 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--format", required=True, choices=["c-header", "imucal"])
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=cmd_export)
+
+    plan = sub.add_parser("plan", help="plans: check one before anything moves")
+    plan_sub = plan.add_subparsers(dest="plan_command", required=True)
+    check = plan_sub.add_parser("check", help="predicted uncertainty, warnings and duration")
+    check.add_argument("plan", help="preset (quick, seed) or PLAN.toml")
+    check.add_argument("--mounts", type=int, help="number of mounts (overrides the plan)")
+    check.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    check.add_argument("--json", action="store_true", help="print the whole report as JSON")
+    check.set_defaults(func=cmd_plan_check)
 
     serve = sub.add_parser("serve", help="start the web server")
     serve.add_argument("--host", default="127.0.0.1")

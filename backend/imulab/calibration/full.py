@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imulab.acquisition.sweep_csv import SweepData
+from imulab.calibration import priors
 from imulab.calibration.contract import Calibration, GyroCalibration, SensorCalibration
 from imulab.calibration.full_method import TRIU, AccMagSolution, fit_acc_mag
 from imulab.calibration.gyro_fit import fit_gyro
@@ -20,15 +21,13 @@ from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import mount_transform
 
 Arr = NDArray[np.float64]
-DATASHEET_ACC_NOISE_G = 300e-6 * np.sqrt(41.0)
-DATASHEET_MAG_NOISE_UT = 0.6
 
 
 def _or(value: float, fallback: float) -> float:
     return value if np.isfinite(value) and value > 0 else fallback
 
 
-def _remount_advice(rig: RigConfig, used: NDArray[np.int64]) -> str:
+def remount_advice(rig: RigConfig, used: NDArray[np.int64]) -> str:
     """Name the rig's mount whose gravity plane differs most from the ones recorded."""
 
     def normal(i: int) -> Arr:  # gravity sweeps the plane normal to the tool's z axis
@@ -54,8 +53,8 @@ def fit_full(
     data: SweepData, stats: PoseStats, rig: RigConfig
 ) -> tuple[Calibration, dict[str, Any]]:
     ref = rig_reference(stats, rig)
-    acc_noise = _or(stats.acc_noise_g, DATASHEET_ACC_NOISE_G)
-    mag_noise = _or(stats.mag_noise_uT, DATASHEET_MAG_NOISE_UT)
+    acc_noise = _or(stats.acc_noise_g, priors.DATASHEET_ACC_NOISE_G)
+    mag_noise = _or(stats.mag_noise_uT, priors.DATASHEET_MAG_NOISE_UT)
     sol = fit_acc_mag(stats, ref, rig.fit, acc_noise, mag_noise)
     std = sol.std()
     acc_cal = (stats.acc_g - sol.acc_bias) @ sol.acc_matrix.T
@@ -91,7 +90,7 @@ def fit_full(
         n
         for n in (
             describe(
-                "accelerometer", observability["accelerometer"], _remount_advice(rig, ref.mount_ids)
+                "accelerometer", observability["accelerometer"], remount_advice(rig, ref.mount_ids)
             ),
             describe(
                 "magnetometer", observability["magnetometer"], "Sweep more of both joints' ranges."

@@ -22,6 +22,12 @@ MAG_BIAS_SIGMA_UT = 100.0
 MAG_MATRIX_SIGMA = 0.5
 FIELD_SIGMA_UT = 100.0
 
+# Per-sample noise the planner assumes (datasheet densities over a 41 Hz bandwidth; the
+# AK8963's noise is not in its datasheet: ~4 LSB).
+DATASHEET_ACC_NOISE_G = 300e-6 * np.sqrt(41.0)
+DATASHEET_GYRO_NOISE_DPS = 0.01 * np.sqrt(41.0)
+DATASHEET_MAG_NOISE_UT = 0.6
+
 AXES = "xyz"
 
 

@@ -98,6 +98,8 @@ class FitConfig(_Strict):
     # Local field magnitude (e.g. from the World Magnetic Model). Without it the
     # magnetometer's overall scale is fixed by keeping the soft-iron matrix's determinant 1.
     earth_field_uT: Annotated[float, Field(gt=0.0)] | None = None
+    # Only the planner uses this: the field's inclination (down positive), World Magnetic Model.
+    earth_field_dip_deg: Annotated[float, Field(ge=-90.0, le=90.0)] = 25.0
 
 
 class QualityGates(_Strict):

@@ -15,6 +15,7 @@ from imulab.acquisition.storage import NotFound
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.calibration.contract import parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
+from imulab.calibration.plan_check import check_plan
 from imulab.devices.registry import rig_kinds
 from imulab.interop.exports import c_header, imucal_json
 from imulab.server.errors import BadUpload, UploadTooLarge
@@ -85,6 +86,23 @@ def plans() -> dict[str, Any]:
     }
 
 
+class PlanCheckRequest(BaseModel):
+    plan: str | SweepPlan = "quick"
+    mounts: Annotated[int, Field(ge=1, le=16)] | None = None
+
+
+def _plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
+    if isinstance(plan, str):
+        return resolve_plan_preset(plan, mounts)
+    return plan if mounts is None else plan.model_copy(update={"mounts": mounts})
+
+
+@router.post("/plans/check")
+def plan_check(body: PlanCheckRequest, request: Request) -> dict[str, Any]:
+    """Predicted uncertainty per parameter, observability warnings and duration of a plan."""
+    return check_plan(_plan_of(body.plan, body.mounts), _state(request).rig_config)
+
+
 # --- sweeps --------------------------------------------------------------------------------
 def _job(request: Request, job_id: str) -> SweepJob:
     session = _state(request).require_session()
@@ -97,15 +115,7 @@ def _job(request: Request, job_id: str) -> SweepJob:
 @router.post("/sweeps", status_code=201)
 def start_sweep(body: SweepRequest, request: Request) -> dict[str, Any]:
     session = _state(request).require_session()
-    if isinstance(body.plan, str):
-        plan = resolve_plan_preset(body.plan, body.mounts)
-    else:
-        plan = (
-            body.plan
-            if body.mounts is None
-            else body.plan.model_copy(update={"mounts": body.mounts})
-        )
-    return session.start_sweep(plan).as_dict()
+    return session.start_sweep(_plan_of(body.plan, body.mounts)).as_dict()
 
 
 def resolve_plan_preset(name: str, mounts: int | None) -> SweepPlan:

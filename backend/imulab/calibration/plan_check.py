@@ -1,0 +1,136 @@
+"""Before anything moves: what a plan will determine, how well, and how long it takes.
+
+The uncertainties are the Cramér–Rao bound of the full method for this plan: the fit's
+information (with the same priors) evaluated at a nominal part (datasheet values), the
+datasheet noise and the rig's joint noise. The duration is the physical limit: every move at
+the plan's speed, the settle time, and each pose's samples at the serial line's rate.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from imulab.acquisition.plans import SweepPlan, expand
+from imulab.calibration import priors
+from imulab.calibration.full_method import fit_acc_mag
+from imulab.calibration.gyro_fit import MAX_OTHER_JOINT_DEG, MIN_MOVE_DEG
+from imulab.calibration.observability import describe, sensor_observability
+from imulab.calibration.poses import PoseStats
+from imulab.calibration.rig_reference import rig_reference
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics, mount_transform
+
+Arr = NDArray[np.float64]
+
+
+def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
+    """Moves at the plan's speed + settling + the samples' transfer at the line rate."""
+    speed_dps = plan.speed_rpm * 6.0
+    per_pose = plan.settle_s + plan.samples_per_pose / rig.imu.sample_rate_hz
+    poses = expand(plan)
+    moves = 0.0
+    previous = (poses[0].q1_deg, poses[0].q2_deg) if poses else (0.0, 0.0)
+    for p in poses:
+        moves += max(abs(p.q1_deg - previous[0]), abs(p.q2_deg - previous[1])) / speed_dps
+        previous = (p.q1_deg, p.q2_deg)
+    return moves + per_pose * len(poses)
+
+
+def _nominal_stats(plan: SweepPlan, rig: RigConfig, field_world: Arr) -> PoseStats:
+    kin = RigKinematics(rig)
+    poses = expand(plan)
+    acc, mag = [], []
+    for p in poses:
+        T = kin.T_world_imu(p.q1_deg, p.q2_deg, mount_transform(rig.mounts[p.mount]))
+        acc.append(T[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
+        mag.append(T[:3, :3].T @ field_world)
+    k = len(poses)
+    return PoseStats(
+        pose=np.arange(k),
+        mount=np.array([p.mount for p in poses]),
+        q_deg=np.array([[p.q1_deg, p.q2_deg] for p in poses]),
+        acc_g=np.array(acc),
+        gyro_dps=np.zeros((k, 3)),
+        mag_uT=np.array(mag),
+        n_samples=np.full(k, plan.samples_per_pose),
+        acc_noise_g=priors.DATASHEET_ACC_NOISE_G,
+        gyro_noise_dps=priors.DATASHEET_GYRO_NOISE_DPS,
+        mag_noise_uT=priors.DATASHEET_MAG_NOISE_UT,
+    )
+
+
+def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
+    """σ of the gyroscope matrix from the plan's single-joint moves (linear model θ = M w)."""
+    W = []
+    for a, b in zip(range(len(stats) - 1), range(1, len(stats)), strict=True):
+        dq = np.abs(stats.q_deg[b] - stats.q_deg[a])
+        if (
+            stats.mount[a] != stats.mount[b]
+            or min(dq) > MAX_OTHER_JOINT_DEG
+            or max(dq) < MIN_MOVE_DEG
+        ):
+            continue
+        W.append(np.degrees(Rotation.from_matrix(R_world_imu[a].T @ R_world_imu[b]).as_rotvec()))
+    prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
+    if not W:
+        return prior
+    Wm = np.array(W)
+    sigma_move = np.sqrt(2) * rig.fit.joint_noise_deg
+    std = np.array(
+        [
+            np.sqrt(np.diag(np.linalg.inv(Wm.T @ Wm / sigma_move**2 + np.diag(1 / prior[i] ** 2))))
+            for i in range(3)
+        ]
+    )
+    floor = np.radians(rig.fit.joint_noise_deg) * (1 - np.eye(3))
+    return np.sqrt(std**2 + floor**2)
+
+
+def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
+    """Predicted σ per parameter, observability in words, and the sweep's duration."""
+    plan.check_against(rig)
+    field = rig.fit.earth_field_uT or 50.0
+    dip = np.radians(rig.fit.earth_field_dip_deg)
+    field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
+    stats = _nominal_stats(plan, rig, field_world)
+    ref = rig_reference(stats, rig)
+    sol = fit_acc_mag(stats, ref, rig.fit, stats.acc_noise_g, stats.mag_noise_uT)
+    std = sol.std()
+    R_world_imu = ref.R_world_tool @ sol.R_tool_imu[ref.mount_index]
+    acc_obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "acc ")
+    mag_obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "mag ")
+    from imulab.calibration.full import remount_advice
+
+    notes = [
+        n
+        for n in (
+            describe("accelerometer", acc_obs, remount_advice(rig, ref.mount_ids)),
+            describe("magnetometer", mag_obs, "Sweep more of both joints' ranges."),
+        )
+        if n is not None
+    ]
+    gyro_bias_std = priors.DATASHEET_GYRO_NOISE_DPS / np.sqrt(
+        len(stats) * plan.samples_per_pose * 0.94
+    )
+    return {
+        "plan": plan.name,
+        "poses": len(stats),
+        "duration_s": plan_duration_s(plan, rig),
+        "noise_assumed": {
+            "acc_g": stats.acc_noise_g,
+            "mag_uT": stats.mag_noise_uT,
+            "gyro_dps": stats.gyro_noise_dps,
+            "joint_deg": rig.fit.joint_noise_deg,
+        },
+        "std": {name: float(s) for name, s in zip(sol.names, std, strict=True)},
+        "gyroscope": {
+            "bias_std_dps": float(gyro_bias_std),
+            "matrix_std": _gyro_matrix_std(stats, rig, R_world_imu).tolist(),
+        },
+        "observability": {"accelerometer": acc_obs, "magnetometer": mag_obs},
+        "notes": notes,
+    }

@@ -1,0 +1,82 @@
+"""The plan check: its predictions against what a simulated sweep of the plan delivers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from imulab.acquisition.plans import PRESETS, PlanError, resolve_plan
+from imulab.calibration.fit import fit
+from imulab.calibration.plan_check import check_plan, plan_duration_s
+from imulab.cli import main
+from imulab.rig.config import RigConfig
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings
+
+from .conftest import run_sim_sweep
+from .test_full_fit import MEDIUM
+
+
+def test_predicted_duration_is_the_sweeps_physical_limit(rig_config: RigConfig) -> None:
+    _, data = run_sim_sweep(rig_config, PRESETS["quick"], seed=3)
+    predicted = plan_duration_s(PRESETS["quick"], rig_config)
+    # the executor adds about a sample per pose noticing that the servos stopped
+    assert predicted <= data.t[-1] <= 1.1 * predicted
+
+
+def test_seed_plan_takes_about_twelve_minutes_a_mount(rig_config: RigConfig) -> None:
+    assert 11 * 60 < plan_duration_s(PRESETS["seed"], rig_config) < 14 * 60
+
+
+def test_predicted_uncertainty_matches_the_fit_of_a_simulated_sweep(
+    rig_config: RigConfig,
+) -> None:
+    plan = MEDIUM.model_copy(update={"mounts": 2})
+    predicted = check_plan(plan, rig_config)["std"]
+    _, data = run_sim_sweep(rig_config, plan, seed=33)
+    cal = fit([data], "full", rig=rig_config).model_dump()
+    reported = {
+        **{
+            f"acc bias {a}": s for a, s in zip("xyz", cal["accelerometer"]["bias_std"], strict=True)
+        },
+        **{f"mag bias {a}": s for a, s in zip("xyz", cal["magnetometer"]["bias_std"], strict=True)},
+        "acc M[x,x]": cal["accelerometer"]["matrix_std"][0][0],
+        "acc M[z,z]": cal["accelerometer"]["matrix_std"][2][2],
+        "mag M[x,x]": cal["magnetometer"]["matrix_std"][0][0],
+    }
+    # the datasheet noise the planner assumes is not the part's, so within a factor of 2.5
+    for name, std in reported.items():
+        assert 0.4 < std / predicted[name] < 2.5, (name, std, predicted[name])
+
+
+def test_one_mount_plan_is_warned_about_before_it_runs(rig_config: RigConfig) -> None:
+    report = check_plan(PRESETS["seed"], rig_config)
+    assert report["std"]["acc M[z,z]"] == pytest.approx(0.03 / np.sqrt(3), rel=0.02)
+    assert "Remount the IMU as mount 1" in report["notes"][0]
+    two = check_plan(resolve_plan("seed", mounts=2), rig_config)
+    assert two["notes"] == [] and two["std"]["acc M[z,z]"] < 1e-4
+
+
+def test_plan_check_from_the_cli_and_the_api(
+    tmp_path: Path, rig_config: RigConfig, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["plan", "check", "quick", "--mounts", "2"]) == 0
+    assert "48 poses" in capsys.readouterr().out
+    assert main(["plan", "check", "quick", "--mounts", "9"]) == 2
+    with TestClient(
+        create_app(ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None))
+    ) as client:
+        ok = client.post("/api/plans/check", json={"plan": "seed"})
+        assert ok.status_code == 200 and ok.json()["poses"] == 868
+        wide = {
+            "q1": {"start_deg": 0, "stop_deg": 300, "step_deg": 100},
+            "q2": {"start_deg": 0, "stop_deg": 100, "step_deg": 50},
+            "samples_per_pose": 3,
+        }
+        bad = client.post("/api/plans/check", json={"plan": wide})
+        assert bad.status_code == 422 and "outside the joint's limits" in bad.json()["detail"]
+    with pytest.raises(PlanError, match="asks for 3 mounts"):
+        check_plan(resolve_plan("quick", mounts=3), rig_config)
