@@ -96,6 +96,30 @@ def test_live_and_document_websockets(client: TestClient) -> None:
     assert kinds[0] == "start" and kinds.count("pose") == 24
 
 
+def test_live_stream_carries_calibrated_values_once_a_calibration_is_active(
+    client: TestClient,
+) -> None:
+    connect(client, seed=12)
+    job = client.post("/api/sweeps", json={"plan": "quick"}).json()
+    wait_for_sweep(client, job["id"])
+    cal_id = client.post(f"/api/runs/{job['id']}/fit", json={}).json()["id"]
+    assert client.post(f"/api/calibrations/{cal_id}/activate").json() == {"id": cal_id}
+    with client.websocket_connect("/ws/live?max_hz=200") as live:
+        raw_norms, cal_norms = [], []
+        while len(cal_norms) < 60:
+            batch = live.receive_json()
+            assert batch["calibration"] == cal_id
+            raw_norms += [np.linalg.norm(s[1:4]) for s in batch["samples"]]
+            cal_norms += [np.linalg.norm(c[:3]) for c in batch["calibrated"]]
+    # at rest the calibrated gravity is 1 g to the noise; the raw one is off by the errors
+    assert abs(np.mean(cal_norms) - 1.0) < 0.002
+    assert abs(np.mean(raw_norms) - 1.0) > 3 * abs(np.mean(cal_norms) - 1.0)
+    assert client.delete("/api/calibrations/active").json() == {"id": None}
+    with client.websocket_connect("/ws/live") as live:
+        assert "calibrated" not in live.receive_json()
+    assert client.post("/api/calibrations/nope/activate").status_code == 404
+
+
 def test_pause_resume_abort_over_the_api(client: TestClient) -> None:
     connect(client)
     job = client.post("/api/sweeps", json={"plan": "seed"}).json()

@@ -150,6 +150,9 @@ def test_operator_flow_connect_sweep_watch_fit_download(
         page.click("#download-header")
     assert "IMULAB_ACC_MATRIX" in Path(header_info.value.path()).read_text()
 
+    page.click("#activate-live")
+    expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-", timeout=10000)
+
     run_id = row.get_attribute("data-run")
     with urllib.request.urlopen(f"{server}/api/runs/{run_id}/truth") as response:
         truth = json.loads(response.read())["calibration"]

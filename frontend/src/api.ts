@@ -87,6 +87,7 @@ export const api = {
   remounted: (id: string) => call<Job>("POST", `/api/sweeps/${id}/remounted`),
   runs: () => call<Run[]>("GET", "/api/runs"),
   fit: (runId: string, method: string) => call<FitResult>("POST", `/api/runs/${runId}/fit`, { method }),
+  activate: (calId: string) => call<{ id: string }>("POST", `/api/calibrations/${calId}/activate`),
 };
 
 export function wsUrl(path: string): string {

@@ -215,6 +215,9 @@ async function fitSelected(): Promise<void> {
       ["download-header", `/api/calibrations/${result.id}/export?format=c-header`, `${result.id}.h`],
       ["download-imucal", `/api/calibrations/${result.id}/export?format=imucal`, `${result.id}.imucal.json`],
     ];
+    const activate = $<HTMLButtonElement>("activate-live");
+    activate.hidden = false;
+    activate.onclick = () => void api.activate(result.id).catch((err: Error) => setStatus("fit-status", err.message, "error"));
     for (const [id, href, name] of downloads) {
       const link = $<HTMLAnchorElement>(id);
       link.href = href;
@@ -237,18 +240,22 @@ interface LiveBatch {
   samples: number[][];
   q: [number, number] | null;
   skipped: number;
+  calibration?: string;
+  calibrated?: number[][];
 }
 
 let drawPending = false;
 let received = 0;
 function onLive(batch: LiveBatch): void {
-  for (const s of batch.samples) {
+  $("live-mode").textContent = batch.calibration ? `(calibrated, ${batch.calibration})` : "(raw)";
+  batch.samples.forEach((s, k) => {
     const last = plots.acc.lastTime;
     if (last !== undefined && s[0] < last) Object.values(plots).forEach((p) => p.reset());
-    plots.acc.push(s[0], [s[1], s[2], s[3]]);
-    plots.gyro.push(s[0], [s[4], s[5], s[6]]);
-    plots.mag.push(s[0], [s[7], s[8], s[9]]);
-  }
+    const v = batch.calibrated ? batch.calibrated[k] : s.slice(1);
+    plots.acc.push(s[0], [v[0], v[1], v[2]]);
+    plots.gyro.push(s[0], [v[3], v[4], v[5]]);
+    plots.mag.push(s[0], [v[6], v[7], v[8]]);
+  });
   received += batch.samples.length;
   if (batch.q) $("q-readout").textContent = `q1 = ${batch.q[0].toFixed(1)}°, q2 = ${batch.q[1].toFixed(1)}°`;
   if (!drawPending) {

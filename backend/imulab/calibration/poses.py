@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import trim_mean
 
 from imulab.acquisition.sweep_csv import SweepData
 
@@ -55,21 +54,32 @@ def pose_stats(data: SweepData) -> PoseStats:
         raise FitError(f"{data.source} has no static samples (every row has pose = -1)")
     order = static[np.argsort(data.pose[static], kind="stable")]
     poses, starts, counts = np.unique(data.pose[order], return_index=True, return_counts=True)
-    groups = np.split(order, starts[1:])
+    # Poses of equal sample count are processed together as one (poses, samples, 3) block.
+    by_size: dict[int, list[int]] = {}
+    for k, n in enumerate(counts):
+        by_size.setdefault(int(n), []).append(k)
+    blocks = [
+        (np.array(ks), order[starts[ks][:, None] + np.arange(n)]) for n, ks in by_size.items()
+    ]
 
     def mean_by_pose(values: Arr) -> Arr:
-        return np.array([trim_mean(values[g], TRIM, axis=0) for g in groups])
+        out = np.empty((len(poses), values.shape[1]))
+        for ks, rows in blocks:
+            ordered = np.sort(values[rows], axis=1)
+            cut = int(TRIM * rows.shape[1])
+            out[ks] = ordered[:, cut : rows.shape[1] - cut].mean(axis=1)
+        return out
 
     def within_pose_noise(values: Arr) -> float:
         """Robust per-sample σ: the median absolute deviation within each pose, pooled."""
         mads = [
-            np.median(np.abs(values[g] - np.median(values[g], axis=0)), axis=0)
-            for g in groups
-            if len(g) >= 3
+            np.median(np.abs(values[rows] - np.median(values[rows], axis=1, keepdims=True)), axis=1)
+            for _, rows in blocks
+            if rows.shape[1] >= 3
         ]
         if not mads:
             return float("nan")
-        return float(1.4826 * np.sqrt(np.mean(np.square(mads))))
+        return float(1.4826 * np.sqrt(np.mean(np.square(np.concatenate(mads)))))
 
     stats = PoseStats(
         pose=poses,

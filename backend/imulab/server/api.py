@@ -261,6 +261,26 @@ def list_calibrations(request: Request, run_id: str | None = None) -> list[dict[
     return _state(request).storage.calibrations(run_id)
 
 
+@router.get("/calibrations/active")
+def active_calibration(request: Request) -> dict[str, Any]:
+    active = _state(request).active_calibration
+    return {"id": active[0] if active else None}
+
+
+@router.delete("/calibrations/active")
+def deactivate_calibration(request: Request) -> dict[str, Any]:
+    _state(request).active_calibration = None
+    return {"id": None}
+
+
+@router.post("/calibrations/{cal_id}/activate")
+def activate_calibration(cal_id: str, request: Request) -> dict[str, Any]:
+    """Make the live stream carry calibrated values with this calibration."""
+    state = _state(request)
+    state.active_calibration = (cal_id, parse_calibration(state.storage.calibration_json(cal_id)))
+    return {"id": cal_id}
+
+
 @router.get("/calibrations/{cal_id}/export")
 def export_calibration(
     cal_id: str, request: Request, format: Literal["c-header", "imucal"]

@@ -6,6 +6,7 @@ import threading
 from typing import Any
 
 from imulab.acquisition.storage import Storage
+from imulab.calibration.contract import Calibration
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.rig.config import RigConfig, load_rig_config
 from imulab.server.hubs import Hub
@@ -34,6 +35,8 @@ class AppState:
             else None
         )
         self.session: RigSession | None = None
+        # The calibration the live stream applies (id, calibration), if one is active.
+        self.active_calibration: tuple[str, Calibration] | None = None
         self._lock = threading.Lock()
 
     def connect(self, kind: str, seed: int, speed: float) -> RigSession:

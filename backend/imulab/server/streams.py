@@ -11,6 +11,7 @@ import contextlib
 from collections.abc import Callable
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 
 from imulab.server.state import AppState
@@ -55,7 +56,8 @@ async def _serve(
 @router.websocket("/ws/live")
 async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 100.0) -> None:
     """Batches of {"samples": [[t, ax, ay, az, gx, gy, gz, mx, my, mz], …], "q": [q1, q2]}."""
-    hub = _state(ws).live
+    state = _state(ws)
+    hub = state.live
     cursor = hub.seq
     per_batch = max(1, round(max_hz * SEND_INTERVAL_S))
 
@@ -66,16 +68,18 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
             return []
         picked = items[:: max(1, len(items) // per_batch)]
         q = next((i.q_deg for i in reversed(items) if i.q_deg is not None), None)
-        return [
-            {
-                "samples": [
-                    [i.sample.t_s, *i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT]
-                    for i in picked
-                ],
-                "q": q,
-                "skipped": len(items) - len(picked) + lost,
-            }
-        ]
+        raw = np.array([[*i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT] for i in picked])
+        message: dict[str, Any] = {
+            "samples": [[i.sample.t_s, *row] for i, row in zip(picked, raw.tolist(), strict=True)],
+            "q": q,
+            "skipped": len(items) - len(picked) + lost,
+        }
+        active = state.active_calibration
+        if active is not None:
+            acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:])
+            message["calibration"] = active[0]
+            message["calibrated"] = np.hstack([acc, gyro, mag]).tolist()
+        return [message]
 
     await _serve(ws, batch, SEND_INTERVAL_S)
 
