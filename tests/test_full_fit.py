@@ -11,6 +11,7 @@ from imulab.acquisition.plans import GridAxis, SweepPlan
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
+from imulab.calibration.poses import FitError
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 
@@ -177,3 +178,86 @@ def test_orientation_error_over_the_sphere_matches_the_reported_uncertainty(
     predicted = float(np.sqrt(np.mean(samples)))
     assert rms < 0.1  # degrees: the calibration itself is not what limits orientation
     assert rms <= 1.5 * predicted, (rms, predicted)
+
+
+def test_corrupted_serial_lines_do_not_move_the_fit(
+    two_mounts: tuple[SimRig, SweepData, Calibration],
+    rig_config: RigConfig,
+) -> None:
+    """One line in twenty garbled (a lost byte shifts a field): the trimmed pose means and
+    the robust loss keep the calibration where the clean data put it."""
+    _, data, clean = two_mounts
+    rng = np.random.default_rng(5)
+    acc, mag = data.acc_g.copy(), data.mag_uT.copy()
+    bad = rng.random(len(data)) < 0.05
+    acc[bad] *= rng.choice([-10.0, 10.0, 0.1], size=(bad.sum(), 1))
+    mag[bad] += rng.normal(0, 200, (bad.sum(), 3))
+    dirty = SweepData(
+        data.t,
+        data.mount,
+        data.pose,
+        data.q_cmd_deg,
+        data.q_deg,
+        acc,
+        data.gyro_dps,
+        mag,
+        data.temp_c,
+        "corrupted",
+    )
+    cal = fit([dirty], "full", rig=rig_config)
+    std = np.array(clean.model_dump()["accelerometer"]["matrix_std"])
+    diff = np.abs(np.array(cal.accelerometer.matrix) - np.array(clean.accelerometer.matrix))
+    assert np.all(diff <= 3 * std + 1e-9)
+    np.testing.assert_allclose(cal.magnetometer.bias, clean.magnetometer.bias, atol=0.1)
+
+
+def test_separate_sweep_files_fit_as_one_session(
+    two_mounts: tuple[SimRig, SweepData, Calibration],
+    rig_config: RigConfig,
+) -> None:
+    """Each file's mount 0 is the next physical mount: two one-mount files = one session."""
+    _, data, joint = two_mounts
+
+    def part(mount: int) -> SweepData:
+        keep = data.mount == mount
+        pose = np.where(data.pose[keep] >= 0, data.pose[keep] - mount * 160, -1)
+        return SweepData(
+            data.t[keep],
+            data.mount[keep] * 0,
+            pose,
+            data.q_cmd_deg[keep],
+            data.q_deg[keep],
+            data.acc_g[keep],
+            data.gyro_dps[keep],
+            data.mag_uT[keep],
+            data.temp_c[keep],
+            f"mount{mount}.csv",
+        )
+
+    cal = fit([part(0), part(1)], "full", rig=rig_config)
+    np.testing.assert_allclose(cal.accelerometer.matrix, joint.accelerometer.matrix, atol=1e-6)
+    assert cal.model_dump()["report"]["mounts"] == 2
+
+
+def test_a_dead_channel_is_refused_by_every_method(
+    two_mounts: tuple[SimRig, SweepData, Calibration],
+    rig_config: RigConfig,
+) -> None:
+    _, data, _ = two_mounts
+    gyro = data.gyro_dps.copy()
+    gyro[:, 2] = 0.0
+    dead = SweepData(
+        data.t,
+        data.mount,
+        data.pose,
+        data.q_cmd_deg,
+        data.q_deg,
+        data.acc_g,
+        gyro,
+        data.mag_uT,
+        data.temp_c,
+        "dead.csv",
+    )
+    for method in ("full", "seed", "ellipsoid"):
+        with pytest.raises(FitError, match="gyroscope channel\\(s\\) z never change"):
+            fit([dead], method, rig=rig_config)

@@ -8,6 +8,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
 from imulab.calibration.contract import Calibration
@@ -47,6 +49,7 @@ def fit(
             f"{data.source} has no magnetometer data; the {method} method needs it "
             "(use --method ellipsoid for a 6-axis IMU)"
         )
+    _refuse_dead_channels(data)
     if method == "ellipsoid" and not (data.pose >= 0).any():
         data = replace(
             data, pose=label_poses(data.t, data.acc_g, data.gyro_dps)
@@ -60,6 +63,22 @@ def fit(
         "report": report,
     }
     return Calibration.model_validate({**cal.model_dump(), **extra})
+
+
+def _refuse_dead_channels(data: SweepData) -> None:
+    """A channel that reads the same value in every sample is a dead sensor axis."""
+    sensors = [("accelerometer", data.acc_g), ("gyroscope", data.gyro_dps)]
+    if data.has_magnetometer:
+        sensors.append(("magnetometer", data.mag_uT))
+    for name, values in sensors:
+        dead = [
+            axis for axis, spread in zip("xyz", np.ptp(values, axis=0), strict=True) if spread == 0
+        ]
+        if dead:
+            raise FitError(
+                f"{data.source}: {name} channel(s) {', '.join(dead)} never change: "
+                "a dead sensor axis or a stuck reading?"
+            )
 
 
 def source_entry(name: str, content: bytes) -> dict[str, str]:
