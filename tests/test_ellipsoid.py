@@ -64,6 +64,10 @@ def test_ellipsoid_recovers_accelerometer_and_magnetometer(rig_config: RigConfig
     np.testing.assert_allclose(cal.magnetometer.matrix, truth.mag_matrix, atol=0.01)
     assert abs(report["dip_deg"] - 25.0) < 0.5
     assert report["acc_norm_residual_mg_rms_per_sample"] < 2.5  # ≈ the 1.9 mg noise
+    # the gyroscope from how the moves between still intervals turn gravity
+    gyro_std = np.array(cal.model_dump()["gyroscope"]["matrix_std"])
+    assert np.all(np.abs(np.array(cal.gyroscope.matrix) - truth.gyro_matrix) < 3 * gyro_std)
+    assert np.all(gyro_std < 0.002) and report["gyro_transitions_used"] >= 30
 
 
 def test_two_planes_of_gravity_leave_one_term_undetermined_and_say_so(

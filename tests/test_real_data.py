@@ -41,6 +41,10 @@ def test_xsens_accelerometer_reaches_the_noise_as_imu_tk_does(xsens: SweepData) 
     np.testing.assert_allclose(bias_counts, [33124.2, 33275.2, 32364.4], atol=1.5)
     counts_per_mps2 = 4096 / np.diag(cal.accelerometer.matrix) / G_IMU_TK
     np.testing.assert_allclose(counts_per_mps2, [414.46, 412.01, 414.65], rtol=2e-3)
+    # the gyroscope from the hand rotations between the poses: consistent to a third of a
+    # degree per rotation (no published reference for its matrix on this capture)
+    assert report["gyro_transitions_used"] >= 30
+    assert report["gyro_gravity_residual_deg_rms"] < 0.5
 
 
 def test_imucal_session_agrees_with_imucals_ferraris_result(shared_data: Path) -> None:

@@ -5,7 +5,8 @@ Accelerometer (as imu_tk): over the still intervals, bias and an upper-triangula
 distinct intervals only bias and per-axis scale. Magnetometer: Li & Griffiths' ellipsoid
 fit, refined by least squares on the field's norm, then turned into the accelerometer's
 frame by keeping the angle between gravity and the field constant over the still poses.
-Gyroscope: bias from the still intervals.
+Gyroscope: bias from the still intervals; scale and misalignment from how the rotations
+between them turn gravity (see gyro_gravity).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration, GyroCalibration, SensorCalibration
+from imulab.calibration.gyro_gravity import fit_gyro_from_gravity
 from imulab.calibration.poses import FitError, PoseStats
 from imulab.rig.config import RigConfig
 
@@ -191,10 +193,17 @@ def fit_ellipsoid(
     g_b_std = np.full(
         3, float(np.sqrt(np.sum(weights**2 * stats.mean_sigma(stats.gyro_noise_dps) ** 2)))
     )
-    notes.append(
-        "gyroscope: bias only (scale and misalignment from the rotations between "
-        "still intervals are not fitted by this method yet)"
-    )
+    gyro_fit = fit_gyro_from_gravity(data, stats, (stats.acc_g - b_a) @ T_a.T, g_b)
+    if gyro_fit is None:
+        g_M, g_M_std = np.eye(3), None
+        notes.append(
+            "gyroscope: too few tilting moves between still intervals for its scale "
+            "and misalignment; bias only (turns about the vertical do not count)"
+        )
+    else:
+        g_M, g_M_std = gyro_fit.matrix, gyro_fit.matrix_std.tolist()
+        report["gyro_transitions_used"] = gyro_fit.transitions
+        report["gyro_gravity_residual_deg_rms"] = gyro_fit.residual_deg
 
     if data.has_magnetometer:
         b_m, M_sym, b_m_std, M_std, field = fit_magnetometer(data.mag_uT, rig.fit.earth_field_uT)
@@ -233,7 +242,11 @@ def fit_ellipsoid(
             matrix_std=T_a_std.tolist(),
         ),
         gyroscope=GyroCalibration(
-            unit="deg/s", bias=g_b.tolist(), matrix=np.eye(3).tolist(), bias_std=g_b_std.tolist()
+            unit="deg/s",
+            bias=g_b.tolist(),
+            matrix=g_M.tolist(),
+            bias_std=g_b_std.tolist(),
+            matrix_std=g_M_std,
         ),
         magnetometer=magnetometer,
         frame="the accelerometer's axes: x along its x axis, y in its xy plane",

@@ -66,7 +66,7 @@ def fit_gyro_static(stats: PoseStats, acc_cal: Arr) -> tuple[Arr, Arr, Arr, Arr]
     return bias, bias_std, K, K_std
 
 
-def _moves(data: SweepData) -> list[tuple[int, int, slice]]:
+def moves(data: SweepData) -> list[tuple[int, int, slice]]:
     """(pose before, pose after, rows from the last static sample before to the first after)."""
     pose = data.pose
     edges = np.flatnonzero(np.diff(pose) != 0) + 1
@@ -99,7 +99,7 @@ def fit_gyro(
     notes: list[str] = []
     index = {int(p): i for i, p in enumerate(stats.pose)}
     W, theta = [], []
-    for p_a, p_b, rows in _moves(data):
+    for p_a, p_b, rows in moves(data):
         dq = np.abs(stats.q_deg[index[p_b]] - stats.q_deg[index[p_a]])
         if min(dq) > MAX_OTHER_JOINT_DEG or max(dq) < MIN_MOVE_DEG:
             continue
