@@ -7,8 +7,10 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import fields, replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imulab.acquisition.documents import Document, PoseDone
@@ -53,6 +55,18 @@ def seed_sweep(rig_config: RigConfig) -> tuple[SimRig, SweepData]:
 @pytest.fixture(scope="session")
 def quick_sweep(rig_config: RigConfig) -> tuple[SimRig, SweepData]:
     return run_sim_sweep(rig_config, PRESETS["quick"], seed=3)
+
+
+def select_rows(data: SweepData, keep: np.ndarray) -> SweepData:
+    """The sweep's rows where `keep` is true (every per-row array filtered alike)."""
+    return replace(
+        data,
+        **{
+            f.name: getattr(data, f.name)[keep]
+            for f in fields(data)
+            if isinstance(getattr(data, f.name), np.ndarray)
+        },
+    )
 
 
 def free_port() -> int:

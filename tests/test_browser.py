@@ -33,6 +33,9 @@ CHROMIUM_FLAGS = [
     "--disable-sync",
 ]
 pytestmark = pytest.mark.browser
+# Chromium renders the 3D view in software here, in the same process as the page: on two
+# loaded cores that can hold the page's script up for seconds, so allow for it.
+expect.set_options(timeout=20_000)
 
 
 @pytest.fixture(scope="module")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from imulab.acquisition.plans import GridAxis, SweepPlan
@@ -15,20 +17,12 @@ from .truth import truth_in_fit_frame
 
 
 def _without_rig(data: SweepData, relabel: bool) -> SweepData:
-    nan = np.full_like(data.q_deg, np.nan)
     pose = label_poses(data.t, data.acc_g, data.gyro_dps) if relabel else np.full(len(data), -1)
-    return SweepData(
-        data.t,
-        data.mount,
-        pose,
-        nan,
-        nan,
-        data.acc_g,
-        data.gyro_dps,
-        data.mag_uT,
-        data.temp_c,
-        "hand-held",
+    capture = SweepData.without_rig(
+        data.t, pose, data.acc_g, data.gyro_dps, "hand-held", data.mag_uT
     )
+    # keep the mounts: the simulator remounts without moving, which no gyro could follow
+    return replace(capture, mount=data.mount)
 
 
 # Hand-held captures hold each orientation for seconds: so does this plan.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -15,7 +16,7 @@ from imulab.calibration.poses import FitError
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 
-from .conftest import run_sim_sweep
+from .conftest import run_sim_sweep, select_rows
 from .truth import truth_in_fit_frame
 
 # 10 × 16 poses per mount: enough for every parameter, fast enough for the suite.
@@ -192,18 +193,7 @@ def test_corrupted_serial_lines_do_not_move_the_fit(
     bad = rng.random(len(data)) < 0.05
     acc[bad] *= rng.choice([-10.0, 10.0, 0.1], size=(bad.sum(), 1))
     mag[bad] += rng.normal(0, 200, (bad.sum(), 3))
-    dirty = SweepData(
-        data.t,
-        data.mount,
-        data.pose,
-        data.q_cmd_deg,
-        data.q_deg,
-        acc,
-        data.gyro_dps,
-        mag,
-        data.temp_c,
-        "corrupted",
-    )
+    dirty = replace(data, acc_g=acc, mag_uT=mag, source="corrupted")
     cal = fit([dirty], "full", rig=rig_config)
     std = np.array(clean.model_dump()["accelerometer"]["matrix_std"])
     diff = np.abs(np.array(cal.accelerometer.matrix) - np.array(clean.accelerometer.matrix))
@@ -219,19 +209,9 @@ def test_separate_sweep_files_fit_as_one_session(
     _, data, joint = two_mounts
 
     def part(mount: int) -> SweepData:
-        keep = data.mount == mount
-        pose = np.where(data.pose[keep] >= 0, data.pose[keep] - mount * 160, -1)
-        return SweepData(
-            data.t[keep],
-            data.mount[keep] * 0,
-            pose,
-            data.q_cmd_deg[keep],
-            data.q_deg[keep],
-            data.acc_g[keep],
-            data.gyro_dps[keep],
-            data.mag_uT[keep],
-            data.temp_c[keep],
-            f"mount{mount}.csv",
+        one = select_rows(data, data.mount == mount)
+        return replace(
+            one, mount=one.mount * 0, pose=np.where(one.pose >= 0, one.pose - mount * 160, -1)
         )
 
     cal = fit([part(0), part(1)], "full", rig=rig_config)
@@ -246,18 +226,7 @@ def test_a_dead_channel_is_refused_by_every_method(
     _, data, _ = two_mounts
     gyro = data.gyro_dps.copy()
     gyro[:, 2] = 0.0
-    dead = SweepData(
-        data.t,
-        data.mount,
-        data.pose,
-        data.q_cmd_deg,
-        data.q_deg,
-        data.acc_g,
-        gyro,
-        data.mag_uT,
-        data.temp_c,
-        "dead.csv",
-    )
+    dead = replace(data, gyro_dps=gyro, source="dead.csv")
     for method in ("full", "seed", "ellipsoid"):
         with pytest.raises(FitError, match="gyroscope channel\\(s\\) z never change"):
             fit([dead], method, rig=rig_config)

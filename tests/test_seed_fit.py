@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,7 @@ from imulab.calibration.poses import FitError
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 
-from .conftest import run_sim_sweep
+from .conftest import run_sim_sweep, select_rows
 
 
 def test_seed_fit_of_one_mount_recovers_the_in_plane_parameters(
@@ -59,25 +61,10 @@ def test_fit_output_follows_the_contract(quick_sweep: tuple[SimRig, SweepData]) 
     assert extra["software"].startswith("imulab ")
 
 
-def _select(data: SweepData, keep: np.ndarray) -> SweepData:
-    return SweepData(
-        data.t[keep],
-        data.mount[keep],
-        data.pose[keep],
-        data.q_cmd_deg[keep],
-        data.q_deg[keep],
-        data.acc_g[keep],
-        data.gyro_dps[keep],
-        data.mag_uT[keep],
-        data.temp_c[keep],
-        data.source,
-    )
-
-
 def test_a_single_pose_is_refused(quick_sweep: tuple[SimRig, SweepData]) -> None:
     _, data = quick_sweep
     with pytest.raises(FitError, match="1 distinct static pose"):
-        fit([_select(data, data.pose == 0)], "seed")
+        fit([select_rows(data, data.pose == 0)], "seed")
 
 
 def test_identical_poses_are_refused(quick_sweep: tuple[SimRig, SweepData]) -> None:
@@ -85,25 +72,14 @@ def test_identical_poses_are_refused(quick_sweep: tuple[SimRig, SweepData]) -> N
     # q1 changes nothing for gravity; keep the poses with one q2 value only.
     same_q2 = (data.pose >= 0) & (np.abs(data.q_cmd_deg[:, 1] - 60.0) < 1e-9)
     with pytest.raises(FitError, match="distinct static pose"):
-        fit([_select(data, same_q2)], "seed")
+        fit([select_rows(data, same_q2)], "seed")
 
 
 def test_a_dead_magnetometer_channel_is_named(quick_sweep: tuple[SimRig, SweepData]) -> None:
     _, data = quick_sweep
     mag = data.mag_uT.copy()
     mag[:, 1] = 12.3
-    dead = SweepData(
-        data.t,
-        data.mount,
-        data.pose,
-        data.q_cmd_deg,
-        data.q_deg,
-        data.acc_g,
-        data.gyro_dps,
-        mag,
-        data.temp_c,
-        data.source,
-    )
+    dead = replace(data, mag_uT=mag)
     with pytest.raises(FitError, match="magnetometer channel\\(s\\) y never change"):
         fit([dead], "seed")
 
@@ -111,6 +87,6 @@ def test_a_dead_magnetometer_channel_is_named(quick_sweep: tuple[SimRig, SweepDa
 def test_only_moving_samples_and_unknown_methods(quick_sweep: tuple[SimRig, SweepData]) -> None:
     _, data = quick_sweep
     with pytest.raises(FitError, match="no static samples"):
-        fit([_select(data, data.pose == -1)], "seed")
+        fit([select_rows(data, data.pose == -1)], "seed")
     with pytest.raises(FitError, match="unknown method 'magic'"):
         fit([data], "magic")

@@ -9,6 +9,7 @@ import math
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from imulab import __version__
@@ -157,20 +158,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration)
     data = read_sweep_csv(args.sweep)
     acc, gyro, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT)
-    rows = [
-        (
-            float(data.t[i]),
-            int(data.mount[i]),
-            int(data.pose[i]),
-            *data.q_cmd_deg[i],
-            *data.q_deg[i],
-            *acc[i],
-            *gyro[i],
-            *mag[i],
-            float(data.temp_c[i]),
-        )
-        for i in range(len(data))
-    ]
+    rows = replace(data, acc_g=acc, gyro_dps=gyro, mag_uT=mag).rows()
     n = write_sweep_csv(args.out, rows)
     log.info("%d calibrated rows written to %s", n, args.out)
     return 0

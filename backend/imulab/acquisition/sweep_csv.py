@@ -55,6 +55,48 @@ class SweepData:
     def __len__(self) -> int:
         return len(self.t)
 
+    def rows(self) -> list[Row]:
+        """The sweep as rows in COLUMNS order (NaN where a value is absent)."""
+        columns = np.column_stack(
+            [
+                self.t,
+                self.mount,
+                self.pose,
+                self.q_cmd_deg,
+                self.q_deg,
+                self.acc_g,
+                self.gyro_dps,
+                self.mag_uT,
+                self.temp_c,
+            ]
+        )
+        return [(row[0], int(row[1]), int(row[2]), *row[3:]) for row in columns.tolist()]
+
+    @classmethod
+    def without_rig(
+        cls,
+        t: Arr,
+        pose: NDArray[np.int64],
+        acc_g: Arr,
+        gyro_dps: Arr,
+        source: str,
+        mag_uT: Arr | None = None,
+    ) -> SweepData:
+        """A capture with no joint angles (and, for a 6-axis IMU, no magnetometer)."""
+        n = len(t)
+        return cls(
+            t=t,
+            mount=np.zeros(n, dtype=np.int64),
+            pose=pose,
+            q_cmd_deg=np.full((n, 2), np.nan),
+            q_deg=np.full((n, 2), np.nan),
+            acc_g=acc_g,
+            gyro_dps=gyro_dps,
+            mag_uT=np.full((n, 3), np.nan) if mag_uT is None else mag_uT,
+            temp_c=np.full(n, np.nan),
+            source=source,
+        )
+
     @property
     def has_magnetometer(self) -> bool:
         return bool(np.isfinite(self.mag_uT).all()) and len(self) > 0

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import Row, SweepCsvError
+from imulab.acquisition.sweep_csv import Row, SweepCsvError, SweepData
 from imulab.calibration.static_detection import label_poses
 
 Arr = NDArray[np.float64]
@@ -60,21 +60,4 @@ def import_imu_tk(
     acc_g = (acc[:, 1:] - units.zero_counts) / units.acc_counts_per_g
     gyro_dps = (gyro[:, 1:] - units.zero_counts) / units.gyro_counts_per_dps
     pose = label_poses(t, acc_g, gyro_dps)
-    return [
-        (
-            float(t[i]),
-            0,
-            int(pose[i]),
-            None,
-            None,
-            None,
-            None,
-            *map(float, acc_g[i]),
-            *map(float, gyro_dps[i]),
-            None,
-            None,
-            None,
-            None,
-        )
-        for i in range(len(t))
-    ]
+    return SweepData.without_rig(t, pose, acc_g, gyro_dps, str(acc_path)).rows()

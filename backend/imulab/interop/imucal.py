@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.sweep_csv import Row, SweepCsvError
+from imulab.acquisition.sweep_csv import Row, SweepCsvError, SweepData
 
 STILL_SECTIONS = ("x_p", "x_a", "y_p", "y_a", "z_p", "z_a")
 COLUMNS = ("n_samples", "gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z")
@@ -44,28 +44,11 @@ def import_imucal(
     if not np.isfinite(table).all():
         raise SweepCsvError(f"{session_csv} holds NaN or infinite values")
     n = table[:, 0]
-    pose = np.full(len(n), -1)
+    pose = np.full(len(n), -1, dtype=np.int64)
     for index, name in enumerate(STILL_SECTIONS):
         start, end = sections[name]["start"], sections[name]["end"]
         pose[(n >= start) & (n < end)] = index
     t = (n - n[0]) / sampling_hz
     gyro = table[:, 1:4]
     acc = table[:, 4:7] / gravity_mps2
-    return [
-        (
-            float(t[i]),
-            0,
-            int(pose[i]),
-            None,
-            None,
-            None,
-            None,
-            *map(float, acc[i]),
-            *map(float, gyro[i]),
-            None,
-            None,
-            None,
-            None,
-        )
-        for i in range(len(t))
-    ]
+    return SweepData.without_rig(t, pose, acc, gyro, str(session_csv)).rows()
