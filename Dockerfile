@@ -15,5 +15,5 @@ COPY --from=frontend /src/frontend/dist /app/frontend/dist
 # Serial devices (the servo bus and the IMU's Bluetooth/USB serial) need the dialout group.
 RUN useradd --create-home --groups dialout imulab && mkdir -p /data && chown imulab /data
 USER imulab
-EXPOSE 8000 8081
+EXPOSE 8000
 CMD ["imulab", "serve", "--host", "0.0.0.0", "--db", "/data/imulab.sqlite", "--frontend", "/app/frontend/dist"]

@@ -8,7 +8,8 @@ services:
       IMULAB_TOKEN: ${IMULAB_TOKEN:?set IMULAB_TOKEN to the access token}
     ports:
       - "127.0.0.1:8000:8000"   # web app and API
-      - "127.0.0.1:8081:8081"   # 3D view (viser)
+    # The 3D view (viser, :8081) has no token of its own and stays inside the container
+    # until it is proxied under the app.
     volumes:
       - imulab-data:/data
     # Pass the rig's serial ports through (the user in the image is in the dialout group).

@@ -30,9 +30,9 @@ class AppState:
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
         self.scene = (
-            RigScene(settings.host, settings.viser_port)
-            if settings.viser_port is not None
-            else None
+            # viser has no access token of its own: it stays on this machine whatever the
+            # API binds to (a remote 3D view needs the proxy under the token-guarded app).
+            RigScene("127.0.0.1", settings.viser_port) if settings.viser_port is not None else None
         )
         self.session: RigSession | None = None
         # The calibration the live stream applies (id, calibration), if one is active.
