@@ -12,7 +12,7 @@ install: $(VENV)/.installed frontend
 $(VENV)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,learning]'
 	touch $@
 
 frontend/node_modules/.installed: frontend/package.json frontend/package-lock.json

@@ -19,11 +19,17 @@ from imulab.acquisition.plans import PlanError, resolve_plan
 from imulab.acquisition.sweep_csv import (
     COLUMNS,
     SweepCsvError,
+    concat,
     read_sweep_csv,
     write_rows,
     write_sweep_csv,
 )
-from imulab.calibration.contract import CalibrationError, load_calibration
+from imulab.calibration.contract import (
+    Calibration,
+    CalibrationError,
+    load_calibration,
+    parse_calibration,
+)
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.calibration.plan_check import check_plan
 from imulab.calibration.poses import FitError
@@ -32,6 +38,12 @@ from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.interop.exports import c_header, imucal_json
 from imulab.interop.imu_tk import CountsToUnits, import_imu_tk
 from imulab.interop.imucal import import_imucal
+from imulab.learning.export import c_header as net_c_header
+from imulab.learning.export import weights_json
+from imulab.learning.geometric import geometric_angles
+from imulab.learning.metrics import angle_metrics
+from imulab.learning.model_file import ModelError, NetworkModel, parse_model
+from imulab.learning.train import predict_angles
 from imulab.rig.config import RigConfigError, load_rig_config
 from imulab.server.settings import UnsafeBindError
 
@@ -45,6 +57,7 @@ USER_ERRORS = (
     UnknownRigError,
     DeviceError,
     UnsafeBindError,
+    ModelError,
 )
 
 
@@ -81,7 +94,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     plan = resolve_plan(args.plan, args.mounts)
     plan.check_against(config)
     speed = math.inf if args.speed == 0 else args.speed
-    rig = open_rig(args.rig, config, seed=args.seed, speed=speed)
+    rig = open_rig(args.rig, config, seed=args.seed, speed=speed, run_seed=args.run_seed)
     truth_of = getattr(rig, "truth", None)
     truth = truth_of() if callable(truth_of) else None
     out = Path(args.out)
@@ -165,8 +178,16 @@ def cmd_apply(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    cal = load_calibration(args.calibration)
-    text = c_header(cal) if args.format == "c-header" else imucal_json(cal)
+    source = _load_model_or_calibration(args.calibration)
+    if isinstance(source, NetworkModel):
+        if args.format == "imucal":
+            raise ModelError("imucal's format holds calibrations, not networks")
+        rig = load_rig_config(args.rig_config)
+        text = net_c_header(source, rig) if args.format == "c-header" else weights_json(source)
+    elif args.format == "weights-json":
+        raise CalibrationError("weights-json is for trained networks; this is a calibration")
+    else:
+        text = c_header(source) if args.format == "c-header" else imucal_json(source)
     _write_atomically(args.out, text)
     log.info("%s written to %s", args.format, args.out)
     return 0
@@ -192,6 +213,74 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
     lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
     lines += [f"note: {n}" for n in report["notes"]]
     sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
+def _load_model_or_calibration(path: str) -> NetworkModel | Calibration:
+    text = Path(path).read_text() if Path(path).is_file() else ""
+    if not text:
+        raise ModelError(f"cannot read {path}")
+    if '"imulab-model"' in text:
+        return parse_model(text, path)
+    return parse_calibration(text, path)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from imulab.learning.train import TrainOptions, train
+
+    rig = load_rig_config(args.rig_config)
+    data = concat([read_sweep_csv(p) for p in args.sweeps])
+    cal = load_calibration(args.calibration) if args.calibration else None
+    opts = TrainOptions(
+        arch=args.arch,
+        inputs=args.inputs,
+        seed=args.seed,
+        max_epochs=args.max_epochs,
+        device=args.device,
+    )
+
+    def progress(epoch: int, train_loss: float, val_loss: float) -> bool:
+        if epoch % 50 == 0:
+            log.info("epoch %d: train loss %.3g, validation loss %.3g", epoch, train_loss, val_loss)
+        return True
+
+    model = train(data, rig, opts, cal, progress)
+    report = model.model_dump()
+    if args.eval:
+        other = read_sweep_csv(args.eval)
+        keep = other.pose >= 0
+        q = predict_angles(model, other, rig)[keep]
+        report["metrics"]["separate_sweep"] = angle_metrics(q, other.q_deg[keep], rig)
+    _write_atomically(args.out, json.dumps(report) + "\n")
+    for part, m in report["metrics"].items():
+        log.info(
+            "%-15s q1 RMSE %.3f°, max %.2f° | q2 RMSE %.3f°, max %.2f°  (%d samples)",
+            part,
+            m["q1"]["rmse_deg"],
+            m["q1"]["max_error_deg"],
+            m["q2"]["rmse_deg"],
+            m["q2"]["max_error_deg"],
+            m["samples"],
+        )
+    log.info("model written to %s", args.out)
+    return 0
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    rig = load_rig_config(args.rig_config)
+    source = _load_model_or_calibration(args.model)
+    data = read_sweep_csv(args.sweep)
+    if isinstance(source, NetworkModel):
+        q = predict_angles(source, data, rig)
+    else:
+        q = geometric_angles(source, data, rig)
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".partial")
+    with tmp.open("w", newline="") as f:
+        f.write("q1,q2\n")
+        f.writelines(f"{a:.6f},{b:.6f}\n" for a, b in q)
+    tmp.replace(out)
+    log.info("%d rows of joint angles written to %s", len(q), out)
     return 0
 
 
@@ -231,7 +320,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     sweep.add_argument("--plan", default="quick", help="preset (quick, seed) or PLAN.toml")
     sweep.add_argument("--mounts", type=int, help="number of mounts (overrides the plan)")
-    sweep.add_argument("--seed", type=int, default=0, help="simulator seed")
+    sweep.add_argument("--seed", type=int, default=0, help="simulator seed: which IMU part")
+    sweep.add_argument(
+        "--run-seed",
+        type=int,
+        help="noise of this sweep (default: --seed); another value sweeps the same part again",
+    )
     sweep.add_argument(
         "--speed",
         type=float,
@@ -265,11 +359,32 @@ def build_parser() -> argparse.ArgumentParser:
     app.add_argument("--out", required=True, help="calibrated CSV (same columns) to write")
     app.set_defaults(func=cmd_apply)
 
-    exp = sub.add_parser("export", help="a calibration for firmware or another tool")
-    exp.add_argument("calibration", help="calibration JSON")
-    exp.add_argument("--format", required=True, choices=["c-header", "imucal"])
+    exp = sub.add_parser("export", help="a calibration or network for firmware or another tool")
+    exp.add_argument("calibration", help="calibration JSON or trained model")
+    exp.add_argument("--format", required=True, choices=["c-header", "imucal", "weights-json"])
+    exp.add_argument("--rig-config", help="rig config TOML (a network header wraps angles)")
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=cmd_export)
+
+    tr = sub.add_parser("train", help="train a network from sweeps to joint angles")
+    tr.add_argument("sweeps", nargs="+", help="sweep CSV file(s)")
+    tr.add_argument("--arch", default="hybrid", choices=["seed", "sincos", "hybrid", "sklearn"])
+    tr.add_argument("--inputs", default="calibrated", choices=["raw", "calibrated"])
+    tr.add_argument("--calibration", help="calibration JSON (calibrated inputs, hybrid)")
+    tr.add_argument("--eval", help="a separately recorded sweep to score the model on")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--max-epochs", type=int, default=2000)
+    tr.add_argument("--device", help="torch device (default: cuda when present, else cpu)")
+    tr.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    tr.add_argument("--out", required=True, help="model file (JSON) to write")
+    tr.set_defaults(func=cmd_train)
+
+    pr = sub.add_parser("predict", help="joint angles from a model or a calibration")
+    pr.add_argument("model", help="trained model, or a full-method calibration JSON")
+    pr.add_argument("sweep", help="sweep CSV (its joint columns are ignored)")
+    pr.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    pr.add_argument("--out", required=True, help="CSV with q1, q2 per input row")
+    pr.set_defaults(func=cmd_predict)
 
     plan = sub.add_parser("plan", help="plans: check one before anything moves")
     plan_sub = plan.add_subparsers(dest="plan_command", required=True)

@@ -13,13 +13,13 @@ class UnknownRigError(ValueError):
     """A rig name that no back-end answers to."""
 
 
-def _open_sim(config: RigConfig, seed: int, speed: float) -> RigBackend:
+def _open_sim(config: RigConfig, seed: int, speed: float, run_seed: int | None) -> RigBackend:
     from imulab.devices.sim.rig import SimRig
 
-    return SimRig(config, seed=seed, speed=speed)
+    return SimRig(config, seed=seed, speed=speed, run_seed=run_seed)
 
 
-_BACKENDS: dict[str, tuple[str, Callable[[RigConfig, int, float], RigBackend]]] = {
+_BACKENDS: dict[str, tuple[str, Callable[[RigConfig, int, float, int | None], RigBackend]]] = {
     "sim": (
         "simulated rig in-process (AX-12A servos and an MPU-9250 with a known error model)",
         _open_sim,
@@ -32,11 +32,17 @@ def rig_kinds() -> dict[str, str]:
     return {name: text for name, (text, _) in _BACKENDS.items()}
 
 
-def open_rig(name: str, config: RigConfig, seed: int = 0, speed: float = math.inf) -> RigBackend:
+def open_rig(
+    name: str,
+    config: RigConfig,
+    seed: int = 0,
+    speed: float = math.inf,
+    run_seed: int | None = None,
+) -> RigBackend:
     """Connect the named rig back-end."""
     try:
         _, factory = _BACKENDS[name]
     except KeyError:
         known = ", ".join(sorted(_BACKENDS))
         raise UnknownRigError(f"unknown rig {name!r}; available: {known}") from None
-    return factory(config, seed, speed)
+    return factory(config, seed, speed, run_seed)

@@ -20,7 +20,7 @@ from imulab.calibration.contract import Calibration
 G_MPS2 = 9.81  # imucal's expected gravity
 
 
-def _c_array(name: str, values: Any) -> str:
+def c_array(name: str, values: Any) -> str:
     array = np.asarray(values, dtype=float)
     shape = "".join(f"[{n}]" for n in array.shape)
 
@@ -46,13 +46,13 @@ def c_header(cal: Calibration, guard: str = "IMULAB_CALIBRATION_H") -> str:
         f"#ifndef {guard}",
         f"#define {guard}",
         "",
-        _c_array("IMULAB_ACC_BIAS", cal.accelerometer.bias),
-        _c_array("IMULAB_ACC_MATRIX", cal.accelerometer.matrix),
-        _c_array("IMULAB_GYRO_BIAS", cal.gyroscope.bias),
-        _c_array("IMULAB_GYRO_MATRIX", cal.gyroscope.matrix),
-        _c_array("IMULAB_GYRO_G_SENSITIVITY", g_sens),
-        _c_array("IMULAB_MAG_BIAS", cal.magnetometer.bias),
-        _c_array("IMULAB_MAG_MATRIX", cal.magnetometer.matrix),
+        c_array("IMULAB_ACC_BIAS", cal.accelerometer.bias),
+        c_array("IMULAB_ACC_MATRIX", cal.accelerometer.matrix),
+        c_array("IMULAB_GYRO_BIAS", cal.gyroscope.bias),
+        c_array("IMULAB_GYRO_MATRIX", cal.gyroscope.matrix),
+        c_array("IMULAB_GYRO_G_SENSITIVITY", g_sens),
+        c_array("IMULAB_MAG_BIAS", cal.magnetometer.bias),
+        c_array("IMULAB_MAG_MATRIX", cal.magnetometer.matrix),
         "",
         "static inline void imulab_affine(const float m[3][3], const float b[3],",
         "                                 const float raw[3], float out[3]) {",

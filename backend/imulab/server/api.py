@@ -25,7 +25,7 @@ from imulab.server.state import AppState
 router = APIRouter(prefix="/api")
 
 
-def _state(request: Request) -> AppState:
+def app_state(request: Request) -> AppState:
     state: AppState = request.app.state.imulab
     return state
 
@@ -52,7 +52,7 @@ def health() -> dict[str, str]:
 
 @router.get("/rigs")
 def rigs(request: Request) -> dict[str, Any]:
-    state = _state(request)
+    state = app_state(request)
     session = state.session
     return {
         "kinds": rig_kinds(),
@@ -63,18 +63,18 @@ def rigs(request: Request) -> dict[str, Any]:
 
 @router.post("/rig/connect")
 def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
-    return _state(request).connect(body.kind, body.seed, body.speed).describe()
+    return app_state(request).connect(body.kind, body.seed, body.speed).describe()
 
 
 @router.post("/rig/disconnect")
 def disconnect(request: Request) -> dict[str, str]:
-    _state(request).disconnect()
+    app_state(request).disconnect()
     return {"status": "disconnected"}
 
 
 @router.get("/viz")
 def viz(request: Request) -> dict[str, Any]:
-    scene = _state(request).scene
+    scene = app_state(request).scene
     return {"port": scene.port if scene is not None else None}
 
 
@@ -100,12 +100,12 @@ def _plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
 @router.post("/plans/check")
 def plan_check(body: PlanCheckRequest, request: Request) -> dict[str, Any]:
     """Predicted uncertainty per parameter, observability warnings and duration of a plan."""
-    return check_plan(_plan_of(body.plan, body.mounts), _state(request).rig_config)
+    return check_plan(_plan_of(body.plan, body.mounts), app_state(request).rig_config)
 
 
 # --- sweeps --------------------------------------------------------------------------------
 def _job(request: Request, job_id: str) -> SweepJob:
-    session = _state(request).require_session()
+    session = app_state(request).require_session()
     try:
         return session.jobs[job_id]
     except KeyError:
@@ -114,7 +114,7 @@ def _job(request: Request, job_id: str) -> SweepJob:
 
 @router.post("/sweeps", status_code=201)
 def start_sweep(body: SweepRequest, request: Request) -> dict[str, Any]:
-    session = _state(request).require_session()
+    session = app_state(request).require_session()
     return session.start_sweep(_plan_of(body.plan, body.mounts)).as_dict()
 
 
@@ -127,7 +127,7 @@ def resolve_plan_preset(name: str, mounts: int | None) -> SweepPlan:
 
 @router.get("/sweeps")
 def list_sweeps(request: Request) -> list[dict[str, Any]]:
-    session = _state(request).session
+    session = app_state(request).session
     return [j.as_dict() for j in session.jobs.values()] if session is not None else []
 
 
@@ -170,37 +170,37 @@ def abort_sweep(job_id: str, request: Request) -> dict[str, Any]:
 # --- runs and fits -------------------------------------------------------------------------
 @router.get("/runs")
 def list_runs(request: Request) -> list[dict[str, Any]]:
-    return [r.as_dict() for r in _state(request).storage.runs()]
+    return [r.as_dict() for r in app_state(request).storage.runs()]
 
 
 @router.get("/runs/{run_id}")
 def get_run(run_id: str, request: Request) -> dict[str, Any]:
-    storage = _state(request).storage
+    storage = app_state(request).storage
     return {**storage.run(run_id).as_dict(), "calibrations": storage.calibrations(run_id)}
 
 
 @router.get("/runs/{run_id}/documents")
 def run_documents(run_id: str, request: Request) -> list[dict[str, Any]]:
-    return _state(request).storage.documents(run_id)
+    return app_state(request).storage.documents(run_id)
 
 
 @router.get("/runs/{run_id}/truth")
 def run_truth(run_id: str, request: Request) -> dict[str, Any]:
-    truth = _state(request).storage.truth(run_id)
+    truth = app_state(request).storage.truth(run_id)
     if truth is None:
         raise NotFound(f"run {run_id} was not simulated: it has no ground truth")
     return truth
 
 
-def _run_csv_text(request: Request, run_id: str) -> str:
+def run_csv_text(request: Request, run_id: str) -> str:
     buffer = io.StringIO()
-    write_rows(buffer, _state(request).storage.rows(run_id))
+    write_rows(buffer, app_state(request).storage.rows(run_id))
     return buffer.getvalue()
 
 
 @router.get("/runs/{run_id}/csv")
 def run_csv(run_id: str, request: Request) -> StreamingResponse:
-    text = _run_csv_text(request, run_id)
+    text = run_csv_text(request, run_id)
 
     def chunks() -> Iterator[str]:
         yield text
@@ -214,15 +214,15 @@ def run_csv(run_id: str, request: Request) -> StreamingResponse:
 
 @router.post("/runs/{run_id}/fit", status_code=201)
 def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
-    storage = _state(request).storage
+    storage = app_state(request).storage
     record = storage.run(run_id)
-    text = _run_csv_text(request, run_id)
+    text = run_csv_text(request, run_id)
     data = parse_sweep_csv(text, f"run {run_id}")
     cal = fit(
         [data],
         body.method,
         [source_entry(f"run {record.id}", text.encode())],
-        rig=_state(request).rig_config,
+        rig=app_state(request).rig_config,
     )
     cal_id = storage.add_calibration(run_id, body.method, cal.to_json())
     return {
@@ -238,7 +238,7 @@ async def fit_upload(
     request: Request, method: Annotated[str, Query()] = DEFAULT_METHOD
 ) -> dict[str, Any]:
     """Fit an uploaded sweep CSV (the request body); nothing is stored."""
-    limit = _state(request).settings.max_upload_bytes
+    limit = app_state(request).settings.max_upload_bytes
     body = await request.body()
     if len(body) > limit:
         raise UploadTooLarge(f"upload of {len(body)} bytes exceeds the {limit}-byte limit")
@@ -247,7 +247,7 @@ async def fit_upload(
     except UnicodeDecodeError:
         raise BadUpload("the upload is not UTF-8 text (a sweep CSV)") from None
     data = parse_sweep_csv(text, "uploaded CSV")
-    cal = fit([data], method, [source_entry("upload", body)], rig=_state(request).rig_config)
+    cal = fit([data], method, [source_entry("upload", body)], rig=app_state(request).rig_config)
     return {"method": method, "calibration": cal.model_dump(mode="json", exclude_none=True)}
 
 
@@ -258,25 +258,25 @@ def methods() -> list[str]:
 
 @router.get("/calibrations")
 def list_calibrations(request: Request, run_id: str | None = None) -> list[dict[str, Any]]:
-    return _state(request).storage.calibrations(run_id)
+    return app_state(request).storage.calibrations(run_id)
 
 
 @router.get("/calibrations/active")
 def active_calibration(request: Request) -> dict[str, Any]:
-    active = _state(request).active_calibration
+    active = app_state(request).active_calibration
     return {"id": active[0] if active else None}
 
 
 @router.delete("/calibrations/active")
 def deactivate_calibration(request: Request) -> dict[str, Any]:
-    _state(request).active_calibration = None
+    app_state(request).active_calibration = None
     return {"id": None}
 
 
 @router.post("/calibrations/{cal_id}/activate")
 def activate_calibration(cal_id: str, request: Request) -> dict[str, Any]:
     """Make the live stream carry calibrated values with this calibration."""
-    state = _state(request)
+    state = app_state(request)
     state.active_calibration = (cal_id, parse_calibration(state.storage.calibration_json(cal_id)))
     return {"id": cal_id}
 
@@ -286,7 +286,7 @@ def export_calibration(
     cal_id: str, request: Request, format: Literal["c-header", "imucal"]
 ) -> Response:
     """The calibration as a C header for firmware, or as imucal's JSON."""
-    cal = parse_calibration(_state(request).storage.calibration_json(cal_id), cal_id)
+    cal = parse_calibration(app_state(request).storage.calibration_json(cal_id), cal_id)
     if format == "c-header":
         return Response(
             c_header(cal),
@@ -302,7 +302,7 @@ def export_calibration(
 
 @router.get("/calibrations/{cal_id}")
 def get_calibration(cal_id: str, request: Request) -> Response:
-    text = _state(request).storage.calibration_json(cal_id)
+    text = app_state(request).storage.calibration_json(cal_id)
     return Response(
         text,
         media_type="application/json",

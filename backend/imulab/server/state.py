@@ -13,6 +13,7 @@ from imulab.server.hubs import Hub
 from imulab.server.scene import RigScene
 from imulab.server.session import BusyError, LiveSample, RigSession
 from imulab.server.settings import ServerSettings
+from imulab.server.training import TrainingJob
 
 LIVE_BUFFER_SAMPLES = 20000
 DOCUMENT_BUFFER = 5000
@@ -37,6 +38,7 @@ class AppState:
         self.session: RigSession | None = None
         # The calibration the live stream applies (id, calibration), if one is active.
         self.active_calibration: tuple[str, Calibration] | None = None
+        self.trainings: dict[str, TrainingJob] = {}
         self._lock = threading.Lock()
 
     def connect(self, kind: str, seed: int, speed: float) -> RigSession:

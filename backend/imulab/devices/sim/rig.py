@@ -32,7 +32,11 @@ class SimRig:
 
     name = "sim"
 
-    def __init__(self, config: RigConfig, seed: int = 0, speed: float = math.inf) -> None:
+    def __init__(
+        self, config: RigConfig, seed: int = 0, speed: float = math.inf, run_seed: int | None = None
+    ) -> None:
+        """seed draws the part (error model, mount errors); run_seed the noise and the servos'
+        scatter of one sweep (default: seed), so the same IMU can be swept again."""
         self.config = config
         self.seed = seed
         self.kinematics = RigKinematics(config)
@@ -45,7 +49,9 @@ class SimRig:
         start = {
             j.servo_id: round(j.unit_from_deg((j.min_deg + j.max_deg) / 2)) for j in config.joints
         }
-        self.servos = SimServoBus(self.clock, start, np.random.default_rng(seed + 1))
+        run = seed if run_seed is None else run_seed
+        self.run_seed = run
+        self.servos = SimServoBus(self.clock, start, np.random.default_rng([run, 1]))
         self.imu = SimImu(
             self.clock,
             self.T_world_imu_at,
@@ -53,7 +59,7 @@ class SimRig:
             self.error_model,
             self.field_world_uT,
             config.imu.sample_rate_hz,
-            np.random.default_rng(seed + 2),
+            np.random.default_rng([run, 2]),
         )
 
     @staticmethod
@@ -88,6 +94,7 @@ class SimRig:
             "R_tool_imu": [T[:3, :3].tolist() for T in self.true_T_tool_imu],
             "field_world_uT": self.field_world_uT.tolist(),
             "seed": self.seed,
+            "run_seed": self.run_seed,
         }
 
     def describe(self) -> dict[str, Any]:

@@ -1,0 +1,82 @@
+"""REST routes for training networks on stored runs, as jobs."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+from pydantic import BaseModel, Field
+
+from imulab.acquisition.storage import NotFound
+from imulab.acquisition.sweep_csv import parse_sweep_csv
+from imulab.calibration.contract import parse_calibration
+from imulab.learning.dataset import split_by_pose, static_rows
+from imulab.learning.train import TrainOptions
+from imulab.server.api import app_state, run_csv_text
+from imulab.server.errors import BadUpload
+from imulab.server.training import TrainingJob, start_training
+
+router = APIRouter(prefix="/api")
+
+
+class TrainRequest(BaseModel):
+    arch: Literal["seed", "sincos", "hybrid", "sklearn"] = "hybrid"
+    inputs: Literal["raw", "calibrated"] = "calibrated"
+    calibration_id: str | None = None
+    seed: int = 0
+    max_epochs: Annotated[int, Field(ge=1, le=100000)] = 2000
+
+
+def _training(request: Request, job_id: str) -> TrainingJob:
+    try:
+        return app_state(request).trainings[job_id]
+    except KeyError:
+        raise NotFound(f"no training job {job_id!r}") from None
+
+
+@router.post("/runs/{run_id}/train", status_code=201)
+def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, Any]:
+    """Train a network on a stored run; progress arrives on /ws/documents."""
+    state = app_state(request)
+    data = parse_sweep_csv(run_csv_text(request, run_id), f"run {run_id}")
+    cal = None
+    if body.calibration_id is not None:
+        cal = parse_calibration(state.storage.calibration_json(body.calibration_id))
+    elif body.arch == "hybrid" or body.inputs == "calibrated":
+        raise BadUpload(
+            f"the {body.arch} route with calibrated inputs needs calibration_id (fit the run first)"
+        )
+    options = TrainOptions(
+        arch=body.arch, inputs=body.inputs, seed=body.seed, max_epochs=body.max_epochs
+    )
+    split_by_pose(static_rows(data), body.seed)  # refuse bad data now, not in the thread
+    job = TrainingJob(run_id, options)
+    state.trainings[job.id] = job
+    start_training(job, data, state.rig_config, cal, state.documents)
+    return job.as_dict()
+
+
+@router.get("/trainings/{job_id}")
+def get_training(job_id: str, request: Request) -> dict[str, Any]:
+    return _training(request, job_id).as_dict()
+
+
+@router.delete("/trainings/{job_id}")
+def cancel_training(job_id: str, request: Request) -> dict[str, Any]:
+    job = _training(request, job_id)
+    job.cancel.set()
+    return job.as_dict()
+
+
+@router.get("/trainings/{job_id}/model")
+def training_model(job_id: str, request: Request) -> Response:
+    job = _training(request, job_id)
+    if job.model is None:
+        raise NotFound(f"training {job_id} has no model ({job.state})")
+    return Response(
+        json.dumps(job.model.model_dump()),
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="{job_id}.json"'},
+    )
