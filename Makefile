@@ -44,6 +44,7 @@ test: install chromium lint pytest
 bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_fit.py
+	$(BIN)/python bench/bench_train.py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

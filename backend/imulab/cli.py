@@ -252,6 +252,14 @@ def cmd_train(args: argparse.Namespace) -> int:
         q = predict_angles(model, other, rig)[keep]
         report["metrics"]["separate_sweep"] = angle_metrics(q, other.q_deg[keep], rig)
     _write_atomically(args.out, json.dumps(report) + "\n")
+    if cal is not None and cal.model_dump().get("mounts") and args.eval:
+        # the other route, on the same separate sweep, for the table
+        other = read_sweep_csv(args.eval)
+        keep = other.pose >= 0
+        q = geometric_angles(cal, other, rig)[keep]
+        report["metrics"]["separate_sweep_geometric_route"] = angle_metrics(
+            q, other.q_deg[keep], rig
+        )
     for part, m in report["metrics"].items():
         log.info(
             "%-15s q1 RMSE %.3f°, max %.2f° | q2 RMSE %.3f°, max %.2f°  (%d samples)",
