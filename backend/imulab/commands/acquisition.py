@@ -1,0 +1,105 @@
+"""`imulab sweep` and `imulab plan check`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+
+from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
+from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.plans import resolve_plan
+from imulab.acquisition.sweep_csv import (
+    COLUMNS,
+    write_rows,
+)
+from imulab.calibration.plan_check import check_plan
+from imulab.devices.registry import open_rig
+from imulab.rig.config import load_rig_config
+
+log = logging.getLogger("imulab")
+
+
+class _CsvWriter:
+    """Document subscriber that appends each pose's rows to `OUT.partial` as it completes,
+    and renames it to OUT when the run ends (so a crash keeps every finished pose)."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.partial = out.with_name(out.name + ".partial")
+        self.file = self.partial.open("w", newline="")
+        self.file.write(",".join(COLUMNS) + "\n")
+
+    def __call__(self, doc: Document) -> None:
+        if isinstance(doc, PoseDone):
+            write_rows(self.file, doc.rows, header=False)
+            self.file.flush()
+            if doc.poses_done % max(1, doc.poses_total // 20) == 0 or (
+                doc.poses_done == doc.poses_total
+            ):
+                log.info("pose %d/%d", doc.poses_done, doc.poses_total)
+        elif isinstance(doc, RemountNeeded):
+            log.info("remount: %s", doc.instruction)
+        elif isinstance(doc, Fault):
+            log.error("fault: %s", doc.message)
+
+    def finish(self) -> None:
+        self.file.close()
+        self.partial.replace(self.out)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    config = load_rig_config(args.rig_config)
+    plan = resolve_plan(args.plan, args.mounts)
+    plan.check_against(config)
+    speed = math.inf if args.speed == 0 else args.speed
+    rig = open_rig(args.rig, config, seed=args.seed, speed=speed, run_seed=args.run_seed)
+    truth_of = getattr(rig, "truth", None)
+    truth = truth_of() if callable(truth_of) else None
+    out = Path(args.out)
+    writer = _CsvWriter(out)
+    log.info(
+        "sweep %r on rig %s: %d poses × %d mount(s)",
+        plan.name,
+        args.rig,
+        plan.poses_per_mount(),
+        plan.mounts,
+    )
+    # A simulated rig remounts itself; a real one would wait for the operator.
+    stop = SweepExecutor(
+        rig, config, plan, out.stem, writer, auto_remount=args.rig == "sim", truth=truth
+    ).run()
+    writer.finish()
+    rig.close()
+    if truth is not None:
+        truth_path = out.with_suffix(".truth.json")
+        truth_path.write_text(json.dumps(truth, indent=2) + "\n")
+        log.info("ground truth of the simulated IMU: %s", truth_path)
+    log.info("%s: %d poses written to %s", stop.exit_status, stop.poses_done, out)
+    return 0 if stop.exit_status == "success" else 1
+
+
+def cmd_plan_check(args: argparse.Namespace) -> int:
+    config = load_rig_config(args.rig_config)
+    report = check_plan(resolve_plan(args.plan, args.mounts), config)
+    if args.json:
+        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+        return 0
+    minutes = report["duration_s"] / 60
+    lines = [
+        f"plan {report['plan']}: {report['poses']} poses, {minutes:.1f} min at least "
+        "(moves + settling + samples at the line rate; remounts not counted)",
+        "predicted 1σ (Cramér–Rao bound of the full method):",
+    ]
+    lines += [
+        f"  {name:24s} {std:.3g}"
+        for name, std in report["std"].items()
+        if not name.startswith(("mount", "field"))
+    ]
+    lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
+    lines += [f"note: {n}" for n in report["notes"]]
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0

@@ -1,0 +1,113 @@
+"""`imulab fit`, `import`, `apply` and `export`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from imulab.acquisition.sweep_csv import (
+    SweepCsvError,
+    read_sweep_csv,
+    write_sweep_csv,
+)
+from imulab.calibration.contract import (
+    Calibration,
+    CalibrationError,
+    load_calibration,
+    parse_calibration,
+)
+from imulab.calibration.fit import fit, source_entry
+from imulab.interop.exports import c_header, imucal_json
+from imulab.interop.imu_tk import CountsToUnits, import_imu_tk
+from imulab.interop.imucal import import_imucal
+from imulab.learning.export import c_header as net_c_header
+from imulab.learning.export import weights_json
+from imulab.learning.model_file import ModelError, NetworkModel, parse_model
+from imulab.rig.config import load_rig_config
+
+log = logging.getLogger("imulab")
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    sweeps, sources = [], []
+    for path in args.sweeps:
+        sweeps.append(read_sweep_csv(path))
+        sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
+    cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config))
+    out = Path(args.out)
+    write_atomically(out, cal.to_json())
+    report = cal.model_dump().get("report", {})
+    log.info(
+        "%s fit of %d pose(s): accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
+        args.method,
+        report.get("poses", 0),
+        report.get("accelerometer_norm_residual_mg_rms", math.nan),
+        report.get("magnetometer_norm_residual_uT_rms", math.nan),
+    )
+    for note in report.get("notes", []):
+        log.warning("%s", note)
+    log.info("calibration written to %s", out)
+    return 0
+
+
+def write_atomically(path: str | Path, text: str) -> None:
+    out = Path(path)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(text)
+    tmp.replace(out)
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    if args.format == "imu-tk":
+        if len(args.inputs) != 2:
+            raise SweepCsvError("imu-tk import takes two files: ACC.mat GYRO.mat")
+        units = CountsToUnits(
+            acc_counts_per_g=args.acc_counts_per_g, gyro_counts_per_dps=args.gyro_counts_per_dps
+        )
+        rows = import_imu_tk(args.inputs[0], args.inputs[1], units)
+    else:
+        if len(args.inputs) != 2:
+            raise SweepCsvError("imucal import takes two files: SESSION.csv SECTIONS.json")
+        rows = import_imucal(args.inputs[0], args.inputs[1], args.sampling_hz)
+    n = write_sweep_csv(args.out, rows)
+    poses = len({r[2] for r in rows if r[2] is not None and r[2] >= 0})
+    log.info("%d rows, %d still intervals written to %s", n, poses, args.out)
+    return 0
+
+
+def cmd_apply(args: argparse.Namespace) -> int:
+    cal = load_calibration(args.calibration)
+    data = read_sweep_csv(args.sweep)
+    acc, gyro, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    rows = replace(data, acc_g=acc, gyro_dps=gyro, mag_uT=mag).rows()
+    n = write_sweep_csv(args.out, rows)
+    log.info("%d calibrated rows written to %s", n, args.out)
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    source = load_model_or_calibration(args.calibration)
+    if isinstance(source, NetworkModel):
+        if args.format == "imucal":
+            raise ModelError("imucal's format holds calibrations, not networks")
+        rig = load_rig_config(args.rig_config)
+        text = net_c_header(source, rig) if args.format == "c-header" else weights_json(source)
+    elif args.format == "weights-json":
+        raise CalibrationError("weights-json is for trained networks; this is a calibration")
+    else:
+        text = c_header(source) if args.format == "c-header" else imucal_json(source)
+    write_atomically(args.out, text)
+    log.info("%s written to %s", args.format, args.out)
+    return 0
+
+
+def load_model_or_calibration(path: str) -> NetworkModel | Calibration:
+    text = Path(path).read_text() if Path(path).is_file() else ""
+    if not text:
+        raise ModelError(f"cannot read {path}")
+    if '"imulab-model"' in text:
+        return parse_model(text, path)
+    return parse_calibration(text, path)
