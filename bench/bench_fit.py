@@ -13,15 +13,12 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import io
 import time
 
 import numpy as np
 
-from imulab.acquisition.documents import Document, PoseDone
-from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.memory import record
 from imulab.acquisition.plans import resolve_plan
-from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.calibration.ellipsoid import fit_magnetometer
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import pose_stats
@@ -40,19 +37,7 @@ def best_of(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
 
 def main() -> None:
     config = load_rig_config()
-    rig = SimRig(config, seed=0)
-    rows: list[tuple[float | int | None, ...]] = []
-
-    def collect(doc: Document) -> None:
-        if isinstance(doc, PoseDone):
-            rows.extend(doc.rows)
-
-    SweepExecutor(
-        rig, config, resolve_plan("seed", mounts=2), "bench", collect, auto_remount=True
-    ).run()
-    text = io.StringIO()
-    write_rows(text, rows)
-    data = parse_sweep_csv(text.getvalue())
+    _, data = record(SimRig(config, seed=0), config, resolve_plan("seed", mounts=2), "bench")
     full_s = best_of(lambda: fit([data], "full", rig=config), 3)
     stats_s = best_of(lambda: pose_stats(data), 3)
     print(

@@ -7,13 +7,10 @@ pass/fail: the machine is shared and noisy, so the speed-up ratio is the number 
 
 from __future__ import annotations
 
-import io
 import time
 
-from imulab.acquisition.documents import Document, PoseDone
-from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.memory import record
 from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import load_rig_config
@@ -22,25 +19,16 @@ from imulab.rig.config import load_rig_config
 def main() -> None:
     config = load_rig_config()
     rig = SimRig(config, seed=0)
-    rows: list[tuple[float | int | None, ...]] = []
-
-    def collect(doc: Document) -> None:
-        if isinstance(doc, PoseDone):
-            rows.extend(doc.rows)
-
     t0 = time.perf_counter()
-    SweepExecutor(rig, config, PRESETS["seed"], "bench", collect).run()
+    _, data = record(rig, config, PRESETS["seed"], "bench", auto_remount=False)
     sweep_s = time.perf_counter() - t0
     simulated_s = rig.clock.now()
     print(
         f"seed sweep, 1 mount: {simulated_s:.0f} s simulated ({simulated_s / 60:.1f} min on "
         f"the real rig), {sweep_s:.2f} s wall: {simulated_s / sweep_s:.0f}× real time, "
-        f"{len(rows)} rows"
+        f"{len(data)} rows"
     )
 
-    text = io.StringIO()
-    write_rows(text, rows)
-    data = parse_sweep_csv(text.getvalue())
     t0 = time.perf_counter()
     repeats = 5
     for _ in range(repeats):

@@ -6,7 +6,6 @@ Target (issue 4): training to early stop in ≤ 60 s on 2 CPU cores. Figures, no
 
 from __future__ import annotations
 
-import io
 import shutil
 import subprocess
 import tempfile
@@ -16,10 +15,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from imulab.acquisition.documents import Document, PoseDone
-from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.memory import record
 from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import SweepData, parse_sweep_csv, write_rows
+from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
 from imulab.learning.export import c_header
@@ -31,17 +29,8 @@ from imulab.rig.config import RigConfig, load_rig_config
 
 
 def sweep(config: RigConfig, run_seed: int) -> SweepData:
-    rig = SimRig(config, seed=0, run_seed=run_seed)
-    rows: list[tuple[float | int | None, ...]] = []
-
-    def collect(doc: Document) -> None:
-        if isinstance(doc, PoseDone):
-            rows.extend(doc.rows)
-
-    SweepExecutor(rig, config, PRESETS["seed"], "bench", collect).run()
-    text = io.StringIO()
-    write_rows(text, rows)
-    return parse_sweep_csv(text.getvalue())
+    """One mount of the seed plan on simulated part 0; run_seed picks the sweep's noise."""
+    return record(SimRig(config, seed=0, run_seed=run_seed), config, PRESETS["seed"])[1]
 
 
 def c_time_per_sample(model: NetworkModel, config: RigConfig, x: np.ndarray) -> float | None:

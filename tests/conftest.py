@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import socket
 import threading
 import time
@@ -13,10 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.documents import Document, PoseDone
-from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.memory import record
 from imulab.acquisition.plans import PRESETS, SweepPlan
-from imulab.acquisition.sweep_csv import SweepData, parse_sweep_csv, write_rows
+from imulab.acquisition.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig, load_rig_config
 
@@ -30,20 +28,14 @@ def rig_config() -> RigConfig:
     return load_rig_config()
 
 
-def run_sim_sweep(config: RigConfig, plan: SweepPlan, seed: int = 0) -> tuple[SimRig, SweepData]:
+def run_sim_sweep(
+    config: RigConfig, plan: SweepPlan, seed: int = 0, run_seed: int | None = None
+) -> tuple[SimRig, SweepData]:
     """Run `plan` on a fast simulated rig; returns the rig (its truth) and the sweep."""
-    rig = SimRig(config, seed=seed)
-    rows = []
-
-    def collect(doc: Document) -> None:
-        if isinstance(doc, PoseDone):
-            rows.extend(doc.rows)
-
-    stop = SweepExecutor(rig, config, plan, f"test-{seed}", collect, auto_remount=True).run()
+    rig = SimRig(config, seed=seed, run_seed=run_seed)
+    stop, data = record(rig, config, plan, f"sim seed {seed}")
     assert stop.exit_status == "success", stop.reason
-    text = io.StringIO()
-    write_rows(text, rows)
-    return rig, parse_sweep_csv(text.getvalue(), f"sim seed {seed}")
+    return rig, data
 
 
 @pytest.fixture(scope="session")

@@ -17,7 +17,6 @@ from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
-from imulab.devices.sim.rig import SimRig
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.export import c_header
 from imulab.learning.geometric import geometric_angles
@@ -38,29 +37,8 @@ FAST = {"max_epochs": 400, "patience": 30}
 def part(rig_config: RigConfig) -> tuple[SweepData, SweepData, Calibration]:
     """A sweep, a second sweep of the same IMU (other noise), and the part's calibration."""
     _, data = run_sim_sweep(rig_config, MEDIUM, seed=51)
-    other = SimRig(rig_config, seed=51, run_seed=77)
-    from imulab.acquisition.documents import PoseDone
-    from imulab.acquisition.executor import SweepExecutor
-
-    rows: list[tuple[float | int | None, ...]] = []
-    SweepExecutor(
-        other,
-        rig_config,
-        MEDIUM,
-        "again",
-        lambda d: rows.extend(d.rows) if isinstance(d, PoseDone) else None,
-    ).run()
-    import io
-
-    from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
-
-    text = io.StringIO()
-    write_rows(text, rows)
-    return (
-        data,
-        parse_sweep_csv(text.getvalue(), "second sweep"),
-        fit([data], "full", rig=rig_config),
-    )
+    _, again = run_sim_sweep(rig_config, MEDIUM, seed=51, run_seed=77)
+    return data, again, fit([data], "full", rig=rig_config)
 
 
 def _separate_rmse(model: NetworkModel, other: SweepData, rig: RigConfig) -> np.ndarray:

@@ -1,0 +1,32 @@
+"""Run a sweep straight into memory: for notebooks, benchmarks and tests."""
+
+from __future__ import annotations
+
+import io
+
+from imulab.acquisition.documents import Document, PoseDone, RunStop
+from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.plans import SweepPlan
+from imulab.acquisition.sweep_csv import Row, SweepData, parse_sweep_csv, write_rows
+from imulab.devices.interfaces import RigBackend
+from imulab.rig.config import RigConfig
+
+
+def record(
+    rig: RigBackend,
+    config: RigConfig,
+    plan: SweepPlan,
+    run_id: str = "memory",
+    auto_remount: bool = True,
+) -> tuple[RunStop, SweepData]:
+    """Execute `plan` and return its stop document and the sweep, as the CSV would hold it."""
+    rows: list[Row] = []
+
+    def collect(doc: Document) -> None:
+        if isinstance(doc, PoseDone):
+            rows.extend(doc.rows)
+
+    stop = SweepExecutor(rig, config, plan, run_id, collect, auto_remount=auto_remount).run()
+    text = io.StringIO()
+    write_rows(text, rows)
+    return stop, parse_sweep_csv(text.getvalue(), run_id)
