@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +34,7 @@ log = logging.getLogger(__name__)
 # Called for every sample read, with the latest measured joint angles (deg) if known.
 SampleHook = Callable[[ImuSample, tuple[float, float] | None], None]
 MOVE_TIMEOUT_S = 30.0
+FAULT_POLL_S = 0.05
 ARRIVAL_UNITS = 2  # compliance margin (1) plus one unit of rounding
 
 
@@ -101,6 +103,7 @@ class SweepExecutor:
         on_sample: SampleHook | None = None,
         auto_remount: bool = False,
         truth: dict[str, Any] | None = None,
+        pause_on_fault: bool = False,
     ) -> None:
         plan.check_against(config)
         self.rig, self.config, self.plan, self.run_id = rig, config, plan, run_id
@@ -109,6 +112,7 @@ class SweepExecutor:
         self.on_sample = on_sample
         self.auto_remount = auto_remount
         self.truth = truth
+        self.pause_on_fault = pause_on_fault
         self.poses = expand(plan)
         self._progress = _Progress()
         self._ids = [j.servo_id for j in config.joints]
@@ -136,7 +140,7 @@ class SweepExecutor:
                     mount = pose.mount
                     self._wait_for_remount(mount)
                 self._checkpoint()
-                self.emit(self._measure_pose(pose))
+                self.emit(self._measure_pose_or_pause(pose))
         except SweepAborted:
             status, reason = "aborted", "aborted by the operator"
         except DeviceError as exc:
@@ -152,6 +156,25 @@ class SweepExecutor:
         stop = RunStop(self.run_id, status, reason, self._progress.done)
         self.emit(stop)
         return stop
+
+    def _measure_pose_or_pause(self, pose: PlannedPose) -> PoseDone:
+        """Measure a pose; on a device fault, pause with the reason and retry it on resume
+        (its partial samples are dropped; every completed pose is already stored)."""
+        while True:
+            try:
+                return self._measure_pose(pose)
+            except DeviceError as exc:
+                if not self.pause_on_fault:
+                    raise
+                self.emit(Fault(self.run_id, f"paused at pose {pose.index}: {exc}"))
+                self.control.pause()
+                self.control.state = "fault"
+                while self.control.paused:
+                    if self.control.aborted:
+                        raise SweepAborted from exc
+                    time.sleep(FAULT_POLL_S)  # the devices may be what failed: wait, read nothing
+                self.control.state = "running"
+                self._prepare_servos()
 
     def _prepare_servos(self) -> None:
         speed_unit = speed_unit_from_rpm(self.plan.speed_rpm)

@@ -68,9 +68,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         plan.poses_per_mount(),
         plan.mounts,
     )
-    # A simulated rig remounts itself; a real one would wait for the operator.
+    # Simulated and emulated rigs remount themselves; a real one waits for the operator.
+    self_remounting = args.rig in ("sim", "emulated")
     stop = SweepExecutor(
-        rig, config, plan, out.stem, writer, auto_remount=args.rig == "sim", truth=truth
+        rig, config, plan, out.stem, writer, auto_remount=self_remounting, truth=truth
     ).run()
     writer.finish()
     rig.close()

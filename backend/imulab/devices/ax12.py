@@ -17,3 +17,36 @@ def rpm_from_speed_unit(speed_unit: int) -> float:
     if speed_unit == 0:
         return MAX_SPEED_RPM
     return min(speed_unit * RPM_PER_SPEED_UNIT, MAX_SPEED_RPM)
+
+
+# Control table (Protocol 1.0): address → (name, size in bytes).
+ADDR_MODEL_NUMBER = 0
+ADDR_ID = 3
+ADDR_BAUD_RATE = 4
+ADDR_TORQUE_ENABLE = 24
+ADDR_GOAL_POSITION = 30
+ADDR_MOVING_SPEED = 32
+ADDR_PRESENT_POSITION = 36
+ADDR_PRESENT_SPEED = 38
+ADDR_PRESENT_LOAD = 40
+ADDR_PRESENT_VOLTAGE = 42
+ADDR_PRESENT_TEMPERATURE = 43
+ADDR_MOVING = 46
+CONTROL_TABLE_SIZE = 50
+
+# Status packet error bits, in an operator's words.
+ERROR_BITS = {
+    0x01: "input voltage out of range",
+    0x02: "goal outside the angle limits",
+    0x04: "overheating",
+    0x08: "command out of range",
+    0x10: "checksum error in the instruction",
+    0x20: "overload: the load exceeds the torque limit",
+    0x40: "undefined instruction",
+}
+
+
+def describe_error(error: int) -> str:
+    """The status packet's error byte as words."""
+    words = [text for bit, text in ERROR_BITS.items() if error & bit]
+    return ", ".join(words) if words else "no error"

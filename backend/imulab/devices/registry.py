@@ -19,10 +19,21 @@ def _open_sim(config: RigConfig, seed: int, speed: float, run_seed: int | None) 
     return SimRig(config, seed=seed, speed=speed, run_seed=run_seed)
 
 
+def _open_emulated(config: RigConfig, seed: int, speed: float, run_seed: int | None) -> RigBackend:
+    from imulab.devices.emulated import EmulatedRig
+
+    return EmulatedRig(config, seed=seed, speed=speed, run_seed=run_seed)
+
+
 _BACKENDS: dict[str, tuple[str, Callable[[RigConfig, int, float, int | None], RigBackend]]] = {
     "sim": (
         "simulated rig in-process (AX-12A servos and an MPU-9250 with a known error model)",
         _open_sim,
+    ),
+    "emulated": (
+        "the real drivers (dynamixel-sdk, pyserial) against emulated AX-12A servos and IMU "
+        "stream on pseudo-terminals",
+        _open_emulated,
     ),
 }
 

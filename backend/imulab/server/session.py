@@ -58,6 +58,7 @@ class SweepJob:
         elif doc.kind == "pose":
             self.poses_done = doc.poses_done
             self.remount = None
+            self.fault = None
         elif doc.kind == "remount":
             self.remount = {"mount": doc.mount, "instruction": doc.instruction}
         elif doc.kind == "fault":
@@ -189,6 +190,7 @@ class RigSession:
             emit,
             job.control,
             on_sample=self._on_sample,
+            pause_on_fault=True,
             truth=truth() if callable(truth) else None,
         )
         executor.run()

@@ -18,6 +18,7 @@ from imulab.devices.imu_format import (
     clip_int16,
     sample_from_counts,
 )
+from imulab.devices.imu_protocol import CountsLine
 from imulab.devices.interfaces import Clock, ImuSample
 from imulab.devices.sim.error_model import ImuErrorModel
 
@@ -66,6 +67,11 @@ class SimImu:
 
     def read(self) -> ImuSample:
         """The next sample in time order, waiting (in simulated time) until it exists."""
+        line = self.read_counts()
+        return sample_from_counts(line.t_us / 1e6, line.acc, line.gyro, line.mag_ak8963, line.temp)
+
+    def read_counts(self) -> CountsLine:
+        """The next sample as the chip's counts (what the firmware puts on the line)."""
         now = self.clock.now()
         t = self._next_index / self._rate
         if now - t > MAX_BACKLOG_S:  # nobody read for a while: the oldest lines were lost
@@ -76,7 +82,7 @@ class SimImu:
         if t > now:
             self.clock.sleep(t - now)
         self._next_index += 1
-        return self._sample_at(t)
+        return self._counts_at(t)
 
     def truth_at(self, t: float) -> tuple[Arr, Arr, Arr]:
         """(specific force in g, angular rate in deg/s, field in µT), all in the box frame."""
@@ -105,29 +111,18 @@ class SimImu:
         R_then, R_now = self._pose_at(t - dt)[:3, :3], self._pose_at(t)[:3, :3]
         return np.degrees(Rotation.from_matrix(R_then.T @ R_now).as_rotvec()) / dt
 
-    def _sample_at(self, t: float) -> ImuSample:
+    def _counts_at(self, t: float) -> CountsLine:
         acc_true, _, field_true = self.truth_at(t)
         omega_true = self.mean_rate(t)
         model, rng = self.error_model, self._rng
-        acc = model.raw_acc(acc_true, rng)
-        gyro = model.raw_gyro(omega_true, acc_true, rng)
-        mag_chip = ak8963_from_accel_axes(tuple(model.raw_mag(field_true, rng)))
-        return sample_from_counts(
-            t,
-            (
-                clip_int16(acc[0] * ACC_LSB_PER_G),
-                clip_int16(acc[1] * ACC_LSB_PER_G),
-                clip_int16(acc[2] * ACC_LSB_PER_G),
-            ),
-            (
-                clip_int16(gyro[0] * GYRO_LSB_PER_DPS),
-                clip_int16(gyro[1] * GYRO_LSB_PER_DPS),
-                clip_int16(gyro[2] * GYRO_LSB_PER_DPS),
-            ),
-            (
-                clip_int16(mag_chip[0] / MAG_UT_PER_LSB),
-                clip_int16(mag_chip[1] / MAG_UT_PER_LSB),
-                clip_int16(mag_chip[2] / MAG_UT_PER_LSB),
-            ),
-            clip_int16((self._temp_c + rng.normal(0, 0.05) - TEMP_OFFSET_C) * TEMP_LSB_PER_C),
+        acc = model.raw_acc(acc_true, rng) * ACC_LSB_PER_G
+        gyro = model.raw_gyro(omega_true, acc_true, rng) * GYRO_LSB_PER_DPS
+        mag = np.array(ak8963_from_accel_axes(tuple(model.raw_mag(field_true, rng)))) / (
+            MAG_UT_PER_LSB
         )
+        temp = (self._temp_c + rng.normal(0, 0.05) - TEMP_OFFSET_C) * TEMP_LSB_PER_C
+
+        def counts(v: Arr) -> tuple[int, int, int]:
+            return (clip_int16(v[0]), clip_int16(v[1]), clip_int16(v[2]))
+
+        return CountsLine(round(t * 1e6), counts(acc), counts(gyro), counts(mag), clip_int16(temp))

@@ -129,7 +129,8 @@ class SimServoBus:
             )
 
     def present_position(self, servo_id: int) -> int:
-        return round(self._servo(servo_id).pot_unit(self.clock.now()))
+        unit = round(self._servo(servo_id).pot_unit(self.clock.now()))
+        return max(0, min(AX12_UNITS - 1, unit))  # the potentiometer's range
 
     def is_moving(self, servo_id: int) -> bool:
         return self.clock.now() < self._servo(servo_id).segment.t_stop

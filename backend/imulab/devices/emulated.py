@@ -1,0 +1,70 @@
+"""The emulated rig: the simulator's physics behind pseudo-terminals, driven by the real
+drivers (dynamixel-sdk for the servos, pyserial for the IMU), exactly as hardware would be."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from imulab.devices.dynamixel import DynamixelBus
+from imulab.devices.emulators.ax12_emulator import Ax12Emulator
+from imulab.devices.emulators.imu_emulator import ImuEmulator
+from imulab.devices.imu_serial import SerialImu
+from imulab.devices.sim.rig import SimRig
+from imulab.rig.config import RigConfig
+
+
+class WallClock:
+    """Real time: what a rig with real devices lives in."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0:
+            time.sleep(seconds)
+
+
+class EmulatedRig:
+    """A RigBackend whose devices are emulated on ptys; `speed` runs their physics faster."""
+
+    name = "emulated"
+
+    def __init__(
+        self, config: RigConfig, seed: int = 0, speed: float = 1.0, run_seed: int | None = None
+    ) -> None:
+        if not math.isfinite(speed):
+            speed = 1.0  # serial devices live in real time (a faster clock is allowed)
+        self.physics = SimRig(config, seed=seed, speed=speed, run_seed=run_seed)
+        ids = [j.servo_id for j in config.joints]
+        self.servo_emulator = Ax12Emulator(self.physics.servos, ids, seed)
+        self.imu_emulator = ImuEmulator(self.physics.imu, seed)
+        self.clock = WallClock()
+        self.servos = DynamixelBus(self.servo_emulator.path)
+        self.imu = SerialImu(
+            self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz * speed
+        )
+        self.speed = speed
+
+    def remounted(self, mount: int) -> None:
+        self.physics.remounted(mount)
+
+    def truth(self) -> dict[str, Any]:
+        return self.physics.truth()
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "emulated",
+            "rig": self.physics.config.name,
+            "seed": self.physics.seed,
+            "clock_speed": self.speed,
+            "sample_rate_hz": self.physics.imu.sample_rate_hz,
+            "ports": {"servos": self.servo_emulator.path, "imu": self.imu_emulator.path},
+        }
+
+    def close(self) -> None:
+        self.imu_emulator.close()
+        self.servo_emulator.close()
+        self.imu.close()
+        self.servos.close()

@@ -1,0 +1,79 @@
+"""The IMU reader on pyserial: lines of the imulab protocol in, ImuSamples out.
+
+Resynchronises after garbage or partial lines, counts dropped (sequence gaps in the
+sensor time) and corrupt lines, unwraps the Teensy's 32-bit microsecond clock, and reports
+a stalled stream as a DeviceError.
+"""
+
+from __future__ import annotations
+
+import serial
+
+from imulab.devices.imu_format import sample_from_counts
+from imulab.devices.imu_protocol import WRAP_US, LineError, decode
+from imulab.devices.interfaces import DeviceError, ImuSample
+
+STALL_S = 1.0
+
+
+class SerialImu:
+    """ImuStream over a serial port (the Teensy's USB or Bluetooth serial, or an emulator)."""
+
+    def __init__(
+        self,
+        port: str,
+        baud: int = 57600,
+        sample_rate_hz: float = 57600 / 850,
+        stall_s: float = STALL_S,
+    ) -> None:
+        try:
+            self._serial = serial.Serial(port, baud, timeout=stall_s)
+        except serial.SerialException as exc:
+            raise DeviceError(f"cannot open the IMU port {port}: {exc}") from exc
+        self.port_name = port
+        self._rate = sample_rate_hz
+        self._stall_s = stall_s
+        self.corrupt_lines = 0
+        self.dropped_lines = 0
+        self._last_us: int | None = None
+        self._wraps = 0
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self._rate
+
+    def read(self) -> ImuSample:
+        """The next valid line as a sample; DeviceError when nothing arrives for stall_s."""
+        while True:
+            try:
+                raw = self._serial.read_until(b"\n")
+            except serial.SerialException as exc:
+                raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
+            if not raw.endswith(b"\n"):
+                raise DeviceError(
+                    f"the IMU stream stalled: no complete line for {self._stall_s:g} s "
+                    "(unplugged, or the Teensy stopped?)"
+                )
+            start = raw.rfind(b"$")  # skip garbage before the last start of line
+            try:
+                line = decode(raw[start:] if start >= 0 else raw)
+            except LineError:
+                self.corrupt_lines += 1
+                continue
+            return sample_from_counts(
+                self._seconds(line.t_us), line.acc, line.gyro, line.mag_ak8963, line.temp
+            )
+
+    def _seconds(self, t_us: int) -> float:
+        if self._last_us is not None:
+            if t_us < self._last_us - WRAP_US // 2:
+                self._wraps += 1
+            gap = (t_us - self._last_us) % WRAP_US
+            expected = 1e6 / self._rate
+            if gap > 1.5 * expected:
+                self.dropped_lines += round(gap / expected) - 1
+        self._last_us = t_us
+        return (self._wraps * WRAP_US + t_us) / 1e6
+
+    def close(self) -> None:
+        self._serial.close()

@@ -1,0 +1,154 @@
+"""The real drivers (dynamixel-sdk, pyserial) against emulated devices on pseudo-terminals,
+and what a sweep does when a device misbehaves."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from imulab.acquisition.memory import record
+from imulab.acquisition.plans import PRESETS
+from imulab.calibration.fit import fit
+from imulab.devices.dynamixel import DynamixelBus
+from imulab.devices.emulated import EmulatedRig
+from imulab.devices.emulators.ax12_emulator import Ax12Emulator
+from imulab.devices.imu_protocol import CountsLine, LineError, decode, encode
+from imulab.devices.interfaces import DeviceError
+from imulab.devices.sim.rig import SimRig
+from imulab.rig.config import RigConfig
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings
+
+SPEED = 5.0
+
+
+def test_line_protocol_round_trips_and_rejects_damage() -> None:
+    line = CountsLine(4294967295, (1, -2, 16384), (-32768, 0, 5), (100, -200, 300), 3000)
+    raw = encode(line)
+    assert raw.startswith(b"$IMU,") and raw.endswith(b"\r\n") and len(raw) <= 85
+    assert decode(raw) == line
+    with pytest.raises(LineError, match="checksum"):
+        decode(raw.replace(b",5,", b",6,"))
+    with pytest.raises(LineError):
+        decode(raw[:20])
+
+
+def test_driver_against_the_ax12_emulator(rig_config: RigConfig) -> None:
+    sim = SimRig(rig_config, seed=0, speed=1.0)
+    emulator = Ax12Emulator(sim.servos, [1, 2])
+    bus = DynamixelBus(emulator.path)
+    try:
+        assert bus.ping(1) == 12
+        bus.set_torque(2, True)
+        bus.set_moving_speed(2, 300)
+        start = bus.present_position(2)
+        bus.set_goals({2: start + 50})
+        assert bus.is_moving(2)
+        assert bus.health(2)["voltage_v"] == pytest.approx(12.0)
+        with pytest.raises(DeviceError, match="servo 9 does not answer"):
+            bus.ping(9)
+        emulator.faults.error_bits[1] = 0x04
+        with pytest.raises(DeviceError, match="servo 1 reports: overheating"):
+            bus.present_position(1)
+        emulator.faults.error_bits.clear()
+        emulator.faults.corrupt_probability = 0.3  # the driver's retry absorbs most of these
+        readings = []
+        for _ in range(40):
+            try:
+                readings.append(bus.present_position(1))
+            except DeviceError as exc:
+                assert "corrupted packets" in str(exc)
+        assert len(readings) > 25
+    finally:
+        bus.close()
+        emulator.close()
+
+
+def test_emulated_sweep_fits_like_the_simulated_one(rig_config: RigConfig) -> None:
+    rig = EmulatedRig(rig_config, seed=6, speed=SPEED)
+    try:
+        rig.imu_emulator.faults.garbage_probability = 0.02
+        rig.imu_emulator.faults.truncate_probability = 0.02
+        stop, data = record(rig, rig_config, PRESETS["quick"], "emulated")
+    finally:
+        rig.close()
+    assert stop.exit_status == "success" and stop.poses_done == 24
+    assert rig.imu.corrupt_lines > 0  # damaged lines were seen, skipped and counted
+    cal = fit([data], "full", rig=rig_config)
+    truth = rig.truth()["calibration"]
+    np.testing.assert_allclose(cal.gyroscope.bias, truth["gyroscope"]["bias"], atol=0.05)
+    np.testing.assert_allclose(
+        cal.accelerometer.bias[:2], truth["accelerometer"]["bias"][:2], atol=0.003
+    )
+
+
+@pytest.fixture
+def emulated_client(tmp_path: Path) -> Iterator[TestClient]:
+    with TestClient(
+        create_app(ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None))
+    ) as client:
+        assert (
+            client.post(
+                "/api/rig/connect", json={"kind": "emulated", "seed": 1, "speed": SPEED}
+            ).status_code
+            == 200
+        )
+        yield client
+
+
+def _wait(client: TestClient, job_id: str, until: Any, timeout: float = 30.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while True:
+        job = client.get(f"/api/sweeps/{job_id}").json()
+        if until(job):
+            return job
+        assert time.monotonic() < deadline, job
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize(
+    ("inject", "clear", "words"),
+    [
+        (
+            lambda rig: rig.servo_emulator.faults.silent.add(2),
+            lambda rig: rig.servo_emulator.faults.silent.clear(),
+            "servo 2 does not answer",
+        ),
+        (
+            lambda rig: rig.servo_emulator.faults.error_bits.update({1: 0x20}),
+            lambda rig: rig.servo_emulator.faults.error_bits.clear(),
+            "overload",
+        ),
+        (
+            lambda rig: setattr(rig.imu_emulator.faults, "unplugged", True),
+            lambda rig: setattr(rig.imu_emulator.faults, "unplugged", False),
+            "IMU stream stalled",
+        ),
+    ],
+    ids=["silent servo", "overload", "IMU unplugged"],
+)
+def test_a_fault_pauses_the_sweep_and_resume_finishes_it(
+    emulated_client: TestClient, inject: Any, clear: Any, words: str
+) -> None:
+    client = emulated_client
+    rig = client.app.state.imulab.session.backend  # type: ignore[attr-defined]
+    job = client.post("/api/sweeps", json={"plan": "quick"}).json()
+    _wait(client, job["id"], lambda j: j["poses_done"] >= 3)
+    inject(rig)
+    paused = _wait(client, job["id"], lambda j: j["state"] == "fault")
+    assert words in paused["fault"]
+    kept = client.get(f"/api/runs/{job['id']}").json()["poses_done"]
+    assert kept >= 3  # every completed pose is stored
+    clear(rig)
+    client.post(f"/api/sweeps/{job['id']}/resume")
+    done = _wait(client, job["id"], lambda j: j["exit_status"] is not None, timeout=60)
+    assert done["exit_status"] == "success" and done["poses_done"] == 24
+    csv = client.get(f"/api/runs/{job['id']}/csv").text
+    poses = {int(line.split(",")[2]) for line in csv.splitlines()[1:]} - {-1}
+    assert poses == set(range(24))  # the interrupted pose was measured again, once
