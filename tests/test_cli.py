@@ -40,7 +40,10 @@ def test_two_mount_sweep_with_the_remount_done_by_the_simulator(tmp_path: Path) 
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["sweep", "--rig", "robot", "--out", "x.csv"], "unknown rig 'robot'; available: emulated, sim"),
+        (
+            ["sweep", "--rig", "robot", "--out", "x.csv"],
+            "unknown rig 'robot'; available: emulated, sim",
+        ),
         (["sweep", "--plan", "huge", "--out", "x.csv"], "neither a preset"),
         (["sweep", "--plan", "quick", "--mounts", "5", "--out", "x.csv"], "asks for 5 mounts"),
     ],

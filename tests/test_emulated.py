@@ -152,3 +152,61 @@ def test_a_fault_pauses_the_sweep_and_resume_finishes_it(
     csv = client.get(f"/api/runs/{job['id']}/csv").text
     poses = {int(line.split(",")[2]) for line in csv.splitlines()[1:]} - {-1}
     assert poses == set(range(24))  # the interrupted pose was measured again, once
+
+
+def test_the_real_backend_runs_on_the_ports_the_rig_config_names(rig_config: RigConfig) -> None:
+    """A real rig whose ports happen to be emulators' pseudo-terminals: the whole real code
+    path (port resolution, drivers, operator remount) without hardware."""
+    from imulab.acquisition.executor import SweepControl, SweepExecutor
+    from imulab.devices.emulators.imu_emulator import ImuEmulator
+    from imulab.devices.real import RealRig
+    from imulab.rig.config import PortsConfig
+
+    physics = SimRig(rig_config, seed=8, speed=SPEED)
+    servo_emulator = Ax12Emulator(physics.servos, [1, 2])
+    imu_emulator = ImuEmulator(physics.imu)
+    config = rig_config.model_copy(
+        update={"ports": PortsConfig(servos=servo_emulator.path, imu=imu_emulator.path)}
+    )
+    rig = RealRig(config)
+    try:
+        assert rig.describe()["ports"]["servos"] == servo_emulator.path
+        docs: list[Any] = []
+        stop = SweepExecutor(
+            rig, config, PRESETS["quick"], "real", docs.append, SweepControl()
+        ).run()
+        assert stop.exit_status == "success" and stop.poses_done == 24
+    finally:
+        rig.close()
+        imu_emulator.close()
+        servo_emulator.close()
+    with pytest.raises(DeviceError, match="names no \\[ports\\]"):
+        RealRig(rig_config)
+    missing = rig_config.model_copy(
+        update={"ports": PortsConfig(servos="/dev/ttyNOPE", imu="serial:XYZ")}
+    )
+    with pytest.raises(DeviceError, match="/dev/ttyNOPE does not exist"):
+        RealRig(missing)
+
+
+def test_ports_list_shows_the_emulated_rigs_terminals(emulated_client: TestClient) -> None:
+    ports = emulated_client.get("/api/ports").json()
+    emulated = [p for p in ports if p["kind"] == "emulated"]
+    assert {p["description"] for p in emulated} == {"emulated servos", "emulated imu"}
+    assert all(p["device"].startswith("/dev/pts/") for p in emulated)
+
+
+def test_a_stalled_servo_is_reported_as_not_reaching_its_pose(rig_config: RigConfig) -> None:
+    from imulab.acquisition import executor
+
+    rig = EmulatedRig(rig_config, seed=3, speed=SPEED)
+    old = executor.MOVE_TIMEOUT_S
+    executor.MOVE_TIMEOUT_S = 3.0
+    try:
+        rig.servo_emulator.faults.stalled.add(2)
+        stop, _ = record(rig, rig_config, PRESETS["quick"], "stalled")
+    finally:
+        executor.MOVE_TIMEOUT_S = old
+        rig.close()
+    assert stop.exit_status == "failed"  # without an operator to resume, the run ends
+    assert "did not reach pose" in stop.reason and "stalled or blocked" in stop.reason

@@ -17,7 +17,7 @@ from imulab.calibration.contract import (
 )
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS
 from imulab.calibration.poses import FitError
-from imulab.commands.acquisition import cmd_plan_check, cmd_sweep
+from imulab.commands.acquisition import cmd_plan_check, cmd_ports, cmd_sweep
 from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_import
 from imulab.commands.learning import cmd_predict, cmd_train
 from imulab.commands.serve import cmd_serve
@@ -126,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     check.add_argument("--json", action="store_true", help="print the whole report as JSON")
     check.set_defaults(func=cmd_plan_check)
+
+    ports = sub.add_parser("ports", help="list serial ports and their stable names")
+    ports.add_argument("--json", action="store_true")
+    ports.set_defaults(func=cmd_ports)
 
     serve = sub.add_parser("serve", help="start the web server")
     serve.add_argument("--host", default="127.0.0.1")

@@ -274,7 +274,8 @@ class SweepExecutor:
                 if s.t_s - t_command > MOVE_TIMEOUT_S:
                     raise DeviceError(
                         f"servos did not reach pose {pose.index} "
-                        f"(q1={pose.q1_deg:g}°, q2={pose.q2_deg:g}°) within {MOVE_TIMEOUT_S:g} s"
+                        f"(q1={pose.q1_deg:g}°, q2={pose.q2_deg:g}°) within {MOVE_TIMEOUT_S:g} s:"
+                        " a servo stalled or blocked?"
                     )
                 continue
             if stopped_at is None:

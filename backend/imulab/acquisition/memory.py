@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 
+import numpy as np
+
 from imulab.acquisition.documents import Document, PoseDone, RunStop
 from imulab.acquisition.executor import SweepExecutor
 from imulab.acquisition.plans import SweepPlan
@@ -27,6 +29,11 @@ def record(
             rows.extend(doc.rows)
 
     stop = SweepExecutor(rig, config, plan, run_id, collect, auto_remount=auto_remount).run()
+    if not rows:  # the run stopped before its first pose
+        empty = np.empty((0, 3))
+        return stop, SweepData.without_rig(
+            np.empty(0), np.empty(0, dtype=np.int64), empty, empty, run_id, empty
+        )
     text = io.StringIO()
     write_rows(text, rows)
     return stop, parse_sweep_csv(text.getvalue(), run_id)

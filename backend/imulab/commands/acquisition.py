@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
-from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import resolve_plan
 from imulab.acquisition.sweep_csv import (
     COLUMNS,
@@ -27,8 +27,9 @@ class _CsvWriter:
     """Document subscriber that appends each pose's rows to `OUT.partial` as it completes,
     and renames it to OUT when the run ends (so a crash keeps every finished pose)."""
 
-    def __init__(self, out: Path) -> None:
+    def __init__(self, out: Path, control: SweepControl | None = None) -> None:
         self.out = out
+        self.control = control  # set: remounts are confirmed by the operator at the terminal
         self.partial = out.with_name(out.name + ".partial")
         self.file = self.partial.open("w", newline="")
         self.file.write(",".join(COLUMNS) + "\n")
@@ -43,6 +44,9 @@ class _CsvWriter:
                 log.info("pose %d/%d", doc.poses_done, doc.poses_total)
         elif isinstance(doc, RemountNeeded):
             log.info("remount: %s", doc.instruction)
+            if self.control is not None:
+                input("Press Enter once the IMU is remounted (Ctrl-C aborts)… ")
+                self.control.confirm_remount(doc.mount)
         elif isinstance(doc, Fault):
             log.error("fault: %s", doc.message)
 
@@ -60,7 +64,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     truth_of = getattr(rig, "truth", None)
     truth = truth_of() if callable(truth_of) else None
     out = Path(args.out)
-    writer = _CsvWriter(out)
+    # Simulated and emulated rigs remount themselves; a real one waits for the operator.
+    self_remounting = args.rig in ("sim", "emulated")
+    control = SweepControl()
+    writer = _CsvWriter(out, None if self_remounting else control)
     log.info(
         "sweep %r on rig %s: %d poses × %d mount(s)",
         plan.name,
@@ -68,10 +75,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         plan.poses_per_mount(),
         plan.mounts,
     )
-    # Simulated and emulated rigs remount themselves; a real one waits for the operator.
-    self_remounting = args.rig in ("sim", "emulated")
     stop = SweepExecutor(
-        rig, config, plan, out.stem, writer, auto_remount=self_remounting, truth=truth
+        rig, config, plan, out.stem, writer, control, auto_remount=self_remounting, truth=truth
     ).run()
     writer.finish()
     rig.close()
@@ -103,4 +108,19 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
     lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
     lines += [f"note: {n}" for n in report["notes"]]
     sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
+def cmd_ports(args: argparse.Namespace) -> int:
+    """List serial ports with the stable names to use in the rig config's [ports]."""
+    from imulab.devices.ports import available_ports
+
+    ports = available_ports()
+    if args.json:
+        sys.stdout.write(json.dumps([p.as_dict() for p in ports], indent=2) + "\n")
+        return 0
+    if not ports:
+        sys.stdout.write("no serial ports found (is the adapter plugged in?)\n")
+    for p in ports:
+        sys.stdout.write(f"{p.device:24s} {p.stable_name:40s} {p.description}\n")
     return 0

@@ -42,9 +42,8 @@ class EmulatedRig:
         self.imu_emulator = ImuEmulator(self.physics.imu, seed)
         self.clock = WallClock()
         self.servos = DynamixelBus(self.servo_emulator.path)
-        self.imu = SerialImu(
-            self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz * speed
-        )
+        # the lines' timestamps are the physics' time: their rate there is the link's
+        self.imu = SerialImu(self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz)
         self.speed = speed
 
     def remounted(self, mount: int) -> None:

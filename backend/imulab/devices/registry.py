@@ -25,6 +25,12 @@ def _open_emulated(config: RigConfig, seed: int, speed: float, run_seed: int | N
     return EmulatedRig(config, seed=seed, speed=speed, run_seed=run_seed)
 
 
+def _open_real(config: RigConfig, seed: int, speed: float, run_seed: int | None) -> RigBackend:
+    from imulab.devices.real import RealRig
+
+    return RealRig(config)
+
+
 _BACKENDS: dict[str, tuple[str, Callable[[RigConfig, int, float, int | None], RigBackend]]] = {
     "sim": (
         "simulated rig in-process (AX-12A servos and an MPU-9250 with a known error model)",
@@ -34,6 +40,10 @@ _BACKENDS: dict[str, tuple[str, Callable[[RigConfig, int, float, int | None], Ri
         "the real drivers (dynamixel-sdk, pyserial) against emulated AX-12A servos and IMU "
         "stream on pseudo-terminals",
         _open_emulated,
+    ),
+    "real": (
+        "AX-12A servos and the Teensy IMU on the serial ports the rig config names",
+        _open_real,
     ),
 }
 

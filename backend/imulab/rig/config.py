@@ -113,6 +113,14 @@ class QualityGates(_Strict):
     dip_spread_deg: Annotated[float, Field(gt=0.0)] = 1.5
 
 
+class PortsConfig(_Strict):
+    """Where a real rig's devices are: a path, a /dev/serial/by-id link or serial:<number>."""
+
+    servos: str | None = None
+    servo_baud: Annotated[int, Field(gt=0)] = 1_000_000
+    imu: str | None = None
+
+
 class RigConfig(_Strict):
     """A whole rig: its DH chain, two joints and the IMU mounts it supports."""
 
@@ -124,6 +132,7 @@ class RigConfig(_Strict):
     imu: ImuLinkConfig = Field(default_factory=ImuLinkConfig)
     fit: FitConfig = Field(default_factory=FitConfig)
     gates: QualityGates = Field(default_factory=QualityGates)
+    ports: PortsConfig = Field(default_factory=PortsConfig)
 
 
 def load_rig_config(path: str | Path | None = None) -> RigConfig:

@@ -61,6 +61,18 @@ def rigs(request: Request) -> dict[str, Any]:
     }
 
 
+@router.get("/ports")
+def ports(request: Request) -> list[dict[str, Any]]:
+    """Serial ports with stable names, and the connected emulated rig's pseudo-terminals."""
+    from imulab.devices.ports import available_ports
+
+    session = app_state(request).session
+    emulated = session.describe().get("ports", {}) if session is not None else {}
+    if session is not None and session.describe().get("kind") != "emulated":
+        emulated = {}
+    return [p.as_dict() for p in available_ports(emulated)]
+
+
 @router.post("/rig/connect")
 def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
     return app_state(request).connect(body.kind, body.seed, body.speed).describe()
