@@ -42,7 +42,7 @@ def test_two_mount_sweep_with_the_remount_done_by_the_simulator(tmp_path: Path) 
     [
         (
             ["sweep", "--rig", "robot", "--out", "x.csv"],
-            "unknown rig 'robot'; available: emulated, sim",
+            "unknown rig 'robot'; available: emulated, real, sim",
         ),
         (["sweep", "--plan", "huge", "--out", "x.csv"], "neither a preset"),
         (["sweep", "--plan", "quick", "--mounts", "5", "--out", "x.csv"], "asks for 5 mounts"),

@@ -130,8 +130,13 @@ def _wait(client: TestClient, job_id: str, until: Any, timeout: float = 30.0) ->
             lambda rig: setattr(rig.imu_emulator.faults, "unplugged", False),
             "IMU stream stalled",
         ),
+        (
+            lambda rig: setattr(rig.imu_emulator.faults, "stalled", True),
+            lambda rig: setattr(rig.imu_emulator.faults, "stalled", False),
+            "no complete line",
+        ),
     ],
-    ids=["silent servo", "overload", "IMU unplugged"],
+    ids=["silent servo", "overload", "IMU unplugged", "IMU stream stalled"],
 )
 def test_a_fault_pauses_the_sweep_and_resume_finishes_it(
     emulated_client: TestClient, inject: Any, clear: Any, words: str
@@ -210,3 +215,76 @@ def test_a_stalled_servo_is_reported_as_not_reaching_its_pose(rig_config: RigCon
         rig.close()
     assert stop.exit_status == "failed"  # without an operator to resume, the run ends
     assert "did not reach pose" in stop.reason and "stalled or blocked" in stop.reason
+
+
+def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Path) -> None:
+    import json
+    import os
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+    import urllib.request
+    from contextlib import closing
+
+    from imulab.acquisition.storage import Storage
+
+    from .conftest import free_port
+
+    port, db = free_port(), tmp_path / "db.sqlite"
+    exe = Path(sys.executable).with_name("imulab")
+    proc = subprocess.Popen(
+        [
+            str(exe),
+            "serve",
+            "--port",
+            str(port),
+            "--no-3d",
+            "--db",
+            str(db),
+            "--rig",
+            "emulated",
+            "--sim-speed",
+            "4",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                urllib.request.urlopen(url + "/api/health", timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.2)
+        request = urllib.request.Request(
+            url + "/api/sweeps",
+            method="POST",
+            data=json.dumps({"plan": "seed"}).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request, timeout=5) as response:
+            run_id = json.loads(response.read())["id"]
+        while True:
+            with closing(sqlite3.connect(db)) as conn:
+                row = conn.execute("SELECT poses_done FROM runs").fetchone()
+            if row and row[0] >= 4:
+                break
+            assert time.monotonic() < deadline + 30
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    storage = Storage(db)
+    record_ = storage.run(run_id)
+    assert record_.status == "interrupted" and record_.poses_done >= 4
+    poses = [r[2] for r in storage.rows(run_id) if r[2] >= 0]  # type: ignore[operator]
+    assert sorted(set(poses)) == list(range(record_.poses_done))
+    assert all(poses.count(p) == 20 for p in set(poses))
+    storage.close()
