@@ -61,10 +61,10 @@ async function connect(): Promise<void> {
 // --- sweep ------------------------------------------------------------------------------
 function updateButtons(): void {
   const state = currentJob?.state;
-  const active = state !== undefined && ["queued", "running", "paused", "waiting_remount"].includes(state);
+  const active = state !== undefined && ["queued", "running", "paused", "fault", "waiting_remount"].includes(state);
   $<HTMLButtonElement>("start").disabled = !connected || active;
   $<HTMLButtonElement>("pause").disabled = state !== "running";
-  $<HTMLButtonElement>("resume").disabled = state !== "paused";
+  $<HTMLButtonElement>("resume").disabled = state !== "paused" && state !== "fault";
   $<HTMLButtonElement>("abort").disabled = !active;
   $<HTMLButtonElement>("fit").disabled = selectedRun === null;
 }
@@ -75,8 +75,10 @@ function showJob(job: Job): void {
   bar.max = Math.max(1, job.poses_total);
   bar.value = job.poses_done;
   let text = `${job.state} · pose ${job.poses_done} / ${job.poses_total}`;
+  if (job.state === "fault" && job.fault) text = `paused by a fault: ${job.fault} (fix it, then Resume)`;
   if (job.exit_status) text = `${job.exit_status}: ${job.reason} (${job.poses_done} / ${job.poses_total} poses)`;
-  setStatus("sweep-status", text, job.exit_status === "failed" ? "error" : job.exit_status ? "ok" : "");
+  const kind = job.exit_status === "failed" || job.state === "fault" ? "error" : job.exit_status ? "ok" : "";
+  setStatus("sweep-status", text, kind);
   const remount = $("remount");
   remount.hidden = job.remount === null;
   if (job.remount) $("remount-text").textContent = job.remount.instruction;
