@@ -156,6 +156,7 @@ def test_remount_prompt_and_confirmation(client: TestClient) -> None:
         ("get", "/api/runs/nope", None, 404, "no run 'nope'"),
         ("get", "/api/calibrations/nope", None, 404, "no calibration 'nope'"),
         ("post", "/api/rig/connect", {"kind": "sim", "speed": 0}, 422, "greater than 0"),
+        ("post", "/api/rig/connect", {"kind": "emulated", "speed": 500}, 422, "at most 20×"),
     ],
 )
 def test_bad_requests_get_clear_4xx(

@@ -22,7 +22,7 @@ from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_impo
 from imulab.commands.learning import cmd_predict, cmd_train
 from imulab.commands.serve import cmd_serve
 from imulab.devices.interfaces import DeviceError
-from imulab.devices.registry import UnknownRigError, rig_kinds
+from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
 from imulab.interop.imu_tk import CountsToUnits
 from imulab.learning.model_file import ModelError
 from imulab.rig.config import RigConfigError
@@ -36,6 +36,7 @@ USER_ERRORS = (
     CalibrationError,
     RigConfigError,
     UnknownRigError,
+    RigSettingsError,
     DeviceError,
     UnsafeBindError,
     ModelError,

@@ -13,6 +13,13 @@ class UnknownRigError(ValueError):
     """A rig name that no back-end answers to."""
 
 
+class RigSettingsError(ValueError):
+    """Settings a back-end cannot run with."""
+
+
+MAX_EMULATED_SPEED = 20.0  # serial lines at 20 × 68/s are about what one core parses
+
+
 def _open_sim(config: RigConfig, seed: int, speed: float, run_seed: int | None) -> RigBackend:
     from imulab.devices.sim.rig import SimRig
 
@@ -22,6 +29,10 @@ def _open_sim(config: RigConfig, seed: int, speed: float, run_seed: int | None) 
 def _open_emulated(config: RigConfig, seed: int, speed: float, run_seed: int | None) -> RigBackend:
     from imulab.devices.emulated import EmulatedRig
 
+    if speed > MAX_EMULATED_SPEED and math.isfinite(speed):
+        raise RigSettingsError(
+            f"emulated devices run at most {MAX_EMULATED_SPEED:g}× real time (asked {speed:g}×)"
+        )
     return EmulatedRig(config, seed=seed, speed=speed, run_seed=run_seed)
 
 

@@ -11,7 +11,7 @@ from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.contract import CalibrationError
 from imulab.calibration.poses import FitError
 from imulab.devices.interfaces import DeviceError
-from imulab.devices.registry import UnknownRigError
+from imulab.devices.registry import RigSettingsError, UnknownRigError
 from imulab.server.session import BusyError
 from imulab.server.state import NotConnectedError
 
@@ -27,6 +27,7 @@ class BadUpload(ValueError):
 STATUS: dict[type[Exception], int] = {
     NotFound: 404,
     UnknownRigError: 404,
+    RigSettingsError: 422,
     PlanError: 422,
     SweepCsvError: 422,
     FitError: 422,
