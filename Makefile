@@ -46,6 +46,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_fit.py
 	$(BIN)/python bench/bench_train.py
 	$(BIN)/python bench/bench_emulated.py
+	$(BIN)/python bench/bench_fusion.py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

@@ -19,6 +19,7 @@ from imulab.calibration.fit import DEFAULT_METHOD, METHODS
 from imulab.calibration.poses import FitError
 from imulab.commands.acquisition import cmd_plan_check, cmd_ports, cmd_sweep
 from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_import
+from imulab.commands.fusion import cmd_orientation
 from imulab.commands.learning import cmd_predict, cmd_train
 from imulab.commands.serve import cmd_serve
 from imulab.devices.interfaces import DeviceError
@@ -118,6 +119,14 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     pr.add_argument("--out", required=True, help="CSV with q1, q2 per input row")
     pr.set_defaults(func=cmd_predict)
+
+    ori = sub.add_parser("orientation", help="score fused orientation against the rig's")
+    ori.add_argument("sweep", help="sweep CSV with joint angles (moving rows included)")
+    ori.add_argument("--calibration", required=True, help="full-method calibration JSON")
+    ori.add_argument("--compare", nargs="*", help="other calibrations to score beside it")
+    ori.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    ori.add_argument("--json", action="store_true")
+    ori.set_defaults(func=cmd_orientation)
 
     plan = sub.add_parser("plan", help="plans: check one before anything moves")
     plan_sub = plan.add_subparsers(dest="plan_command", required=True)

@@ -1,0 +1,1 @@
+"""Orientation from calibrated gyroscope + accelerometer + magnetometer (sensor fusion)."""

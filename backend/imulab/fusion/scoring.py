@@ -1,0 +1,92 @@
+"""How far the fused orientation is from the rig's own: the DH orientation at the measured
+joint angles, through the mount the fit found."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from imulab.acquisition.sweep_csv import SweepData
+from imulab.calibration.contract import Calibration
+from imulab.calibration.poses import FitError
+from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics
+
+Arr = NDArray[np.float64]
+SETTLING_S = 2.0  # the filter's start is not scored
+DEFAULT_GAINS = MahonyGains()
+
+
+def rig_reference_of(cal: Calibration) -> tuple[dict[int, Arr], Arr]:
+    """(R_tool_imu per mount, field in the world frame) from a full-method calibration."""
+    extra = cal.model_dump()
+    mounts = {int(m["mount"]): np.array(m["R_tool_imu"]) for m in extra.get("mounts", [])}
+    field = extra.get("earth_field", {}).get("world_uT")
+    if not mounts or field is None:
+        raise FitError(
+            "scoring against the rig needs a full-method calibration (mounts and the Earth field)"
+        )
+    return mounts, np.asarray(field, dtype=float)
+
+
+def fuse(
+    sensors: Calibration, data: SweepData, field_world: Arr, gains: MahonyGains = DEFAULT_GAINS
+) -> Arr:
+    """(n, 3, 3) fused R_world_imu for every row, with `sensors` applied to the readings."""
+    if not data.has_magnetometer:
+        raise FitError(f"{data.source} has no magnetometer: fusion needs all three sensors")
+    acc, gyro, mag = sensors.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    filt = MahonyFilter(field_world, gains)
+    quats = np.empty((len(data), 4))
+    dt = np.diff(data.t, prepend=data.t[0])
+    for i in range(len(data)):
+        if i > 0 and data.mount[i] != data.mount[i - 1]:
+            filt = MahonyFilter(field_world, gains)  # remounted: start again
+        quats[i] = filt.update(gyro[i], acc[i], mag[i], float(dt[i]))
+    return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix()
+
+
+def orientation_errors(fused: Arr, data: SweepData, mounts: dict[int, Arr], rig: RigConfig) -> Arr:
+    """Angle (deg) between fused and DH orientation per row."""
+    kin = RigKinematics(rig)
+    reference = np.array(
+        [
+            kin.T_world_tool(q1, q2)[:3, :3] @ mounts[int(m)]
+            for (q1, q2), m in zip(data.q_deg, data.mount, strict=True)
+        ]
+    )
+    relative = np.einsum("kji,kjl->kil", fused, reference)
+    return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1))
+
+
+def score(
+    calibrations: dict[str, Calibration],
+    reference: Calibration,
+    data: SweepData,
+    rig: RigConfig,
+    gains: MahonyGains = DEFAULT_GAINS,
+) -> dict[str, Any]:
+    """RMS and max error, static and moving, for each named calibration of the sensors."""
+    if not data.has_joint_angles:
+        raise FitError(f"{data.source} has no joint angles to score against")
+    mounts, field = rig_reference_of(reference)
+    # each mount's first seconds are the filter's start, not scored
+    starts = {int(m): float(data.t[data.mount == m][0]) for m in np.unique(data.mount)}
+    scored = data.t >= np.array([starts[int(m)] for m in data.mount]) + SETTLING_S
+    out: dict[str, Any] = {}
+    for name, cal in calibrations.items():
+        err = orientation_errors(fuse(cal, data, field, gains), data, mounts, rig)
+        parts = {"static": scored & (data.pose >= 0), "moving": scored & (data.pose < 0)}
+        out[name] = {
+            part: {
+                "rms_deg": float(np.sqrt(np.mean(err[m] ** 2))) if m.any() else None,
+                "max_deg": float(err[m].max()) if m.any() else None,
+                "samples": int(m.sum()),
+            }
+            for part, m in parts.items()
+        }
+    return out

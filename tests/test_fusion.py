@@ -1,0 +1,114 @@
+"""Sensor fusion scored against the rig's own orientation."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
+from imulab.calibration.contract import Calibration, identity_calibration
+from imulab.calibration.fit import fit
+from imulab.calibration.poses import FitError
+from imulab.cli import main
+from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.fusion.scoring import fuse, orientation_errors, rig_reference_of, score
+from imulab.rig.config import RigConfig
+
+from .conftest import run_sim_sweep
+from .test_full_fit import MEDIUM
+
+
+@pytest.fixture(scope="module")
+def session(rig_config: RigConfig) -> tuple[SweepData, Calibration, Calibration]:
+    _, data = run_sim_sweep(rig_config, MEDIUM.model_copy(update={"mounts": 2}), seed=61)
+    return data, fit([data], "full", rig=rig_config), fit([data], "seed", rig=rig_config)
+
+
+def test_fused_orientation_is_near_the_rigs_and_calibration_is_what_gets_it_there(
+    session: tuple[SweepData, Calibration, Calibration], rig_config: RigConfig
+) -> None:
+    data, full, seed = session
+    report = score(
+        {"raw": identity_calibration(), "seed": seed, "full": full}, full, data, rig_config
+    )
+    # the floor: the rig reference itself (0.12° joint noise, 0.07° gear play) and, static,
+    # the magnetometer's heading noise averaged by the gyro
+    assert report["full"]["static"]["rms_deg"] < 0.3
+    assert report["full"]["moving"]["rms_deg"] < 1.5
+    assert report["full"]["static"]["max_deg"] < 2.0
+    for part in ("static", "moving"):
+        assert report["full"][part]["rms_deg"] < report["seed"][part]["rms_deg"]
+        assert report["seed"][part]["rms_deg"] < report["raw"][part]["rms_deg"]
+
+
+def test_gyro_bias_is_tracked() -> None:
+    field = np.array([26.9, -3.8, -12.7])
+    R = Rotation.from_euler("xyz", [20, -35, 60], degrees=True).as_matrix()
+    acc, mag = R.T @ [0.0, 0.0, 1.0], R.T @ field
+    bias = np.array([0.5, -0.3, 0.8])
+    filt = MahonyFilter(field, MahonyGains(kp=1.0, ki=0.1))
+    for _ in range(6000):  # 60 s at 100 Hz, holding still with a biased gyro
+        filt.update(bias, acc, mag, 0.01)
+    np.testing.assert_allclose(filt.bias_dps, bias, atol=0.02)
+    w, x, y, z = filt.q
+    err = Rotation.from_quat([x, y, z, w]).as_matrix().T @ R
+    assert np.degrees(np.linalg.norm(Rotation.from_matrix(err).as_rotvec())) < 0.1
+
+
+def test_a_magnetic_disturbance_is_rejected(
+    session: tuple[SweepData, Calibration, Calibration], rig_config: RigConfig
+) -> None:
+    data, full, _ = session
+    mounts, field = rig_reference_of(full)
+    mag = data.mag_uT.copy()
+    window = (data.t > 20) & (data.t < 30)
+    mag[window] += [40.0, 25.0, -10.0]  # a steel tool next to the rig for ten seconds
+    disturbed = replace(data, mag_uT=mag)
+    filt_err = orientation_errors(fuse(full, disturbed, field), disturbed, mounts, rig_config)
+    trusting = MahonyGains(mag_norm_tolerance=10.0, mag_dip_tolerance_deg=180.0)
+    naive_err = orientation_errors(
+        fuse(full, disturbed, field, trusting), disturbed, mounts, rig_config
+    )
+    clean_err = orientation_errors(fuse(full, data, field), data, mounts, rig_config)
+    # the gyro carries the heading through it: within a degree of the undisturbed run
+    assert filt_err[window].max() < clean_err[window].max() + 1.0
+    assert naive_err[window].max() > 3 * clean_err[window].max()
+
+
+def test_bad_input(
+    session: tuple[SweepData, Calibration, Calibration],
+    rig_config: RigConfig,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    data, full, seed = session
+    with pytest.raises(FitError, match="needs a full-method calibration"):
+        score({"seed": seed}, seed, data, rig_config)
+    six_axis = SweepData.without_rig(data.t, data.pose, data.acc_g, data.gyro_dps, "6-axis")
+    with pytest.raises(FitError, match="no magnetometer"):
+        fuse(full, six_axis, np.array([27.0, 0.0, -13.0]))
+    sweep = tmp_path / "s.csv"
+    write_sweep_csv(sweep, data.rows())
+    (tmp_path / "seed.json").write_text(seed.to_json())
+    (tmp_path / "full.json").write_text(full.to_json())
+    assert main(["orientation", str(sweep), "--calibration", str(tmp_path / "seed.json")]) == 2
+    assert "full-method calibration" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "orientation",
+                str(sweep),
+                "--calibration",
+                str(tmp_path / "full.json"),
+                "--compare",
+                str(tmp_path / "seed.json"),
+            ]
+        )
+        == 0
+    )
+    table = capsys.readouterr().out
+    assert "raw" in table and "seed" in table and "full" in table
