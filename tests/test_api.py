@@ -207,3 +207,32 @@ def test_token_guards_every_call(tmp_path: Path) -> None:
         assert c.get("/api/health").status_code == 200  # the cookie now carries it
     with pytest.raises(UnsafeBindError):
         create_app(ServerSettings(host="0.0.0.0", viser_port=None))
+
+
+def test_live_fused_orientation_follows_the_rig_and_says_why_when_it_cannot(
+    client: TestClient,
+) -> None:
+    connect(client, seed=13)
+    job = client.post("/api/sweeps", json={"plan": "quick", "mounts": 2}).json()
+    deadline = time.monotonic() + 30
+    while (state := client.get(f"/api/sweeps/{job['id']}").json())["exit_status"] is None:
+        if state["remount"] is not None:
+            client.post(f"/api/sweeps/{job['id']}/remounted")
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    full_id = client.post(f"/api/runs/{job['id']}/fit", json={"method": "full"}).json()["id"]
+    seed_id = client.post(f"/api/runs/{job['id']}/fit", json={"method": "seed"}).json()["id"]
+    # the rig now rests on mount 1, the last one the sweep used
+    client.post(f"/api/calibrations/{full_id}/activate")
+    with client.websocket_connect("/ws/live?max_hz=50") as live:
+        errors = []
+        started = time.monotonic()
+        while time.monotonic() - started < 1.5:  # 1.5 s at 100× = 150 s of filtering
+            fused = live.receive_json()["fused"]
+            if "error_deg" in fused:
+                errors.append(fused["error_deg"])
+    assert errors and errors[-1] < 1.0
+    client.post(f"/api/calibrations/{seed_id}/activate")
+    with client.websocket_connect("/ws/live") as live:
+        fused = live.receive_json()["fused"]
+    assert "error_deg" not in fused and "no mount rotations" in fused["note"]

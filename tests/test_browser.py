@@ -155,6 +155,9 @@ def test_operator_flow_connect_sweep_watch_fit_download(
 
     page.click("#activate-live")
     expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-", timeout=10000)
+    # the fused orientation, with its angle to the rig's
+    expect(page.locator("#fused-readout")).to_contain_text("from the rig's")
+    page.screenshot(path=str(ARTIFACTS / "operator-fused.png"))
 
     run_id = row.get_attribute("data-run")
     with urllib.request.urlopen(f"{server}/api/runs/{run_id}/truth") as response:

@@ -23,7 +23,7 @@ def test_scene_poses_the_tool_at_the_measured_angles(rig_config: RigConfig, tmp_
     with TestClient(create_app(settings)) as client:
         scene = client.app.state.imulab.scene  # type: ignore[attr-defined]
         client.post("/api/rig/connect", json={"kind": "sim", "speed": 50})
-        client.post("/api/sweeps", json={"plan": "quick"})
+        job = client.post("/api/sweeps", json={"plan": "quick"}).json()
         deadline = time.monotonic() + 20
         seen: set[tuple[float, float]] = set()
         while len(seen) < 4 and time.monotonic() < deadline:
@@ -39,5 +39,18 @@ def test_scene_poses_the_tool_at_the_measured_angles(rig_config: RigConfig, tmp_
         np.testing.assert_allclose(R_scene, T[:3, :3], atol=1e-6)
         np.testing.assert_allclose(position, T[:3, 3], atol=1e-9)
         assert client.get("/api/viz").json()["port"] == scene.port
+        # with a calibration active, the fused IMU box stands beside the rig with its angle
+        while client.get(f"/api/sweeps/{job['id']}").json()["exit_status"] is None:
+            assert time.monotonic() < deadline + 20
+            time.sleep(0.05)
+        cal_id = client.post(f"/api/runs/{job['id']}/fit", json={}).json()["id"]
+        client.post(f"/api/calibrations/{cal_id}/activate")
+        deadline = time.monotonic() + 10
+        while (
+            "fused_label" not in scene._handles
+            or "from the rig" not in scene._handles["fused_label"].text
+        ):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
         with urllib.request.urlopen(f"http://127.0.0.1:{scene.port}/", timeout=5) as page:
             assert page.status == 200 and b"<html" in page.read().lower()

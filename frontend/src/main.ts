@@ -244,6 +244,7 @@ interface LiveBatch {
   skipped: number;
   calibration?: string;
   calibrated?: number[][];
+  fused?: { wxyz?: number[]; error_deg?: number; note?: string | null };
 }
 
 let drawPending = false;
@@ -260,6 +261,12 @@ function onLive(batch: LiveBatch): void {
   });
   received += batch.samples.length;
   if (batch.q) $("q-readout").textContent = `q1 = ${batch.q[0].toFixed(1)}°, q2 = ${batch.q[1].toFixed(1)}°`;
+  const fused = batch.fused;
+  $("fused-readout").textContent = !fused
+    ? ""
+    : fused.error_deg !== undefined
+      ? `· fused orientation ${fused.error_deg.toFixed(2)}° from the rig's`
+      : `· ${fused.note ?? "fused orientation shown"}`;
   if (!drawPending) {
     drawPending = true;
     requestAnimationFrame(() => {

@@ -19,6 +19,7 @@ from imulab.calibration.plan_check import check_plan
 from imulab.devices.registry import rig_kinds
 from imulab.interop.exports import c_header, imucal_json
 from imulab.server.errors import BadUpload, UploadTooLarge
+from imulab.server.live_fusion import LiveFusion
 from imulab.server.session import SweepJob
 from imulab.server.state import AppState
 
@@ -281,7 +282,10 @@ def active_calibration(request: Request) -> dict[str, Any]:
 
 @router.delete("/calibrations/active")
 def deactivate_calibration(request: Request) -> dict[str, Any]:
-    app_state(request).active_calibration = None
+    state = app_state(request)
+    state.active_calibration = None
+    if state.session is not None:
+        state.session.fusion = None
     return {"id": None}
 
 
@@ -289,7 +293,10 @@ def deactivate_calibration(request: Request) -> dict[str, Any]:
 def activate_calibration(cal_id: str, request: Request) -> dict[str, Any]:
     """Make the live stream carry calibrated values with this calibration."""
     state = app_state(request)
-    state.active_calibration = (cal_id, parse_calibration(state.storage.calibration_json(cal_id)))
+    cal = parse_calibration(state.storage.calibration_json(cal_id))
+    state.active_calibration = (cal_id, cal)
+    if state.session is not None:
+        state.session.fusion = LiveFusion(cal_id, cal, state.rig_config)
     return {"id": cal_id}
 
 

@@ -17,6 +17,7 @@ from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform, wxyz_from_matrix
 
 MIN_UPDATE_INTERVAL_S = 0.05
+FUSED_POSITION = (0.0, 0.35, 0.41)  # the fused IMU box stands beside the rig
 
 
 class RigScene:
@@ -27,6 +28,7 @@ class RigScene:
         self.port = int(self.server.get_port())
         self._lock = threading.Lock()
         self._last_update = 0.0
+        self._last_fused = 0.0
         self.q_deg: tuple[float, float] | None = None
         self._kin: RigKinematics | None = None
         self._handles: dict[str, Any] = {}
@@ -84,6 +86,32 @@ class RigScene:
                 handle.wxyz = wxyz_from_matrix(T[:3, :3])
                 handle.position = tuple(T[:3, 3])
             self.label.text = f"q1 = {q1_deg:6.1f}°   q2 = {q2_deg:6.1f}°"
+
+    def update_fused(self, R_world_imu: np.ndarray, error_deg: float | None) -> None:
+        """The IMU box at the fused orientation, beside the rig, and its angle to the rig's."""
+        now = time.monotonic()
+        if now - self._last_fused < MIN_UPDATE_INTERVAL_S:
+            return
+        self._last_fused = now
+        with self._lock:
+            if "fused" not in self._handles:
+                scene = self.server.scene
+                self._handles["fused"] = scene.add_box(
+                    "/fused/imu",
+                    color=(230, 120, 30),
+                    dimensions=(0.06, 0.04, 0.015),
+                    position=FUSED_POSITION,
+                )
+                scene.add_frame("/fused/imu/axes", axes_length=0.06, axes_radius=0.003)
+                self._handles["fused_label"] = scene.add_label(
+                    "/fused/label",
+                    "fused",
+                    position=(FUSED_POSITION[0], FUSED_POSITION[1], FUSED_POSITION[2] + 0.12),
+                )
+            self._handles["fused"].wxyz = wxyz_from_matrix(R_world_imu)
+            self._handles["fused_label"].text = (
+                "fused" if error_deg is None else f"fused: {error_deg:.2f}° from the rig"
+            )
 
     def tool_pose(self) -> tuple[tuple[float, float] | None, np.ndarray, np.ndarray]:
         """(joint angles shown, tool wxyz, tool position) as the scene holds them, at once."""

@@ -19,6 +19,7 @@ from imulab.acquisition.storage import Storage, new_id
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend
 from imulab.rig.config import RigConfig
 from imulab.server.hubs import Hub
+from imulab.server.live_fusion import LiveFusion
 from imulab.server.scene import RigScene
 
 log = logging.getLogger(__name__)
@@ -27,10 +28,12 @@ DEVICE_RETRY_S = 1.0
 
 @dataclass(frozen=True)
 class LiveSample:
-    """What the live websocket sends: a raw sample and the measured joint angles."""
+    """What the live websocket sends: a raw sample, the measured joint angles and, while a
+    calibration is active, the fused orientation."""
 
     sample: ImuSample
     q_deg: tuple[float, float] | None
+    fused: dict[str, Any] | None = None
 
 
 class BusyError(RuntimeError):
@@ -97,6 +100,8 @@ class RigSession:
         self.live, self.documents, self.scene = live, documents, scene
         self.jobs: dict[str, SweepJob] = {}
         self.error: str | None = None
+        self.fusion: LiveFusion | None = None  # set by the app when a calibration is active
+        self.mount = 0
         self._pending: SweepJob | None = None
         self._current: SweepJob | None = None
         self._lock = threading.Lock()
@@ -170,14 +175,21 @@ class RigSession:
         )
 
     def _on_sample(self, sample: ImuSample, q: tuple[float, float] | None) -> None:
-        self.live.publish(LiveSample(sample, q))
-        if q is not None and self.scene is not None:
-            self.scene.update(*q)
+        fusion = self.fusion
+        fused = fusion.update(sample, q, self.mount) if fusion is not None else None
+        self.live.publish(LiveSample(sample, q, fused))
+        if self.scene is not None:
+            if q is not None:
+                self.scene.update(*q)
+            if fused is not None and "R_world_imu" in fused:
+                self.scene.update_fused(fused["R_world_imu"], fused.get("error_deg"))
 
     def _run(self, job: SweepJob) -> None:
         truth = getattr(self.backend, "truth", None)
 
         def emit(doc: Document) -> None:
+            if doc.kind in ("pose", "remount"):
+                self.mount = doc.mount
             self.storage(doc)
             job.observe(doc)
             self.documents.publish(summary(doc))

@@ -10,6 +10,7 @@ from imulab.calibration.contract import Calibration
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.rig.config import RigConfig, load_rig_config
 from imulab.server.hubs import Hub
+from imulab.server.live_fusion import LiveFusion
 from imulab.server.scene import RigScene
 from imulab.server.session import BusyError, LiveSample, RigSession
 from imulab.server.settings import ServerSettings
@@ -55,6 +56,9 @@ class AppState:
             self.session = RigSession(
                 backend, self.rig_config, self.storage, self.live, self.documents, self.scene
             )
+            if self.active_calibration is not None:
+                cal_id, cal = self.active_calibration
+                self.session.fusion = LiveFusion(cal_id, cal, self.rig_config)
             return self.session
 
     def disconnect(self) -> None:

@@ -74,6 +74,9 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
             "q": q,
             "skipped": len(items) - len(picked) + lost,
         }
+        fused = next((i.fused for i in reversed(items) if i.fused is not None), None)
+        if fused is not None:
+            message["fused"] = {k: v for k, v in fused.items() if k != "R_world_imu"}
         active = state.active_calibration
         if active is not None:
             acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:])

@@ -1,0 +1,77 @@
+"""Fusion on the live stream: the active calibration applied to each sample, the Mahony
+filter's orientation, and its angle to the rig's DH orientation when there is a rig."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from imulab.calibration.contract import Calibration
+from imulab.devices.interfaces import ImuSample
+from imulab.fusion.mahony import MahonyFilter
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics
+
+Arr = NDArray[np.float64]
+
+
+class LiveFusion:
+    """One filter per active calibration; `note` says what the view cannot show, and why."""
+
+    def __init__(self, cal_id: str, cal: Calibration, rig: RigConfig) -> None:
+        self.cal_id, self.cal = cal_id, cal
+        self.kinematics = RigKinematics(rig)
+        extra = cal.model_dump()
+        self.mounts = {int(m["mount"]): np.array(m["R_tool_imu"]) for m in extra.get("mounts", [])}
+        field = extra.get("earth_field", {}).get("world_uT")
+        self.field_world: Arr | None = None if field is None else np.asarray(field, dtype=float)
+        self.filter: MahonyFilter | None = None
+        self.note: str | None = (
+            None
+            if self.mounts
+            else (
+                "no rig comparison: this calibration has no mount rotations (fit it with the full "
+                "method); the fused orientation is shown on its own"
+            )
+        )
+        self._last_t: float | None = None
+
+    def _start(self, acc: Arr, mag: Arr) -> MahonyFilter:
+        if self.field_world is None:
+            # no rig frame: a magnetic-north frame from the first sample (x north, z up)
+            up = acc / np.linalg.norm(acc)
+            vertical = float(mag @ up)
+            horizontal = float(np.linalg.norm(mag - vertical * up))
+            self.field_world = np.array([horizontal, 0.0, vertical])
+        return MahonyFilter(self.field_world)
+
+    def update(
+        self, sample: ImuSample, q_deg: tuple[float, float] | None, mount: int
+    ) -> dict[str, Any]:
+        raw = np.array([[*sample.acc_g, *sample.gyro_dps, *sample.mag_uT]])
+        if not np.isfinite(raw).all():
+            return {"note": "the stream carries no magnetometer: no fused orientation"}
+        acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:]))
+        if self.filter is None:
+            self.filter = self._start(acc, mag)
+        dt = 0.0 if self._last_t is None else max(0.0, sample.t_s - self._last_t)
+        self._last_t = sample.t_s
+        w, x, y, z = self.filter.update(gyro, acc, mag, dt)
+        out: dict[str, Any] = {
+            "wxyz": [float(w), float(x), float(y), float(z)],
+            "calibration": self.cal_id,
+            "note": self.note,
+        }
+        R_fused = Rotation.from_quat([x, y, z, w]).as_matrix()
+        if q_deg is not None and mount in self.mounts:
+            R_rig = self.kinematics.T_world_tool(*q_deg)[:3, :3] @ self.mounts[mount]
+            out["error_deg"] = float(
+                np.degrees(np.linalg.norm(Rotation.from_matrix(R_fused.T @ R_rig).as_rotvec()))
+            )
+        elif q_deg is not None and self.mounts:
+            out["note"] = f"mount {mount} is not in this calibration: no rig comparison"
+        out["R_world_imu"] = R_fused
+        return out
