@@ -112,3 +112,13 @@ def test_bad_input(
     )
     table = capsys.readouterr().out
     assert "raw" in table and "seed" in table and "full" in table
+
+
+def test_a_calibration_of_another_imu_is_refused(
+    session: tuple[SweepData, Calibration, Calibration], rig_config: RigConfig
+) -> None:
+    data, full, _ = session
+    other = full.model_copy(deep=True)
+    other.accelerometer.matrix = (np.array(other.accelerometer.matrix) * 1.2).tolist()
+    with pytest.raises(FitError, match="belongs to another IMU"):
+        score({"other": other}, other, data, rig_config)

@@ -17,16 +17,24 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from imulab.rig.config import FusionConfig
+
 Arr = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class MahonyGains:
+    """Defaults match the rig config's [fusion] table (FusionConfig)."""
+
     kp: float = 1.0  # 1/s: how fast gravity and the field pull the estimate
     ki: float = 0.02  # 1/s²: how fast the gyro bias estimate follows
     mag_norm_tolerance: float = 0.1  # reject the field when |m| is off by more than 10 %
     mag_dip_tolerance_deg: float = 5.0  # … or the dip angle by more than 5°
     acc_norm_tolerance: float = 0.1  # trust gravity only when |a| ≈ 1 g
+
+    @classmethod
+    def from_config(cls, config: FusionConfig) -> MahonyGains:
+        return cls(**config.model_dump())
 
 
 @dataclass

@@ -33,6 +33,23 @@ def rig_reference_of(cal: Calibration) -> tuple[dict[int, Arr], Arr]:
     return mounts, np.asarray(field, dtype=float)
 
 
+PLAUSIBLE_GRAVITY = 0.05  # calibrated gravity at rest within 5 % of 1 g
+
+
+def check_same_device(cal: Calibration, data: SweepData) -> None:
+    """Refuse a calibration that makes this IMU's gravity implausible: another device's."""
+    still = data.pose >= 0
+    if not still.any():
+        return
+    acc = cal.accelerometer.apply(data.acc_g[still])
+    norm = float(np.median(np.linalg.norm(acc, axis=1)))
+    if abs(norm - 1.0) > PLAUSIBLE_GRAVITY:
+        raise FitError(
+            f"with this calibration gravity reads {norm:.3f} g at rest: it belongs to "
+            "another IMU (or the sweep's units are off)"
+        )
+
+
 def fuse(
     sensors: Calibration, data: SweepData, field_world: Arr, gains: MahonyGains = DEFAULT_GAINS
 ) -> Arr:
@@ -68,12 +85,14 @@ def score(
     reference: Calibration,
     data: SweepData,
     rig: RigConfig,
-    gains: MahonyGains = DEFAULT_GAINS,
+    gains: MahonyGains | None = None,
 ) -> dict[str, Any]:
     """RMS and max error, static and moving, for each named calibration of the sensors."""
     if not data.has_joint_angles:
         raise FitError(f"{data.source} has no joint angles to score against")
     mounts, field = rig_reference_of(reference)
+    gains = gains or MahonyGains.from_config(rig.fusion)
+    check_same_device(reference, data)
     # each mount's first seconds are the filter's start, not scored
     starts = {int(m): float(data.t[data.mount == m][0]) for m in np.unique(data.mount)}
     scored = data.t >= np.array([starts[int(m)] for m in data.mount]) + SETTLING_S

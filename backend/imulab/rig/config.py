@@ -113,6 +113,16 @@ class QualityGates(_Strict):
     dip_spread_deg: Annotated[float, Field(gt=0.0)] = 1.5
 
 
+class FusionConfig(_Strict):
+    """The live orientation filter's gains (Mahony) and its disturbance tolerances."""
+
+    kp: Annotated[float, Field(ge=0.0)] = 1.0  # 1/s
+    ki: Annotated[float, Field(ge=0.0)] = 0.02  # 1/s²
+    mag_norm_tolerance: Annotated[float, Field(gt=0.0)] = 0.1
+    mag_dip_tolerance_deg: Annotated[float, Field(gt=0.0)] = 5.0
+    acc_norm_tolerance: Annotated[float, Field(gt=0.0)] = 0.1
+
+
 class PortsConfig(_Strict):
     """Where a real rig's devices are: a path, a /dev/serial/by-id link or serial:<number>."""
 
@@ -133,6 +143,7 @@ class RigConfig(_Strict):
     fit: FitConfig = Field(default_factory=FitConfig)
     gates: QualityGates = Field(default_factory=QualityGates)
     ports: PortsConfig = Field(default_factory=PortsConfig)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)
 
 
 def load_rig_config(path: str | Path | None = None) -> RigConfig:

@@ -11,11 +11,13 @@ from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
-from imulab.fusion.mahony import MahonyFilter
+from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics
 
 Arr = NDArray[np.float64]
+PLAUSIBILITY_SAMPLES = 200  # about three seconds of the stream
 
 
 class LiveFusion:
@@ -28,7 +30,9 @@ class LiveFusion:
         self.mounts = {int(m["mount"]): np.array(m["R_tool_imu"]) for m in extra.get("mounts", [])}
         field = extra.get("earth_field", {}).get("world_uT")
         self.field_world: Arr | None = None if field is None else np.asarray(field, dtype=float)
+        self.gains = MahonyGains.from_config(rig.fusion)
         self.filter: MahonyFilter | None = None
+        self._gravity: list[float] = []
         self.note: str | None = (
             None
             if self.mounts
@@ -46,7 +50,7 @@ class LiveFusion:
             vertical = float(mag @ up)
             horizontal = float(np.linalg.norm(mag - vertical * up))
             self.field_world = np.array([horizontal, 0.0, vertical])
-        return MahonyFilter(self.field_world)
+        return MahonyFilter(self.field_world, self.gains)
 
     def update(
         self, sample: ImuSample, q_deg: tuple[float, float] | None, mount: int
@@ -55,6 +59,15 @@ class LiveFusion:
         if not np.isfinite(raw).all():
             return {"note": "the stream carries no magnetometer: no fused orientation"}
         acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:]))
+        if len(self._gravity) < PLAUSIBILITY_SAMPLES:
+            self._gravity.append(float(np.linalg.norm(acc)))
+            if len(self._gravity) == PLAUSIBILITY_SAMPLES:
+                g = float(np.median(self._gravity))
+                if abs(g - 1.0) > PLAUSIBLE_GRAVITY:
+                    self.note = (
+                        f"with this calibration gravity reads {g:.2f} g: it belongs to "
+                        "another IMU? The fused orientation is not trustworthy"
+                    )
         if self.filter is None:
             self.filter = self._start(acc, mag)
         dt = 0.0 if self._last_t is None else max(0.0, sample.t_s - self._last_t)
