@@ -65,16 +65,7 @@ def main() -> None:
     data, second = sweep(config, 0), sweep(config, 1)
     cal = fit([data], "full", rig=config)
     still = second.pose >= 0
-    from dataclasses import fields, replace
-
-    held = replace(
-        second,
-        **{
-            f.name: getattr(second, f.name)[still]
-            for f in fields(second)
-            if isinstance(getattr(second, f.name), np.ndarray)
-        },
-    )
+    held = second.select(still)
     print(
         f"{'route':28s} {'train s':>8s} {'q1 RMSE°':>9s} {'q1 max°':>8s} {'q2 RMSE°':>9s} "
         f"{'q2 max°':>8s}  (on a second sweep, {len(held)} samples)"

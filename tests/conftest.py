@@ -6,7 +6,6 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,14 +50,7 @@ def quick_sweep(rig_config: RigConfig) -> tuple[SimRig, SweepData]:
 
 def select_rows(data: SweepData, keep: np.ndarray) -> SweepData:
     """The sweep's rows where `keep` is true (every per-row array filtered alike)."""
-    return replace(
-        data,
-        **{
-            f.name: getattr(data, f.name)[keep]
-            for f in fields(data)
-            if isinstance(getattr(data, f.name), np.ndarray)
-        },
-    )
+    return data.select(keep)
 
 
 def free_port() -> int:

@@ -77,22 +77,16 @@ def test_imucal_loads_the_export_and_calibrates_the_same(calibration: Calibratio
     np.testing.assert_allclose(gyr, gyro, atol=1e-9)
 
 
+def _import_xsens(shared_data: Path, tmp_path: Path) -> Path:
+    """imu_tk's Xsens capture as a sweep CSV, through the CLI."""
+    folder, sweep = shared_data / "imu_tk_xsens", tmp_path / "xsens.csv"
+    args = ["import", "imu-tk", str(folder / "xsens_acc.mat"), str(folder / "xsens_gyro.mat")]
+    assert main([*args, "--out", str(sweep)]) == 0
+    return sweep
+
+
 def test_cli_import_fit_apply_export(shared_data: Path, tmp_path: Path) -> None:
-    folder = shared_data / "imu_tk_xsens"
-    sweep = tmp_path / "xsens.csv"
-    assert (
-        main(
-            [
-                "import",
-                "imu-tk",
-                str(folder / "xsens_acc.mat"),
-                str(folder / "xsens_gyro.mat"),
-                "--out",
-                str(sweep),
-            ]
-        )
-        == 0
-    )
+    sweep = _import_xsens(shared_data, tmp_path)
     cal_path = tmp_path / "cal.json"
     assert main(["fit", str(sweep), "--method", "ellipsoid", "--out", str(cal_path)]) == 0
     calibrated = tmp_path / "calibrated.csv"
@@ -113,18 +107,7 @@ def test_cli_import_fit_apply_export(shared_data: Path, tmp_path: Path) -> None:
 def test_full_and_seed_refuse_a_capture_without_magnetometer(
     shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    folder = shared_data / "imu_tk_xsens"
-    sweep = tmp_path / "xsens.csv"
-    main(
-        [
-            "import",
-            "imu-tk",
-            str(folder / "xsens_acc.mat"),
-            str(folder / "xsens_gyro.mat"),
-            "--out",
-            str(sweep),
-        ]
-    )
+    sweep = _import_xsens(shared_data, tmp_path)
     assert main(["fit", str(sweep), "--out", str(tmp_path / "c.json")]) == 2
     assert "no magnetometer data" in capsys.readouterr().err
     assert not (tmp_path / "c.json").exists()

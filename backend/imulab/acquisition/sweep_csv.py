@@ -10,7 +10,7 @@ import csv
 import io
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -54,6 +54,17 @@ class SweepData:
 
     def __len__(self) -> int:
         return len(self.t)
+
+    def select(self, keep: NDArray[np.bool_]) -> SweepData:
+        """The rows where `keep` is true, every per-row array filtered alike."""
+        return replace(
+            self,
+            **{
+                f.name: getattr(self, f.name)[keep]
+                for f in fields(self)
+                if isinstance(getattr(self, f.name), np.ndarray)
+            },
+        )
 
     def rows(self) -> list[Row]:
         """The sweep as rows in COLUMNS order (NaN where a value is absent)."""

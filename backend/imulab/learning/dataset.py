@@ -35,16 +35,7 @@ def static_rows(data: SweepData) -> SweepData:
         raise FitError(f"{data.source} has no joint angles (q1, q2) to learn from")
     if not data.has_magnetometer:
         raise FitError(f"{data.source} has no magnetometer: q1 cannot be learned without it")
-    from dataclasses import fields, replace
-
-    return replace(
-        data,
-        **{
-            f.name: getattr(data, f.name)[keep]
-            for f in fields(data)
-            if isinstance(getattr(data, f.name), np.ndarray)
-        },
-    )
+    return data.select(keep)
 
 
 def features(data: SweepData, inputs: Inputs, cal: Calibration | None) -> Arr:
