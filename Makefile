@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: install frontend run test lint pytest bench chromium clean
+.PHONY: install frontend run test lint pytest bench chromium postgres clean
 
 install: $(VENV)/.installed frontend
 
@@ -30,16 +30,21 @@ run: install
 chromium:
 	@command -v chromium >/dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
 
+# The storage tests start a real PostgreSQL server from Debian's package.
+postgres:
+	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v initdb >/dev/null || \
+		{ apt-get update -qq && apt-get install -y -qq postgresql; }
+
 lint: $(VENV)/.installed frontend/node_modules/.installed
 	$(BIN)/ruff check backend tests bench
 	$(BIN)/ruff format --check backend tests bench
 	$(BIN)/mypy
 	cd frontend && npm run typecheck
 
-pytest: install chromium
+pytest: install chromium postgres
 	$(BIN)/pytest
 
-test: install chromium lint pytest
+test: install chromium postgres lint pytest
 
 bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_sweep.py

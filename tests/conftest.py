@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
 import socket
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -82,3 +84,19 @@ def no_leaked_threads() -> Iterator[None]:
             return
         time.sleep(0.05)
     pytest.fail(f"device threads left running: {[t.name for t in leaked]}")
+
+
+@pytest.fixture(scope="session")
+def postgres_url() -> Iterator[str]:
+    """A real PostgreSQL server, started for the session; yields its SQLAlchemy URL."""
+    from tests.postgres import PostgresServer
+
+    # Not under pytest's tmp folder: that is private to root, and the server may run as postgres.
+    folder = Path(tempfile.mkdtemp(prefix="imulab-postgres-"))
+    server = PostgresServer(folder, free_port())
+    server.start()
+    try:
+        yield server.url
+    finally:
+        server.stop()
+        shutil.rmtree(folder, ignore_errors=True)

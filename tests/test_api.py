@@ -21,7 +21,7 @@ SIM_SPEED = 100.0
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
-    settings = ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None)
+    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=None)
     with TestClient(create_app(settings)) as c:
         yield c
 
@@ -196,7 +196,7 @@ def test_uploaded_csv_missing_columns_is_422(client: TestClient) -> None:
 
 def test_token_guards_every_call(tmp_path: Path) -> None:
     settings = ServerSettings(
-        host="0.0.0.0", db_path=tmp_path / "db.sqlite", viser_port=None, token="s3cret"
+        host="0.0.0.0", database=tmp_path / "db.sqlite", viser_port=None, token="s3cret"
     )
     with TestClient(create_app(settings)) as c:
         assert c.get("/api/health").status_code == 401

@@ -91,7 +91,7 @@ def test_emulated_sweep_fits_like_the_simulated_one(rig_config: RigConfig) -> No
 @pytest.fixture
 def emulated_client(tmp_path: Path) -> Iterator[TestClient]:
     with TestClient(
-        create_app(ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None))
+        create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         assert (
             client.post(

@@ -196,7 +196,7 @@ def test_train_and_predict_from_the_cli(
 
 def test_training_job_over_the_api(tmp_path: Path) -> None:
     with TestClient(
-        create_app(ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None))
+        create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         client.post("/api/rig/connect", json={"kind": "sim", "seed": 2, "speed": 200})
         job = client.post("/api/sweeps", json={"plan": "quick"}).json()

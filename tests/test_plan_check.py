@@ -67,7 +67,7 @@ def test_plan_check_from_the_cli_and_the_api(
     assert "48 poses" in capsys.readouterr().out
     assert main(["plan", "check", "quick", "--mounts", "9"]) == 2
     with TestClient(
-        create_app(ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=None))
+        create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         ok = client.post("/api/plans/check", json={"plan": "seed"})
         assert ok.status_code == 200 and ok.json()["poses"] == 868

@@ -19,7 +19,7 @@ from .conftest import free_port
 
 
 def test_scene_poses_the_tool_at_the_measured_angles(rig_config: RigConfig, tmp_path: Path) -> None:
-    settings = ServerSettings(db_path=tmp_path / "db.sqlite", viser_port=free_port())
+    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=free_port())
     with TestClient(create_app(settings)) as client:
         scene = client.app.state.imulab.scene  # type: ignore[attr-defined]
         client.post("/api/rig/connect", json={"kind": "sim", "speed": 50})

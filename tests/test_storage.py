@@ -7,9 +7,11 @@ import sqlite3
 import subprocess
 import sys
 import time
+import uuid
 from contextlib import closing
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imulab.acquisition.executor import SweepExecutor
@@ -18,6 +20,7 @@ from imulab.acquisition.storage import NotFound, Storage
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
+from tests.conftest import run_sim_sweep
 
 
 def test_a_run_is_stored_with_its_documents_and_truth(
@@ -92,3 +95,56 @@ def test_kill_9_mid_sweep_loses_at_most_the_pose_in_progress(tmp_path: Path) -> 
     static_counts = [sum(1 for r in storage.rows("run-crash") if r[2] == p) for p in poses]
     assert set(static_counts) == {20}
     storage.close()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """Each storage test runs on a SQLite file and on a real PostgreSQL server."""
+    if request.param == "sqlite":
+        return str(tmp_path / "db.sqlite")
+    url: str = request.getfixturevalue("postgres_url")
+    return url
+
+
+def test_every_database_keeps_a_run_its_documents_samples_and_calibrations(
+    rig_config: RigConfig, database: str
+) -> None:
+    storage = Storage(database)
+    rig = SimRig(rig_config, seed=4)
+    run_id = f"run-{uuid.uuid4().hex[:8]}"  # the PostgreSQL database is shared by the session
+    SweepExecutor(rig, rig_config, PRESETS["quick"], run_id, storage, truth=rig.truth()).run()
+    record = storage.run(run_id)
+    assert record.status == "completed" and record.poses_done == 24 and record.has_truth
+    assert run_id in [r.id for r in storage.runs()]
+    kinds = [d["kind"] for d in storage.documents(run_id)]
+    assert kinds[0] == "start" and kinds.count("pose") == 24 and kinds[-1] == "stop"
+    text = io.StringIO()
+    write_rows(text, storage.rows(run_id))
+    stored = parse_sweep_csv(text.getvalue())
+    _, direct = run_sim_sweep(rig_config, PRESETS["quick"], seed=4)
+    assert np.array_equal(stored.pose, direct.pose)  # recording order survives the round trip
+    np.testing.assert_allclose(stored.acc_g, direct.acc_g, rtol=0, atol=1e-12)
+    cal_id = storage.add_calibration(run_id, "seed", '{"x": 1}')
+    assert storage.calibration_json(cal_id) == '{"x": 1}'
+    assert [c["id"] for c in storage.calibrations(run_id)] == [cal_id]
+    storage.close()
+
+
+def test_jobs_are_stored_and_a_restart_fails_the_ones_left_running(database: str) -> None:
+    storage = Storage(database)
+    done, running = f"train-{uuid.uuid4().hex[:8]}", f"train-{uuid.uuid4().hex[:8]}"
+    storage.save_job(done, "train", None, "running", {"epoch": 1})
+    storage.save_job(done, "train", None, "completed", {"epoch": 9})
+    storage.save_job(running, "train", None, "running", {"epoch": 3})
+    with pytest.raises(ValueError, match="unknown job status"):
+        storage.save_job(done, "train", None, "finished", {})
+    storage.close()
+    reopened = Storage(database)
+    assert reopened.job(done)["status"] == "completed"
+    assert reopened.job(done)["detail"] == {"epoch": 9}
+    left = reopened.job(running)
+    assert left["status"] == "failed" and "server stopped" in left["detail"]["reason"]
+    assert {done, running} <= {j["id"] for j in reopened.jobs(kind="train")}
+    with pytest.raises(NotFound):
+        reopened.job("nope")
+    reopened.close()

@@ -148,7 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     serve.add_argument("--seed", type=int, default=0, help="simulator seed")
     serve.add_argument("--sim-speed", type=float, default=1.0, help="simulated clock speed")
-    serve.add_argument("--db", default="var/imulab.sqlite", help="SQLite database file")
+    serve.add_argument(
+        "--db",
+        default="var/imulab.sqlite",
+        help="SQLite file, or a database URL (postgresql+psycopg://user@host/db)",
+    )
     serve.add_argument("--frontend", default="frontend/dist", help="built frontend folder")
     serve.add_argument("--viser-port", type=int, default=8081, help="port of the 3D view")
     serve.add_argument("--no-3d", action="store_true", help="do not start the 3D view")

@@ -1,14 +1,15 @@
-"""SQLite storage of runs, their documents and samples, and the calibrations fitted from them.
+"""Storage of runs, their documents and samples, the calibrations fitted from them and jobs.
 
-A subscriber to the document stream: each `pose` document is committed in its own
-transaction as it arrives, so a crash loses at most the pose in progress. WAL journaling
-lets the server read while a sweep writes.
+SQLAlchemy Core over SQLite by default (a file path), or any database URL SQLAlchemy knows
+(PostgreSQL: ``postgresql+psycopg://user@host/db``). A subscriber to the document stream:
+each `pose` document is committed in its own transaction as it arrives, so a crash loses at
+most the pose in progress. On SQLite, WAL journaling lets the server read while a sweep writes.
 """
 
 from __future__ import annotations
 
 import json
-import sqlite3
+import re
 import threading
 import time
 import uuid
@@ -17,52 +18,74 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import sqlalchemy as sa
+from sqlalchemy.engine import Connection, Engine
+
 from imulab.acquisition.documents import Document, PoseDone, RunStart, RunStop, summary
 from imulab.acquisition.sweep_csv import COLUMNS, Row
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS runs (
-    id TEXT PRIMARY KEY,
-    created REAL NOT NULL,
-    status TEXT NOT NULL,
-    reason TEXT NOT NULL DEFAULT '',
-    rig_json TEXT NOT NULL,
-    plan_json TEXT NOT NULL,
-    truth_json TEXT,
-    poses_total INTEGER NOT NULL,
-    poses_done INTEGER NOT NULL DEFAULT 0
-);
-CREATE TABLE IF NOT EXISTS documents (
-    run_id TEXT NOT NULL REFERENCES runs(id),
-    seq INTEGER NOT NULL,
-    kind TEXT NOT NULL,
-    time REAL NOT NULL,
-    body_json TEXT NOT NULL,
-    PRIMARY KEY (run_id, seq)
-);
-CREATE TABLE IF NOT EXISTS samples (
-    run_id TEXT NOT NULL REFERENCES runs(id),
-    t REAL, mount INTEGER, pose INTEGER, q1_cmd REAL, q2_cmd REAL, q1 REAL, q2 REAL,
-    ax REAL, ay REAL, az REAL, gx REAL, gy REAL, gz REAL, mx REAL, my REAL, mz REAL, temp REAL
-);
-CREATE INDEX IF NOT EXISTS samples_by_run ON samples(run_id);
-CREATE TABLE IF NOT EXISTS calibrations (
-    id TEXT PRIMARY KEY,
-    run_id TEXT NOT NULL REFERENCES runs(id),
-    method TEXT NOT NULL,
-    created REAL NOT NULL,
-    json TEXT NOT NULL
-);
-"""
+metadata = sa.MetaData()
+_ID = sa.String(64)
+# Samples keep their recording order by an autoincrementing key (SQLite's rowid alias).
+_SAMPLE_KEY = sa.BigInteger().with_variant(sa.Integer(), "sqlite")
 
-_INSERT_SAMPLE = (
-    f"INSERT INTO samples (run_id, {', '.join(COLUMNS)}) "
-    f"VALUES ({', '.join('?' * (len(COLUMNS) + 1))})"
+runs_table = sa.Table(
+    "runs",
+    metadata,
+    sa.Column("id", _ID, primary_key=True),
+    sa.Column("created", sa.Float, nullable=False),
+    sa.Column("status", sa.String(32), nullable=False),
+    sa.Column("reason", sa.Text, nullable=False, default=""),
+    sa.Column("rig_json", sa.Text, nullable=False),
+    sa.Column("plan_json", sa.Text, nullable=False),
+    sa.Column("truth_json", sa.Text),
+    sa.Column("poses_total", sa.Integer, nullable=False),
+    sa.Column("poses_done", sa.Integer, nullable=False, default=0),
 )
+documents_table = sa.Table(
+    "documents",
+    metadata,
+    sa.Column("run_id", _ID, sa.ForeignKey("runs.id"), primary_key=True),
+    sa.Column("seq", sa.Integer, primary_key=True),
+    sa.Column("kind", sa.String(32), nullable=False),
+    sa.Column("time", sa.Float, nullable=False),
+    sa.Column("body_json", sa.Text, nullable=False),
+)
+samples_table = sa.Table(
+    "samples",
+    metadata,
+    sa.Column("key", _SAMPLE_KEY, primary_key=True, autoincrement=True),
+    sa.Column("run_id", _ID, sa.ForeignKey("runs.id"), nullable=False, index=True),
+    *(sa.Column(name, sa.Integer if name in ("mount", "pose") else sa.Float) for name in COLUMNS),
+)
+calibrations_table = sa.Table(
+    "calibrations",
+    metadata,
+    sa.Column("id", _ID, primary_key=True),
+    sa.Column("run_id", _ID, sa.ForeignKey("runs.id"), nullable=False),
+    sa.Column("method", sa.String(32), nullable=False),
+    sa.Column("created", sa.Float, nullable=False),
+    sa.Column("json", sa.Text, nullable=False),
+)
+jobs_table = sa.Table(
+    "jobs",
+    metadata,
+    sa.Column("id", _ID, primary_key=True),
+    sa.Column("kind", sa.String(16), nullable=False),  # sweep, fit, train
+    sa.Column("run_id", _ID),
+    sa.Column("status", sa.String(16), nullable=False),
+    sa.Column("created", sa.Float, nullable=False),
+    sa.Column("updated", sa.Float, nullable=False),
+    sa.Column("detail_json", sa.Text, nullable=False),
+)
+
+JOB_STATUSES = ("queued", "running", "paused", "completed", "failed", "cancelled")
+_ACTIVE_JOB = ("queued", "running", "paused")
+_URL = re.compile(r"^[a-z][a-z0-9+]*://")
 
 
 class NotFound(KeyError):
-    """No run or calibration with that id."""
+    """No run, calibration or job with that id."""
 
 
 @dataclass(frozen=True)
@@ -86,104 +109,169 @@ def new_id(prefix: str) -> str:
     return f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
 
 
-class Storage:
-    """One SQLite file; safe to share between threads (one connection behind a lock)."""
+def database_url(where: str | Path) -> str:
+    """A SQLAlchemy URL from a URL or a file path (a path means SQLite)."""
+    text = str(where)
+    if _URL.match(text):
+        return text
+    path = Path(text)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{path}"
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-        self._lock = threading.RLock()
+
+def _engine(url: str) -> Engine:
+    if not url.startswith("sqlite"):
+        return sa.create_engine(url, pool_pre_ping=True)
+    engine = sa.create_engine(url, connect_args={"check_same_thread": False})
+
+    @sa.event.listens_for(engine, "connect")
+    def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None  # SQLAlchemy's events issue BEGIN below
+        cursor = dbapi_connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.close()
+
+    @sa.event.listens_for(engine, "begin")
+    def _begin(conn: Connection) -> None:
+        # Writers take the lock at the start, so none has to upgrade mid-transaction;
+        # readers stay deferred and, under WAL, never wait for a writer.
+        immediate = conn.get_execution_options().get("immediate", False)
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+    return engine
+
+
+class Storage:
+    """One database; safe to share between threads (the engine pools connections)."""
+
+    def __init__(self, where: str | Path) -> None:
+        self.url = database_url(where)
+        self.engine = _engine(self.url)
+        self._writer = self.engine.execution_options(immediate=True)
+        # One writer at a time keeps each run's document numbering simple and gap-free.
+        self._write_lock = threading.RLock()
         self._seq: dict[str, int] = {}
-        with self._lock:
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=NORMAL")
-            self._db.execute("PRAGMA foreign_keys=ON")
-            self._db.executescript(SCHEMA)
-            # Runs that were still going when the last process died.
-            self._db.execute(
-                "UPDATE runs SET status='interrupted', reason='the server stopped during the run'"
-                " WHERE status IN ('running', 'paused')"
+        metadata.create_all(self.engine)
+        with self._writer.begin() as conn:  # runs and jobs still going when the last process died
+            conn.execute(
+                runs_table.update()
+                .where(runs_table.c.status.in_(("running", "paused")))
+                .values(status="interrupted", reason="the server stopped during the run")
             )
+            for job_id, detail in conn.execute(
+                sa.select(jobs_table.c.id, jobs_table.c.detail_json).where(
+                    jobs_table.c.status.in_(_ACTIVE_JOB)
+                )
+            ).all():
+                body = {**json.loads(detail), "reason": "the server stopped during the job"}
+                conn.execute(
+                    jobs_table.update()
+                    .where(jobs_table.c.id == job_id)
+                    .values(status="failed", updated=time.time(), detail_json=json.dumps(body))
+                )
 
     def close(self) -> None:
-        with self._lock:
-            self._db.close()
+        self.engine.dispose()
 
     # --- writing: the document subscriber ---------------------------------------------------
     def __call__(self, doc: Document) -> None:
         """Store one document (and a pose's rows) in a single transaction."""
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
-            try:
-                if isinstance(doc, RunStart):
-                    self._db.execute(
-                        "INSERT INTO runs (id, created, status, rig_json, plan_json, truth_json,"
-                        " poses_total) VALUES (?, ?, 'running', ?, ?, ?, ?)",
-                        (
-                            doc.run_id,
-                            doc.time,
-                            json.dumps(doc.rig),
-                            json.dumps(doc.plan),
-                            json.dumps(doc.truth) if doc.truth is not None else None,
-                            doc.poses_total,
-                        ),
+        with self._write_lock, self._writer.begin() as conn:
+            if isinstance(doc, RunStart):
+                conn.execute(
+                    runs_table.insert().values(
+                        id=doc.run_id,
+                        created=doc.time,
+                        status="running",
+                        reason="",
+                        rig_json=json.dumps(doc.rig),
+                        plan_json=json.dumps(doc.plan),
+                        truth_json=json.dumps(doc.truth) if doc.truth is not None else None,
+                        poses_total=doc.poses_total,
+                        poses_done=0,
                     )
-                    self._seq[doc.run_id] = 0
-                elif isinstance(doc, PoseDone):
-                    self._db.executemany(_INSERT_SAMPLE, [(doc.run_id, *r) for r in doc.rows])
-                    self._db.execute(
-                        "UPDATE runs SET poses_done=? WHERE id=?", (doc.poses_done, doc.run_id)
-                    )
-                elif isinstance(doc, RunStop):
-                    status = {"success": "completed", "aborted": "aborted", "failed": "failed"}
-                    self._db.execute(
-                        "UPDATE runs SET status=?, reason=?, poses_done=? WHERE id=?",
-                        (status[doc.exit_status], doc.reason, doc.poses_done, doc.run_id),
-                    )
-                seq = self._seq.get(doc.run_id, 0) + 1
-                self._seq[doc.run_id] = seq
-                self._db.execute(
-                    "INSERT INTO documents (run_id, seq, kind, time, body_json) VALUES (?,?,?,?,?)",
-                    (doc.run_id, seq, doc.kind, doc.time, json.dumps(summary(doc))),
                 )
-                self._db.execute("COMMIT")
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
+                self._seq[doc.run_id] = 0
+            elif isinstance(doc, PoseDone):
+                if doc.rows:
+                    conn.execute(
+                        samples_table.insert(),
+                        [
+                            {"run_id": doc.run_id, **dict(zip(COLUMNS, r, strict=True))}
+                            for r in doc.rows
+                        ],
+                    )
+                conn.execute(
+                    runs_table.update()
+                    .where(runs_table.c.id == doc.run_id)
+                    .values(poses_done=doc.poses_done)
+                )
+            elif isinstance(doc, RunStop):
+                status = {"success": "completed", "aborted": "aborted", "failed": "failed"}
+                conn.execute(
+                    runs_table.update()
+                    .where(runs_table.c.id == doc.run_id)
+                    .values(
+                        status=status[doc.exit_status],
+                        reason=doc.reason,
+                        poses_done=doc.poses_done,
+                    )
+                )
+            seq = self._next_seq(conn, doc.run_id)
+            conn.execute(
+                documents_table.insert().values(
+                    run_id=doc.run_id,
+                    seq=seq,
+                    kind=doc.kind,
+                    time=doc.time,
+                    body_json=json.dumps(summary(doc)),
+                )
+            )
+
+    def _next_seq(self, conn: Connection, run_id: str) -> int:
+        if run_id not in self._seq:
+            last = conn.execute(
+                sa.select(sa.func.max(documents_table.c.seq)).where(
+                    documents_table.c.run_id == run_id
+                )
+            ).scalar()
+            self._seq[run_id] = int(last or 0)
+        self._seq[run_id] += 1
+        return self._seq[run_id]
 
     # --- reading ------------------------------------------------------------------------
-    def _record(self, row: tuple[Any, ...]) -> RunRecord:
-        rid, created, status, reason, rig, plan, truth, total, done = row
-        return RunRecord(
-            rid,
-            created,
-            status,
-            reason,
-            json.loads(rig),
-            json.loads(plan),
-            total,
-            done,
-            truth is not None,
-        )
-
-    _RUN_FIELDS = (
-        "id, created, status, reason, rig_json, plan_json, truth_json, poses_total, poses_done"
+    _RUN_COLUMNS = (
+        runs_table.c.id,
+        runs_table.c.created,
+        runs_table.c.status,
+        runs_table.c.reason,
+        runs_table.c.rig_json,
+        runs_table.c.plan_json,
+        runs_table.c.truth_json.is_not(None).label("has_truth"),
+        runs_table.c.poses_total,
+        runs_table.c.poses_done,
     )
+
+    @staticmethod
+    def _record(row: sa.Row[Any]) -> RunRecord:
+        rid, created, status, reason, rig, plan, has_truth, total, done = tuple(row)
+        return RunRecord(
+            rid, created, status, reason, json.loads(rig), json.loads(plan), total, done,
+            bool(has_truth),
+        )  # fmt: skip
 
     def runs(self) -> list[RunRecord]:
         """All runs, newest first."""
-        with self._lock:
-            rows = self._db.execute(
-                f"SELECT {self._RUN_FIELDS} FROM runs ORDER BY created DESC"
-            ).fetchall()
-        return [self._record(r) for r in rows]
+        query = sa.select(*self._RUN_COLUMNS).order_by(runs_table.c.created.desc())
+        with self.engine.connect() as conn:
+            return [self._record(r) for r in conn.execute(query).all()]
 
     def run(self, run_id: str) -> RunRecord:
-        with self._lock:
-            row = self._db.execute(
-                f"SELECT {self._RUN_FIELDS} FROM runs WHERE id=?", (run_id,)
-            ).fetchone()
+        query = sa.select(*self._RUN_COLUMNS).where(runs_table.c.id == run_id)
+        with self.engine.connect() as conn:
+            row = conn.execute(query).first()
         if row is None:
             raise NotFound(f"no run {run_id!r}")
         return self._record(row)
@@ -191,54 +279,105 @@ class Storage:
     def truth(self, run_id: str) -> dict[str, Any] | None:
         """The simulator's true parameters for a simulated run, else None."""
         self.run(run_id)
-        with self._lock:
-            (truth,) = self._db.execute(
-                "SELECT truth_json FROM runs WHERE id=?", (run_id,)
-            ).fetchone()
+        query = sa.select(runs_table.c.truth_json).where(runs_table.c.id == run_id)
+        with self.engine.connect() as conn:
+            truth = conn.execute(query).scalar()
         return json.loads(truth) if truth is not None else None
 
     def documents(self, run_id: str) -> list[dict[str, Any]]:
         self.run(run_id)
-        with self._lock:
-            rows = self._db.execute(
-                "SELECT body_json FROM documents WHERE run_id=? ORDER BY seq", (run_id,)
-            ).fetchall()
-        return [json.loads(b) for (b,) in rows]
+        query = (
+            sa.select(documents_table.c.body_json)
+            .where(documents_table.c.run_id == run_id)
+            .order_by(documents_table.c.seq)
+        )
+        with self.engine.connect() as conn:
+            return [json.loads(b) for b in conn.execute(query).scalars()]
 
     def rows(self, run_id: str) -> Iterator[Row]:
         """The run's samples in recording order, COLUMNS order."""
         self.run(run_id)
-        with self._lock:
-            rows = self._db.execute(
-                f"SELECT {', '.join(COLUMNS)} FROM samples WHERE run_id=? ORDER BY rowid",
-                (run_id,),
-            ).fetchall()
+        query = (
+            sa.select(*(samples_table.c[name] for name in COLUMNS))
+            .where(samples_table.c.run_id == run_id)
+            .order_by(samples_table.c.key)
+        )
+        with self.engine.connect() as conn:
+            rows = [tuple(r) for r in conn.execute(query).all()]
         return iter(rows)
 
     # --- calibrations ---------------------------------------------------------------------
     def add_calibration(self, run_id: str, method: str, calibration_json: str) -> str:
         self.run(run_id)
         cal_id = new_id("cal")
-        with self._lock:
-            self._db.execute(
-                "INSERT INTO calibrations (id, run_id, method, created, json) VALUES (?,?,?,?,?)",
-                (cal_id, run_id, method, time.time(), calibration_json),
+        with self._write_lock, self._writer.begin() as conn:
+            conn.execute(
+                calibrations_table.insert().values(
+                    id=cal_id,
+                    run_id=run_id,
+                    method=method,
+                    created=time.time(),
+                    json=calibration_json,
+                )
             )
         return cal_id
 
     def calibrations(self, run_id: str | None = None) -> list[dict[str, Any]]:
-        query = "SELECT id, run_id, method, created FROM calibrations"
-        args: tuple[str, ...] = ()
+        c = calibrations_table.c
+        query = sa.select(c.id, c.run_id, c.method, c.created).order_by(c.created.desc())
         if run_id is not None:
-            query += " WHERE run_id=?"
-            args = (run_id,)
-        with self._lock:
-            rows = self._db.execute(query + " ORDER BY created DESC", args).fetchall()
-        return [dict(zip(("id", "run_id", "method", "created"), r, strict=True)) for r in rows]
+            query = query.where(c.run_id == run_id)
+        with self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(query).all()]
 
     def calibration_json(self, cal_id: str) -> str:
-        with self._lock:
-            row = self._db.execute("SELECT json FROM calibrations WHERE id=?", (cal_id,)).fetchone()
-        if row is None:
+        query = sa.select(calibrations_table.c.json).where(calibrations_table.c.id == cal_id)
+        with self.engine.connect() as conn:
+            text = conn.execute(query).scalar()
+        if text is None:
             raise NotFound(f"no calibration {cal_id!r}")
-        return str(row[0])
+        return str(text)
+
+    # --- jobs ---------------------------------------------------------------------------
+    def save_job(
+        self, job_id: str, kind: str, run_id: str | None, status: str, detail: dict[str, Any]
+    ) -> None:
+        """Insert or update a job's status and detail (progress, history, result ids)."""
+        if status not in JOB_STATUSES:
+            raise ValueError(f"unknown job status {status!r}")
+        now = time.time()
+        values = {"status": status, "updated": now, "detail_json": json.dumps(detail)}
+        with self._write_lock, self._writer.begin() as conn:
+            done = conn.execute(
+                jobs_table.update().where(jobs_table.c.id == job_id).values(**values)
+            )
+            if done.rowcount == 0:
+                conn.execute(
+                    jobs_table.insert().values(
+                        id=job_id, kind=kind, run_id=run_id, created=now, **values
+                    )
+                )
+
+    def jobs(self, kind: str | None = None, run_id: str | None = None) -> list[dict[str, Any]]:
+        """Stored jobs, newest first, as {id, kind, run_id, status, created, updated, detail}."""
+        c = jobs_table.c
+        query = sa.select(jobs_table).order_by(c.created.desc())
+        if kind is not None:
+            query = query.where(c.kind == kind)
+        if run_id is not None:
+            query = query.where(c.run_id == run_id)
+        with self.engine.connect() as conn:
+            return [self._job(r) for r in conn.execute(query).all()]
+
+    def job(self, job_id: str) -> dict[str, Any]:
+        with self.engine.connect() as conn:
+            row = conn.execute(sa.select(jobs_table).where(jobs_table.c.id == job_id)).first()
+        if row is None:
+            raise NotFound(f"no job {job_id!r}")
+        return self._job(row)
+
+    @staticmethod
+    def _job(row: sa.Row[Any]) -> dict[str, Any]:
+        job = dict(row._mapping)
+        job["detail"] = json.loads(job.pop("detail_json"))
+        return job

@@ -22,7 +22,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = ServerSettings(
         host=args.host,
         port=args.port,
-        db_path=Path(args.db),
+        database=args.db,
         rig_config=Path(args.rig_config) if args.rig_config else None,
         frontend_dir=Path(args.frontend),
         viser_port=None if args.no_3d else args.viser_port,

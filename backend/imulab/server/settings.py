@@ -15,7 +15,7 @@ class UnsafeBindError(ValueError):
 class ServerSettings:
     host: str = "127.0.0.1"
     port: int = 8000
-    db_path: Path = Path("var/imulab.sqlite")
+    database: str | Path = Path("var/imulab.sqlite")  # a SQLite file or a database URL
     rig_config: Path | None = None
     frontend_dir: Path | None = None
     viser_port: int | None = 8081  # None: no 3D view

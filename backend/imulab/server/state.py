@@ -28,7 +28,7 @@ class AppState:
     def __init__(self, settings: ServerSettings) -> None:
         self.settings = settings
         self.rig_config: RigConfig = load_rig_config(settings.rig_config)
-        self.storage = Storage(settings.db_path)
+        self.storage = Storage(settings.database)
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
         self.scene = (
