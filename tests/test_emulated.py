@@ -287,4 +287,6 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
     poses = [r[2] for r in storage.rows(run_id) if r[2] >= 0]  # type: ignore[operator]
     assert sorted(set(poses)) == list(range(record_.poses_done))
     assert all(poses.count(p) == 20 for p in set(poses))
+    job = storage.job(run_id)  # the sweep's job record says what happened to it
+    assert job["status"] == "failed" and "server stopped" in job["detail"]["reason"]
     storage.close()

@@ -230,3 +230,22 @@ def test_training_job_over_the_api(tmp_path: Path) -> None:
             assert time.monotonic() < deadline
             time.sleep(0.05)
         assert client.get(f"/api/trainings/{long['id']}/model").status_code == 404
+        first = done["id"]
+    # Another server process on the same database: the jobs and the trained model are kept.
+    with TestClient(
+        create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
+    ) as client:
+        jobs = {j["id"]: j for j in client.get("/api/jobs", params={"kind": "train"}).json()}
+        assert jobs[first]["status"] == "completed" and jobs[long["id"]]["status"] == "cancelled"
+        assert parse_model(client.get(f"/api/trainings/{first}/model").text).arch == "sincos"
+        epochs = client.get(f"/api/jobs/{first}/documents").json()
+        assert epochs[0]["kind"] == "epoch" and len(epochs) == len(done["history"])
+        # Figure 11's points: each held-out pose's true and predicted angles.
+        stored = client.get(f"/api/trainings/{first}").json()
+        poses = np.array(stored["test_poses"])
+        assert len(poses) >= 3
+        test = stored["metrics"]["test"]
+        per_pose_error = np.abs(poses[:, 2:] - poses[:, :2]).max(axis=0)
+        assert per_pose_error[0] <= test["q1"]["max_error_deg"] + 1e-9
+        assert per_pose_error[1] <= test["q2"]["max_error_deg"] + 1e-9
+        assert per_pose_error.min() < 4 * max(test["q1"]["rmse_deg"], test["q2"]["rmse_deg"])

@@ -60,6 +60,10 @@ class ServoBus(Protocol):
 
     def is_moving(self, servo_id: int) -> bool: ...
 
+    def health(self, servo_id: int) -> dict[str, float]:
+        """temperature_c (°C), voltage_v (V) and load (signed share of the torque limit)."""
+        ...
+
 
 class ImuStream(Protocol):
     """The IMU's sample stream, in order; read() blocks until the next line arrives."""

@@ -1,4 +1,4 @@
-"""REST routes: rigs, sweeps (as resources), runs, fits and calibrations."""
+"""REST routes: plans, sweeps (as resources), runs, fits and calibrations."""
 
 from __future__ import annotations
 
@@ -11,12 +11,11 @@ from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel, Field
 
 from imulab.acquisition.plans import PRESETS, SweepPlan, resolve_plan
-from imulab.acquisition.storage import NotFound
+from imulab.acquisition.storage import NotFound, new_id
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.calibration.contract import parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.calibration.plan_check import check_plan
-from imulab.devices.registry import rig_kinds
 from imulab.interop.exports import c_header, imucal_json
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.live_fusion import LiveFusion
@@ -31,12 +30,6 @@ def app_state(request: Request) -> AppState:
     return state
 
 
-class ConnectRequest(BaseModel):
-    kind: str = "sim"
-    seed: int = 0
-    speed: Annotated[float, Field(gt=0, le=1000, description="simulated clock speed")] = 1.0
-
-
 class SweepRequest(BaseModel):
     plan: str | SweepPlan = "quick"
     mounts: Annotated[int, Field(ge=1, le=16)] | None = None
@@ -49,40 +42,6 @@ class FitRequest(BaseModel):
 @router.get("/health")
 def health() -> dict[str, str]:
     return {"status": "ok"}
-
-
-@router.get("/rigs")
-def rigs(request: Request) -> dict[str, Any]:
-    state = app_state(request)
-    session = state.session
-    return {
-        "kinds": rig_kinds(),
-        "config": state.rig_config.model_dump(),
-        "connected": session.describe() if session is not None else None,
-    }
-
-
-@router.get("/ports")
-def ports(request: Request) -> list[dict[str, Any]]:
-    """Serial ports with stable names, and the connected emulated rig's pseudo-terminals."""
-    from imulab.devices.ports import available_ports
-
-    session = app_state(request).session
-    emulated = session.describe().get("ports", {}) if session is not None else {}
-    if session is not None and session.describe().get("kind") != "emulated":
-        emulated = {}
-    return [p.as_dict() for p in available_ports(emulated)]
-
-
-@router.post("/rig/connect")
-def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
-    return app_state(request).connect(body.kind, body.seed, body.speed).describe()
-
-
-@router.post("/rig/disconnect")
-def disconnect(request: Request) -> dict[str, str]:
-    app_state(request).disconnect()
-    return {"status": "disconnected"}
 
 
 @router.get("/viz")
@@ -227,19 +186,29 @@ def run_csv(run_id: str, request: Request) -> StreamingResponse:
 
 @router.post("/runs/{run_id}/fit", status_code=201)
 def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
+    """Fit a stored run; the fit is recorded as a job (completed, or failed with the reason)."""
     storage = app_state(request).storage
     record = storage.run(run_id)
-    text = run_csv_text(request, run_id)
-    data = parse_sweep_csv(text, f"run {run_id}")
-    cal = fit(
-        [data],
-        body.method,
-        [source_entry(f"run {record.id}", text.encode())],
-        rig=app_state(request).rig_config,
-    )
-    cal_id = storage.add_calibration(run_id, body.method, cal.to_json())
+    job_id = new_id("fit")
+    detail: dict[str, Any] = {"id": job_id, "kind": "fit", "run_id": run_id, "method": body.method}
+    storage.save_job(job_id, "fit", run_id, "running", detail)
+    try:
+        text = run_csv_text(request, run_id)
+        data = parse_sweep_csv(text, f"run {run_id}")
+        cal = fit(
+            [data],
+            body.method,
+            [source_entry(f"run {record.id}", text.encode())],
+            rig=app_state(request).rig_config,
+        )
+        cal_id = storage.add_calibration(run_id, body.method, cal.to_json())
+    except Exception as exc:
+        storage.save_job(job_id, "fit", run_id, "failed", {**detail, "error": str(exc)})
+        raise
+    storage.save_job(job_id, "fit", run_id, "completed", {**detail, "calibration_id": cal_id})
     return {
         "id": cal_id,
+        "job_id": job_id,
         "run_id": run_id,
         "method": body.method,
         "calibration": cal.model_dump(mode="json", exclude_none=True),

@@ -12,7 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from imulab import __version__
-from imulab.server import api, streams, training_api
+from imulab.server import api, jobs_api, rig_api, streams, training_api
 from imulab.server.errors import install_error_handlers
 from imulab.server.settings import ServerSettings
 from imulab.server.state import AppState
@@ -75,7 +75,9 @@ def create_app(settings: ServerSettings) -> FastAPI:
 
     app = FastAPI(title="imulab", version=__version__, lifespan=lifespan)
     install_error_handlers(app)
+    app.include_router(rig_api.router)
     app.include_router(api.router)
+    app.include_router(jobs_api.router)
     app.include_router(training_api.router)
     app.include_router(streams.router)
 

@@ -7,10 +7,13 @@ Every document a sweep emits goes to storage first, then to the document hub.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 from imulab.acquisition.documents import Document, summary
 from imulab.acquisition.executor import SweepControl, SweepExecutor
@@ -24,6 +27,20 @@ from imulab.server.scene import RigScene
 
 log = logging.getLogger(__name__)
 DEVICE_RETRY_S = 1.0
+COMMAND_TIMEOUT_S = 5.0
+JOG_SPEED_RPM = 10.0
+T = TypeVar("T")
+# A sweep control's states as a job's status (the finer state stays in `state`).
+SWEEP_STATUS = {
+    "queued": "queued",
+    "running": "running",
+    "paused": "paused",
+    "fault": "paused",
+    "waiting_remount": "paused",
+    "completed": "completed",
+    "cancelled": "cancelled",
+    "failed": "failed",
+}
 
 
 @dataclass(frozen=True)
@@ -69,11 +86,17 @@ class SweepJob:
         elif doc.kind == "stop":
             self.exit_status, self.reason = doc.exit_status, doc.reason
 
+    @property
+    def status(self) -> str:
+        return SWEEP_STATUS.get(self.control.state, "running")
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "id": self.id,
+            "kind": "sweep",
             "run_id": self.id,
             "plan": self.plan.model_dump(),
+            "status": self.status,
             "state": self.control.state,
             "poses_done": self.poses_done,
             "poses_total": self.poses_total,
@@ -105,6 +128,9 @@ class RigSession:
         self._pending: SweepJob | None = None
         self._current: SweepJob | None = None
         self._lock = threading.Lock()
+        self._commands: queue.SimpleQueue[tuple[Callable[[RigBackend], Any], Future[Any]]] = (
+            queue.SimpleQueue()
+        )
         self._closing = threading.Event()
         if scene is not None:
             scene.show_rig(config)
@@ -121,7 +147,80 @@ class RigSession:
             job.poses_total = plan.poses_per_mount() * plan.mounts
             self.jobs[job.id] = job
             self._pending = job
+        self.save(job)
         return job
+
+    def save(self, job: SweepJob) -> None:
+        """The job's record in storage (its documents are stored with the run)."""
+        self.storage.save_job(job.id, "sweep", job.id, job.status, job.as_dict())
+
+    def command(self, action: Callable[[RigBackend], T]) -> T:
+        """Run `action` on the device thread between live samples and return its result.
+
+        The device thread owns the ports; while a sweep owns them, commands are refused."""
+        if self.busy:
+            raise BusyError("a sweep owns the rig; pause or abort it before jogging or reading")
+        future: Future[T] = Future()
+        self._commands.put((action, future))
+        try:
+            return future.result(COMMAND_TIMEOUT_S)
+        except TimeoutError:
+            raise DeviceError(
+                f"the rig did not answer within {COMMAND_TIMEOUT_S:.0f} s (is it still connected?)"
+            ) from None
+
+    def servo_health(self) -> dict[str, Any]:
+        """Per joint: servo id, temperature, voltage, load and the present angle."""
+
+        def read(backend: RigBackend) -> dict[str, Any]:
+            return {
+                "joints": [
+                    {
+                        "joint": joint.name,
+                        "servo_id": joint.servo_id,
+                        **backend.servos.health(joint.servo_id),
+                        "q_deg": joint.deg_from_unit(
+                            backend.servos.present_position(joint.servo_id)
+                        ),
+                    }
+                    for joint in self.config.joints
+                ]
+            }
+
+        return self.command(read)
+
+    def jog(self, q1_deg: float, q2_deg: float) -> dict[str, Any]:
+        """Move both joints to (q1, q2) at a gentle speed, torque on; checked against limits."""
+        from imulab.acquisition.plans import PlanError
+        from imulab.devices.ax12 import speed_unit_from_rpm
+
+        goals: dict[int, int] = {}
+        for joint, q in zip(self.config.joints, (q1_deg, q2_deg), strict=True):
+            if not joint.min_deg <= q <= joint.max_deg:
+                raise PlanError(
+                    f"{joint.name} = {q:g}° is outside its limits "
+                    f"[{joint.min_deg:g}°, {joint.max_deg:g}°]"
+                )
+            goals[joint.servo_id] = round(joint.unit_from_deg(q))
+
+        def move(backend: RigBackend) -> None:
+            for servo_id in goals:
+                backend.servos.set_moving_speed(servo_id, speed_unit_from_rpm(JOG_SPEED_RPM))
+                backend.servos.set_torque(servo_id, True)
+            backend.servos.set_goals(goals)
+
+        self.command(move)
+        return {"goal_deg": [q1_deg, q2_deg]}
+
+    def set_torque(self, enabled: bool) -> dict[str, Any]:
+        """Torque on or off on every joint (off: the arm can be moved by hand)."""
+
+        def apply(backend: RigBackend) -> None:
+            for joint in self.config.joints:
+                backend.servos.set_torque(joint.servo_id, enabled)
+
+        self.command(apply)
+        return {"torque": enabled}
 
     @property
     def busy(self) -> bool:
@@ -156,6 +255,7 @@ class RigSession:
                 if job is not None:
                     self._run(job)
                 else:
+                    self._run_commands()
                     self._on_sample(self.backend.imu.read(), self._read_q())
                 self.error = None
             except DeviceError as exc:
@@ -165,6 +265,19 @@ class RigSession:
             finally:
                 with self._lock:
                     self._current = None
+
+    def _run_commands(self) -> None:
+        while True:
+            try:
+                action, future = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(action(self.backend))
+            except Exception as exc:  # handed to the caller, who answers the request
+                future.set_exception(exc)
 
     def _read_q(self) -> tuple[float, float]:
         j1, j2 = self.config.joints
@@ -192,6 +305,8 @@ class RigSession:
                 self.mount = doc.mount
             self.storage(doc)
             job.observe(doc)
+            if doc.kind != "pose" or doc.poses_done % 10 == 0 or job.fault is not None:
+                self.save(job)
             self.documents.publish(summary(doc))
 
         executor = SweepExecutor(
@@ -206,3 +321,4 @@ class RigSession:
             truth=truth() if callable(truth) else None,
         )
         executor.run()
+        self.save(job)

@@ -7,11 +7,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from imulab.acquisition.storage import new_id
+import numpy as np
+
+from imulab.acquisition.storage import Storage, new_id
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
+from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.model_file import NetworkModel
-from imulab.learning.train import TrainingCancelled, TrainOptions, train
+from imulab.learning.train import TrainingCancelled, TrainOptions, predict_angles, train
 from imulab.rig.config import RigConfig
 from imulab.server.hubs import Hub
 
@@ -30,23 +33,49 @@ class TrainingJob:
     history: list[tuple[int, float, float]] = field(default_factory=list)
     error: str | None = None
     model: NetworkModel | None = None
+    # Per held-out (test) pose: [q1 true, q2 true, q1 predicted, q2 predicted], degrees.
+    test_poses: list[list[float]] = field(default_factory=list)
     cancel: threading.Event = field(default_factory=threading.Event)
 
     def as_dict(self) -> dict[str, Any]:
         metrics = self.model.model_dump().get("metrics") if self.model is not None else None
         return {
             "id": self.id,
+            "kind": "train",
+            "status": self.state,
             "run_id": self.run_id,
             "arch": self.options.arch,
             "inputs": self.options.inputs,
             "state": self.state,
             "epoch": self.epoch,
+            "max_epochs": self.options.max_epochs,
             "train_loss": self.train_loss,
             "validation_loss": self.validation_loss,
             "history": self.history,
             "error": self.error,
             "metrics": metrics,
+            "test_poses": self.test_poses,
         }
+
+    def record(self) -> dict[str, Any]:
+        """What storage keeps: the job and, once trained, the model itself."""
+        model = self.model.model_dump() if self.model is not None else None
+        return {**self.as_dict(), "model": model}
+
+
+def test_pose_predictions(
+    model: NetworkModel, data: SweepData, rig: RigConfig, seed: int
+) -> list[list[float]]:
+    """Mean true and predicted angles over each held-out test pose (the seed's Figure 11)."""
+    static = static_rows(data)
+    test = split_by_pose(static, seed).test
+    q_pred = predict_angles(model, static.select(test), rig)
+    q_true, poses = static.q_deg[test], static.pose[test]
+    out: list[list[float]] = []
+    for pose in np.unique(poses):
+        here = poses == pose
+        out.append([*np.median(q_true[here], axis=0), *np.median(q_pred[here], axis=0)])
+    return out
 
 
 def start_training(
@@ -55,9 +84,13 @@ def start_training(
     rig: RigConfig,
     cal: Calibration | None,
     documents: Hub[dict[str, Any]],
+    storage: Storage,
 ) -> threading.Thread:
-    """Run the job in its own thread, publishing progress documents as it goes."""
+    """Run the job in its own thread, publishing progress documents and storing the job."""
     last_sent = 0.0
+
+    def save() -> None:
+        storage.save_job(job.id, "train", job.run_id, job.state, job.record())
 
     def progress(epoch: int, train_loss: float, val_loss: float) -> bool:
         nonlocal last_sent
@@ -66,6 +99,7 @@ def start_training(
         now = time.monotonic()
         if now - last_sent >= PROGRESS_EVERY_S:
             last_sent = now
+            save()
             documents.publish(
                 {
                     "kind": "train",
@@ -80,13 +114,16 @@ def start_training(
 
     def work() -> None:
         job.state = "running"
+        save()
         try:
             job.model = train(data, rig, job.options, cal, progress)
+            job.test_poses = test_pose_predictions(job.model, data, rig, job.options.seed)
             job.state = "completed"
         except TrainingCancelled:
             job.state = "cancelled"
         except Exception as exc:  # the job reports it; the server goes on
             job.state, job.error = "failed", str(exc)
+        save()
         documents.publish(
             {
                 "kind": "train_stop",

@@ -54,13 +54,35 @@ def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, 
     split_by_pose(static_rows(data), body.seed)  # refuse bad data now, not in the thread
     job = TrainingJob(run_id, options)
     state.trainings[job.id] = job
-    start_training(job, data, state.rig_config, cal, state.documents)
+    start_training(job, data, state.rig_config, cal, state.documents, state.storage)
     return job.as_dict()
+
+
+def _stored_training(request: Request, job_id: str) -> dict[str, Any]:
+    """A training this server process ran, or one stored by an earlier one."""
+    job = app_state(request).trainings.get(job_id)
+    if job is not None:
+        return job.record()
+    stored = app_state(request).storage.job(job_id)
+    if stored["kind"] != "train":
+        raise NotFound(f"no training job {job_id!r}")
+    detail: dict[str, Any] = stored["detail"]
+    return {**detail, "status": stored["status"], "state": stored["status"]}
+
+
+@router.get("/trainings")
+def list_trainings(request: Request, run_id: str | None = None) -> list[dict[str, Any]]:
+    """Training jobs, newest first (without their models)."""
+    stored = app_state(request).storage.jobs(kind="train", run_id=run_id)
+    return [
+        {k: v for k, v in _stored_training(request, j["id"]).items() if k != "model"}
+        for j in stored
+    ]
 
 
 @router.get("/trainings/{job_id}")
 def get_training(job_id: str, request: Request) -> dict[str, Any]:
-    return _training(request, job_id).as_dict()
+    return {k: v for k, v in _stored_training(request, job_id).items() if k != "model"}
 
 
 @router.delete("/trainings/{job_id}")
@@ -72,11 +94,11 @@ def cancel_training(job_id: str, request: Request) -> dict[str, Any]:
 
 @router.get("/trainings/{job_id}/model")
 def training_model(job_id: str, request: Request) -> Response:
-    job = _training(request, job_id)
-    if job.model is None:
-        raise NotFound(f"training {job_id} has no model ({job.state})")
+    job = _stored_training(request, job_id)
+    if job.get("model") is None:
+        raise NotFound(f"training {job_id} has no model ({job['state']})")
     return Response(
-        json.dumps(job.model.model_dump()),
+        json.dumps(job["model"]),
         media_type="application/json",
         headers={"Content-Disposition": f'attachment; filename="{job_id}.json"'},
     )

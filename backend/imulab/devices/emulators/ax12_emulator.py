@@ -50,15 +50,16 @@ class Ax12Emulator(PtyDevice):
             2: 24,  # firmware version
             ax12.ADDR_ID: servo_id,
             ax12.ADDR_BAUD_RATE: 1,  # 1 Mbps
-            ax12.ADDR_PRESENT_VOLTAGE: 120,
-            ax12.ADDR_PRESENT_TEMPERATURE: 36,
         }
+        health = self.bus.health(servo_id)
+        values[ax12.ADDR_PRESENT_VOLTAGE] = round(health["voltage_v"] * 10)
+        values[ax12.ADDR_PRESENT_TEMPERATURE] = round(health["temperature_c"])
         position = self.bus.present_position(servo_id)
-        moving = self.bus.is_moving(servo_id)
         values[ax12.ADDR_PRESENT_POSITION] = position & 0xFF
         values[ax12.ADDR_PRESENT_POSITION + 1] = position >> 8
-        values[ax12.ADDR_MOVING] = int(moving)
-        load = 120 if moving else 30
+        values[ax12.ADDR_MOVING] = int(self.bus.is_moving(servo_id))
+        # Present load: bits 0-9 the magnitude (of 1023), bit 10 the direction (set: negative).
+        load = round(abs(health["load"]) * 1023) | (0x400 if health["load"] < 0 else 0)
         values[ax12.ADDR_PRESENT_LOAD] = load & 0xFF
         values[ax12.ADDR_PRESENT_LOAD + 1] = load >> 8
         return bytes(values.get(address + i, 0) for i in range(length))

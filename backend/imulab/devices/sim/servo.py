@@ -23,6 +23,8 @@ GEAR_PLAY_DEG = 0.15
 RING_TIME_CONSTANT_S = 0.06
 RING_FREQUENCY_HZ = 6.0
 RING_DEG_PER_DPS = 0.002
+SIM_TEMPERATURE_C = 34.0
+SIM_SUPPLY_V = 12.0
 
 
 def speed_units_per_s(speed_unit: int) -> float:
@@ -134,6 +136,17 @@ class SimServoBus:
 
     def is_moving(self, servo_id: int) -> bool:
         return self.clock.now() < self._servo(servo_id).segment.t_stop
+
+    def health(self, servo_id: int) -> dict[str, float]:
+        """A 12 V bench supply; a holding servo runs warmer and more loaded than a free one."""
+        servo = self._servo(servo_id)
+        moving = self.is_moving(servo_id)
+        load = (0.12 if moving else 0.03) * servo.direction if servo.torque else 0.0
+        return {
+            "temperature_c": SIM_TEMPERATURE_C + (2.0 if servo.torque else 0.0),
+            "voltage_v": SIM_SUPPLY_V,
+            "load": round(load, 3),
+        }
 
     # Simulator-only views (the IMU model reads the truth from here).
     def link_unit(self, servo_id: int, t: float) -> float:

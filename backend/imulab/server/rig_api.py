@@ -1,0 +1,80 @@
+"""REST routes for the rig: connect a back-end, its ports, servo health, jog and torque."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Request
+from pydantic import BaseModel, Field
+
+from imulab.devices.registry import rig_kinds
+from imulab.server.api import app_state
+
+router = APIRouter(prefix="/api")
+
+
+class ConnectRequest(BaseModel):
+    kind: str = "sim"
+    seed: int = 0
+    speed: Annotated[float, Field(gt=0, le=1000, description="simulated clock speed")] = 1.0
+
+
+@router.get("/rigs")
+def rigs(request: Request) -> dict[str, Any]:
+    state = app_state(request)
+    session = state.session
+    return {
+        "kinds": rig_kinds(),
+        "config": state.rig_config.model_dump(),
+        "connected": session.describe() if session is not None else None,
+    }
+
+
+@router.get("/ports")
+def ports(request: Request) -> list[dict[str, Any]]:
+    """Serial ports with stable names, and the connected emulated rig's pseudo-terminals."""
+    from imulab.devices.ports import available_ports
+
+    session = app_state(request).session
+    emulated = session.describe().get("ports", {}) if session is not None else {}
+    if session is not None and session.describe().get("kind") != "emulated":
+        emulated = {}
+    return [p.as_dict() for p in available_ports(emulated)]
+
+
+@router.post("/rig/connect")
+def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
+    return app_state(request).connect(body.kind, body.seed, body.speed).describe()
+
+
+@router.post("/rig/disconnect")
+def disconnect(request: Request) -> dict[str, str]:
+    app_state(request).disconnect()
+    return {"status": "disconnected"}
+
+
+class JogRequest(BaseModel):
+    q1_deg: Annotated[float, Field(ge=-360, le=360)]
+    q2_deg: Annotated[float, Field(ge=-360, le=360)]
+
+
+class TorqueRequest(BaseModel):
+    enabled: bool
+
+
+@router.get("/rig/health")
+def rig_health(request: Request) -> dict[str, Any]:
+    """Per joint: temperature (°C), voltage (V), load (signed share of the limit), angle (°)."""
+    return app_state(request).require_session().servo_health()
+
+
+@router.post("/rig/jog")
+def rig_jog(body: JogRequest, request: Request) -> dict[str, Any]:
+    """Move the joints to (q1, q2), degrees, within their limits; refused during a sweep."""
+    return app_state(request).require_session().jog(body.q1_deg, body.q2_deg)
+
+
+@router.post("/rig/torque")
+def rig_torque(body: TorqueRequest, request: Request) -> dict[str, Any]:
+    """Torque on or off on both servos (off: the arm moves freely by hand)."""
+    return app_state(request).require_session().set_torque(body.enabled)
