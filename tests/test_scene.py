@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from scipy.spatial.transform import Rotation
 
 from imulab.rig.config import RigConfig
-from imulab.rig.kinematics import RigKinematics
+from imulab.rig.kinematics import RigKinematics, mount_transform
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
@@ -54,3 +54,28 @@ def test_scene_poses_the_tool_at_the_measured_angles(rig_config: RigConfig, tmp_
             time.sleep(0.05)
         with urllib.request.urlopen(f"http://127.0.0.1:{scene.port}/", timeout=5) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
+
+
+def test_plan_preview_puts_the_imu_at_every_planned_pose(
+    rig_config: RigConfig, tmp_path: Path
+) -> None:
+    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=free_port())
+    with TestClient(create_app(settings)) as client:
+        scene = client.app.state.imulab.scene  # type: ignore[attr-defined]
+        preview = client.post("/api/plans/preview", json={"plan": "quick", "mounts": 2}).json()
+        assert len(preview["poses"]) == 48 and preview["check"]["duration_s"] > 0
+        assert scene.plan_poses == 24  # the first mount's poses are drawn
+        positions = np.asarray(scene._handles["plan"].batched_positions)
+        kin = RigKinematics(rig_config)
+        for k, (mount, q1, q2) in enumerate(preview["poses"][:24]):
+            T = kin.T_world_tool(q1, q2) @ mount_transform(rig_config.mounts[mount])
+            np.testing.assert_allclose(positions[k], T[:3, 3], atol=1e-3)  # float16 on the wire
+        assert client.delete("/api/plans/preview").json() == {"poses": 0}
+        assert "plan" not in scene._handles
+        bad = client.post(
+            "/api/plans/preview",
+            json={
+                "plan": {**preview["plan"], "q1": {"start_deg": 0, "stop_deg": 400, "step_deg": 30}}
+            },
+        )
+        assert bad.status_code == 422 and "limit" in bad.text

@@ -74,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     fitp.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHODS))
     fitp.add_argument("--rig-config", help="rig config TOML the sweeps ran on (default: seed)")
     fitp.add_argument("--out", required=True, help="calibration JSON to write")
+    fitp.add_argument("--device", help="the IMU's name, kept in the calibration (its history)")
     fitp.set_defaults(func=cmd_fit)
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")

@@ -37,8 +37,10 @@ def fit(
     method: str = DEFAULT_METHOD,
     sources: Sequence[dict[str, str]] = (),
     rig: RigConfig | None = None,
+    device: str | None = None,
 ) -> Calibration:
-    """Fit `method` on one or more sweeps (fitted jointly) and stamp the result."""
+    """Fit `method` on one or more sweeps (fitted jointly) and stamp the result; `device`
+    names the IMU (its history of calibrations is kept by that name)."""
     try:
         fitter = METHODS[method]
     except KeyError:
@@ -56,6 +58,7 @@ def fit(
         )  # find the still intervals
     cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
     extra = {
+        **({"device": device} if device else {}),
         "method": method,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "software": f"imulab {__version__}",

@@ -36,7 +36,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for path in args.sweeps:
         sweeps.append(read_sweep_csv(path))
         sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
-    cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config))
+    cal = fit(
+        sweeps, args.method, sources, rig=load_rig_config(args.rig_config), device=args.device
+    )
     out = Path(args.out)
     write_atomically(out, cal.to_json())
     report = cal.model_dump().get("report", {})

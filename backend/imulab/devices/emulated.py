@@ -57,6 +57,7 @@ class EmulatedRig:
             "kind": "emulated",
             "rig": self.physics.config.name,
             "seed": self.physics.seed,
+            "device_id": f"sim-imu-{self.physics.seed}",  # the same simulated part
             "clock_speed": self.speed,
             "sample_rate_hz": self.physics.imu.sample_rate_hz,
             "ports": {"servos": self.servo_emulator.path, "imu": self.imu_emulator.path},

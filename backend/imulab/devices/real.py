@@ -39,6 +39,7 @@ class RealRig:
             "kind": "real",
             "rig": self.config.name,
             "seed": None,
+            "device_id": self.imu.port_name,  # a /dev/serial/by-id name carries the serial
             "clock_speed": 1.0,
             "sample_rate_hz": self.imu.sample_rate_hz,
             "ports": {"servos": self.servos.port_name, "imu": self.imu.port_name},

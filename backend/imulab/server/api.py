@@ -63,7 +63,7 @@ class PlanCheckRequest(BaseModel):
     mounts: Annotated[int, Field(ge=1, le=16)] | None = None
 
 
-def _plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
+def plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
     if isinstance(plan, str):
         return resolve_plan_preset(plan, mounts)
     return plan if mounts is None else plan.model_copy(update={"mounts": mounts})
@@ -72,7 +72,7 @@ def _plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
 @router.post("/plans/check")
 def plan_check(body: PlanCheckRequest, request: Request) -> dict[str, Any]:
     """Predicted uncertainty per parameter, observability warnings and duration of a plan."""
-    return check_plan(_plan_of(body.plan, body.mounts), app_state(request).rig_config)
+    return check_plan(plan_of(body.plan, body.mounts), app_state(request).rig_config)
 
 
 # --- sweeps --------------------------------------------------------------------------------
@@ -87,7 +87,7 @@ def _job(request: Request, job_id: str) -> SweepJob:
 @router.post("/sweeps", status_code=201)
 def start_sweep(body: SweepRequest, request: Request) -> dict[str, Any]:
     session = app_state(request).require_session()
-    return session.start_sweep(_plan_of(body.plan, body.mounts)).as_dict()
+    return session.start_sweep(plan_of(body.plan, body.mounts)).as_dict()
 
 
 def resolve_plan_preset(name: str, mounts: int | None) -> SweepPlan:
@@ -200,6 +200,7 @@ def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
             body.method,
             [source_entry(f"run {record.id}", text.encode())],
             rig=app_state(request).rig_config,
+            device=record.rig.get("device_id"),
         )
         cal_id = storage.add_calibration(run_id, body.method, cal.to_json())
     except Exception as exc:

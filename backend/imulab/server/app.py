@@ -12,7 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from imulab import __version__
-from imulab.server import api, jobs_api, rig_api, streams, training_api
+from imulab.server import api, jobs_api, results_api, rig_api, streams, training_api
 from imulab.server.errors import install_error_handlers
 from imulab.server.settings import ServerSettings
 from imulab.server.state import AppState
@@ -78,6 +78,7 @@ def create_app(settings: ServerSettings) -> FastAPI:
     app.include_router(rig_api.router)
     app.include_router(api.router)
     app.include_router(jobs_api.router)
+    app.include_router(results_api.router)
     app.include_router(training_api.router)
     app.include_router(streams.router)
 

@@ -32,6 +32,7 @@ class RigScene:
         self.q_deg: tuple[float, float] | None = None
         self._kin: RigKinematics | None = None
         self._handles: dict[str, Any] = {}
+        self.plan_poses = 0  # poses shown by the plan preview
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
         self.server.gui.main_panel.minimize()  # the rig, not viser's controls, fills the view
         self.server.initial_camera.position = (0.9, -0.9, 0.75)
@@ -112,6 +113,37 @@ class RigScene:
             self._handles["fused_label"].text = (
                 "fused" if error_deg is None else f"fused: {error_deg:.2f}° from the rig"
             )
+
+    def show_plan(self, config: RigConfig, poses: list[tuple[int, float, float]]) -> None:
+        """Preview a plan: the IMU's axes at every planned (mount, q1, q2), faint and small."""
+        kin = RigKinematics(config)
+        wxyzs, positions = [], []
+        for mount, q1, q2 in poses:
+            _, T_tool = kin.link_transforms(q1, q2)
+            T = T_tool @ mount_transform(config.mounts[mount])
+            wxyzs.append(wxyz_from_matrix(T[:3, :3]))
+            positions.append(T[:3, 3])
+        with self._lock:
+            self.clear_plan_locked()
+            if poses:
+                self._handles["plan"] = self.server.scene.add_batched_axes(
+                    "/plan",
+                    np.array(wxyzs, dtype=float),
+                    np.array(positions, dtype=float),
+                    axes_length=0.025,
+                    axes_radius=0.0015,
+                )
+            self.plan_poses = len(poses)
+
+    def clear_plan(self) -> None:
+        with self._lock:
+            self.clear_plan_locked()
+
+    def clear_plan_locked(self) -> None:
+        handle = self._handles.pop("plan", None)
+        if handle is not None:
+            handle.remove()
+        self.plan_poses = 0
 
     def tool_pose(self) -> tuple[tuple[float, float] | None, np.ndarray, np.ndarray]:
         """(joint angles shown, tool wxyz, tool position) as the scene holds them, at once."""

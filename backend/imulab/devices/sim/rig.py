@@ -102,6 +102,7 @@ class SimRig:
             "kind": "sim",
             "rig": self.config.name,
             "seed": self.seed,
+            "device_id": f"sim-imu-{self.seed}",
             "clock_speed": None if math.isinf(self.clock.speed) else self.clock.speed,
             "sample_rate_hz": self.imu.sample_rate_hz,
         }

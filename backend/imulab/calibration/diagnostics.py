@@ -1,0 +1,90 @@
+"""What the results page plots for one calibration of one sweep, computed from its static poses.
+
+Per pose (trimmed means over the pose's samples): raw and calibrated acc (g) and mag (µT),
+the norm residuals of the calibrated vectors (acc against 1 g in mg, mag against the fitted
+field in µT), the gyro reading before and after calibration (the seed's Figure 10: its bias
+per pose), and the gravity directions the sweep covered in the accelerometer's frame.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imulab.acquisition.sweep_csv import SweepData
+from imulab.calibration.contract import Calibration
+from imulab.calibration.poses import pose_stats
+
+Arr = NDArray[np.float64]
+COVERAGE_DIRECTIONS = 200
+COVERAGE_RADIUS_DEG = 20.0
+
+
+def fibonacci_sphere(n: int) -> Arr:
+    """n nearly evenly spread unit vectors, shape (n, 3)."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = np.pi * (1 + 5**0.5) * k
+    r = np.sqrt(1 - z**2)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def sphere_coverage(directions: Arr, radius_deg: float = COVERAGE_RADIUS_DEG) -> float:
+    """Share of the sphere within `radius_deg` of at least one of the unit `directions`."""
+    if len(directions) == 0:
+        return 0.0
+    probes = fibonacci_sphere(COVERAGE_DIRECTIONS)
+    nearest = (probes @ directions.T).max(axis=1)
+    return float(np.mean(nearest >= np.cos(np.radians(radius_deg))))
+
+
+def _rounded(a: Arr, digits: int = 5) -> list[list[float]]:
+    return np.round(a, digits).tolist()
+
+
+def diagnostics(data: SweepData, cal: Calibration) -> dict[str, Any]:
+    """Per-pose series and summary figures for plots (JSON-ready)."""
+    stats = pose_stats(data)
+    acc_cal, gyro_cal, mag_cal = cal.apply(stats.acc_g, stats.gyro_dps, stats.mag_uT)
+    extra = cal.model_extra or {}
+    mag_norm = np.linalg.norm(mag_cal, axis=1)
+    fitted_field = (extra.get("report") or {}).get("field_magnitude_uT")
+    # Without a fitted field (seed, ellipsoid), the cloud's own median radius.
+    field_uT = float(fitted_field) if fitted_field is not None else float(np.median(mag_norm))
+    acc_norm_mg = (np.linalg.norm(acc_cal, axis=1) - 1.0) * 1000.0
+    up = acc_cal / np.maximum(np.linalg.norm(acc_cal, axis=1, keepdims=True), 1e-12)
+    out: dict[str, Any] = {
+        "poses": stats.pose.tolist(),
+        "mount": stats.mount.tolist(),
+        "q_deg": _rounded(stats.q_deg, 3) if data.has_joint_angles else None,
+        "acc_raw_g": _rounded(stats.acc_g),
+        "acc_cal_g": _rounded(acc_cal),
+        "acc_norm_residual_mg": np.round(acc_norm_mg, 4).tolist(),
+        "gyro_raw_dps": _rounded(stats.gyro_dps),
+        "gyro_cal_dps": _rounded(gyro_cal),
+        "gravity_direction": _rounded(up, 4),
+        "coverage": {
+            "share_of_sphere": sphere_coverage(up),
+            "radius_deg": COVERAGE_RADIUS_DEG,
+            "poses": len(stats),
+        },
+        "summary": {
+            "acc_norm_residual_mg_rms": float(np.sqrt(np.mean(acc_norm_mg**2))),
+            "gyro_raw_mean_dps": np.mean(stats.gyro_dps, axis=0).tolist(),
+            "gyro_cal_rms_dps": float(np.sqrt(np.mean(gyro_cal**2))),
+        },
+    }
+    if data.has_magnetometer:
+        out["mag_raw_uT"] = _rounded(stats.mag_uT, 3)
+        out["mag_cal_uT"] = _rounded(mag_cal, 3)
+        out["field_uT"] = field_uT
+        residual = mag_norm - field_uT
+        out["mag_norm_residual_uT"] = np.round(residual, 4).tolist()
+        out["summary"]["mag_norm_residual_uT_rms"] = float(np.sqrt(np.mean(residual**2)))
+        raw_norm = np.linalg.norm(stats.mag_uT, axis=1)
+        # How round the cloud is: spread of the magnitude as a share of its mean.
+        out["summary"]["mag_raw_roundness"] = float(np.std(raw_norm) / np.mean(raw_norm))
+        out["summary"]["mag_cal_roundness"] = float(np.std(mag_norm) / np.mean(mag_norm))
+    return out

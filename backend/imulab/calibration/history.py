@@ -1,0 +1,84 @@
+"""A device's calibrations over time: the main parameters with their σ, and their drift.
+
+Main parameters: accelerometer bias (g) and scale (the matrix diagonal), gyroscope bias
+(deg/s), magnetometer bias (µT). Drift is each parameter's change from the device's first
+calibration of the same method, in units and in that first calibration's σ.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from imulab.calibration.contract import Calibration, SensorCalibration
+
+UNKNOWN_DEVICE = "unnamed device"
+
+
+def main_parameters(cal: Calibration) -> dict[str, tuple[float, float | None]]:
+    """{name: (value, σ or None)} for the parameters a lab watches drift."""
+    out: dict[str, tuple[float, float | None]] = {}
+
+    def add(prefix: str, sensor: SensorCalibration, scale: bool) -> None:
+        extra = sensor.model_extra or {}
+        bias_std = extra.get("bias_std")
+        matrix_std = extra.get("matrix_std")
+        for i, axis in enumerate("xyz"):
+            out[f"{prefix}_bias_{axis}"] = (
+                float(sensor.bias[i]),
+                float(bias_std[i]) if bias_std else None,
+            )
+            if scale:
+                out[f"{prefix}_scale_{axis}"] = (
+                    float(sensor.matrix[i][i]),
+                    float(matrix_std[i][i]) if matrix_std else None,
+                )
+
+    add("acc", cal.accelerometer, scale=True)
+    add("gyro", cal.gyroscope, scale=False)
+    add("mag", cal.magnetometer, scale=False)
+    return out
+
+
+def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dict[str, Any]:
+    """Group stored calibrations (their listing row, the calibration) by device and method.
+
+    Returns {"devices": [{device, method, calibrations: [{id, run_id, created, parameters}],
+    drift: {name: {value, sigmas}}}]} with calibrations oldest first.
+    """
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for row, cal in entries:
+        extra = cal.model_extra or {}
+        device = str(extra.get("device") or UNKNOWN_DEVICE)
+        params = {k: {"value": v, "std": s} for k, (v, s) in main_parameters(cal).items()}
+        groups.setdefault((device, row["method"]), []).append(
+            {
+                "id": row["id"],
+                "run_id": row["run_id"],
+                "created": row["created"],
+                "parameters": params,
+            }
+        )
+    devices = []
+    for (device, method), cals in sorted(groups.items()):
+        cals.sort(key=lambda c: c["created"])
+        first, last = cals[0]["parameters"], cals[-1]["parameters"]
+        drift = {}
+        for name, p in first.items():
+            change = last[name]["value"] - p["value"]
+            sigma = p["std"]
+            drift[name] = {
+                "change": change,
+                "sigmas": abs(change) / sigma if sigma else None,
+            }
+        devices.append({"device": device, "method": method, "calibrations": cals, "drift": drift})
+    return {"devices": devices, "largest_drift_sigmas": _largest(devices)}
+
+
+def _largest(devices: list[dict[str, Any]]) -> float | None:
+    values = [
+        d["sigmas"] for dev in devices for d in dev["drift"].values() if d["sigmas"] is not None
+    ]
+    return float(np.max(values)) if values else None
