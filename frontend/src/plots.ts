@@ -1,22 +1,34 @@
-// Live time-series plots (uPlot): one chart per sensor, three axes each, a sliding window.
+// Plots on uPlot: live time series over a sliding window, line charts and scatter plots.
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 
-const COLORS = ["#d9480f", "#2f9e44", "#1971c2"];
-const WINDOW_S = 10;
+export const COLORS = ["#d9480f", "#2f9e44", "#1971c2", "#ae3ec9", "#f08c00", "#0c8599"];
 const MAX_POINTS = 4000;
+
+function widthOf(container: HTMLElement, fallback: number): number {
+  return Math.max(260, container.clientWidth || fallback);
+}
+
+const SQUARE_MAX = 420;
+
+function fitToContainer(plot: uPlot, container: HTMLElement, height: number, square: boolean): void {
+  new ResizeObserver(() => {
+    const width = widthOf(container, plot.width);
+    plot.setSize({ width: square ? Math.min(width, SQUARE_MAX) : width, height: square ? Math.min(width, SQUARE_MAX) : height });
+  }).observe(container);
+}
 
 export class LivePlot {
   private readonly plot: uPlot;
   private readonly t: number[] = [];
   private readonly axes: [number[], number[], number[]] = [[], [], []];
+  windowS = 10;
 
   constructor(container: HTMLElement, title: string, unit: string, labels: [string, string, string]) {
-    const width = Math.max(320, container.clientWidth);
     this.plot = new uPlot(
       {
         title,
-        width,
+        width: widthOf(container, 600),
         height: 170,
         scales: { x: { time: false } },
         axes: [{ label: "sensor time (s)" }, { label: unit, size: 60 }],
@@ -26,13 +38,13 @@ export class LivePlot {
       [[], [], [], []],
       container,
     );
-    new ResizeObserver(() => this.plot.setSize({ width: Math.max(320, container.clientWidth), height: 170 })).observe(container);
+    fitToContainer(this.plot, container, 170, false);
   }
 
   push(t: number, values: [number, number, number]): void {
     this.t.push(t);
     values.forEach((v, i) => this.axes[i].push(v));
-    const cutoff = t - WINDOW_S;
+    const cutoff = t - this.windowS;
     let drop = 0;
     while (drop < this.t.length && (this.t[drop] < cutoff || this.t.length - drop > MAX_POINTS)) drop++;
     if (drop > 0) {
@@ -53,5 +65,110 @@ export class LivePlot {
 
   redraw(): void {
     this.plot.setData([this.t, ...this.axes]);
+  }
+}
+
+export interface LineSeries {
+  label: string;
+  values: (number | null)[];
+  color?: string;
+  dash?: number[];
+  points?: boolean;
+}
+
+/** A line chart over a shared x (pose index, epoch, time); replaced wholesale by `show`. */
+export class LineChart {
+  private plot: uPlot | null = null;
+
+  constructor(
+    private readonly container: HTMLElement,
+    private readonly title: string,
+    private readonly xLabel: string,
+    private readonly yLabel: string,
+    private readonly options: { logY?: boolean; timeX?: boolean; height?: number } = {},
+  ) {}
+
+  show(x: number[], series: LineSeries[]): void {
+    this.plot?.destroy();
+    const height = this.options.height ?? 200;
+    this.plot = new uPlot(
+      {
+        title: this.title,
+        width: widthOf(this.container, 600),
+        height,
+        scales: { x: { time: this.options.timeX ?? false }, y: this.options.logY ? { distr: 3 } : {} },
+        axes: [{ label: this.xLabel }, { label: this.yLabel, size: 70 }],
+        series: [
+          {},
+          ...series.map((s, i) => ({
+            label: s.label,
+            stroke: s.color ?? COLORS[i % COLORS.length],
+            width: 1.25,
+            dash: s.dash,
+            points: { show: s.points ?? x.length < 60 },
+          })),
+        ],
+      },
+      [x, ...series.map((s) => s.values)] as uPlot.AlignedData,
+      this.container,
+    );
+    fitToContainer(this.plot, this.container, height, false);
+  }
+}
+
+export interface ScatterSeries {
+  label: string;
+  x: number[];
+  y: number[];
+  color?: string;
+}
+
+/** A scatter plot (points only) of several clouds, on equal axes when `square`. */
+export class ScatterChart {
+  private plot: uPlot | null = null;
+
+  constructor(
+    private readonly container: HTMLElement,
+    private readonly title: string,
+    private readonly xLabel: string,
+    private readonly yLabel: string,
+    private readonly square = true,
+  ) {}
+
+  /** `range` sets both axes (equal scales); `yRange` overrides the y axis alone. */
+  show(series: ScatterSeries[], range?: [number, number], diagonal = false, yRange?: [number, number]): void {
+    this.plot?.destroy();
+    // uPlot wants one sorted x: join each cloud's sorted (x, y) table, null elsewhere.
+    const tables = series.map((s) => {
+      const order = s.x.map((_, i) => i).sort((a, b) => s.x[a] - s.x[b]);
+      return [order.map((i) => s.x[i]), order.map((i) => s.y[i])] as uPlot.AlignedData;
+    });
+    if (diagonal && range) tables.push([[range[0], range[1]], [range[0], range[1]]]);
+    const data = uPlot.join(tables);
+    const width = Math.min(widthOf(this.container, 300), this.square ? SQUARE_MAX : Infinity);
+    const scale = range ? { range: range as uPlot.Range.MinMax, auto: false } : {};
+    const yScale = yRange ? { range: yRange as uPlot.Range.MinMax, auto: false } : scale;
+    this.plot = new uPlot(
+      {
+        title: this.title,
+        width,
+        height: this.square ? width : 220,
+        scales: { x: { time: false, ...scale }, y: yScale },
+        axes: [{ label: this.xLabel }, { label: this.yLabel, size: 55 }],
+        series: [
+          {},
+          ...series.map((s, i) => ({
+            label: s.label,
+            stroke: s.color ?? COLORS[i % COLORS.length],
+            paths: () => null,
+            points: { show: true, size: 4, fill: s.color ?? COLORS[i % COLORS.length] },
+          })),
+          ...(diagonal && range ? [{ label: "ideal", stroke: "#868e96", dash: [4, 4], points: { show: false }, spanGaps: true }] : []),
+        ],
+      },
+      data,
+      this.container,
+    );
+    fitToContainer(this.plot, this.container, 220, this.square);
   }
 }

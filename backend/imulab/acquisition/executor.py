@@ -51,6 +51,11 @@ class SweepControl:
         self._aborted = False
         self._remount_confirmed = -1
         self.state = "queued"
+        # Where the sweep is, for the pose grid: the pose in hand and what it is doing
+        # ("moving", "settling", "measuring"), and poses a fault interrupted (until redone).
+        self.pose: int | None = None
+        self.phase = ""
+        self.failed_poses: set[int] = set()
 
     def pause(self) -> None:
         with self._lock:
@@ -164,6 +169,8 @@ class SweepExecutor:
             try:
                 return self._measure_pose(pose)
             except DeviceError as exc:
+                self.control.failed_poses.add(pose.index)
+                self.control.phase = ""
                 if not self.pause_on_fault:
                     raise
                 self.emit(Fault(self.run_id, f"paused at pose {pose.index}: {exc}"))
@@ -253,6 +260,7 @@ class SweepExecutor:
             j1.servo_id: round(j1.unit_from_deg(pose.q1_deg)),
             j2.servo_id: round(j2.unit_from_deg(pose.q2_deg)),
         }
+        self.control.pose, self.control.phase = pose.index, "moving"
         self.rig.servos.set_goals(goals)
         rows: list[Row] = []
         t_command: float | None = None
@@ -280,12 +288,16 @@ class SweepExecutor:
                 continue
             if stopped_at is None:
                 stopped_at = s.t_s
+                self.control.phase = "settling"
             if s.t_s - stopped_at >= self.plan.settle_s:
                 break
+        self.control.phase = "measuring"
         q = self._measured_q()
         for _ in range(self.plan.samples_per_pose):
             rows.append(self._row(self._read(q), pose, pose.index, q))
         self._progress.done += 1
+        self.control.failed_poses.discard(pose.index)
+        self.control.phase = ""
         return PoseDone(
             self.run_id,
             pose.index,

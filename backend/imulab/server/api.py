@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel, Field
 
-from imulab.acquisition.plans import PRESETS, SweepPlan, resolve_plan
+from imulab.acquisition.plans import PRESETS, SweepPlan, expand, resolve_plan
 from imulab.acquisition.storage import NotFound, new_id
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.calibration.contract import parse_calibration
@@ -106,6 +106,12 @@ def list_sweeps(request: Request) -> list[dict[str, Any]]:
 @router.get("/sweeps/{job_id}")
 def get_sweep(job_id: str, request: Request) -> dict[str, Any]:
     return _job(request, job_id).as_dict()
+
+
+@router.get("/sweeps/{job_id}/poses")
+def sweep_poses(job_id: str, request: Request) -> list[list[float]]:
+    """The sweep's poses in visiting order: [index, mount, q1_deg, q2_deg]."""
+    return [[p.index, p.mount, p.q1_deg, p.q2_deg] for p in expand(_job(request, job_id).plan)]
 
 
 @router.post("/sweeps/{job_id}/pause")

@@ -17,6 +17,8 @@ class ConnectRequest(BaseModel):
     kind: str = "sim"
     seed: int = 0
     speed: Annotated[float, Field(gt=0, le=1000, description="simulated clock speed")] = 1.0
+    servo_port: Annotated[str | None, Field(max_length=300, description="real rig")] = None
+    imu_port: Annotated[str | None, Field(max_length=300, description="real rig")] = None
 
 
 @router.get("/rigs")
@@ -44,7 +46,12 @@ def ports(request: Request) -> list[dict[str, Any]]:
 
 @router.post("/rig/connect")
 def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
-    return app_state(request).connect(body.kind, body.seed, body.speed).describe()
+    ports = {
+        name: port
+        for name, port in (("servos", body.servo_port), ("imu", body.imu_port))
+        if port is not None
+    }
+    return app_state(request).connect(body.kind, body.seed, body.speed, ports).describe()
 
 
 @router.post("/rig/disconnect")

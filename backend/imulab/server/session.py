@@ -104,6 +104,9 @@ class SweepJob:
             "fault": self.fault,
             "exit_status": self.exit_status,
             "reason": self.reason,
+            "pose": self.control.pose,
+            "phase": self.control.phase,
+            "failed_poses": sorted(self.control.failed_poses),
         }
 
 

@@ -42,8 +42,11 @@ class AppState:
         self.trainings: dict[str, TrainingJob] = {}
         self._lock = threading.Lock()
 
-    def connect(self, kind: str, seed: int, speed: float) -> RigSession:
-        """Connect a rig back-end, replacing an idle one."""
+    def connect(
+        self, kind: str, seed: int, speed: float, ports: dict[str, str] | None = None
+    ) -> RigSession:
+        """Connect a rig back-end, replacing an idle one; `ports` (servos, imu) override the
+        rig config's for a real rig."""
         if kind not in rig_kinds():
             raise UnknownRigError(f"unknown rig {kind!r}; available: {', '.join(rig_kinds())}")
         with self._lock:
@@ -52,9 +55,12 @@ class AppState:
                     raise BusyError("the connected rig is running a sweep; abort it first")
                 self.session.close()
                 self.session = None
-            backend = open_rig(kind, self.rig_config, seed=seed, speed=speed)
+            config = self.rig_config
+            if ports:
+                config = config.model_copy(update={"ports": config.ports.model_copy(update=ports)})
+            backend = open_rig(kind, config, seed=seed, speed=speed)
             self.session = RigSession(
-                backend, self.rig_config, self.storage, self.live, self.documents, self.scene
+                backend, config, self.storage, self.live, self.documents, self.scene
             )
             if self.active_calibration is not None:
                 cal_id, cal = self.active_calibration

@@ -1,0 +1,62 @@
+// History page: each device's calibrations over time and the drift of its main parameters.
+import { api, type History } from "../api";
+import { $, fillSelect, fillTable, tableHead, timeOf } from "../dom";
+import { LineChart } from "../plots";
+
+let history: History | null = null;
+let charts: Record<"accBias" | "accScale" | "gyroBias" | "magBias", LineChart>;
+
+const GROUPS = [
+  ["accBias", "acc_bias", "Accelerometer bias", "g"],
+  ["accScale", "acc_scale", "Accelerometer scale (matrix diagonal)", ""],
+  ["gyroBias", "gyro_bias", "Gyroscope bias", "deg/s"],
+  ["magBias", "mag_bias", "Magnetometer bias", "µT"],
+] as const;
+
+function show(): void {
+  const key = $<HTMLSelectElement>("history-device").value;
+  const group = history?.devices.find((d) => `${d.device}|${d.method}` === key);
+  if (!group) {
+    $("history-summary").textContent = "No calibrations stored yet: fit a run on the Results page.";
+    return;
+  }
+  const cals = group.calibrations;
+  const drift = Object.entries(group.drift).filter(([, d]) => d.sigmas !== null);
+  const worst = drift.sort((a, b) => (b[1].sigmas ?? 0) - (a[1].sigmas ?? 0))[0];
+  $("history-summary").textContent =
+    cals.length < 2
+      ? `One calibration of ${group.device} (${group.method}); drift shows from the second on.`
+      : `${cals.length} calibrations of ${group.device} (${group.method}) from ${timeOf(cals[0].created)} to ${timeOf(cals[cals.length - 1].created)}.` +
+        (worst ? ` Largest change since the first: ${worst[0].replaceAll("_", " ")}, ${(worst[1].sigmas ?? 0).toFixed(1)}σ${(worst[1].sigmas ?? 0) > 3 ? " — more than the fits' uncertainty explains: recalibrate, or check the part" : " — within the fits' uncertainty"}.` : "");
+  const table = $<HTMLTableElement>("history-table");
+  tableHead(table, ["calibration", "run", "created", "acc bias x (mg)", "gyro bias x (°/s)", "mag bias x (µT)"]);
+  fillTable(
+    table,
+    cals.map((c) => ({
+      key: c.id,
+      cells: [c.id, c.run_id, timeOf(c.created), (1000 * c.parameters.acc_bias_x.value).toFixed(2), c.parameters.gyro_bias_x.value.toFixed(3), c.parameters.mag_bias_x.value.toFixed(2)],
+    })),
+  );
+  const x = cals.map((c) => c.created);
+  for (const [chartKey, prefix] of GROUPS) {
+    charts[chartKey].show(
+      x,
+      ["x", "y", "z"].map((axis) => ({ label: axis, values: cals.map((c) => c.parameters[`${prefix}_${axis}`].value), points: true })),
+    );
+  }
+}
+
+export async function enterHistoryPage(): Promise<void> {
+  history = await api.history();
+  const select = $<HTMLSelectElement>("history-device");
+  const options: [string, string][] = history.devices.map((d) => [`${d.device}|${d.method}`, `${d.device} · ${d.method} (${d.calibrations.length})`]);
+  fillSelect(select, options, select.value || options[0]?.[0]);
+  show();
+}
+
+export function initHistoryPage(): void {
+  charts = Object.fromEntries(
+    GROUPS.map(([key, prefix, title, unit]) => [key, new LineChart($(`plot-history-${prefix.replace("_", "-")}`), title, "calibrated on", unit, { timeX: true, height: 180 })]),
+  ) as typeof charts;
+  $("history-device").addEventListener("change", show);
+}

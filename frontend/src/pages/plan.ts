@@ -1,0 +1,111 @@
+// Plan page: edit the pose grid, check what it determines, preview it in 3D, use it.
+import { api, type PlanPreview, type SweepPlan } from "../api";
+import { $, errorText, fillSelect, setStatus, tableHead } from "../dom";
+import { ScatterChart } from "../plots";
+import { shared } from "../state";
+
+let grid: ScatterChart;
+let checked: SweepPlan | null = null;
+
+const num = (id: string): number => Number($<HTMLInputElement>(id).value);
+const setNum = (id: string, v: number): void => void ($<HTMLInputElement>(id).value = String(v));
+
+function load(plan: SweepPlan): void {
+  for (const axis of ["q1", "q2"] as const) {
+    setNum(`${axis}-start`, plan[axis].start_deg);
+    setNum(`${axis}-stop`, plan[axis].stop_deg);
+    setNum(`${axis}-step`, plan[axis].step_deg);
+  }
+  setNum("plan-samples", plan.samples_per_pose);
+  setNum("plan-settle", plan.settle_s);
+  setNum("plan-speed", plan.speed_rpm);
+  setNum("plan-mounts", plan.mounts);
+  $<HTMLInputElement>("plan-serpentine").checked = plan.serpentine;
+}
+
+function edited(): SweepPlan {
+  const axis = (name: string) => ({ start_deg: num(`${name}-start`), stop_deg: num(`${name}-stop`), step_deg: num(`${name}-step`) });
+  return {
+    name: "custom",
+    q1: axis("q1"),
+    q2: axis("q2"),
+    samples_per_pose: num("plan-samples"),
+    settle_s: num("plan-settle"),
+    speed_rpm: num("plan-speed"),
+    serpentine: $<HTMLInputElement>("plan-serpentine").checked,
+    mounts: num("plan-mounts"),
+  };
+}
+
+function minutes(s: number): string {
+  return s < 120 ? `${s.toFixed(0)} s` : `${(s / 60).toFixed(1)} min`;
+}
+
+function show(preview: PlanPreview): void {
+  const { check } = preview;
+  $("panel-plan-result").hidden = false;
+  const mounts = preview.plan.mounts;
+  $("plan-summary").textContent =
+    `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, about ${minutes(check.duration_s)} at the servos' speed` +
+    ` (moves, settling and samples; the remount itself not counted).`;
+  const notes = check.notes.length ? check.notes : ["Every parameter of the full model is determined by this plan."];
+  $("plan-notes").replaceChildren(
+    ...notes.map((n) => {
+      const li = document.createElement("li");
+      li.textContent = n;
+      return li;
+    }),
+  );
+  const first = preview.poses.filter((p) => p[0] === 0);
+  grid.show([{ label: "poses (mount 0)", x: first.map((p) => p[1]), y: first.map((p) => p[2]) }]);
+  const table = $<HTMLTableElement>("plan-std");
+  tableHead(table, ["parameter", "predicted σ", "determined"]);
+  const undetermined = new Set(Object.values(check.observability).flatMap((o) => o.undetermined));
+  const body = table.tBodies[0] ?? table.createTBody();
+  body.replaceChildren(
+    ...Object.entries(check.std).map(([name, sigma]) => {
+      const tr = document.createElement("tr");
+      const bad = undetermined.has(name);
+      tr.className = bad ? "warn" : "";
+      for (const text of [name, sigma.toPrecision(2), bad ? "no — prior only" : "yes"]) {
+        const td = document.createElement("td");
+        td.textContent = text;
+        tr.append(td);
+      }
+      return tr;
+    }),
+  );
+}
+
+async function checkPlan(): Promise<void> {
+  const plan = edited();
+  setStatus("plan-status", "checking…");
+  try {
+    const preview = await api.preview(plan);
+    checked = preview.plan;
+    show(preview);
+    setStatus("plan-status", "checked; the small axes in the 3D view are the IMU at each pose", "ok");
+    $<HTMLButtonElement>("plan-use").disabled = false;
+  } catch (err) {
+    checked = null;
+    $<HTMLButtonElement>("plan-use").disabled = true;
+    setStatus("plan-status", errorText(err), "error");
+  }
+}
+
+export function initPlanPage(): void {
+  grid = new ScatterChart($("plan-grid-plot"), "Pose grid", "q1 (°)", "q2 (°)", false);
+  const presets = Object.keys(shared.plans);
+  fillSelect($<HTMLSelectElement>("plan-preset"), presets.map((p) => [p, p]), "seed");
+  const fromPreset = () => load(shared.plans[$<HTMLSelectElement>("plan-preset").value]);
+  $("plan-preset").addEventListener("change", fromPreset);
+  fromPreset();
+  $("panel-plan").addEventListener("input", () => void ($<HTMLButtonElement>("plan-use").disabled = true));
+  $("plan-check").addEventListener("click", () => void checkPlan());
+  $("plan-use").addEventListener("click", () => {
+    if (!checked) return;
+    shared.customPlan = checked;
+    shared.emit("plans");
+    location.hash = "#sweep";
+  });
+}

@@ -1,0 +1,230 @@
+// Results page: runs, fits (seed vs full side by side, truth where simulated), per-pose plots,
+// downloads.
+import { api, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
+import { $, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
+import { LineChart, ScatterChart } from "../plots";
+import { shared } from "../state";
+
+let runs: Run[] = [];
+let selectedRun: string | null = null;
+let calibrations: CalibrationRow[] = [];
+const truthCache = new Map<string, Truth>();
+let charts: {
+  magXY: ScatterChart;
+  magXZ: ScatterChart;
+  magYZ: ScatterChart;
+  norm: LineChart;
+  gyro: LineChart;
+  coverage: ScatterChart;
+};
+
+const SENSORS = [
+  ["accelerometer", "Accelerometer"],
+  ["gyroscope", "Gyroscope"],
+  ["magnetometer", "Magnetometer"],
+] as const;
+
+function valueWithStd(v: number, s: number | undefined): string {
+  return s === undefined || s === 0 ? fmt(v) : `${fmt(v)}<span class="std"> ± ${s.toPrecision(2)}</span>`;
+}
+
+function sensorTable(name: string, cal: SensorCal, truth?: SensorCal): string {
+  const rows = ["x", "y", "z"]
+    .map((axis, i) => {
+      let truthCell = "";
+      if (truth) {
+        const err = cal.bias[i] - truth.bias[i];
+        const sigma = cal.bias_std?.[i];
+        const z = sigma ? Math.abs(err) / sigma : null;
+        truthCell = `<td class="${z !== null && z > 3 ? "fail-text" : ""}">${fmt(truth.bias[i])}${z !== null ? ` <span class="std">(${z.toFixed(1)}σ)</span>` : ""}</td>`;
+      }
+      return (
+        `<tr><th>${axis}</th><td>${valueWithStd(cal.bias[i], cal.bias_std?.[i])}</td>${truthCell}` +
+        cal.matrix[i].map((v, j) => `<td>${valueWithStd(v, cal.matrix_std?.[i][j])}</td>`).join("") +
+        "</tr>"
+      );
+    })
+    .join("");
+  return `<table class="params"><caption>${name} (${cal.unit})</caption>
+    <thead><tr><th></th><th>b</th>${truth ? "<th>true b</th>" : ""}<th>M[·,x]</th><th>M[·,y]</th><th>M[·,z]</th></tr></thead><tbody>${rows}</tbody></table>`;
+}
+
+function qualityBadges(cal: Calibration): string {
+  const quality = cal.report?.quality;
+  if (!quality) return "";
+  return Object.entries(quality)
+    .map(([sensor, q]) => {
+      const checks = Object.entries(q.checks)
+        .map(([name, c]) => `<li class="${c.pass ? "pass" : "fail"}">${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})</li>`)
+        .join("");
+      return `<div class="gate ${q.pass ? "pass" : "fail"}" data-sensor="${sensor}"><strong>${sensor}: ${q.pass ? "PASS" : "FAIL"}</strong><ul>${checks}</ul></div>`;
+    })
+    .join("");
+}
+
+function calibrationColumn(title: string, cal: Calibration, truth?: Truth): string {
+  const report = cal.report;
+  const notes = report?.notes.map((n) => `<li>${n}</li>`).join("") ?? "";
+  const residuals = report
+    ? `<p>Residuals over ${report.poses} poses: accelerometer norm ${fmt(report.accelerometer_norm_residual_mg_rms, 2)} mg RMS` +
+      (report.magnetometer_norm_residual_uT_rms !== undefined
+        ? `, magnetometer ${fmt(report.magnetometer_norm_residual_uT_rms, 3)} µT RMS; field ${fmt(report.field_magnitude_uT ?? 0, 2)} µT`
+        : "") +
+      ".</p>"
+    : "";
+  return (
+    `<div class="cal-column"><h3>${title}</h3><div class="gates">${qualityBadges(cal)}</div>` +
+    SENSORS.map(([key, name]) => sensorTable(name, cal[key], truth?.calibration[key])).join("") +
+    residuals +
+    (notes ? `<ul class="notes">${notes}</ul>` : "") +
+    "</div>"
+  );
+}
+
+async function truthOf(runId: string): Promise<Truth | undefined> {
+  const run = runs.find((r) => r.id === runId);
+  if (!run?.has_truth) return undefined;
+  if (!truthCache.has(runId)) truthCache.set(runId, await api.truth(runId));
+  return truthCache.get(runId);
+}
+
+async function showCalibration(): Promise<void> {
+  const id = $<HTMLSelectElement>("cal-select").value;
+  const compareId = $<HTMLSelectElement>("cal-compare").value;
+  if (!id || !selectedRun) return;
+  $("panel-calibration").hidden = false;
+  setLink("download-json", `/api/calibrations/${id}`, `${id}.json`);
+  setLink("download-header", `/api/calibrations/${id}/export?format=c-header`, `${id}.h`);
+  setLink("download-imucal", `/api/calibrations/${id}/export?format=imucal`, `${id}.imucal.json`);
+  try {
+    const truth = await truthOf(selectedRun);
+    const cal = await api.calibration(id);
+    let html = calibrationColumn(`${cal.method ?? ""} · ${id}`, cal, truth);
+    if (compareId) {
+      const other = await api.calibration(compareId);
+      html += calibrationColumn(`${other.method ?? ""} · ${compareId}`, other, truth);
+    }
+    if (truth) html += `<p class="hint cal-note">“true b”: the simulator's bias, with the fitted bias's error in its own σ (red past 3σ). The matrices are in each method's own frame, so only the biases compare directly.</p>`;
+    $("fit-result").innerHTML = html;
+    $("fit-result").classList.toggle("two", Boolean(compareId));
+    await showDiagnostics(id);
+  } catch (err) {
+    setStatus("fit-status", errorText(err), "error");
+  }
+}
+
+function column(rows: number[][], k: number): number[] {
+  return rows.map((r) => r[k]);
+}
+
+async function showDiagnostics(id: string): Promise<void> {
+  const d: Diagnostics = await api.diagnostics(id);
+  $("panel-diagnostics").hidden = false;
+  const index = d.poses.map((_, i) => i);
+  const share = (100 * d.coverage.share_of_sphere).toFixed(0);
+  $("diag-summary").textContent = `${d.poses.length} poses; gravity directions cover ${share} % of the sphere (within ${d.coverage.radius_deg}°)`;
+  if (d.mag_raw_uT && d.mag_cal_uT) {
+    const all = [...d.mag_raw_uT.flat(), ...d.mag_cal_uT.flat()];
+    const lim = Math.max(...all.map(Math.abs)) * 1.05;
+    const range: [number, number] = [-lim, lim];
+    const pairs: [ScatterChart, number, number][] = [
+      [charts.magXY, 0, 1],
+      [charts.magXZ, 0, 2],
+      [charts.magYZ, 1, 2],
+    ];
+    for (const [chart, a, b] of pairs) {
+      chart.show(
+        [
+          { label: "raw", x: column(d.mag_raw_uT, a), y: column(d.mag_raw_uT, b), color: "#d9480f" },
+          { label: "calibrated", x: column(d.mag_cal_uT, a), y: column(d.mag_cal_uT, b), color: "#1971c2" },
+        ],
+        range,
+      );
+    }
+  }
+  const normSeries = [{ label: "accelerometer |a| − 1 g (mg)", values: d.acc_norm_residual_mg }];
+  if (d.mag_norm_residual_uT) normSeries.push({ label: "magnetometer |m| − field (µT × 10)", values: d.mag_norm_residual_uT.map((v) => v * 10) });
+  charts.norm.show(index, normSeries);
+  charts.gyro.show(index, [
+    { label: "raw x", values: column(d.gyro_raw_dps, 0), color: "#d9480f" },
+    { label: "raw y", values: column(d.gyro_raw_dps, 1), color: "#2f9e44" },
+    { label: "raw z", values: column(d.gyro_raw_dps, 2), color: "#1971c2" },
+    { label: "calibrated |ω|", values: d.gyro_cal_dps.map((g) => Math.hypot(g[0], g[1], g[2])), color: "#868e96", dash: [4, 3] },
+  ]);
+  const azimuth = d.gravity_direction.map((u) => (Math.atan2(u[1], u[0]) * 180) / Math.PI);
+  const elevation = d.gravity_direction.map((u) => (Math.asin(Math.max(-1, Math.min(1, u[2]))) * 180) / Math.PI);
+  charts.coverage.show([{ label: "gravity direction in the sensor frame", x: azimuth, y: elevation, color: "#ae3ec9" }], [-180, 180], false, [-90, 90]);
+}
+
+async function selectRun(id: string, selectCal?: string, compare?: string): Promise<void> {
+  selectedRun = id;
+  $("runs").querySelectorAll("tr[data-key]").forEach((tr) => tr.classList.toggle("selected", (tr as HTMLElement).dataset.key === id));
+  setLink("download-csv", `/api/runs/${id}/csv`, `${id}.csv`);
+  $<HTMLButtonElement>("fit").disabled = false;
+  $<HTMLButtonElement>("fit-compare").disabled = false;
+  calibrations = await api.calibrations(id);
+  const options: [string, string][] = calibrations.map((c) => [c.id, `${c.method} · ${c.id}`]);
+  fillSelect($<HTMLSelectElement>("cal-select"), options, selectCal);
+  fillSelect($<HTMLSelectElement>("cal-compare"), [["", "—"], ...options], compare ?? "");
+  if (calibrations.length) await showCalibration();
+  else {
+    $("panel-calibration").hidden = true;
+    $("panel-diagnostics").hidden = true;
+  }
+}
+
+export async function refreshRuns(select?: string): Promise<void> {
+  runs = await api.runs();
+  const counts = new Map<string, number>();
+  for (const c of await api.calibrations()) counts.set(c.run_id, (counts.get(c.run_id) ?? 0) + 1);
+  if (select) selectedRun = select;
+  fillTable(
+    $<HTMLTableElement>("runs"),
+    runs.map((r) => ({
+      key: r.id,
+      cells: [r.id, String(r.rig.device_id ?? "—"), r.status, `${r.poses_done}/${r.poses_total}`, String(counts.get(r.id) ?? 0)],
+      selected: r.id === selectedRun,
+    })),
+    (key) => void selectRun(key),
+  );
+  if (select) await selectRun(select);
+}
+
+async function fitRun(methods: string[]): Promise<void> {
+  if (!selectedRun) return;
+  const run = selectedRun;
+  setStatus("fit-status", `fitting ${run} (${methods.join(", ")})…`);
+  try {
+    const ids: string[] = [];
+    for (const method of methods) ids.push((await api.fit(run, method)).id);
+    setStatus("fit-status", `calibration ${ids.join(", ")}`, "ok");
+    await refreshRuns();
+    await selectRun(run, ids[ids.length - 1], ids.length > 1 ? ids[0] : undefined);
+  } catch (err) {
+    setStatus("fit-status", errorText(err), "error");
+  }
+}
+
+export function initResultsPage(methods: string[]): void {
+  charts = {
+    magXY: new ScatterChart($("plot-mag-xy"), "Magnetometer x–y (µT)", "x", "y"),
+    magXZ: new ScatterChart($("plot-mag-xz"), "x–z", "x", "z"),
+    magYZ: new ScatterChart($("plot-mag-yz"), "y–z", "y", "z"),
+    norm: new LineChart($("plot-norm"), "Norm residual per pose", "pose (visiting order)", "mg · 0.1 µT"),
+    gyro: new LineChart($("plot-gyro-bias"), "Gyroscope at rest per pose: the bias (raw) and what is left (calibrated)", "pose", "deg/s"),
+    coverage: new ScatterChart($("plot-coverage"), "Coverage: gravity directions visited", "azimuth (°)", "elevation (°)", false),
+  };
+  fillSelect($<HTMLSelectElement>("method"), methods.map((m) => [m, m]), methods[0]);
+  $("fit").addEventListener("click", () => void fitRun([$<HTMLSelectElement>("method").value]));
+  $("fit-compare").addEventListener("click", () => void fitRun(["seed", "full"]));
+  $("cal-select").addEventListener("change", () => void showCalibration());
+  $("cal-compare").addEventListener("change", () => void showCalibration());
+  $("activate-live").addEventListener("click", () => {
+    const id = $<HTMLSelectElement>("cal-select").value;
+    void api
+      .activate(id)
+      .then(() => setStatus("fit-status", `the live view now applies ${id}`, "ok"))
+      .catch((err: Error) => setStatus("fit-status", err.message, "error"));
+  });
+  shared.on("runs", () => void refreshRuns(shared.job?.run_id));
+}

@@ -1,0 +1,124 @@
+// Rig page: connect simulated, emulated or real ports; servo health; jog; torque.
+import { api, type RigInfo } from "../api";
+import { $, errorText, fillSelect, fillTable, setStatus } from "../dom";
+import { shared } from "../state";
+
+const HEALTH_EVERY_MS = 2000;
+const HOT_C = 65; // the AX-12A shuts down near 70 °C
+
+export function showConnected(info: RigInfo | null): void {
+  shared.connected = info;
+  const pill = $("rig-status");
+  pill.textContent = info ? `${info.kind} rig · ${info.rig}` : "no rig";
+  pill.dataset.kind = info ? (info.error ? "error" : "ok") : "";
+  $("rig-info").textContent = info
+    ? `device ${info.device_id}, ${Number(info.sample_rate_hz).toFixed(1)} samples/s, clock × ${info.clock_speed ?? "∞"}` +
+      (info.error ? ` — ${info.error}` : "")
+    : "Not connected.";
+  shared.emit("rig");
+}
+
+async function connect(): Promise<void> {
+  const kind = $<HTMLSelectElement>("rig-kind").value;
+  const body: Parameters<typeof api.connect>[0] = {
+    kind,
+    seed: Number($<HTMLInputElement>("rig-seed").value),
+    speed: Number($<HTMLInputElement>("rig-speed").value),
+  };
+  if (kind === "real") {
+    body.servo_port = $<HTMLSelectElement>("servo-port").value;
+    body.imu_port = $<HTMLSelectElement>("imu-port").value;
+  }
+  try {
+    showConnected(await api.connect(body));
+    void refreshHealth();
+  } catch (err) {
+    setStatus("rig-info", errorText(err), "error");
+  }
+}
+
+async function refreshPorts(): Promise<void> {
+  const ports = await api.ports();
+  const options: [string, string][] = ports.map((p) => [p.stable_name, `${p.stable_name} — ${p.description}`]);
+  if (options.length === 0) options.push(["", "no serial ports found"]);
+  fillSelect($<HTMLSelectElement>("servo-port"), options);
+  fillSelect($<HTMLSelectElement>("imu-port"), options, options[1]?.[0]);
+}
+
+async function refreshHealth(): Promise<void> {
+  if (!shared.connected || shared.sweepActive || !isVisible()) return;
+  try {
+    const { joints } = await api.health();
+    fillTable(
+      $<HTMLTableElement>("health"),
+      joints.map((j) => ({
+        key: j.joint,
+        cells: [j.joint, String(j.servo_id), `${j.q_deg.toFixed(1)}°`, `${j.temperature_c.toFixed(0)} °C`, `${j.voltage_v.toFixed(1)} V`, `${(100 * j.load).toFixed(0)} %`],
+      })),
+    );
+    const hot = joints.filter((j) => j.temperature_c >= HOT_C);
+    setStatus("health-status", hot.length ? `${hot.map((j) => j.joint).join(", ")} running hot: let it cool before a sweep` : "", hot.length ? "error" : "ok");
+    $("health-time").textContent = `read ${new Date().toLocaleTimeString()}`;
+  } catch (err) {
+    setStatus("health-status", errorText(err), "error");
+  }
+}
+
+function isVisible(): boolean {
+  return document.body.dataset.page === "rig";
+}
+
+function setUpJog(): void {
+  shared.config.joints.forEach((joint, i) => {
+    const slider = $<HTMLInputElement>(`jog-q${i + 1}`);
+    slider.min = String(joint.min_deg);
+    slider.max = String(joint.max_deg);
+    slider.value = String((joint.min_deg + joint.max_deg) / 2);
+    const show = () => ($(`jog-q${i + 1}-value`).textContent = slider.value);
+    slider.addEventListener("input", show);
+    show();
+  });
+}
+
+async function rigCall(action: () => Promise<unknown>, done: string): Promise<void> {
+  try {
+    await action();
+    setStatus("jog-status", done, "ok");
+    setTimeout(() => void refreshHealth(), 500);
+  } catch (err) {
+    setStatus("jog-status", errorText(err), "error");
+  }
+}
+
+function updateButtons(): void {
+  const idle = shared.connected !== null && !shared.sweepActive;
+  for (const id of ["jog", "torque-on", "torque-off"]) $<HTMLButtonElement>(id).disabled = !idle;
+  $<HTMLButtonElement>("disconnect").disabled = !shared.connected || shared.sweepActive;
+  $<HTMLButtonElement>("connect").disabled = shared.sweepActive;
+}
+
+export function initRigPage(kinds: Record<string, string>): void {
+  fillSelect($<HTMLSelectElement>("rig-kind"), Object.entries(kinds).map(([k, d]) => [k, `${k} — ${d}`]), "sim");
+  $("rig-kind").addEventListener("change", () => {
+    const real = $<HTMLSelectElement>("rig-kind").value === "real";
+    $("real-options").hidden = !real;
+    $("sim-options").hidden = real;
+    if (real) void refreshPorts().catch((err) => setStatus("rig-info", errorText(err), "error"));
+  });
+  setUpJog();
+  $("connect").addEventListener("click", () => void connect());
+  $("disconnect").addEventListener("click", () => void api.disconnect().then(() => showConnected(null)));
+  $("jog").addEventListener("click", () => {
+    const q1 = Number($<HTMLInputElement>("jog-q1").value);
+    const q2 = Number($<HTMLInputElement>("jog-q2").value);
+    void rigCall(() => api.jog(q1, q2), `moving to q1 = ${q1}°, q2 = ${q2}°`);
+  });
+  $("torque-on").addEventListener("click", () => void rigCall(() => api.torque(true), "torque on: the servos hold"));
+  $("torque-off").addEventListener("click", () => void rigCall(() => api.torque(false), "torque off: the arm moves freely"));
+  shared.on("rig", updateButtons);
+  shared.on("job", updateButtons);
+  setInterval(() => void refreshHealth(), HEALTH_EVERY_MS);
+  updateButtons();
+}
+
+export { refreshHealth };

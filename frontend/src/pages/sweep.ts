@@ -1,0 +1,152 @@
+// Sweep page: start a plan, steer it, answer remount prompts, watch the pose grid fill.
+import { api, type Job } from "../api";
+import { $, errorText, fillSelect, setStatus } from "../dom";
+import { shared } from "../state";
+
+let gridFor: string | null = null;
+let cells = new Map<number, HTMLElement>();
+
+function planOptions(): void {
+  const select = $<HTMLSelectElement>("plan");
+  const previous = select.value || "quick";
+  const options: [string, string][] = Object.entries(shared.plans).map(([name, p]) => [name, `${name} (${p.poses} poses per mount)`]);
+  if (shared.customPlan) {
+    const c = shared.customPlan;
+    options.unshift(["custom", `custom from the editor (q1 ${c.q1.start_deg}–${c.q1.stop_deg}° step ${c.q1.step_deg}, q2 ${c.q2.start_deg}–${c.q2.stop_deg}° step ${c.q2.step_deg})`]);
+  }
+  fillSelect(select, options, shared.customPlan ? "custom" : previous);
+  if (shared.customPlan) $<HTMLInputElement>("mounts").value = String(shared.customPlan.mounts);
+  describePlan();
+}
+
+function describePlan(): void {
+  const name = $<HTMLSelectElement>("plan").value;
+  const p = name === "custom" ? shared.customPlan : shared.plans[name];
+  $("plan-info").textContent = p ? `${p.samples_per_pose} samples per pose, settle ${p.settle_s} s, ${p.speed_rpm} rpm` : "";
+}
+
+function updateButtons(): void {
+  const job = shared.job;
+  const active = shared.sweepActive;
+  $<HTMLButtonElement>("start").disabled = !shared.connected || active;
+  $<HTMLButtonElement>("pause").disabled = job?.state !== "running";
+  $<HTMLButtonElement>("resume").disabled = job?.state !== "paused" && job?.state !== "fault";
+  $<HTMLButtonElement>("abort").disabled = !active;
+}
+
+async function buildGrid(job: Job): Promise<void> {
+  gridFor = job.id;
+  const poses = await api.sweepPoses(job.id);
+  const container = $("pose-grid");
+  container.replaceChildren();
+  cells = new Map();
+  const mounts = [...new Set(poses.map((p) => p[1]))];
+  for (const mount of mounts) {
+    const mine = poses.filter((p) => p[1] === mount);
+    const q1s = [...new Set(mine.map((p) => p[2]))].sort((a, b) => a - b);
+    const q2s = [...new Set(mine.map((p) => p[3]))].sort((a, b) => a - b);
+    const block = document.createElement("div");
+    block.className = "pose-block";
+    const title = document.createElement("p");
+    title.className = "hint";
+    title.textContent = `mount ${mount} (${shared.config.mounts[mount]?.name ?? "?"}): q1 down ${q1s[0]}…${q1s[q1s.length - 1]}°, q2 across ${q2s[0]}…${q2s[q2s.length - 1]}°`;
+    const grid = document.createElement("div");
+    grid.className = "pose-cells";
+    grid.style.gridTemplateColumns = `repeat(${q2s.length}, minmax(5px, 22px))`;
+    for (const [index, , q1, q2] of mine) {
+      const cell = document.createElement("span");
+      cell.className = "cell pending";
+      cell.title = `pose ${index}: q1 = ${q1}°, q2 = ${q2}°`;
+      cell.style.gridRow = String(q1s.indexOf(q1) + 1);
+      cell.style.gridColumn = String(q2s.indexOf(q2) + 1);
+      cell.dataset.pose = String(index);
+      grid.append(cell);
+      cells.set(index, cell);
+    }
+    block.append(title, grid);
+    container.append(block);
+  }
+  paintGrid(job);
+}
+
+function paintGrid(job: Job): void {
+  const failed = new Set(job.failed_poses);
+  for (const [index, cell] of cells) {
+    let state = index < job.poses_done ? "done" : "pending";
+    if (index === job.pose && job.phase && !job.exit_status) state = job.phase === "measuring" ? "measuring" : "settling";
+    if (failed.has(index)) state = "failed";
+    cell.className = `cell ${state}`;
+  }
+}
+
+const PHASES: Record<string, string> = {
+  moving: "moving to the pose",
+  settling: "waiting to settle",
+  measuring: "recording samples",
+};
+
+export function showJob(job: Job): void {
+  shared.job = job;
+  const bar = $<HTMLProgressElement>("progress");
+  bar.max = Math.max(1, job.poses_total);
+  bar.value = job.poses_done;
+  let text = `${job.state} · pose ${job.poses_done} / ${job.poses_total}`;
+  if (job.state === "fault" && job.fault) text = `paused by a fault: ${job.fault} (fix it, then Resume)`;
+  if (job.exit_status) text = `${job.exit_status}: ${job.reason} (${job.poses_done} / ${job.poses_total} poses)`;
+  const kind = job.exit_status === "failed" || job.state === "fault" ? "error" : job.exit_status ? "ok" : "";
+  setStatus("sweep-status", text, kind);
+  $("sweep-phase").textContent = job.pose !== null && job.phase && !job.exit_status ? `pose ${job.pose}: ${PHASES[job.phase] ?? job.phase}` : "";
+  $("remount").hidden = job.remount === null;
+  if (job.remount) $("remount-text").textContent = job.remount.instruction;
+  const pill = $("job-pill");
+  pill.hidden = !shared.sweepActive;
+  pill.textContent = `sweep ${job.state} ${job.poses_done}/${job.poses_total}`;
+  if (gridFor !== job.id) void buildGrid(job);
+  else paintGrid(job);
+  updateButtons();
+  shared.emit("job");
+}
+
+export async function refreshJob(): Promise<void> {
+  if (!shared.job) return;
+  try {
+    const before = shared.job;
+    const job = await api.sweep(before.id);
+    showJob(job);
+    if (job.exit_status !== null && before.exit_status === null) shared.emit("runs");
+  } catch (err) {
+    setStatus("sweep-status", errorText(err), "error");
+  }
+}
+
+async function startSweep(): Promise<void> {
+  try {
+    const name = $<HTMLSelectElement>("plan").value;
+    const plan = name === "custom" && shared.customPlan ? shared.customPlan : name;
+    showJob(await api.startSweep(plan, Number($<HTMLInputElement>("mounts").value)));
+  } catch (err) {
+    setStatus("sweep-status", errorText(err), "error");
+  }
+}
+
+async function steer(action: (id: string) => Promise<Job>): Promise<void> {
+  if (!shared.job) return;
+  try {
+    showJob(await action(shared.job.id));
+  } catch (err) {
+    setStatus("sweep-status", errorText(err), "error");
+  }
+}
+
+export function initSweepPage(): void {
+  planOptions();
+  $("plan").addEventListener("change", describePlan);
+  shared.on("plans", planOptions);
+  shared.on("rig", updateButtons);
+  $("start").addEventListener("click", () => void startSweep());
+  $("pause").addEventListener("click", () => void steer(api.pause));
+  $("resume").addEventListener("click", () => void steer(api.resume));
+  $("abort").addEventListener("click", () => void steer(api.abort));
+  $("remounted").addEventListener("click", () => void steer(api.remounted));
+  updateButtons();
+}

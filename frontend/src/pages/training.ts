@@ -1,0 +1,131 @@
+// Training page: train a route on a run, live loss curves, predicted vs true angles, download.
+import { api, type Training } from "../api";
+import { $, errorText, fillSelect, fillTable, setLink, setStatus, tableHead } from "../dom";
+import { LineChart, ScatterChart } from "../plots";
+import { shared } from "../state";
+
+let current: Training | null = null;
+let loss: LineChart;
+let predQ1: ScatterChart;
+let predQ2: ScatterChart;
+const ACTIVE = ["queued", "running"];
+
+function rmse(t: Training, joint: string): string {
+  const m = t.metrics?.test?.[joint];
+  return m && typeof m === "object" ? `${m.rmse_deg.toFixed(2)}°` : "—";
+}
+
+function showTraining(t: Training): void {
+  current = t;
+  const active = ACTIVE.includes(t.status);
+  $<HTMLButtonElement>("train-cancel").disabled = !active;
+  $<HTMLButtonElement>("train-start").disabled = active;
+  let text = `${t.id} · ${t.arch} (${t.inputs}) · ${t.status} · epoch ${t.epoch}`;
+  if (t.error) text += ` — ${t.error}`;
+  setStatus("train-status", text, t.status === "failed" ? "error" : t.status === "completed" ? "ok" : "");
+  if (t.history.length) {
+    loss.show(
+      t.history.map((h) => h[0]),
+      [
+        { label: "train", values: t.history.map((h) => h[1]), points: false },
+        { label: "validation", values: t.history.map((h) => h[2]), points: false },
+      ],
+    );
+  }
+  const table = $<HTMLTableElement>("train-metrics");
+  if (t.metrics) {
+    tableHead(table, ["held-out poses", "q1 RMSE", "q1 max", "q2 RMSE", "q2 max"]);
+    fillTable(
+      table,
+      ["train", "validation", "test"].map((part) => {
+        const m = t.metrics?.[part] as Record<string, { rmse_deg: number; max_error_deg: number }> | undefined;
+        const cells = [part];
+        for (const joint of ["q1", "q2"]) cells.push(m ? `${m[joint].rmse_deg.toFixed(2)}°` : "—", m ? `${m[joint].max_error_deg.toFixed(2)}°` : "—");
+        return { key: part, cells };
+      }),
+    );
+  } else table.replaceChildren();
+  if (t.status === "completed") {
+    setLink("train-model", `/api/trainings/${t.id}/model`, `${t.id}.json`);
+    const pts = t.test_poses;
+    shared.config.joints.forEach((joint, j) => {
+      const chart = j === 0 ? predQ1 : predQ2;
+      chart.show(
+        [{ label: `${joint.name}: predicted vs true`, x: pts.map((p) => p[j]), y: pts.map((p) => p[2 + j]), color: j === 0 ? "#1971c2" : "#2f9e44" }],
+        [joint.min_deg - 10, joint.max_deg + 10],
+        true,
+      );
+    });
+  } else $("train-model").hidden = true;
+}
+
+export async function refreshTrainings(): Promise<void> {
+  const list = await api.trainings();
+  fillTable(
+    $<HTMLTableElement>("trainings"),
+    list.map((t) => ({
+      key: t.id,
+      cells: [t.id, t.run_id, `${t.arch} (${t.inputs})`, t.status, String(t.epoch), `${rmse(t, "q1")} / ${rmse(t, "q2")}`],
+      selected: t.id === current?.id,
+    })),
+    (id) => void api.training(id).then(showTraining),
+  );
+}
+
+async function refreshChoices(): Promise<void> {
+  const runs = (await api.runs()).filter((r) => r.status === "completed");
+  const runSelect = $<HTMLSelectElement>("train-run");
+  fillSelect(runSelect, runs.map((r) => [r.id, `${r.id} (${r.poses_done} poses)`]), runSelect.value || runs[0]?.id);
+  await refreshCalibrations();
+}
+
+async function refreshCalibrations(): Promise<void> {
+  const run = $<HTMLSelectElement>("train-run").value;
+  const cals = run ? await api.calibrations(run) : [];
+  fillSelect($<HTMLSelectElement>("train-cal"), [["", "none (raw inputs only)"], ...cals.map((c): [string, string] => [c.id, `${c.method} · ${c.id}`])], cals[0]?.id ?? "");
+}
+
+async function start(): Promise<void> {
+  const run = $<HTMLSelectElement>("train-run").value;
+  if (!run) {
+    setStatus("train-status", "no completed run to train on: run a sweep first", "error");
+    return;
+  }
+  try {
+    const t = await api.train(run, {
+      arch: $<HTMLSelectElement>("train-arch").value,
+      inputs: $<HTMLSelectElement>("train-inputs").value,
+      calibration_id: $<HTMLSelectElement>("train-cal").value || null,
+      max_epochs: Number($<HTMLInputElement>("train-epochs").value),
+    });
+    showTraining(t);
+    void refreshTrainings();
+  } catch (err) {
+    setStatus("train-status", errorText(err), "error");
+  }
+}
+
+/** A training document arrived (progress or stop): refresh the job it names. */
+export function onTrainingDocument(doc: { kind: string; job_id?: string }): void {
+  if (!current || doc.job_id !== current.id) return;
+  void api.training(current.id).then((t) => {
+    showTraining(t);
+    if (doc.kind === "train_stop") void refreshTrainings();
+  });
+}
+
+export function initTrainingPage(): void {
+  loss = new LineChart($("plot-loss"), "Loss (scaled MSE)", "epoch", "loss", { logY: true });
+  predQ1 = new ScatterChart($("plot-pred-q1"), "q1", "true (°)", "predicted (°)");
+  predQ2 = new ScatterChart($("plot-pred-q2"), "q2", "true (°)", "predicted (°)");
+  $("train-run").addEventListener("change", () => void refreshCalibrations());
+  $("train-start").addEventListener("click", () => void start());
+  $("train-cancel").addEventListener("click", () => {
+    if (current) void api.cancelTraining(current.id).then(showTraining);
+  });
+  shared.on("runs", () => void refreshChoices());
+}
+
+export async function enterTrainingPage(): Promise<void> {
+  await Promise.all([refreshChoices(), refreshTrainings()]);
+}
