@@ -1,6 +1,7 @@
-"""The operator flow in a real browser (Debian's Chromium driven by Playwright).
+"""Each page of the operator console in a real browser (Debian's Chromium driven by
+Playwright), in the order an operator uses them, against a server on the simulated rig.
 
-Screenshots land in test-artifacts/ for a person to look at.
+Screenshots land in test-artifacts/ for a person to look at (and for the operator's guide).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import time
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -97,79 +99,198 @@ def page() -> Iterator[Page]:
         browser.close()
 
 
-def open_page(page: Page, url: str) -> None:
-    page.goto(url)
+def open_page(page: Page, url: str, tab: str = "rig") -> None:
+    page.goto(f"{url}/#{tab}")
     expect(page.locator("body")).to_have_attribute("data-ready", "true")
+    expect(page.locator("body")).to_have_attribute("data-page", tab)
 
 
-def test_operator_flow_connect_sweep_watch_fit_download(
-    server: str, page: Page, tmp_path: Path
+def get_json(url: str) -> Any:
+    with urllib.request.urlopen(url, timeout=10) as response:
+        return json.loads(response.read())
+
+
+def shot(page: Page, name: str, full_page: bool = False) -> None:
+    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=full_page)
+
+
+def test_rig_page_connects_reads_servo_health_jogs_and_frees_the_arm(
+    server: str, page: Page
 ) -> None:
-    open_page(page, server)
+    open_page(page, server, "rig")
     expect(page.locator("#rig-status")).to_have_text("no rig")
     page.fill("#rig-seed", "5")
     page.fill("#rig-speed", "20")
     page.click("#connect")
     expect(page.locator("#rig-status")).to_contain_text("sim rig")
+    expect(page.locator("#rig-info")).to_contain_text("device sim-imu-5")
+    health = page.locator("#health tbody tr")
+    expect(health).to_have_count(2)
+    expect(health.first).to_contain_text("12.0 V")
+    page.locator("#jog-q1").fill("60")
+    page.locator("#jog-q2").fill("200")
+    page.click("#jog")
+    expect(page.locator("#jog-status")).to_contain_text("moving to q1 = 60°, q2 = 200°")
+    # the servos get there: the health table reads the angles back
+    expect(health.nth(0).locator("td").nth(2)).to_have_text(re.compile(r"^(59\.[5-9]|60\.[0-4])°$"))
+    expect(health.nth(1).locator("td").nth(2)).to_have_text(
+        re.compile(r"^(199\.[5-9]|200\.[0-4])°$")
+    )
+    expect(page.frame_locator("#viser").locator("canvas").first).to_be_attached()
+    shot(page, "page-rig")
+    page.click("#torque-off")
+    expect(page.locator("#jog-status")).to_contain_text("torque off")
+    expect(health.first.locator("td").nth(5)).to_have_text("0 %")
 
-    # live data flows before anything moves
-    expect(page.locator("#live-rate")).not_to_have_text("0 samples/s shown", timeout=10000)
-    expect(page.locator("#q-readout")).to_contain_text("q1 =")
 
-    page.select_option("#plan", "quick")
+def test_plan_page_predicts_what_a_grid_determines_and_previews_it(server: str, page: Page) -> None:
+    open_page(page, server, "plan")
+    page.select_option("#plan-preset", "quick")
+    page.fill("#q2-step", "75")  # 0, 75, …, 300: five columns
+    page.fill("#plan-mounts", "1")
+    page.click("#plan-check")
+    expect(page.locator("#plan-summary")).to_contain_text("20 poses")
+    expect(page.locator("#plan-notes")).to_contain_text("Remount the IMU as mount 1")
+    expect(page.locator("#plan-std tr.warn")).to_have_count(3)  # acc M[·,z]: one mount
+    expect(page.locator("#plan-grid-plot canvas")).to_have_count(1)
+    page.fill("#plan-mounts", "2")
+    expect(page.locator("#plan-use")).to_be_disabled()  # an edit needs a new check
+    page.click("#plan-check")
+    expect(page.locator("#plan-summary")).to_contain_text("40 poses over 2 mounts")
+    expect(page.locator("#plan-std tr.warn")).to_have_count(0)
+    expect(page.locator("#plan-notes")).to_contain_text("Every parameter")
+    shot(page, "page-plan", full_page=True)
+    page.fill("#q1-stop", "400")
+    page.click("#plan-check")
+    expect(page.locator("#plan-status")).to_contain_text("422")
+    expect(page.locator("#plan-status")).to_have_attribute("data-kind", "error")
+    page.fill("#q1-stop", "270")
+    page.click("#plan-check")
+    expect(page.locator("#plan-use")).to_be_enabled()
+    page.click("#plan-use")
+    expect(page.locator("body")).to_have_attribute("data-page", "sweep")
+    expect(page.locator("#plan")).to_have_value("custom")
+    expect(page.locator("#mounts")).to_have_value("2")
+
+
+def test_sweep_page_runs_the_plan_through_a_remount_and_fills_the_pose_grid(
+    server: str, page: Page
+) -> None:
+    # the page and its custom plan from the previous test
+    expect(page.locator("#plan")).to_have_value("custom")
     page.click("#start")
-    expect(page.locator("#sweep-status")).to_contain_text("running", timeout=10000)
-    page.screenshot(path=str(ARTIFACTS / "operator-sweep-running.png"))
-    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=60000)
-    expect(page.locator("#sweep-status")).to_contain_text("24 / 24")
+    cells = page.locator("#pose-grid .cell")
+    expect(cells).to_have_count(40)
+    expect(page.locator("#remount")).to_be_visible(timeout=60_000)
+    expect(page.locator("#remount-text")).to_contain_text("mount 1")
+    expect(page.locator("#pose-grid .cell.done")).to_have_count(20)
+    shot(page, "page-sweep-remount")
+    page.click("#remounted")
+    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=60_000)
+    expect(page.locator("#sweep-status")).to_contain_text("40 / 40")
+    expect(page.locator("#pose-grid .cell.done")).to_have_count(40)
 
-    # the 3D view is viser's client, served on its own port
-    viser_src = page.locator("#viser").get_attribute("src")
-    assert viser_src is not None and viser_src.startswith("http://127.0.0.1:")
-    expect(page.frame_locator("#viser").locator("canvas").first).to_be_attached(timeout=20000)
+    page.select_option("#plan", "seed")
+    page.fill("#mounts", "1")
+    page.click("#start")
+    expect(page.locator("#sweep-phase")).to_contain_text(
+        re.compile("moving|waiting to settle|recording")
+    )
+    expect(page.locator("#job-pill")).to_be_visible()
+    page.click("#pause")
+    expect(page.locator("#sweep-status")).to_contain_text("paused")
+    done = page.locator("#pose-grid .cell.done").count()
+    assert 0 < done < 868
+    shot(page, "page-sweep-paused")
+    page.click("#abort")
+    expect(page.locator("#sweep-status")).to_contain_text("aborted")
+    expect(page.locator("#job-pill")).to_be_hidden()
 
-    row = page.locator("#runs tbody tr").first
-    expect(row).to_have_class("selected")
-    page.click("#fit")
-    expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=20000)
-    # one mount: the full method says what it cannot determine and which remount fixes it
-    result = page.locator("#fit-result")
-    expect(result).to_contain_text("this sweep does not determine M[x,z], M[y,z], M[z,z]")
-    expect(result).to_contain_text("Remount the IMU as mount 1")
-    # 24 poses visit too few directions for the magnetometer's coverage gate
-    mag_gate = page.locator(".gate[data-sensor=magnetometer]")
-    expect(mag_gate).to_contain_text("FAIL")
-    expect(mag_gate.locator("li.fail")).to_have_text(re.compile(r"^coverage percent"))
-    expect(page.locator(".gate[data-sensor=accelerometer]")).to_contain_text("PASS")
-    page.screenshot(path=str(ARTIFACTS / "operator-fit.png"), full_page=True)
+
+def test_live_page_plots_the_stream(server: str, page: Page) -> None:
+    open_page(page, server, "live")
+    expect(page.locator("#live-rate")).not_to_have_text(re.compile("^0 samples"), timeout=10_000)
+    expect(page.locator("#q-readout")).to_contain_text("q1 =")
+    expect(page.locator("#plot-acc canvas")).to_have_count(1)
+    page.select_option("#live-window", "5")
+    shot(page, "page-live")
+
+
+def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
+    server: str, page: Page, tmp_path: Path
+) -> None:
+    open_page(page, server, "results")
+    runs = page.locator("#runs tbody tr")
+    expect(runs).to_have_count(2)
+    completed = runs.filter(has_text="completed")
+    run_id = completed.get_attribute("data-key")
+    completed.click()
+    page.click("#fit-compare")
+    expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=30_000)
+    columns = page.locator("#fit-result .cal-column")
+    expect(columns).to_have_count(2)
+    expect(columns.nth(0)).to_contain_text("full")
+    expect(columns.nth(1)).to_contain_text("seed")
+    expect(columns.nth(0).locator(".gate[data-sensor=accelerometer]")).to_contain_text("PASS")
+    expect(page.locator("#fit-result")).to_contain_text("true b")  # a simulated run
+    for plot in ("mag-xy", "mag-xz", "mag-yz", "norm", "gyro-bias", "coverage"):
+        expect(page.locator(f"#plot-{plot} canvas")).to_have_count(1)
+    expect(page.locator("#diag-summary")).to_contain_text("40 poses")
+    shot(page, "page-results", full_page=True)
 
     with page.expect_download() as info:
         page.click("#download-json")
     path = tmp_path / "calibration.json"
     info.value.save_as(path)
     cal = parse_calibration(path.read_text())
-
+    truth = get_json(f"{server}/api/runs/{run_id}/truth")["calibration"]
+    # two mounts: every acc parameter determined, the bias within a few σ of the truth
+    bias_std = np.asarray(cal.accelerometer.model_extra["bias_std"])  # type: ignore[index]
+    error = np.asarray(cal.accelerometer.bias) - truth["accelerometer"]["bias"]
+    assert np.all(np.abs(error) < 4 * bias_std)
     with page.expect_download() as header_info:
         page.click("#download-header")
     assert "IMULAB_ACC_MATRIX" in Path(header_info.value.path()).read_text()
+    with page.expect_download() as imucal_info:
+        page.click("#download-imucal")
+    assert "acc_unit" in Path(imucal_info.value.path()).read_text()
 
     page.click("#activate-live")
-    expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-", timeout=10000)
-    # the fused orientation, with its angle to the rig's
+    open_page(page, server, "live")
+    expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-", timeout=10_000)
     expect(page.locator("#fused-readout")).to_contain_text("from the rig's")
-    page.screenshot(path=str(ARTIFACTS / "operator-fused.png"))
+    shot(page, "page-live-calibrated")
 
-    run_id = row.get_attribute("data-run")
-    with urllib.request.urlopen(f"{server}/api/runs/{run_id}/truth") as response:
-        truth = json.loads(response.read())["calibration"]
-    np.testing.assert_allclose(cal.gyroscope.bias, truth["gyroscope"]["bias"], atol=0.1)
-    np.testing.assert_allclose(
-        cal.accelerometer.bias[:2], truth["accelerometer"]["bias"][:2], atol=0.01
-    )
+
+def test_training_page_trains_and_plots_predicted_against_true(server: str, page: Page) -> None:
+    open_page(page, server, "training")
+    expect(page.locator("#train-run option")).to_have_count(1)
+    expect(page.locator("#train-cal option")).to_have_count(3)  # none, seed, full
+    page.select_option("#train-arch", "sincos")
+    page.fill("#train-epochs", "200")
+    page.click("#train-start")
+    expect(page.locator("#train-status")).to_contain_text("completed", timeout=60_000)
+    expect(page.locator("#plot-loss canvas")).to_have_count(1)
+    expect(page.locator("#plot-pred-q1 canvas")).to_have_count(1)
+    expect(page.locator("#train-metrics tbody tr")).to_have_count(3)
+    expect(page.locator("#trainings tbody tr")).to_have_count(1)
+    with page.expect_download() as info:
+        page.click("#train-model")
+    assert json.loads(Path(info.value.path()).read_text())["format"] == "imulab-model"
+    shot(page, "page-training", full_page=True)
+
+
+def test_history_page_shows_the_devices_calibrations_over_time(server: str, page: Page) -> None:
+    open_page(page, server, "history")
+    expect(page.locator("#history-device option")).to_have_count(2)  # sim-imu-5: seed, full
+    expect(page.locator("#history-table tbody tr")).to_have_count(1)
+    expect(page.locator("#history-summary")).to_contain_text("One calibration of sim-imu-5")
+    expect(page.locator("#plot-history-acc-bias canvas")).to_have_count(1)
+    shot(page, "page-history", full_page=True)
 
 
 def test_a_bad_connect_shows_the_servers_message(server: str, page: Page) -> None:
-    open_page(page, server)
+    open_page(page, server, "rig")
     page.evaluate("""() => { const s = document.querySelector('#rig-kind');
                              s.add(new Option('robot', 'robot')); s.value = 'robot'; }""")
     page.click("#connect")

@@ -90,7 +90,7 @@ export function showJob(job: Job): void {
   const bar = $<HTMLProgressElement>("progress");
   bar.max = Math.max(1, job.poses_total);
   bar.value = job.poses_done;
-  let text = `${job.state} · pose ${job.poses_done} / ${job.poses_total}`;
+  let text = `${job.state.replaceAll("_", " ")} · pose ${job.poses_done} / ${job.poses_total}`;
   if (job.state === "fault" && job.fault) text = `paused by a fault: ${job.fault} (fix it, then Resume)`;
   if (job.exit_status) text = `${job.exit_status}: ${job.reason} (${job.poses_done} / ${job.poses_total} poses)`;
   const kind = job.exit_status === "failed" || job.state === "fault" ? "error" : job.exit_status ? "ok" : "";
@@ -100,7 +100,7 @@ export function showJob(job: Job): void {
   if (job.remount) $("remount-text").textContent = job.remount.instruction;
   const pill = $("job-pill");
   pill.hidden = !shared.sweepActive;
-  pill.textContent = `sweep ${job.state} ${job.poses_done}/${job.poses_total}`;
+  pill.textContent = `sweep ${job.state.replaceAll("_", " ")} ${job.poses_done}/${job.poses_total}`;
   if (gridFor !== job.id) void buildGrid(job);
   else paintGrid(job);
   updateButtons();
