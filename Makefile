@@ -52,6 +52,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_train.py
 	$(BIN)/python bench/bench_emulated.py
 	$(BIN)/python bench/bench_fusion.py
+	$(BIN)/python bench/bench_live.py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

@@ -155,7 +155,13 @@ def test_remount_prompt_and_confirmation(client: TestClient) -> None:
         ("post", "/api/sweeps", {"plan": "quick"}, 409, "no rig is connected"),
         ("get", "/api/runs/nope", None, 404, "no run 'nope'"),
         ("get", "/api/calibrations/nope", None, 404, "no calibration 'nope'"),
-        ("post", "/api/rig/connect", {"kind": "sim", "speed": 0}, 422, "greater than 0"),
+        (
+            "post",
+            "/api/rig/connect",
+            {"kind": "sim", "speed": 0},
+            422,
+            "greater than or equal to 0.01",
+        ),
         ("post", "/api/rig/connect", {"kind": "emulated", "speed": 500}, 422, "at most 20×"),
     ],
 )

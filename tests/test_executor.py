@@ -82,6 +82,7 @@ def test_pause_resume_and_abort_keep_completed_poses(rig_config: RigConfig, tmp_
     control = SweepControl()
     executor = SweepExecutor(rig, rig_config, PRESETS["quick"], "run-1", storage, control)
     thread = _run_in_thread(executor)
+    _wait_for(lambda: any(r.id == "run-1" for r in storage.runs()))  # the start is stored
     _wait_for(lambda: storage.run("run-1").poses_done >= 2)
     control.pause()
     _wait_for(lambda: control.state == "paused")

@@ -140,5 +140,5 @@ def test_clock_runs_faster_than_real_time() -> None:
     clock.sleep(1.0)
     assert clock.now() == pytest.approx(1.0)
     assert time.monotonic() - t0 < 0.5
-    with pytest.raises(ValueError, match="positive"):
+    with pytest.raises(ValueError, match="at least"):
         SimClock(speed=0)

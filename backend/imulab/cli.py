@@ -158,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--viser-port", type=int, default=8081, help="port of the 3D view")
     serve.add_argument("--no-3d", action="store_true", help="do not start the 3D view")
     serve.add_argument("--token", help="access token (required off 127.0.0.1)")
+    serve.add_argument(
+        "--servo-port", help="the real rig's servo bus (else IMULAB_SERVO_PORT, else the config)"
+    )
+    serve.add_argument("--imu-port", help="the real rig's IMU (else IMULAB_IMU_PORT, or config)")
     serve.set_defaults(func=cmd_serve)
     return parser
 

@@ -8,7 +8,7 @@ static samples.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 from imulab.acquisition.sweep_csv import Row
@@ -73,10 +73,11 @@ Document = RunStart | PoseDone | RemountNeeded | Fault | RunStop
 
 def summary(doc: Document) -> dict[str, Any]:
     """The document as JSON-ready data without its bulky rows (for websockets and history)."""
-    data = asdict(doc)
-    if isinstance(doc, PoseDone):
-        data.pop("rows")
+    if isinstance(doc, PoseDone):  # not asdict(): it would deep-copy every row first
+        data = {f.name: getattr(doc, f.name) for f in fields(doc) if f.name != "rows"}
         data["samples"] = sum(1 for r in doc.rows if r[2] is not None and r[2] >= 0)
+        return data
+    data = asdict(doc)
     if isinstance(doc, RunStart):
         data.pop("truth")
     return data

@@ -22,7 +22,7 @@ class PlanError(ValueError):
 class GridAxis(BaseModel):
     """Angles start, start+step, … up to stop (inclusive), degrees in the DH convention."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     start_deg: float
     stop_deg: float
@@ -32,17 +32,26 @@ class GridAxis(BaseModel):
     def _check(self) -> GridAxis:
         if self.stop_deg < self.start_deg:
             raise ValueError("stop_deg must not be below start_deg")
+        if self.count > MAX_POSES:
+            raise ValueError(
+                f"{self.count:.3g} angles from {self.start_deg:g}° to {self.stop_deg:g}° in "
+                f"{self.step_deg:g}° steps: more than the {MAX_POSES} poses a plan may have"
+            )
         return self
 
+    @property
+    def count(self) -> int:
+        """How many angles the axis visits (without listing them)."""
+        return int(np.floor((self.stop_deg - self.start_deg) / self.step_deg + 1e-9)) + 1
+
     def values(self) -> list[float]:
-        n = int(np.floor((self.stop_deg - self.start_deg) / self.step_deg + 1e-9)) + 1
-        return [round(self.start_deg + i * self.step_deg, 9) for i in range(n)]
+        return [round(self.start_deg + i * self.step_deg, 9) for i in range(self.count)]
 
 
 class SweepPlan(BaseModel):
     """A static-pose sweep: the grid, samples per pose, settling, speed and mounts."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     name: str = "custom"
     q1: GridAxis
@@ -67,13 +76,20 @@ class SweepPlan(BaseModel):
             poses.extend((q1, q2) for q2 in q2s)
         return poses
 
+    @model_validator(mode="after")
+    def _not_too_many(self) -> SweepPlan:
+        total = self.poses_per_mount() * self.mounts
+        if total > MAX_POSES:
+            raise ValueError(f"the plan has {total} poses; the limit is {MAX_POSES}")
+        return self
+
     def poses_per_mount(self) -> int:
-        return len(self.q1.values()) * len(self.q2.values())
+        return self.q1.count * self.q2.count
 
     def check_against(self, rig: RigConfig) -> None:
         """Raise PlanError if any pose is outside a joint's limits or mounts are undefined."""
         for axis, joint in zip((self.q1, self.q2), rig.joints, strict=True):
-            for q in (axis.start_deg, axis.values()[-1]):
+            for q in (axis.start_deg, axis.start_deg + (axis.count - 1) * axis.step_deg):
                 if not joint.min_deg - 1e-9 <= q <= joint.max_deg + 1e-9:
                     raise PlanError(
                         f"plan {self.name!r}: {joint.name} = {q:g}° is outside the joint's "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import sys
 from pathlib import Path
 
 from imulab import __version__
@@ -30,10 +31,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         connect_rig=args.rig or None,
         sim_seed=args.seed,
         sim_speed=args.sim_speed,
+        servo_port=args.servo_port or os.environ.get("IMULAB_SERVO_PORT") or None,
+        imu_port=args.imu_port or os.environ.get("IMULAB_IMU_PORT") or None,
     )
     if args.rig and args.rig not in rig_kinds():
         raise UnknownRigError(f"unknown rig {args.rig!r}; available: {', '.join(rig_kinds())}")
     app = create_app(settings)
     log.info("imulab %s at http://%s:%d", __version__, args.host, args.port)
-    uvicorn.run(app, host=args.host, port=args.port, log_level="info")
+    # The device thread wakes for every IMU line (~1 ms at a fast simulated clock); with
+    # Python's default 5 ms switch interval it can wait that long for the event loop to let
+    # go of the interpreter, and the stream slows down.
+    sys.setswitchinterval(0.0005)
+    # No per-message compression: the live stream's floats barely compress, and deflating
+    # every batch for every client costs more interpreter time than the rest of the fan-out.
+    uvicorn.run(app, host=args.host, port=args.port, log_level="info", ws_per_message_deflate=False)
     return 0

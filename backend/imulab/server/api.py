@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response, StreamingResponse
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.plans import PRESETS, SweepPlan, expand, resolve_plan
 from imulab.acquisition.storage import NotFound, new_id
@@ -25,17 +25,23 @@ from imulab.server.state import AppState
 router = APIRouter(prefix="/api")
 
 
+class Body(BaseModel):
+    """A request body: NaN and infinity are refused (422), as JSON itself would have them."""
+
+    model_config = ConfigDict(allow_inf_nan=False)
+
+
 def app_state(request: Request) -> AppState:
     state: AppState = request.app.state.imulab
     return state
 
 
-class SweepRequest(BaseModel):
+class SweepRequest(Body):
     plan: str | SweepPlan = "quick"
     mounts: Annotated[int, Field(ge=1, le=16)] | None = None
 
 
-class FitRequest(BaseModel):
+class FitRequest(Body):
     method: str = DEFAULT_METHOD
 
 
@@ -58,7 +64,7 @@ def plans() -> dict[str, Any]:
     }
 
 
-class PlanCheckRequest(BaseModel):
+class PlanCheckRequest(Body):
     plan: str | SweepPlan = "quick"
     mounts: Annotated[int, Field(ge=1, le=16)] | None = None
 
@@ -72,7 +78,9 @@ def plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
 @router.post("/plans/check")
 def plan_check(body: PlanCheckRequest, request: Request) -> dict[str, Any]:
     """Predicted uncertainty per parameter, observability warnings and duration of a plan."""
-    return check_plan(plan_of(body.plan, body.mounts), app_state(request).rig_config)
+    plan = plan_of(body.plan, body.mounts)
+    plan.check_against(app_state(request).rig_config)
+    return check_plan(plan, app_state(request).rig_config)
 
 
 # --- sweeps --------------------------------------------------------------------------------

@@ -39,6 +39,8 @@ class Hub(Generic[T]):
         with self._lock:
             oldest = self._next_seq - len(self._items)
             lost = max(0, oldest - cursor)
-            start = max(cursor, oldest) - oldest
-            items = list(islice(self._items, start, None))
+            wanted = self._next_seq - max(cursor, oldest)
+            # From the right: a deque is walked from an end, and new items are at the right.
+            items = list(islice(reversed(self._items), wanted))
+            items.reverse()
             return self._next_seq, items, lost

@@ -5,18 +5,18 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from imulab.devices.registry import rig_kinds
-from imulab.server.api import app_state
+from imulab.server.api import Body, app_state
 
 router = APIRouter(prefix="/api")
 
 
-class ConnectRequest(BaseModel):
-    kind: str = "sim"
-    seed: int = 0
-    speed: Annotated[float, Field(gt=0, le=1000, description="simulated clock speed")] = 1.0
+class ConnectRequest(Body):
+    kind: Annotated[str, Field(max_length=64)] = "sim"
+    seed: Annotated[int, Field(ge=0, lt=2**32, description="simulated part")] = 0
+    speed: Annotated[float, Field(ge=0.01, le=1000, description="simulated clock speed")] = 1.0
     servo_port: Annotated[str | None, Field(max_length=300, description="real rig")] = None
     imu_port: Annotated[str | None, Field(max_length=300, description="real rig")] = None
 
@@ -34,14 +34,28 @@ def rigs(request: Request) -> dict[str, Any]:
 
 @router.get("/ports")
 def ports(request: Request) -> list[dict[str, Any]]:
-    """Serial ports with stable names, and the connected emulated rig's pseudo-terminals."""
+    """The rig config's ports first, then the machine's serial ports with stable names, and
+    the connected emulated rig's pseudo-terminals."""
     from imulab.devices.ports import available_ports
 
-    session = app_state(request).session
+    state = app_state(request)
+    session = state.session
     emulated = session.describe().get("ports", {}) if session is not None else {}
     if session is not None and session.describe().get("kind") != "emulated":
         emulated = {}
-    return [p.as_dict() for p in available_ports(emulated)]
+    ports_config = state.rig_config.ports
+    configured = [
+        {
+            "device": port,
+            "stable_name": port,
+            "description": f"the rig config's {name} port",
+            "serial_number": None,
+            "kind": "configured",
+        }
+        for name, port in (("servo", ports_config.servos), ("IMU", ports_config.imu))
+        if port
+    ]
+    return configured + [p.as_dict() for p in available_ports(emulated)]
 
 
 @router.post("/rig/connect")
@@ -60,12 +74,12 @@ def disconnect(request: Request) -> dict[str, str]:
     return {"status": "disconnected"}
 
 
-class JogRequest(BaseModel):
+class JogRequest(Body):
     q1_deg: Annotated[float, Field(ge=-360, le=360)]
     q2_deg: Annotated[float, Field(ge=-360, le=360)]
 
 
-class TorqueRequest(BaseModel):
+class TorqueRequest(Body):
     enabled: bool
 
 

@@ -6,6 +6,7 @@ Every document a sweep emits goes to storage first, then to the document hub.
 
 from __future__ import annotations
 
+import json
 import logging
 import queue
 import threading
@@ -13,6 +14,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, TypeVar
 
 from imulab.acquisition.documents import Document, summary
@@ -51,6 +53,13 @@ class LiveSample:
     sample: ImuSample
     q_deg: tuple[float, float] | None
     fused: dict[str, Any] | None = None
+    published_s: float = field(default_factory=time.time)  # wall clock, for latency
+
+    @cached_property
+    def row_json(self) -> str:
+        """The raw sample as the live stream's JSON row, encoded once for every client."""
+        s = self.sample
+        return json.dumps([s.t_s, *s.acc_g, *s.gyro_dps, *s.mag_uT])
 
 
 class BusyError(RuntimeError):
@@ -264,6 +273,10 @@ class RigSession:
             except DeviceError as exc:
                 self.error = str(exc)
                 log.warning("rig %s: %s", self.backend.name, exc)
+                self._closing.wait(DEVICE_RETRY_S)
+            except Exception as exc:  # a bug must not silently end the live stream
+                self.error = f"internal error: {exc}"
+                log.exception("rig %s: the device thread caught an error", self.backend.name)
                 self._closing.wait(DEVICE_RETRY_S)
             finally:
                 with self._lock:

@@ -24,6 +24,8 @@ class ServerSettings:
     connect_rig: str | None = None  # a rig back-end to connect at start-up
     sim_seed: int = 0
     sim_speed: float = 1.0
+    servo_port: str | None = None  # override the rig config's [ports] (a container's devices)
+    imu_port: str | None = None
 
     def check_safe(self) -> None:
         """Refuse a non-loopback bind without a token (a lab network is not a safe place)."""

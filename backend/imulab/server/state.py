@@ -27,7 +27,15 @@ class NotConnectedError(RuntimeError):
 class AppState:
     def __init__(self, settings: ServerSettings) -> None:
         self.settings = settings
-        self.rig_config: RigConfig = load_rig_config(settings.rig_config)
+        config = load_rig_config(settings.rig_config)
+        overrides = {
+            name: port
+            for name, port in (("servos", settings.servo_port), ("imu", settings.imu_port))
+            if port
+        }
+        if overrides:
+            config = config.model_copy(update={"ports": config.ports.model_copy(update=overrides)})
+        self.rig_config: RigConfig = config
         self.storage = Storage(settings.database)
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)

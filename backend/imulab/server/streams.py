@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 from collections.abc import Callable
 from typing import Annotated, Any
 
@@ -17,7 +18,7 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from imulab.server.state import AppState
 
 router = APIRouter()
-SEND_INTERVAL_S = 0.05
+SEND_INTERVAL_S = 0.02  # 50 batches a second: a sample waits at most ~20 ms to be sent
 
 
 def _state(ws: WebSocket) -> AppState:
@@ -26,15 +27,19 @@ def _state(ws: WebSocket) -> AppState:
 
 
 async def _serve(
-    ws: WebSocket, next_messages: Callable[[], list[dict[str, Any]]], interval_s: float
+    ws: WebSocket, next_messages: Callable[[], list[dict[str, Any]] | list[str]], interval_s: float
 ) -> None:
-    """Send what `next_messages` yields every interval until the client goes away."""
+    """Send what `next_messages` yields (objects, or JSON text) every interval until the
+    client goes away."""
 
     async def sender() -> None:
         while True:
             await asyncio.sleep(interval_s)
             for message in next_messages():
-                await ws.send_json(message)
+                if isinstance(message, str):
+                    await ws.send_text(message)
+                else:
+                    await ws.send_json(message)
 
     async def receiver() -> None:
         with contextlib.suppress(WebSocketDisconnect):
@@ -55,34 +60,40 @@ async def _serve(
 
 @router.websocket("/ws/live")
 async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 100.0) -> None:
-    """Batches of {"samples": [[t, ax, ay, az, gx, gy, gz, mx, my, mz], …], "q": [q1, q2]}."""
+    """Batches of {"samples": [[t, ax, ay, az, gx, gy, gz, mx, my, mz], …], "q": [q1, q2],
+    "skipped": n, "published": [t_oldest, t_newest]} (t: sensor s; published: wall-clock s)."""
     state = _state(ws)
     hub = state.live
     cursor = hub.seq
     per_batch = max(1, round(max_hz * SEND_INTERVAL_S))
 
-    def batch() -> list[dict[str, Any]]:
+    def batch() -> list[str]:
         nonlocal cursor
         cursor, items, lost = hub.since(cursor)
         if not items:
             return []
         picked = items[:: max(1, len(items) // per_batch)]
         q = next((i.q_deg for i in reversed(items) if i.q_deg is not None), None)
-        raw = np.array([[*i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT] for i in picked])
         message: dict[str, Any] = {
-            "samples": [[i.sample.t_s, *row] for i, row in zip(picked, raw.tolist(), strict=True)],
             "q": q,
             "skipped": len(items) - len(picked) + lost,
+            # wall-clock publication time of the oldest and newest sample in the batch
+            "published": [items[0].published_s, items[-1].published_s],
         }
         fused = next((i.fused for i in reversed(items) if i.fused is not None), None)
         if fused is not None:
             message["fused"] = {k: v for k, v in fused.items() if k != "R_world_imu"}
         active = state.active_calibration
         if active is not None:
+            raw = np.array(
+                [[*i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT] for i in picked]
+            )
             acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:])
             message["calibration"] = active[0]
             message["calibrated"] = np.hstack([acc, gyro, mag]).tolist()
-        return [message]
+        # Each sample's row is encoded once (in the hub), not once per client.
+        head = json.dumps(message)
+        return [f'{head[:-1]}, "samples": [{", ".join(i.row_json for i in picked)}]}}']
 
     await _serve(ws, batch, SEND_INTERVAL_S)
 

@@ -7,21 +7,21 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from imulab.acquisition.storage import NotFound
 from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import parse_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.train import TrainOptions
-from imulab.server.api import app_state, run_csv_text
+from imulab.server.api import Body, app_state, run_csv_text
 from imulab.server.errors import BadUpload
 from imulab.server.training import TrainingJob, start_training
 
 router = APIRouter(prefix="/api")
 
 
-class TrainRequest(BaseModel):
+class TrainRequest(Body):
     arch: Literal["seed", "sincos", "hybrid", "sklearn"] = "hybrid"
     inputs: Literal["raw", "calibrated"] = "calibrated"
     calibration_id: str | None = None

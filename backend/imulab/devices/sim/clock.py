@@ -6,18 +6,24 @@ import math
 import threading
 import time
 
+MIN_SPEED = 0.01  # slower than this, a simulated rig is just stuck
+
 
 class SimClock:
     """Simulated time: sleep() advances it, taking `1/speed` of the time in real seconds.
 
     speed=math.inf never waits (CLI sweeps and tests); speed=1 is real time (a demo).
+    At a finite speed, sleeps aim at wall-clock deadlines, so the time spent computing
+    between sleeps does not slow the simulated devices down (as a real IMU streams at its
+    rate whatever its reader does), as long as the reader keeps up.
     """
 
     def __init__(self, speed: float = 1.0) -> None:
-        if not speed > 0:
-            raise ValueError(f"clock speed must be positive, got {speed}")
+        if not speed >= MIN_SPEED:
+            raise ValueError(f"clock speed must be at least {MIN_SPEED}, got {speed}")
         self.speed = speed
         self._t = 0.0
+        self._wall_start = time.monotonic()
         self._lock = threading.Lock()
 
     def now(self) -> float:
@@ -29,7 +35,16 @@ class SimClock:
         """Let `seconds` of simulated time pass."""
         if seconds <= 0:
             return
-        if math.isfinite(self.speed):
-            time.sleep(seconds / self.speed)
         with self._lock:
             self._t += seconds
+            target = self._t
+        if math.isfinite(self.speed):
+            wait = self._wall_start + target / self.speed - time.monotonic()
+            if wait <= 0:
+                # Behind (the reader computes more than a line's budget): no debt to catch
+                # up later, the schedule starts afresh from now; sleep(0) still lets other
+                # threads (a fit, the web server) have the interpreter.
+                with self._lock:
+                    self._wall_start -= wait
+                wait = 0.0
+            time.sleep(wait)

@@ -67,20 +67,27 @@ class ImuErrorModel:
             mag_bias_uT=rng.uniform(-40.0, 40.0, 3),
         )
 
+    def _inverse(self, name: str) -> Arr:
+        """raw = M⁻¹ true + b: each matrix inverted once (the stream inverts it per line)."""
+        cache: dict[str, Arr] = self.__dict__.setdefault("_inverses", {})
+        if name not in cache:
+            cache[name] = np.linalg.inv(getattr(self, name))
+        return cache[name]
+
     def raw_acc(self, acc_true_g: Arr, rng: np.random.Generator) -> Arr:
         """Raw accelerometer (g) for the true specific force in the box frame (g)."""
-        clean = np.linalg.solve(self.acc_matrix, acc_true_g) + self.acc_bias_g
+        clean = self._inverse("acc_matrix") @ acc_true_g + self.acc_bias_g
         return clean + rng.normal(0.0, self.acc_noise_g, 3)
 
     def raw_gyro(self, omega_true_dps: Arr, acc_true_g: Arr, rng: np.random.Generator) -> Arr:
         """Raw gyroscope (deg/s) for the true rate, including g-sensitivity."""
         sensed = omega_true_dps + self.gyro_g_sensitivity_dps_per_g @ acc_true_g
-        clean = np.linalg.solve(self.gyro_matrix, sensed) + self.gyro_bias_dps
+        clean = self._inverse("gyro_matrix") @ sensed + self.gyro_bias_dps
         return clean + rng.normal(0.0, self.gyro_noise_dps, 3)
 
     def raw_mag(self, field_true_uT: Arr, rng: np.random.Generator) -> Arr:
         """Raw magnetometer (µT, accel axes) for the true field in the box frame."""
-        clean = np.linalg.solve(self.mag_matrix, field_true_uT) + self.mag_bias_uT
+        clean = self._inverse("mag_matrix") @ field_true_uT + self.mag_bias_uT
         return clean + rng.normal(0.0, self.mag_noise_uT, 3)
 
     def as_calibration(self) -> Calibration:

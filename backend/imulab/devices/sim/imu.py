@@ -6,7 +6,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from imulab.devices.imu_format import (
     ACC_LSB_PER_G,
@@ -29,6 +28,18 @@ MAX_BACKLOG_S = 1.0  # the serial buffer holds about this much before lines are 
 
 # (t) -> T_world_imu, 4×4: where the IMU box is at simulated time t.
 PoseAt = Callable[[float], Arr]
+
+
+def rotvec_from_matrix(R: Arr) -> Arr:
+    """Rotation vector (rad) of a rotation by less than π: the log map, closed form.
+
+    (scipy's Rotation does this too, at ~30× the cost per call, which the simulated stream
+    pays once per line.)"""
+    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    angle = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    if angle < 1e-9:
+        return vee / 2.0
+    return vee * (angle / (2.0 * np.sin(angle)))
 
 
 class SimImu:
@@ -109,7 +120,7 @@ class SimImu:
         if self._is_still_at(t) and self._is_still_at(t - dt):
             return np.zeros(3)
         R_then, R_now = self._pose_at(t - dt)[:3, :3], self._pose_at(t)[:3, :3]
-        return np.degrees(Rotation.from_matrix(R_then.T @ R_now).as_rotvec()) / dt
+        return np.degrees(rotvec_from_matrix(R_then.T @ R_now)) / dt
 
     def _counts_at(self, t: float) -> CountsLine:
         acc_true, _, field_true = self.truth_at(t)
