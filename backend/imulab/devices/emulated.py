@@ -37,6 +37,8 @@ class EmulatedRig:
         if not math.isfinite(speed):
             speed = 1.0  # serial devices live in real time (a faster clock is allowed)
         self.physics = SimRig(config, seed=seed, speed=speed, run_seed=run_seed)
+        # A serial link paces its lines one transfer time each, however late the reader is.
+        self.physics.clock.deadline_paced = False
         ids = [j.servo_id for j in config.joints]
         self.servo_emulator = Ax12Emulator(self.physics.servos, ids, seed)
         self.imu_emulator = ImuEmulator(self.physics.imu, seed)

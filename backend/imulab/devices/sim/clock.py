@@ -18,10 +18,13 @@ class SimClock:
     rate whatever its reader does), as long as the reader keeps up.
     """
 
-    def __init__(self, speed: float = 1.0) -> None:
+    def __init__(self, speed: float = 1.0, deadline_paced: bool = True) -> None:
         if not speed >= MIN_SPEED:
             raise ValueError(f"clock speed must be at least {MIN_SPEED}, got {speed}")
         self.speed = speed
+        # False: every sleep takes its own length / speed (compute time adds up), as a
+        # serial link's lines each take their transfer time: the emulators pace this way.
+        self.deadline_paced = deadline_paced
         self._t = 0.0
         self._wall_start = time.monotonic()
         self._lock = threading.Lock()
@@ -38,7 +41,9 @@ class SimClock:
         with self._lock:
             self._t += seconds
             target = self._t
-        if math.isfinite(self.speed):
+        if math.isfinite(self.speed) and not self.deadline_paced:
+            time.sleep(seconds / self.speed)
+        elif math.isfinite(self.speed):
             wait = self._wall_start + target / self.speed - time.monotonic()
             if wait <= 0:
                 # Behind (the reader computes more than a line's budget): no debt to catch
