@@ -7,6 +7,7 @@ not run under this pytest, so each operation's strategy drives a hypothesis test
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 
 import pytest
@@ -33,9 +34,12 @@ def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FastAPI]:
         wait_for_sweep(client, job["id"])
         client.post(f"/api/runs/{job['id']}/fit", json={"method": "seed"})
         yield application
+    # whatever the fuzzing started (sweeps of any size included) stopped with the app
+    assert not [t.name for t in threading.enumerate() if t.name.startswith("rig-")]
 
 
 def test_no_request_gets_a_server_error(app: FastAPI) -> None:
+    state = app.state.imulab
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)
     operations = [result.ok() for result in schema.get_all_operations()]
     assert len(operations) > 40
@@ -58,3 +62,4 @@ def test_no_request_gets_a_server_error(app: FastAPI) -> None:
         except Exception as exc:
             failures.append(f"{operation.method.upper()} {operation.path}: {exc}")
     assert not failures, "\n\n".join(failures)
+    assert app.state.imulab is state  # the calls reached the app the fixture set up

@@ -138,3 +138,18 @@ def test_a_plan_the_rig_cannot_run_is_refused_before_anything_moves(rig_config: 
     with pytest.raises(PlanError, match="q2 = 310°"):
         SweepExecutor(rig, rig_config, plan, "r", lambda d: None)
     assert rig.clock.now() == 0.0
+
+
+def test_abort_is_honoured_within_a_long_pose(rig_config: RigConfig) -> None:
+    plan = PRESETS["quick"].model_copy(update={"samples_per_pose": 10000})  # ~150 s a pose
+    rig = SimRig(rig_config, seed=1, speed=1.0)
+    docs: list[Document] = []
+    control = SweepControl()
+    executor = SweepExecutor(rig, rig_config, plan, "r", docs.append, control)
+    thread = _run_in_thread(executor)
+    _wait_for(lambda: control.phase == "measuring")
+    control.abort()
+    thread.join(5)
+    assert not thread.is_alive(), "the abort waited for the pose to finish"
+    assert docs[-1].kind == "stop" and docs[-1].exit_status == "aborted"  # type: ignore[union-attr]
+    assert not any(isinstance(d, PoseDone) for d in docs)  # the cut pose is not stored

@@ -266,6 +266,8 @@ class SweepExecutor:
         t_command: float | None = None
         stopped_at: float | None = None
         while True:  # move, then settle: recorded as pose −1
+            if self.control.aborted:  # a long pose must not hold an abort up
+                raise SweepAborted
             units = {i: self.rig.servos.present_position(i) for i in self._ids}
             q = (j1.deg_from_unit(units[j1.servo_id]), j2.deg_from_unit(units[j2.servo_id]))
             s = self._read(q)
@@ -293,7 +295,9 @@ class SweepExecutor:
                 break
         self.control.phase = "measuring"
         q = self._measured_q()
-        for _ in range(self.plan.samples_per_pose):
+        for k in range(self.plan.samples_per_pose):
+            if k % 20 == 0 and self.control.aborted:
+                raise SweepAborted
             rows.append(self._row(self._read(q), pose, pose.index, q))
         self._progress.done += 1
         self.control.failed_poses.discard(pose.index)

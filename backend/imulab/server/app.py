@@ -63,15 +63,24 @@ def create_app(settings: ServerSettings) -> FastAPI:
     """Build the app; the rig state lives from startup to shutdown."""
     settings.check_safe()
 
+    lifespans = 0  # an ASGI host may run the lifespan again (test clients do): share one state
+
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        app.state.imulab = AppState(settings)
-        if settings.connect_rig:
-            app.state.imulab.connect(settings.connect_rig, settings.sim_seed, settings.sim_speed)
+        nonlocal lifespans
+        if lifespans == 0:
+            app.state.imulab = AppState(settings)
+            if settings.connect_rig:
+                app.state.imulab.connect(
+                    settings.connect_rig, settings.sim_seed, settings.sim_speed
+                )
+        lifespans += 1
         try:
             yield
         finally:
-            app.state.imulab.close()
+            lifespans -= 1
+            if lifespans == 0:
+                app.state.imulab.close()
 
     app = FastAPI(title="imulab", version=__version__, lifespan=lifespan)
     install_error_handlers(app)

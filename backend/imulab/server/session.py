@@ -255,6 +255,10 @@ class RigSession:
                     job.control.abort()
         self._closing.set()
         self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            log.error(
+                "rig %s: the device thread did not stop in %g s", self.backend.name, timeout_s
+            )
         self.backend.close()
 
     # --- the device thread ----------------------------------------------------------------
