@@ -84,3 +84,18 @@ def test_servo_health_jog_and_torque(tmp_path: Path) -> None:
         assert busy.status_code == 409 and "sweep owns the rig" in busy.text
         client.delete(f"/api/jobs/{sweep['id']}")
         wait_for_sweep(client, sweep["id"])
+
+
+def test_the_server_runs_on_postgresql(postgres_url: str) -> None:
+    """The whole flow (sweep, fit, jobs, history) with the database a PostgreSQL URL."""
+    settings = ServerSettings(database=postgres_url, viser_port=None)
+    with TestClient(create_app(settings)) as client:
+        connect(client, seed=21)
+        job = client.post("/api/sweeps", json={"plan": "quick"}).json()
+        wait_for_sweep(client, job["id"])
+        fitted = client.post(f"/api/runs/{job['id']}/fit", json={"method": "seed"})
+        assert fitted.status_code == 201, fitted.text
+        assert client.get(f"/api/jobs/{job['id']}").json()["status"] == "completed"
+        assert client.get(f"/api/calibrations/{fitted.json()['id']}/diagnostics").status_code == 200
+        devices = {d["device"] for d in client.get("/api/history").json()["devices"]}
+        assert "sim-imu-21" in devices
