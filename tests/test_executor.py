@@ -153,3 +153,41 @@ def test_abort_is_honoured_within_a_long_pose(rig_config: RigConfig) -> None:
     assert not thread.is_alive(), "the abort waited for the pose to finish"
     assert docs[-1].kind == "stop" and docs[-1].exit_status == "aborted"  # type: ignore[union-attr]
     assert not any(isinstance(d, PoseDone) for d in docs)  # the cut pose is not stored
+
+
+class BehindReader:
+    """A serial-like IMU whose port holds `backlog` lines whenever the executor asks: as if the
+    host had fallen that far behind the stream."""
+
+    LINE_BYTES = 85
+
+    def __init__(self, imu: object, backlog: int) -> None:
+        self._imu, self._backlog = imu, backlog
+        self.bytes_read = 0
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._imu, name)
+
+    def read(self):  # type: ignore[no-untyped-def]
+        self.bytes_read += self.LINE_BYTES
+        return self._imu.read()  # type: ignore[attr-defined]
+
+    def backlog_mark(self) -> int:
+        return self.bytes_read + self._backlog * self.LINE_BYTES
+
+
+def test_the_settle_starts_after_lines_buffered_before_the_servos_arrived(
+    rig_config: RigConfig,
+) -> None:
+    def moving_rows(backlog: int | None) -> np.ndarray:
+        rig = SimRig(rig_config, seed=2)
+        if backlog is not None:
+            rig.imu = BehindReader(rig.imu, backlog)  # type: ignore[assignment]
+        docs: list[Document] = []
+        SweepExecutor(rig, rig_config, PRESETS["quick"], "r", docs.append).run()
+        poses = [d for d in docs if isinstance(d, PoseDone)]
+        return np.array([sum(1 for r in d.rows if r[2] == -1) for d in poses])
+
+    in_time, behind = moving_rows(None), moving_rows(40)
+    # every pose waited for the 40 buffered lines before its settle time began
+    assert np.all(behind - in_time >= 40)

@@ -183,6 +183,13 @@ class SweepExecutor:
                 self.control.state = "running"
                 self._prepare_servos()
 
+    def _backlog_mark(self) -> int | None:
+        mark = getattr(self.rig.imu, "backlog_mark", None)  # serial IMUs; in-process ones
+        return int(mark()) if callable(mark) else None  # produce lines on demand
+
+    def _imu_bytes_read(self) -> int:
+        return int(getattr(self.rig.imu, "bytes_read", 0))
+
     def _prepare_servos(self) -> None:
         speed_unit = speed_unit_from_rpm(self.plan.speed_rpm)
         for servo_id in self._ids:
@@ -265,6 +272,7 @@ class SweepExecutor:
         rows: list[Row] = []
         t_command: float | None = None
         stopped_at: float | None = None
+        backlog: int | None = None  # where the IMU lines buffered at arrival end
         while True:  # move, then settle: recorded as pose −1
             if self.control.aborted:  # a long pose must not hold an abort up
                 raise SweepAborted
@@ -280,7 +288,7 @@ class SweepExecutor:
                 for i in self._ids
             )
             if not arrived:
-                stopped_at = None
+                stopped_at = backlog = None
                 if s.t_s - t_command > MOVE_TIMEOUT_S:
                     raise DeviceError(
                         f"servos did not reach pose {pose.index} "
@@ -289,6 +297,12 @@ class SweepExecutor:
                     )
                 continue
             if stopped_at is None:
+                # Lines still buffered when the servos report arrival were sent before it
+                # (a reader that fell behind): the settle starts after them.
+                if backlog is None:
+                    backlog = self._backlog_mark()
+                if backlog is not None and self._imu_bytes_read() < backlog:
+                    continue
                 stopped_at = s.t_s
                 self.control.phase = "settling"
             if s.t_s - stopped_at >= self.plan.settle_s:

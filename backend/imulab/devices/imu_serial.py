@@ -35,6 +35,7 @@ class SerialImu:
         self._stall_s = stall_s
         self.corrupt_lines = 0
         self.dropped_lines = 0
+        self.bytes_read = 0
         self._last_us: int | None = None
         self._wraps = 0
 
@@ -49,6 +50,7 @@ class SerialImu:
                 raw = self._serial.read_until(b"\n")
             except serial.SerialException as exc:
                 raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
+            self.bytes_read += len(raw)
             if not raw.endswith(b"\n"):
                 raise DeviceError(
                     f"the IMU stream stalled: no complete line for {self._stall_s:g} s "
@@ -63,6 +65,14 @@ class SerialImu:
             return sample_from_counts(
                 self._seconds(line.t_us), line.acc, line.gyro, line.mag_ak8963, line.temp
             )
+
+    def backlog_mark(self) -> int:
+        """`bytes_read` once every line already waiting in the port's buffer is read: a
+        reader that fell behind can tell the lines sent before a moment from those after."""
+        try:
+            return self.bytes_read + self._serial.in_waiting
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
 
     def _seconds(self, t_us: int) -> float:
         if self._last_us is not None:
