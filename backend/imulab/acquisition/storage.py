@@ -322,13 +322,29 @@ class Storage:
             )
         return cal_id
 
+    _CALIBRATION_ROW = (
+        calibrations_table.c.id,
+        calibrations_table.c.run_id,
+        calibrations_table.c.method,
+        calibrations_table.c.created,
+    )
+
     def calibrations(self, run_id: str | None = None) -> list[dict[str, Any]]:
         c = calibrations_table.c
-        query = sa.select(c.id, c.run_id, c.method, c.created).order_by(c.created.desc())
+        query = sa.select(*self._CALIBRATION_ROW).order_by(c.created.desc())
         if run_id is not None:
             query = query.where(c.run_id == run_id)
         with self.engine.connect() as conn:
             return [dict(r._mapping) for r in conn.execute(query).all()]
+
+    def calibration(self, cal_id: str) -> dict[str, Any]:
+        """One calibration's listing row: id, run_id, method, created."""
+        query = sa.select(*self._CALIBRATION_ROW).where(calibrations_table.c.id == cal_id)
+        with self.engine.connect() as conn:
+            row = conn.execute(query).first()
+        if row is None:
+            raise NotFound(f"no calibration {cal_id!r}")
+        return dict(row._mapping)
 
     def calibration_json(self, cal_id: str) -> str:
         query = sa.select(calibrations_table.c.json).where(calibrations_table.c.id == cal_id)

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request
-from fastapi.responses import Response, StreamingResponse
+from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.plans import PRESETS, SweepPlan, expand, resolve_plan
@@ -184,18 +183,18 @@ def run_csv_text(request: Request, run_id: str) -> str:
     return buffer.getvalue()
 
 
-@router.get("/runs/{run_id}/csv")
-def run_csv(run_id: str, request: Request) -> StreamingResponse:
-    text = run_csv_text(request, run_id)
-
-    def chunks() -> Iterator[str]:
-        yield text
-
-    return StreamingResponse(
-        chunks(),
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{run_id}.csv"'},
+def attachment(content: str, media_type: str, filename: str) -> Response:
+    """A download: the browser saves `content` as `filename`."""
+    return Response(
+        content,
+        media_type=media_type,
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
     )
+
+
+@router.get("/runs/{run_id}/csv")
+def run_csv(run_id: str, request: Request) -> Response:
+    return attachment(run_csv_text(request, run_id), "text/csv", f"{run_id}.csv")
 
 
 @router.post("/runs/{run_id}/fit", status_code=201)
@@ -291,23 +290,11 @@ def export_calibration(
     """The calibration as a C header for firmware, or as imucal's JSON."""
     cal = parse_calibration(app_state(request).storage.calibration_json(cal_id), cal_id)
     if format == "c-header":
-        return Response(
-            c_header(cal),
-            media_type="text/x-c",
-            headers={"Content-Disposition": f'attachment; filename="{cal_id}.h"'},
-        )
-    return Response(
-        imucal_json(cal),
-        media_type="application/json",
-        headers={"Content-Disposition": f'attachment; filename="{cal_id}.imucal.json"'},
-    )
+        return attachment(c_header(cal), "text/x-c", f"{cal_id}.h")
+    return attachment(imucal_json(cal), "application/json", f"{cal_id}.imucal.json")
 
 
 @router.get("/calibrations/{cal_id}")
 def get_calibration(cal_id: str, request: Request) -> Response:
     text = app_state(request).storage.calibration_json(cal_id)
-    return Response(
-        text,
-        media_type="application/json",
-        headers={"Content-Disposition": f'attachment; filename="{cal_id}.json"'},
-    )
+    return attachment(text, "application/json", f"{cal_id}.json")

@@ -52,7 +52,7 @@ def calibration_diagnostics(cal_id: str, request: Request) -> dict[str, Any]:
     """Per pose: raw and calibrated clouds, norm residuals, gyro bias, coverage."""
     storage = app_state(request).storage
     cal = parse_calibration(storage.calibration_json(cal_id), cal_id)
-    row = next(c for c in storage.calibrations() if c["id"] == cal_id)
+    row = storage.calibration(cal_id)
     data = parse_sweep_csv(run_csv_text(request, row["run_id"]), f"run {row['run_id']}")
     return {
         "id": cal_id,

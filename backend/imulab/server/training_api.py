@@ -14,7 +14,7 @@ from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import parse_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.train import TrainOptions
-from imulab.server.api import Body, app_state, run_csv_text
+from imulab.server.api import Body, app_state, attachment, run_csv_text
 from imulab.server.errors import BadUpload
 from imulab.server.training import TrainingJob, start_training
 
@@ -97,8 +97,4 @@ def training_model(job_id: str, request: Request) -> Response:
     job = _stored_training(request, job_id)
     if job.get("model") is None:
         raise NotFound(f"training {job_id} has no model ({job['state']})")
-    return Response(
-        json.dumps(job["model"]),
-        media_type="application/json",
-        headers={"Content-Disposition": f'attachment; filename="{job_id}.json"'},
-    )
+    return attachment(json.dumps(job["model"]), "application/json", f"{job_id}.json")
