@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import shutil
 import socket
+import subprocess
 import tempfile
 import threading
 import time
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -100,3 +102,16 @@ def postgres_url() -> Iterator[str]:
     finally:
         server.stop()
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def server_answers(url: str, proc: subprocess.Popen[bytes], timeout_s: float = 30.0) -> bool:
+    """Wait until the imulab server at `url` answers /api/health; False if it died or the
+    time ran out."""
+    deadline = time.monotonic() + timeout_s
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(url + "/api/health", timeout=1):
+                return True
+        except OSError:
+            time.sleep(0.2)
+    return False

@@ -11,7 +11,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,7 +22,7 @@ from playwright.sync_api import Page, expect, sync_playwright
 
 from imulab.calibration.contract import parse_calibration
 
-from .conftest import ARTIFACTS, REPO, free_port
+from .conftest import ARTIFACTS, REPO, free_port, server_answers
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = [
@@ -69,18 +68,11 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         env={**os.environ, "IMULAB_TOKEN": ""},
     )
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            with urllib.request.urlopen(url + "/api/health", timeout=1):
-                break
-        except OSError:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                proc.kill()
-                log.close()
-                log_text = (ARTIFACTS / "browser-server.log").read_text()
-                raise AssertionError(f"server did not start: {log_text}") from None
-            time.sleep(0.2)
+    if not server_answers(url, proc):
+        proc.kill()
+        log.close()
+        log_text = (ARTIFACTS / "browser-server.log").read_text()
+        raise AssertionError(f"server did not start: {log_text}")
     yield url
     proc.terminate()
     proc.wait(15)

@@ -229,7 +229,7 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
 
     from imulab.acquisition.storage import Storage
 
-    from .conftest import free_port
+    from .conftest import free_port, server_answers
 
     port, db = free_port(), tmp_path / "db.sqlite"
     exe = Path(sys.executable).with_name("imulab")
@@ -253,13 +253,7 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 30
-        while True:
-            try:
-                urllib.request.urlopen(url + "/api/health", timeout=1).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None
-                time.sleep(0.2)
+        assert server_answers(url, proc), "the server did not start"
         request = urllib.request.Request(
             url + "/api/sweeps",
             method="POST",
