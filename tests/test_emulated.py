@@ -3,6 +3,7 @@ and what a sweep does when a device misbehaves."""
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,7 +14,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import PRESETS
+from imulab.acquisition.plans import PRESETS, GridAxis
+from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulated import EmulatedRig
@@ -26,6 +28,14 @@ from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
 SPEED = 5.0
+# Three poses of one joint, 60° apart.
+THREE_POSES = PRESETS["quick"].model_copy(
+    update={
+        "q1": GridAxis(start_deg=0, stop_deg=0, step_deg=90),
+        "q2": GridAxis(start_deg=0, stop_deg=120, step_deg=60),
+        "speed_rpm": 60.0,
+    }
+)
 
 
 def test_line_protocol_round_trips_and_rejects_damage() -> None:
@@ -86,6 +96,58 @@ def test_emulated_sweep_fits_like_the_simulated_one(rig_config: RigConfig) -> No
     np.testing.assert_allclose(
         cal.accelerometer.bias[:2], truth["accelerometer"]["bias"][:2], atol=0.003
     )
+
+
+def _moving_lines_per_pose(data: SweepData) -> np.ndarray:
+    """How many lines each pose recorded while moving and settling (pose −1 before it)."""
+    firsts = [int(np.argmax(data.pose == k)) for k in range(int(data.pose.max()) + 1)]
+    moving = np.cumsum(data.pose == -1)
+    return np.diff([0] + [int(moving[i]) for i in firsts])
+
+
+def test_a_slow_servo_adapter_does_not_put_the_imu_reader_behind(rig_config: RigConfig) -> None:
+    """An FTDI adapter's default latency timer holds each status packet 16 ms: four of them
+    per poll of the servos, while the IMU sends a line every 14.7 ms."""
+
+    def moving_lines(response_delay_s: float) -> np.ndarray:
+        rig = EmulatedRig(rig_config, seed=6, speed=1.0)
+        rig.servo_emulator.faults.response_delay_s = response_delay_s
+        try:
+            stop, data = record(rig, rig_config, THREE_POSES, "emulated")
+        finally:
+            rig.close()
+        assert stop.exit_status == "success" and stop.poses_done == 3
+        return _moving_lines_per_pose(data)
+
+    prompt, slow = moving_lines(0.0), moving_lines(0.016)
+    # Each arrival is seen a poll or two later (a few lines), not after the port's whole
+    # buffer (48 lines and more) that a reader taking one line per poll would fall behind by.
+    assert np.all(slow - prompt < 20), (prompt, slow)
+
+
+def test_a_busy_thread_in_the_server_does_not_starve_the_serial_devices(
+    rig_config: RigConfig,
+) -> None:
+    """Pure Python holds the GIL between switches, as a training job's loop does; every
+    system call of the serial reader and the emulators then queues behind it."""
+    done = threading.Event()
+
+    def busy() -> None:
+        while not done.is_set():
+            pass
+
+    hog = threading.Thread(target=busy, daemon=True)
+    hog.start()
+    rig = EmulatedRig(rig_config, seed=6, speed=SPEED)
+    try:
+        stop, _ = record(rig, rig_config, THREE_POSES, "emulated")
+    finally:
+        done.set()
+        rig.close()
+    assert stop.exit_status == "success" and stop.poses_done == 3
+    # The reader kept up: no line was lost to a full port buffer (reading the port a byte
+    # per system call, it lost thousands here and took 20× as long).
+    assert rig.imu_emulator.overruns == 0
 
 
 @pytest.fixture

@@ -172,6 +172,9 @@ class BehindReader:
         self.bytes_read += self.LINE_BYTES
         return self._imu.read()  # type: ignore[attr-defined]
 
+    def read_burst(self):  # type: ignore[no-untyped-def]
+        return [self.read()]
+
     def backlog_mark(self) -> int:
         return self.bytes_read + self._backlog * self.LINE_BYTES
 

@@ -231,7 +231,13 @@ class SweepExecutor:
 
     # --- one pose ------------------------------------------------------------------------
     def _read(self, q: tuple[float, float] | None = None) -> ImuSample:
-        sample = self.rig.imu.read()
+        return self._seen(self.rig.imu.read(), q)
+
+    def _read_burst(self, q: tuple[float, float]) -> list[ImuSample]:
+        """Every line waiting, each at the joint angles `q` just polled."""
+        return [self._seen(sample, q) for sample in self.rig.imu.read_burst()]
+
+    def _seen(self, sample: ImuSample, q: tuple[float, float] | None) -> ImuSample:
         if self._progress.t0 is None:
             self._progress.t0 = sample.t_s
         if self.on_sample is not None:
@@ -278,8 +284,11 @@ class SweepExecutor:
                 raise SweepAborted
             units = {i: self.rig.servos.present_position(i) for i in self._ids}
             q = (j1.deg_from_unit(units[j1.servo_id]), j2.deg_from_unit(units[j2.servo_id]))
-            s = self._read(q)
-            rows.append(self._row(s, pose, -1, q))
+            # Four servo transactions per poll: reading one line per poll would fall behind
+            # the stream on a slow adapter (an FTDI's 16 ms latency timer), so read them all.
+            burst = self._read_burst(q)
+            rows.extend(self._row(b, pose, -1, q) for b in burst)
+            s = burst[-1]
             t_command = s.t_s if t_command is None else t_command
             # A servo may raise its moving flag a little after the command: arrival is
             # "not moving" and within the compliance margin of the goal.

@@ -7,6 +7,8 @@ a stalled stream as a DeviceError.
 
 from __future__ import annotations
 
+import time
+
 import serial
 
 from imulab.devices.imu_format import sample_from_counts
@@ -35,7 +37,8 @@ class SerialImu:
         self._stall_s = stall_s
         self.corrupt_lines = 0
         self.dropped_lines = 0
-        self.bytes_read = 0
+        self.bytes_read = 0  # bytes of the lines handed out or skipped
+        self._buffer = bytearray()  # read from the port, not yet split into lines
         self._last_us: int | None = None
         self._wraps = 0
 
@@ -46,16 +49,7 @@ class SerialImu:
     def read(self) -> ImuSample:
         """The next valid line as a sample; DeviceError when nothing arrives for stall_s."""
         while True:
-            try:
-                raw = self._serial.read_until(b"\n")
-            except serial.SerialException as exc:
-                raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
-            self.bytes_read += len(raw)
-            if not raw.endswith(b"\n"):
-                raise DeviceError(
-                    f"the IMU stream stalled: no complete line for {self._stall_s:g} s "
-                    "(unplugged, or the Teensy stopped?)"
-                )
+            raw = self._next_line()
             start = raw.rfind(b"$")  # skip garbage before the last start of line
             try:
                 line = decode(raw[start:] if start >= 0 else raw)
@@ -66,11 +60,39 @@ class SerialImu:
                 self._seconds(line.t_us), line.acc, line.gyro, line.mag_ak8963, line.temp
             )
 
+    def _next_line(self) -> bytes:
+        """One line with its b"\\n". The port is read in chunks of whatever is waiting:
+        pyserial's read_until makes a system call per byte, and each one queues for the GIL
+        behind the server's other threads."""
+        deadline = time.monotonic() + self._stall_s
+        while (end := self._buffer.find(b"\n")) < 0:
+            if time.monotonic() > deadline:
+                raise DeviceError(
+                    f"the IMU stream stalled: no complete line for {self._stall_s:g} s "
+                    "(unplugged, or the Teensy stopped?)"
+                )
+            try:
+                self._buffer += self._serial.read(max(1, self._serial.in_waiting))
+            except (serial.SerialException, OSError) as exc:
+                raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
+        line = bytes(self._buffer[: end + 1])
+        del self._buffer[: end + 1]
+        self.bytes_read += len(line)
+        return line
+
+    def read_burst(self) -> list[ImuSample]:
+        """The next sample, then the lines that were already waiting in the port after it."""
+        samples = [self.read()]
+        mark = self.backlog_mark()
+        while self.bytes_read < mark:
+            samples.append(self.read())
+        return samples
+
     def backlog_mark(self) -> int:
         """`bytes_read` once every line already waiting in the port's buffer is read: a
         reader that fell behind can tell the lines sent before a moment from those after."""
         try:
-            return self.bytes_read + self._serial.in_waiting
+            return self.bytes_read + len(self._buffer) + self._serial.in_waiting
         except (serial.SerialException, OSError) as exc:
             raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
 

@@ -75,6 +75,11 @@ class ImuStream(Protocol):
         """The next sample; DeviceError when the stream stalls or the device is gone."""
         ...
 
+    def read_burst(self) -> list[ImuSample]:
+        """The next sample and every line already waiting behind it: a reader that polls the
+        servos between reads keeps up with the stream however slow the servo bus is."""
+        ...
+
 
 class RigBackend(Protocol):
     """A connected rig: its servo bus, IMU stream and clock."""

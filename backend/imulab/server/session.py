@@ -272,7 +272,9 @@ class RigSession:
                     self._run(job)
                 else:
                     self._run_commands()
-                    self._on_sample(self.backend.imu.read(), self._read_q())
+                    q = self._read_q()
+                    for sample in self.backend.imu.read_burst():
+                        self._on_sample(sample, q)
                 self.error = None
             except DeviceError as exc:
                 self.error = str(exc)

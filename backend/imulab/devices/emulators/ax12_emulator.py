@@ -8,6 +8,7 @@ be injected while it runs (no reply, corrupted checksums, error bits, a stalled 
 from __future__ import annotations
 
 import random
+import time
 from dataclasses import dataclass, field
 
 from imulab.devices import ax12
@@ -27,6 +28,9 @@ class ServoFaults:
     corrupt_probability: float = 0.0  # chance a status packet's checksum is wrong
     error_bits: dict[int, int] = field(default_factory=dict)  # id → error byte in every status
     stalled: set[int] = field(default_factory=set)  # ids whose goals are ignored
+    # Seconds before each status packet: a USB adapter's latency timer (an FTDI's default is
+    # 16 ms; ROBOTIS advise 1 ms).
+    response_delay_s: float = 0.0
 
 
 def checksum(body: bytes) -> int:
@@ -87,6 +91,8 @@ class Ax12Emulator(PtyDevice):
         chk = checksum(body)
         if self._rng.random() < self.faults.corrupt_probability:
             chk ^= 0x5A
+        if self.faults.response_delay_s > 0:
+            time.sleep(self.faults.response_delay_s)
         self._write(b"\xff\xff" + body + bytes([chk]))
 
     def _handle(self, servo_id: int, instruction: int, params: bytes) -> None:

@@ -81,6 +81,10 @@ class SimImu:
         line = self.read_counts()
         return sample_from_counts(line.t_us / 1e6, line.acc, line.gyro, line.mag_ak8963, line.temp)
 
+    def read_burst(self) -> list[ImuSample]:
+        """One sample: the simulator makes each line when it is asked for, so none wait."""
+        return [self.read()]
+
     def read_counts(self) -> CountsLine:
         """The next sample as the chip's counts (what the firmware puts on the line)."""
         now = self.clock.now()
