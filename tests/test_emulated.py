@@ -170,7 +170,8 @@ def _wait(client: TestClient, job_id: str, until: Any, timeout: float = 30.0) ->
         job = client.get(f"/api/sweeps/{job_id}").json()
         if until(job):
             return job
-        assert time.monotonic() < deadline, job
+        seen = {k: job.get(k) for k in ("state", "phase", "pose", "poses_done", "fault")}
+        assert time.monotonic() < deadline, f"still waiting after {timeout:g} s: {seen}"
         time.sleep(0.05)
 
 

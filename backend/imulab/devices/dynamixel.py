@@ -26,12 +26,29 @@ COMM_WORDS = {
 }
 
 
-class DynamixelBus:
-    """AX-12A servos on one serial port (a U2D2, a USB2AX, or an emulator's pseudo-terminal)."""
+class _PortHandler(dxl.PortHandler):  # type: ignore[misc]
+    """The SDK's port with its status-packet timeout built on `latency_ms` instead of the
+    SDK's fixed 16 ms (an FTDI adapter's default latency timer)."""
 
-    def __init__(self, port: str, baud: int = 1_000_000) -> None:
+    def __init__(self, port: str, latency_ms: float) -> None:
+        super().__init__(port)
+        self.latency_ms = latency_ms
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # the SDK calls it by this name
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + 2.0
+
+
+class DynamixelBus:
+    """AX-12A servos on one serial port (a U2D2, a USB2AX, or an emulator's pseudo-terminal).
+
+    `latency_ms` is how late a status packet may arrive beyond its transfer time, halved."""
+
+    def __init__(
+        self, port: str, baud: int = 1_000_000, latency_ms: float = dxl.port_handler.LATENCY_TIMER
+    ) -> None:
         self.port_name = port
-        self._port = dxl.PortHandler(port)
+        self._port = _PortHandler(port, latency_ms)
         self._packets = dxl.PacketHandler(1.0)
         self._lock = threading.Lock()
         try:

@@ -26,6 +26,9 @@ class WallClock:
             time.sleep(seconds)
 
 
+EMULATOR_LATENCY_MS = 100.0
+
+
 class EmulatedRig:
     """A RigBackend whose devices are emulated on ptys; `speed` runs their physics faster."""
 
@@ -43,7 +46,9 @@ class EmulatedRig:
         self.servo_emulator = Ax12Emulator(self.physics.servos, ids, seed)
         self.imu_emulator = ImuEmulator(self.physics.imu, seed)
         self.clock = WallClock()
-        self.servos = DynamixelBus(self.servo_emulator.path)
+        # The emulator is a thread of this process: it answers once it gets the GIL, which
+        # a busy server can hold for tens of ms; a servo answers within 0.5 ms.
+        self.servos = DynamixelBus(self.servo_emulator.path, latency_ms=EMULATOR_LATENCY_MS)
         # the lines' timestamps are the physics' time: their rate there is the link's
         self.imu = SerialImu(self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz)
         self.speed = speed
