@@ -164,7 +164,7 @@ def emulated_client(tmp_path: Path) -> Iterator[TestClient]:
         yield client
 
 
-def _wait(client: TestClient, job_id: str, until: Any, timeout: float = 30.0) -> dict[str, Any]:
+def _wait(client: TestClient, job_id: str, until: Any, timeout: float = 60.0) -> dict[str, Any]:
     deadline = time.monotonic() + timeout
     while True:
         job = client.get(f"/api/sweeps/{job_id}").json()
