@@ -53,6 +53,9 @@ class TrainOptions:
     patience: int = 60
     batch_size: int = 512
     device: str | None = None  # None: CUDA when present, else the CPU
+    # These networks are too small to gain from more CPU threads (1.0× with 2), and torch's
+    # threads spin against any other busy process: 5–9× slower with 2 on a busy 2-core host.
+    cpu_threads: int = 1
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,25 @@ def _scaling(x: Arr, kind: str) -> tuple[Arr, Arr]:
 
 
 def _torch_fit(
+    x: Arr,
+    y: Arr,
+    train: NDArray[np.bool_],
+    val: NDArray[np.bool_],
+    spec: _Spec,
+    opts: TrainOptions,
+    progress: Progress | None,
+) -> tuple[list[Layer], int]:
+    import torch
+
+    previous_threads = torch.get_num_threads()  # a process-wide setting: put it back after
+    torch.set_num_threads(opts.cpu_threads)
+    try:
+        return _torch_loop(x, y, train, val, spec, opts, progress)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _torch_loop(
     x: Arr,
     y: Arr,
     train: NDArray[np.bool_],
