@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from playwright.sync_api import Page, expect, sync_playwright
+from playwright.sync_api import Page, WebSocket, expect, sync_playwright
 
 from imulab.calibration.contract import parse_calibration
 
@@ -109,6 +109,12 @@ def shot(page: Page, name: str, full_page: bool = False) -> None:
 def test_rig_page_connects_reads_servo_health_jogs_and_frees_the_arm(
     server: str, page: Page
 ) -> None:
+    viser_frames: list[str] = []  # what the 3D view's websocket receives, and from where
+
+    def watch(ws: WebSocket) -> None:
+        ws.on("framereceived", lambda _: viser_frames.append(ws.url))
+
+    page.on("websocket", watch)
     open_page(page, server, "rig")
     expect(page.locator("#rig-status")).to_have_text("no rig")
     page.fill("#rig-seed", "5")
@@ -129,6 +135,9 @@ def test_rig_page_connects_reads_servo_health_jogs_and_frees_the_arm(
         re.compile(r"^(199\.[5-9]|200\.[0-4])°$")
     )
     expect(page.frame_locator("#viser").locator("canvas").first).to_be_attached()
+    # the 3D view came through the app's own port (its token), not viser's
+    assert page.locator("#viser").get_attribute("src") == "/viser/"
+    assert server.replace("http", "ws") + "/viser" in viser_frames
     shot(page, "page-rig")
     page.click("#torque-off")
     expect(page.locator("#jog-status")).to_contain_text("torque off")

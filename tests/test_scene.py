@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from fastapi.testclient import TestClient
 from scipy.spatial.transform import Rotation
+from starlette.websockets import WebSocketDisconnect
 
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
@@ -79,3 +80,30 @@ def test_plan_preview_puts_the_imu_at_every_planned_pose(
             },
         )
         assert bad.status_code == 422 and "limit" in bad.text
+
+
+def test_the_3d_view_comes_through_the_apps_port_behind_its_token(tmp_path: Path) -> None:
+    """viser binds 127.0.0.1 without a token: its page and websocket are relayed under /viser."""
+    import viser
+
+    settings = ServerSettings(
+        host="0.0.0.0", database=tmp_path / "db.sqlite", viser_port=free_port(), token="s3cret"
+    )
+    with TestClient(create_app(settings)) as client:
+        assert client.get("/viser/").status_code == 401
+        assert client.get("/api/viz?token=s3cret").json()["path"] == "/viser/"
+        page = client.get("/viser/?token=s3cret")
+        assert page.status_code == 200 and b"<html" in page.content.lower()
+        protocol = f"viser-v{viser.__version__}"
+        client.post("/api/rig/connect?token=s3cret", json={"kind": "sim", "speed": 5})
+        with client.websocket_connect("/viser?token=s3cret", subprotocols=[protocol]) as ws:
+            assert ws.accepted_subprotocol == protocol
+            # viser's own server sends the scene it holds (a compressed batch of messages)
+            assert len(ws.receive_bytes()) > 100
+        client.cookies.clear()  # the ?token= calls left the token's cookie
+        try:
+            with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:
+                ws.receive_bytes()
+            raise AssertionError("the relay answered without the token")
+        except WebSocketDisconnect as closed:
+            assert closed.code == 4401

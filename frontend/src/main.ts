@@ -50,7 +50,8 @@ async function init(): Promise<void> {
   initResultsPage(methods);
   initTrainingPage();
   initHistoryPage();
-  if (viz.port !== null) $<HTMLIFrameElement>("viser").src = `${location.protocol}//${location.hostname}:${viz.port}/`;
+  // The 3D view comes through this server (its token and address), not viser's own port.
+  if (viz.path !== null) $<HTMLIFrameElement>("viser").src = viz.path;
   showConnected(rigs.connected);
   // Another browser (or this one, reloaded) may be watching a sweep already under way.
   const latest: Job | undefined = sweeps[sweeps.length - 1];

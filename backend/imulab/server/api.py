@@ -52,7 +52,10 @@ def health() -> dict[str, str]:
 @router.get("/viz")
 def viz(request: Request) -> dict[str, Any]:
     scene = app_state(request).scene
-    return {"port": scene.port if scene is not None else None}
+    # The page is relayed under the app (path), so a remote browser gets it behind the token.
+    if scene is None:
+        return {"port": None, "path": None}
+    return {"port": scene.port, "path": "/viser/"}
 
 
 @router.get("/plans")

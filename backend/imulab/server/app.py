@@ -12,7 +12,15 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from imulab import __version__
-from imulab.server import api, jobs_api, results_api, rig_api, streams, training_api
+from imulab.server import (
+    api,
+    jobs_api,
+    results_api,
+    rig_api,
+    streams,
+    training_api,
+    viser_proxy,
+)
 from imulab.server.errors import install_error_handlers
 from imulab.server.settings import ServerSettings
 from imulab.server.state import AppState
@@ -90,6 +98,7 @@ def create_app(settings: ServerSettings) -> FastAPI:
     app.include_router(results_api.router)
     app.include_router(training_api.router)
     app.include_router(streams.router)
+    app.include_router(viser_proxy.router)
 
     if settings.token:
         token = settings.token
