@@ -11,6 +11,7 @@ from fastapi.testclient import TestClient
 from scipy.spatial.transform import Rotation
 from starlette.websockets import WebSocketDisconnect
 
+from imulab.acquisition.plans import PRESETS, expand
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 from imulab.server.app import create_app
@@ -44,6 +45,8 @@ def test_scene_poses_the_tool_at_the_measured_angles(rig_config: RigConfig, tmp_
         while client.get(f"/api/sweeps/{job['id']}").json()["exit_status"] is None:
             assert time.monotonic() < deadline + 20
             time.sleep(0.05)
+        last = expand(PRESETS["quick"])[-1]  # the faint commanded box at the sweep's last goal
+        assert scene.commanded == (last.q1_deg, last.q2_deg, 0)
         cal_id = client.post(f"/api/runs/{job['id']}/fit", json={}).json()["id"]
         client.post(f"/api/calibrations/{cal_id}/activate")
         deadline = time.monotonic() + 10
@@ -107,3 +110,28 @@ def test_the_3d_view_comes_through_the_apps_port_behind_its_token(tmp_path: Path
             raise AssertionError("the relay answered without the token")
         except WebSocketDisconnect as closed:
             assert closed.code == 4401
+
+
+def test_the_commanded_pose_is_shown_before_the_rig_gets_there(
+    rig_config: RigConfig, tmp_path: Path
+) -> None:
+    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=free_port())
+    with TestClient(create_app(settings)) as client:
+        scene = client.app.state.imulab.scene  # type: ignore[attr-defined]
+        client.post("/api/rig/connect", json={"kind": "sim", "speed": 1})
+        assert client.post("/api/rig/jog", json={"q1_deg": 60, "q2_deg": 200}).status_code == 200
+        deadline = time.monotonic() + 5
+        while scene.commanded != (60.0, 200.0, 0):
+            assert time.monotonic() < deadline, scene.commanded
+            time.sleep(0.02)
+        shown = scene.commanded_pose()
+        assert shown is not None
+        wxyz, position = shown
+        T = RigKinematics(rig_config).T_world_tool(60.0, 200.0) @ mount_transform(
+            rig_config.mounts[0]
+        )
+        np.testing.assert_allclose(position, T[:3, 3], atol=1e-9)
+        R_shown = Rotation.from_quat([*wxyz[1:], wxyz[0]]).as_matrix()
+        np.testing.assert_allclose(R_shown, T[:3, :3], atol=1e-6)
+        q_measured = scene.q_deg
+        assert q_measured is not None and abs(q_measured[0] - 60) > 5  # at 1×, still moving

@@ -56,6 +56,7 @@ class SweepControl:
         self.pose: int | None = None
         self.phase = ""
         self.failed_poses: set[int] = set()
+        self.commanded_deg: tuple[float, float] | None = None  # the goal sent to the joints
 
     def pause(self) -> None:
         with self._lock:
@@ -275,6 +276,7 @@ class SweepExecutor:
         }
         self.control.pose, self.control.phase = pose.index, "moving"
         self.rig.servos.set_goals(goals)
+        self.control.commanded_deg = (pose.q1_deg, pose.q2_deg)
         rows: list[Row] = []
         t_command: float | None = None
         stopped_at: float | None = None

@@ -31,6 +31,8 @@ class RigScene:
         self._last_fused = 0.0
         self.q_deg: tuple[float, float] | None = None
         self._kin: RigKinematics | None = None
+        self._config: RigConfig | None = None
+        self.commanded: tuple[float, float, int] | None = None  # (q1°, q2°, mount) shown
         self._handles: dict[str, Any] = {}
         self.plan_poses = 0  # poses shown by the plan preview
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
@@ -46,6 +48,7 @@ class RigScene:
         """Build the rig's bodies for a config (called on connect)."""
         with self._lock:
             self._kin = RigKinematics(config)
+            self._config = config
             scene = self.server.scene
             d1 = config.links[0].d_m
             self._handles["base"] = scene.add_cylinder(
@@ -87,6 +90,37 @@ class RigScene:
                 handle.wxyz = wxyz_from_matrix(T[:3, :3])
                 handle.position = tuple(T[:3, 3])
             self.label.text = f"q1 = {q1_deg:6.1f}°   q2 = {q2_deg:6.1f}°"
+
+    def update_commanded(self, q1_deg: float, q2_deg: float, mount: int) -> None:
+        """A faint IMU box where the commanded angles put it (a sweep's pose or a jog's goal),
+        so the measured rig can be seen getting there."""
+        with self._lock:
+            if self._kin is None or self._config is None:
+                return
+            _, T_tool = self._kin.link_transforms(q1_deg, q2_deg)
+            T_world_imu = T_tool @ mount_transform(self._config.mounts[mount])
+            wxyz, position = wxyz_from_matrix(T_world_imu[:3, :3]), tuple(T_world_imu[:3, 3])
+            handle = self._handles.get("commanded")
+            if handle is None:
+                self._handles["commanded"] = self.server.scene.add_box(
+                    "/commanded",
+                    color=(30, 120, 200),
+                    dimensions=(0.066, 0.046, 0.021),  # around the measured box when they agree
+                    opacity=0.3,
+                    wxyz=wxyz,
+                    position=position,
+                )
+            else:
+                handle.wxyz, handle.position = wxyz, position
+            self.commanded = (q1_deg, q2_deg, mount)
+
+    def commanded_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(wxyz, position) of the commanded IMU box as the scene holds it, or None."""
+        with self._lock:
+            handle = self._handles.get("commanded")
+            return (
+                None if handle is None else (np.asarray(handle.wxyz), np.asarray(handle.position))
+            )
 
     def update_fused(self, R_world_imu: np.ndarray, error_deg: float | None) -> None:
         """The IMU box at the fused orientation, beside the rig, and its angle to the rig's."""

@@ -137,6 +137,7 @@ class RigSession:
         self.error: str | None = None
         self.fusion: LiveFusion | None = None  # set by the app when a calibration is active
         self.mount = 0
+        self.commanded_deg: tuple[float, float] | None = None  # the last goal: sweep or jog
         self._pending: SweepJob | None = None
         self._current: SweepJob | None = None
         self._lock = threading.Lock()
@@ -222,6 +223,7 @@ class RigSession:
             backend.servos.set_goals(goals)
 
         self.command(move)
+        self.commanded_deg = (q1_deg, q2_deg)
         return {"goal_deg": [q1_deg, q2_deg]}
 
     def set_torque(self, enabled: bool) -> dict[str, Any]:
@@ -316,6 +318,12 @@ class RigSession:
         if self.scene is not None:
             if q is not None:
                 self.scene.update(*q)
+            job = self._current
+            if job is not None and job.control.commanded_deg is not None:
+                self.commanded_deg = job.control.commanded_deg
+            goal = self.commanded_deg
+            if goal is not None and self.scene.commanded != (*goal, self.mount):
+                self.scene.update_commanded(*goal, self.mount)
             if fused is not None and "R_world_imu" in fused:
                 self.scene.update_fused(fused["R_world_imu"], fused.get("error_deg"))
 
