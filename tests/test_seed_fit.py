@@ -9,7 +9,7 @@ import pytest
 
 from imulab.acquisition.plans import resolve_plan
 from imulab.acquisition.sweep_csv import SweepData
-from imulab.calibration.contract import parse_calibration
+from imulab.calibration.contract import CalibrationError, parse_calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.devices.sim.rig import SimRig
@@ -59,6 +59,15 @@ def test_fit_output_follows_the_contract(quick_sweep: tuple[SimRig, SweepData]) 
     extra = again.model_dump()
     assert extra["method"] == "seed" and extra["sources"][0]["name"] == "quick.csv"
     assert extra["software"].startswith("imulab ")
+    text = cal.to_json()
+    for damaged, words in (
+        (text[:-20], "cal.json is not JSON"),
+        (text.replace('"imulab-calibration"', '"imu_tk"'), "not an imulab calibration"),
+        (text.replace('"version": 1', '"version": 2'), "version 2 calibration; this imulab reads"),
+        (text.replace('"gyroscope"', '"gyro"'), "does not follow the calibration contract"),
+    ):
+        with pytest.raises(CalibrationError, match=words):
+            parse_calibration(damaged, "cal.json")
 
 
 def test_a_single_pose_is_refused(quick_sweep: tuple[SimRig, SweepData]) -> None:

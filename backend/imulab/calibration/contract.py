@@ -18,6 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from imulab.versioned_json import parse_versioned
+
 Arr = NDArray[np.float64]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
@@ -96,16 +98,14 @@ def identity_calibration() -> Calibration:
 
 def parse_calibration(text: str, source: str = "calibration") -> Calibration:
     """Parse and validate calibration JSON text."""
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(f"{source} is not JSON: {exc}") from exc
-    if not isinstance(raw, dict) or raw.get("format") != "imulab-calibration":
-        raise CalibrationError(f"{source} is not an imulab calibration (format field)")
-    if raw.get("version") != 1:
-        raise CalibrationError(
-            f"{source} has version {raw.get('version')!r}; this imulab reads version 1"
-        )
+    raw = parse_versioned(
+        text,
+        source,
+        format_name="imulab-calibration",
+        version=1,
+        noun="calibration",
+        error=CalibrationError,
+    )
     try:
         return Calibration.model_validate(raw)
     except ValidationError as exc:

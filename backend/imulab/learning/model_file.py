@@ -6,7 +6,6 @@ Predicting needs numpy only (the same arithmetic as the C export).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Literal
 
@@ -15,6 +14,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from imulab.calibration.contract import Calibration
+from imulab.versioned_json import parse_versioned
 
 Arr = NDArray[np.float64]
 Activation = Literal["tanh", "silu", "relu", "identity"]
@@ -70,17 +70,15 @@ class NetworkModel(BaseModel):
 
 
 def parse_model(text: str, source: str = "model") -> NetworkModel:
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{source} is not JSON: {exc}") from exc
-    if not isinstance(raw, dict) or raw.get("format") != MODEL_FORMAT:
-        raise ModelError(f"{source} is not an imulab model (format field)")
-    if raw.get("version") != MODEL_VERSION:
-        raise ModelError(
-            f"{source} is a version {raw.get('version')!r} model; this imulab "
-            f"reads version {MODEL_VERSION}: train it again"
-        )
+    raw = parse_versioned(
+        text,
+        source,
+        format_name=MODEL_FORMAT,
+        version=MODEL_VERSION,
+        noun="model",
+        error=ModelError,
+        when_old=": train it again",
+    )
     try:
         return NetworkModel.model_validate(raw)
     except ValidationError as exc:
