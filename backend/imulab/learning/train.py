@@ -54,7 +54,8 @@ class TrainOptions:
     batch_size: int = 512
     device: str | None = None  # None: CUDA when present, else the CPU
     # These networks are too small to gain from more CPU threads (1.0× with 2), and torch's
-    # threads spin against any other busy process: 5–9× slower with 2 on a busy 2-core host.
+    # threads spin against any other busy process: 5–9× slower with 2 on a busy 2-core host
+    # (scikit-learn's BLAS threads: 2×).
     cpu_threads: int = 1
 
 
@@ -204,6 +205,7 @@ def _torch_loop(
 
 def _sklearn_fit(x: Arr, y: Arr, train: NDArray[np.bool_], opts: TrainOptions) -> list[Layer]:
     from sklearn.neural_network import MLPRegressor
+    from threadpoolctl import threadpool_limits
 
     mlp = MLPRegressor(
         hidden_layer_sizes=(64, 64),
@@ -213,7 +215,8 @@ def _sklearn_fit(x: Arr, y: Arr, train: NDArray[np.bool_], opts: TrainOptions) -
         max_iter=opts.max_epochs,
         n_iter_no_change=20,
     )
-    mlp.fit(x[train], y[train])
+    with threadpool_limits(opts.cpu_threads):  # BLAS's threads: as torch's, above
+        mlp.fit(x[train], y[train])
     n = len(mlp.coefs_)
     return [
         Layer(weight=W.T.tolist(), bias=b.tolist(), activation="relu" if i < n - 1 else "identity")
