@@ -99,3 +99,22 @@ def test_the_server_runs_on_postgresql(postgres_url: str) -> None:
         assert client.get(f"/api/calibrations/{fitted.json()['id']}/diagnostics").status_code == 200
         devices = {d["device"] for d in client.get("/api/history").json()["devices"]}
         assert "sim-imu-21" in devices
+
+
+def test_a_restart_reports_the_jobs_it_interrupted_as_failed(tmp_path: Path) -> None:
+    """A server killed mid-job leaves 'running' records; the next one says what happened,
+    through both the jobs and the trainings routes."""
+    from imulab.acquisition.storage import Storage
+
+    db = tmp_path / "db.sqlite"
+    before = Storage(db)
+    before.save_job("run-x", "sweep", "run-x", "running", {"status": "running", "poses_done": 3})
+    before.save_job("train-x", "train", "run-x", "running", {"id": "train-x", "status": "running"})
+    before.close()  # as if killed: nothing finished them
+    with app_on(db) as client:
+        for job_id in ("run-x", "train-x"):
+            job = client.get(f"/api/jobs/{job_id}").json()
+            assert job["status"] == "failed", job
+            assert "server stopped" in job["detail"]["reason"]
+        assert client.get("/api/trainings/train-x").json()["status"] == "failed"
+        assert [j["id"] for j in client.get("/api/jobs?status=running").json()] == []

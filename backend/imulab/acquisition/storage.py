@@ -166,6 +166,7 @@ class Storage:
                 )
             ).all():
                 body = {**json.loads(detail), "reason": "the server stopped during the job"}
+                body.update({k: "failed" for k in ("status", "state") if k in body})
                 conn.execute(
                     jobs_table.update()
                     .where(jobs_table.c.id == job_id)

@@ -31,10 +31,12 @@ def _live(request: Request, job_id: str) -> dict[str, Any] | None:
 
 
 def _view(request: Request, stored: dict[str, Any]) -> dict[str, Any]:
-    detail = _live(request, stored["id"]) or {
-        k: v for k, v in stored["detail"].items() if k != "model"
-    }
-    status = detail.get("status", stored["status"])
+    live = _live(request, stored["id"])
+    if live is not None:
+        detail, status = live, live.get("status", stored["status"])
+    else:  # the record's status: a restart marks what it interrupted, the detail is as saved
+        detail = {k: v for k, v in stored["detail"].items() if k != "model"}
+        status = stored["status"]
     done, total = _progress(stored["kind"], detail)
     return {
         "id": stored["id"],
