@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -121,26 +122,20 @@ def _scaling(x: Arr, kind: str) -> tuple[Arr, Arr]:
     return x.mean(axis=0), np.maximum(x.std(axis=0), 1e-9)
 
 
-def _torch_fit(
-    x: Arr,
-    y: Arr,
-    train: NDArray[np.bool_],
-    val: NDArray[np.bool_],
-    spec: _Spec,
-    opts: TrainOptions,
-    progress: Progress | None,
-) -> tuple[list[Layer], int]:
+@contextmanager
+def _torch_cpu_threads(count: int) -> Iterator[None]:
+    """torch's intra-op threads set to `count`, then the caller's put back (process-wide)."""
     import torch
 
-    previous_threads = torch.get_num_threads()  # a process-wide setting: put it back after
-    torch.set_num_threads(opts.cpu_threads)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(count)
     try:
-        return _torch_loop(x, y, train, val, spec, opts, progress)
+        yield
     finally:
-        torch.set_num_threads(previous_threads)
+        torch.set_num_threads(previous)
 
 
-def _torch_loop(
+def _torch_fit(
     x: Arr,
     y: Arr,
     train: NDArray[np.bool_],
@@ -258,7 +253,8 @@ def train(
     if opts.arch == "sklearn":
         layers, epochs = _sklearn_fit(xs, ys, split.train, opts), 0
     else:
-        layers, epochs = _torch_fit(xs, ys, split.train, split.validation, spec, opts, progress)
+        with _torch_cpu_threads(opts.cpu_threads):
+            layers, epochs = _torch_fit(xs, ys, split.train, split.validation, spec, opts, progress)
     model = NetworkModel(
         arch=opts.arch,
         inputs=inputs,
