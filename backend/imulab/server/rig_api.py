@@ -39,10 +39,8 @@ def ports(request: Request) -> list[dict[str, Any]]:
     from imulab.devices.ports import available_ports
 
     state = app_state(request)
-    session = state.session
-    emulated = session.describe().get("ports", {}) if session is not None else {}
-    if session is not None and session.describe().get("kind") != "emulated":
-        emulated = {}
+    rig = state.session.describe() if state.session is not None else {}
+    emulated = rig.get("ports", {}) if rig.get("kind") == "emulated" else {}
     ports_config = state.rig_config.ports
     configured = [
         {

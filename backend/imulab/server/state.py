@@ -24,18 +24,22 @@ class NotConnectedError(RuntimeError):
     """No rig is connected."""
 
 
+def with_ports(config: RigConfig, ports: dict[str, str]) -> RigConfig:
+    """`config` with these ports (servos, imu) in place of its own."""
+    if not ports:
+        return config
+    return config.model_copy(update={"ports": config.ports.model_copy(update=ports)})
+
+
 class AppState:
     def __init__(self, settings: ServerSettings) -> None:
         self.settings = settings
-        config = load_rig_config(settings.rig_config)
         overrides = {
             name: port
             for name, port in (("servos", settings.servo_port), ("imu", settings.imu_port))
             if port
         }
-        if overrides:
-            config = config.model_copy(update={"ports": config.ports.model_copy(update=overrides)})
-        self.rig_config: RigConfig = config
+        self.rig_config: RigConfig = with_ports(load_rig_config(settings.rig_config), overrides)
         self.storage = Storage(settings.database)
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
@@ -63,9 +67,7 @@ class AppState:
                     raise BusyError("the connected rig is running a sweep; abort it first")
                 self.session.close()
                 self.session = None
-            config = self.rig_config
-            if ports:
-                config = config.model_copy(update={"ports": config.ports.model_copy(update=ports)})
+            config = with_ports(self.rig_config, ports or {})
             backend = open_rig(kind, config, seed=seed, speed=speed)
             self.session = RigSession(
                 backend, config, self.storage, self.live, self.documents, self.scene
