@@ -2,18 +2,27 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
+import urllib.error
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
+from urllib.parse import urljoin
 
 import numpy as np
 import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from starlette.testclient import WebSocketTestSession
 
 from imulab.acquisition.memory import record
 from imulab.acquisition.plans import PRESETS, SweepPlan
@@ -22,6 +31,8 @@ from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig, load_rig_config
 
 REPO = Path(__file__).resolve().parents[1]
+# The server answers loopback host names only (DNS rebinding): clients call it by one.
+LOCAL_URL = "http://127.0.0.1:8000"
 SHARED_DATA = REPO.parent / "shared" / "data"
 ARTIFACTS = REPO / "test-artifacts"
 
@@ -104,6 +115,39 @@ def postgres_url() -> Iterator[str]:
         shutil.rmtree(folder, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def served_imulab(
+    *args: str, log: Path | None = None, env: dict[str, str] | None = None
+) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """`imulab serve --port P ARGS…` as its own process, as an operator starts it; yields
+    (its URL, the process) once it answers, and stops it afterwards."""
+    port = free_port()
+    exe = Path(sys.executable).with_name("imulab")
+    out = log.open("w") if log is not None else subprocess.DEVNULL
+    proc = subprocess.Popen(
+        [str(exe), "serve", "--port", str(port), *args],
+        stdout=out,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "IMULAB_TOKEN": "", **(env or {})},
+    )
+    url = f"http://127.0.0.1:{port}"
+    try:
+        if not server_answers(url, proc):
+            said = log.read_text() if log is not None else "(no log kept)"
+            raise AssertionError(f"imulab serve {' '.join(args)} did not start: {said}")
+        yield url, proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
+        if log is not None:
+            out.close()  # type: ignore[union-attr]
+
+
 def server_answers(url: str, proc: subprocess.Popen[bytes], timeout_s: float = 30.0) -> bool:
     """Wait until the imulab server at `url` answers /api/health; False if it died or the
     time ran out."""
@@ -112,6 +156,25 @@ def server_answers(url: str, proc: subprocess.Popen[bytes], timeout_s: float = 3
         try:
             with urllib.request.urlopen(url + "/api/health", timeout=1):
                 return True
+        except urllib.error.HTTPError:
+            return True  # it answers (with a token, 401)
         except OSError:
             time.sleep(0.2)
     return False
+
+
+class LocalClient(TestClient):
+    """An in-process client that calls the app by a loopback name, websockets included
+    (starlette's own joins a websocket path onto ws://testserver whatever its base URL)."""
+
+    def websocket_connect(
+        self, url: str, subprotocols: Sequence[str] | None = None, **kwargs: Any
+    ) -> WebSocketTestSession:
+        return super().websocket_connect(
+            urljoin(LOCAL_URL.replace("http", "ws"), url), subprotocols, **kwargs
+        )
+
+
+def local_client(app: FastAPI) -> LocalClient:
+    """A client that calls the app as a browser on this machine would."""
+    return LocalClient(app, base_url=LOCAL_URL)

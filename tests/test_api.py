@@ -15,6 +15,7 @@ from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import parse_calibration
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings, UnsafeBindError
+from tests.conftest import local_client
 
 SIM_SPEED = 100.0
 
@@ -22,7 +23,7 @@ SIM_SPEED = 100.0
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
     settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=None)
-    with TestClient(create_app(settings)) as c:
+    with local_client(create_app(settings)) as c:
         yield c
 
 
@@ -204,12 +205,15 @@ def test_token_guards_every_call(tmp_path: Path) -> None:
     settings = ServerSettings(
         host="0.0.0.0", database=tmp_path / "db.sqlite", viser_port=None, token="s3cret"
     )
-    with TestClient(create_app(settings)) as c:
+    with local_client(create_app(settings)) as c:
         assert c.get("/api/health").status_code == 401
         assert c.get("/api/health", headers={"Authorization": "Bearer wrong"}).status_code == 401
         assert c.get("/api/health", headers={"Authorization": "Bearer s3cret"}).status_code == 200
-        page = c.get("/?token=s3cret")
-        assert page.status_code == 200 and "imulab_token" in page.headers["set-cookie"]
+        assert c.get("/api/health?token=s3cret").status_code == 401  # the page's alone
+        page = c.get("/?token=s3cret", follow_redirects=False)
+        assert page.status_code == 303 and page.headers["location"] == "/"  # out of the URL
+        assert "imulab_token" in page.headers["set-cookie"]
+        assert "HttpOnly" in page.headers["set-cookie"]
         assert c.get("/api/health").status_code == 200  # the cookie now carries it
     with pytest.raises(UnsafeBindError):
         create_app(ServerSettings(host="0.0.0.0", viser_port=None))

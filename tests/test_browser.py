@@ -7,10 +7,7 @@ Screenshots land in test-artifacts/ for a person to look at (and for the operato
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
-import sys
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,7 +19,7 @@ from playwright.sync_api import Page, WebSocket, expect, sync_playwright
 
 from imulab.calibration.contract import parse_calibration
 
-from .conftest import ARTIFACTS, REPO, free_port, server_answers
+from .conftest import ARTIFACTS, REPO, free_port, served_imulab
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = [
@@ -43,40 +40,11 @@ expect.set_options(timeout=20_000)
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     dist = REPO / "frontend" / "dist"
     assert (dist / "index.html").is_file(), "frontend not built: run `make frontend`"
-    port, viser_port = free_port(), free_port()
     db = tmp_path_factory.mktemp("browser") / "db.sqlite"
-    exe = Path(sys.executable).with_name("imulab")
     ARTIFACTS.mkdir(exist_ok=True)
-    log = (ARTIFACTS / "browser-server.log").open("w")
-    proc = subprocess.Popen(
-        [
-            str(exe),
-            "serve",
-            "--port",
-            str(port),
-            "--viser-port",
-            str(viser_port),
-            "--db",
-            str(db),
-            "--frontend",
-            str(dist),
-            "--rig",
-            "",
-        ],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env={**os.environ, "IMULAB_TOKEN": ""},
-    )
-    url = f"http://127.0.0.1:{port}"
-    if not server_answers(url, proc):
-        proc.kill()
-        log.close()
-        log_text = (ARTIFACTS / "browser-server.log").read_text()
-        raise AssertionError(f"server did not start: {log_text}")
-    yield url
-    proc.terminate()
-    proc.wait(15)
-    log.close()
+    args = ["--viser-port", str(free_port()), "--db", str(db), "--frontend", str(dist)]
+    with served_imulab(*args, "--rig", "", log=ARTIFACTS / "browser-server.log") as (url, _):
+        yield url
 
 
 @pytest.fixture(scope="module")

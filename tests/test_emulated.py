@@ -26,6 +26,7 @@ from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
+from tests.conftest import local_client
 
 SPEED = 5.0
 # Three poses of one joint, 60° apart.
@@ -152,7 +153,7 @@ def test_a_busy_thread_in_the_server_does_not_starve_the_serial_devices(
 
 @pytest.fixture
 def emulated_client(tmp_path: Path) -> Iterator[TestClient]:
-    with TestClient(
+    with local_client(
         create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         assert (
@@ -285,38 +286,17 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
     import os
     import signal
     import sqlite3
-    import subprocess
-    import sys
     import urllib.request
     from contextlib import closing
 
     from imulab.acquisition.storage import Storage
 
-    from .conftest import free_port, server_answers
+    from .conftest import served_imulab
 
-    port, db = free_port(), tmp_path / "db.sqlite"
-    exe = Path(sys.executable).with_name("imulab")
-    proc = subprocess.Popen(
-        [
-            str(exe),
-            "serve",
-            "--port",
-            str(port),
-            "--no-3d",
-            "--db",
-            str(db),
-            "--rig",
-            "emulated",
-            "--sim-speed",
-            "4",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    url = f"http://127.0.0.1:{port}"
-    try:
+    db = tmp_path / "db.sqlite"
+    args = ["--no-3d", "--db", str(db), "--rig", "emulated", "--sim-speed", "4"]
+    with served_imulab(*args) as (url, proc):
         deadline = time.monotonic() + 30
-        assert server_answers(url, proc), "the server did not start"
         request = urllib.request.Request(
             url + "/api/sweeps",
             method="POST",
@@ -334,10 +314,6 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
             time.sleep(0.2)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
     storage = Storage(db)
     record_ = storage.run(run_id)
     assert record_.status == "interrupted" and record_.poses_done >= 4

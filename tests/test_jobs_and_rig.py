@@ -12,11 +12,12 @@ from fastapi.testclient import TestClient
 
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
+from tests.conftest import local_client
 from tests.test_api import connect, wait_for_sweep
 
 
 def app_on(db: Path) -> TestClient:
-    return TestClient(create_app(ServerSettings(database=db, viser_port=None)))
+    return local_client(create_app(ServerSettings(database=db, viser_port=None)))
 
 
 def wait_job(client: TestClient, job_id: str, status: str, timeout: float = 20) -> dict[str, Any]:
@@ -89,7 +90,7 @@ def test_servo_health_jog_and_torque(tmp_path: Path) -> None:
 def test_the_server_runs_on_postgresql(postgres_url: str) -> None:
     """The whole flow (sweep, fit, jobs, history) with the database a PostgreSQL URL."""
     settings = ServerSettings(database=postgres_url, viser_port=None)
-    with TestClient(create_app(settings)) as client:
+    with local_client(create_app(settings)) as client:
         connect(client, seed=21)
         job = client.post("/api/sweeps", json={"plan": "quick"}).json()
         wait_for_sweep(client, job["id"])

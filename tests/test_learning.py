@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
 from imulab.calibration.contract import Calibration
@@ -27,7 +26,7 @@ from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
-from .conftest import run_sim_sweep, select_rows
+from .conftest import local_client, run_sim_sweep, select_rows
 from .test_full_fit import MEDIUM
 
 FAST = {"max_epochs": 400, "patience": 30}
@@ -195,7 +194,7 @@ def test_train_and_predict_from_the_cli(
 
 
 def test_training_job_over_the_api(tmp_path: Path) -> None:
-    with TestClient(
+    with local_client(
         create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         client.post("/api/rig/connect", json={"kind": "sim", "seed": 2, "speed": 200})
@@ -232,7 +231,7 @@ def test_training_job_over_the_api(tmp_path: Path) -> None:
         assert client.get(f"/api/trainings/{long['id']}/model").status_code == 404
         first = done["id"]
     # Another server process on the same database: the jobs and the trained model are kept.
-    with TestClient(
+    with local_client(
         create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         jobs = {j["id"]: j for j in client.get("/api/jobs", params={"kind": "train"}).json()}

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from imulab.acquisition.plans import PRESETS, PlanError, resolve_plan
 from imulab.calibration.fit import fit
@@ -16,7 +15,7 @@ from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
-from .conftest import run_sim_sweep
+from .conftest import local_client, run_sim_sweep
 from .test_full_fit import MEDIUM
 
 
@@ -66,7 +65,7 @@ def test_plan_check_from_the_cli_and_the_api(
     assert main(["plan", "check", "quick", "--mounts", "2"]) == 0
     assert "48 poses" in capsys.readouterr().out
     assert main(["plan", "check", "quick", "--mounts", "9"]) == 2
-    with TestClient(
+    with local_client(
         create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         ok = client.post("/api/plans/check", json={"plan": "seed"})

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from imulab.acquisition.plans import PRESETS
 from imulab.acquisition.sweep_csv import SweepData
@@ -19,7 +18,7 @@ from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
-from tests.conftest import run_sim_sweep
+from tests.conftest import local_client, run_sim_sweep
 from tests.test_api import connect, wait_for_sweep
 
 
@@ -91,7 +90,7 @@ def test_history_groups_by_device_and_flags_drift_in_sigmas(rig_config: RigConfi
 
 
 def test_results_and_history_over_the_api(tmp_path: Path) -> None:
-    with TestClient(
+    with local_client(
         create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
     ) as client:
         connect(client, seed=8)

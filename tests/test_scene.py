@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from scipy.spatial.transform import Rotation
-from starlette.websockets import WebSocketDisconnect
+from starlette.testclient import WebSocketDenialResponse
 
 from imulab.acquisition.plans import PRESETS, expand
 from imulab.rig.config import RigConfig
@@ -20,7 +20,7 @@ from imulab.server.app import create_app
 from imulab.server.scene import RigScene
 from imulab.server.settings import ServerSettings
 
-from .conftest import free_port
+from .conftest import free_port, local_client
 
 SceneClient = tuple[TestClient, RigScene]
 
@@ -29,7 +29,7 @@ SceneClient = tuple[TestClient, RigScene]
 def scene_client(tmp_path: Path) -> Iterator[SceneClient]:
     """A served app with its 3D view on a free port, and that view's scene."""
     settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=free_port())
-    with TestClient(create_app(settings)) as client:
+    with local_client(create_app(settings)) as client:
         yield client, client.app.state.imulab.scene  # type: ignore[attr-defined]
 
 
@@ -101,24 +101,24 @@ def test_the_3d_view_comes_through_the_apps_port_behind_its_token(tmp_path: Path
     settings = ServerSettings(
         host="0.0.0.0", database=tmp_path / "db.sqlite", viser_port=free_port(), token="s3cret"
     )
-    with TestClient(create_app(settings)) as client:
+    bearer = {"Authorization": "Bearer s3cret"}
+    with local_client(create_app(settings)) as client:
         assert client.get("/viser/").status_code == 401
-        assert client.get("/api/viz?token=s3cret").json()["path"] == "/viser/"
-        page = client.get("/viser/?token=s3cret")
+        assert client.get("/api/viz", headers=bearer).json()["path"] == "/viser/"
+        page = client.get("/viser/", headers=bearer)
         assert page.status_code == 200 and b"<html" in page.content.lower()
         protocol = f"viser-v{viser.__version__}"
-        client.post("/api/rig/connect?token=s3cret", json={"kind": "sim", "speed": 5})
-        with client.websocket_connect("/viser?token=s3cret", subprotocols=[protocol]) as ws:
+        client.post("/api/rig/connect", json={"kind": "sim", "speed": 5}, headers=bearer)
+        with client.websocket_connect("/viser", [protocol], headers=bearer) as ws:
             assert ws.accepted_subprotocol == protocol
             # viser's own server sends the scene it holds (a compressed batch of messages)
             assert len(ws.receive_bytes()) > 100
-        client.cookies.clear()  # the ?token= calls left the token's cookie
-        try:
-            with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:
-                ws.receive_bytes()
-            raise AssertionError("the relay answered without the token")
-        except WebSocketDisconnect as closed:
-            assert closed.code == 4401
+        with (
+            pytest.raises(WebSocketDenialResponse) as refused,  # as HTTP, like every call
+            client.websocket_connect("/viser", subprotocols=[protocol]) as ws,
+        ):
+            ws.receive_bytes()
+        assert refused.value.status_code == 401
 
 
 def test_the_commanded_pose_is_shown_before_the_rig_gets_there(

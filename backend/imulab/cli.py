@@ -27,7 +27,7 @@ from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
 from imulab.interop.imu_tk import CountsToUnits
 from imulab.learning.model_file import ModelError
 from imulab.rig.config import RigConfigError
-from imulab.server.settings import UnsafeBindError
+from imulab.server.settings import SettingsError
 
 log = logging.getLogger("imulab")
 USER_ERRORS = (
@@ -39,7 +39,7 @@ USER_ERRORS = (
     UnknownRigError,
     RigSettingsError,
     DeviceError,
-    UnsafeBindError,
+    SettingsError,
     ModelError,
 )
 
@@ -157,7 +157,24 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--frontend", default="frontend/dist", help="built frontend folder")
     serve.add_argument("--viser-port", type=int, default=8081, help="port of the 3D view")
     serve.add_argument("--no-3d", action="store_true", help="do not start the 3D view")
-    serve.add_argument("--token", help="access token (required off 127.0.0.1)")
+    serve.add_argument(
+        "--token-file",
+        help="file holding the access token (required off 127.0.0.1; or set IMULAB_TOKEN)",
+    )
+    serve.add_argument(
+        "--token", help="access token on the command line (visible in `ps`: prefer --token-file)"
+    )
+    serve.add_argument(
+        "--allowed-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a host name the server answers to besides loopback ones (repeat; or "
+        "IMULAB_ALLOWED_HOSTS, comma-separated), e.g. its name on the lab network",
+    )
+    serve.add_argument(
+        "--max-upload-mb", type=float, default=64.0, help="largest sweep CSV an upload may be"
+    )
     serve.add_argument(
         "--servo-port", help="the real rig's servo bus (else IMULAB_SERVO_PORT, else the config)"
     )

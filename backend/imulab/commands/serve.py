@@ -10,8 +10,27 @@ from pathlib import Path
 
 from imulab import __version__
 from imulab.devices.registry import UnknownRigError, rig_kinds
+from imulab.server.settings import SettingsError
 
 log = logging.getLogger("imulab")
+
+
+def read_token(args: argparse.Namespace) -> str | None:
+    """The access token: --token-file, else IMULAB_TOKEN, else --token (which `ps` shows)."""
+    if args.token_file:
+        try:
+            token = Path(args.token_file).read_text().strip()
+        except OSError as exc:
+            raise SettingsError(
+                f"cannot read the token file {args.token_file}: {exc.strerror}"
+            ) from None
+        if not token:
+            raise SettingsError(f"the token file {args.token_file} is empty")
+        return token
+    if args.token:
+        log.warning("--token is visible to every user in `ps`: use --token-file or IMULAB_TOKEN")
+        return str(args.token)
+    return os.environ.get("IMULAB_TOKEN") or None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -20,6 +39,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from imulab.server.app import create_app
     from imulab.server.settings import ServerSettings
 
+    allowed = [*args.allowed_host, *os.environ.get("IMULAB_ALLOWED_HOSTS", "").split(",")]
+    if not args.max_upload_mb > 0:
+        raise SettingsError(f"--max-upload-mb must be positive, got {args.max_upload_mb}")
     settings = ServerSettings(
         host=args.host,
         port=args.port,
@@ -27,7 +49,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         rig_config=Path(args.rig_config) if args.rig_config else None,
         frontend_dir=Path(args.frontend),
         viser_port=None if args.no_3d else args.viser_port,
-        token=args.token or os.environ.get("IMULAB_TOKEN") or None,
+        token=read_token(args),
+        allowed_hosts=tuple(h.strip() for h in allowed if h.strip()),
+        max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
         connect_rig=args.rig or None,
         sim_seed=args.seed,
         sim_speed=args.sim_speed,

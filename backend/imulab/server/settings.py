@@ -7,7 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
-class UnsafeBindError(ValueError):
+class SettingsError(ValueError):
+    """Server settings it cannot start with (the message names the option)."""
+
+
+class UnsafeBindError(SettingsError):
     """Binding beyond this machine without an access token."""
 
 
@@ -26,6 +30,8 @@ class ServerSettings:
     sim_speed: float = 1.0
     servo_port: str | None = None  # override the rig config's [ports] (a container's devices)
     imu_port: str | None = None
+    # Host names the server answers to besides loopback ones (its name on the lab network).
+    allowed_hosts: tuple[str, ...] = ()
 
     def check_safe(self) -> None:
         """Refuse a non-loopback bind without a token (a lab network is not a safe place)."""
@@ -35,6 +41,20 @@ class ServerSettings:
             f"refusing to listen on {self.host} without an access token: pass --token or set "
             "IMULAB_TOKEN (or listen on 127.0.0.1)"
         )
+
+    def host_policy(self) -> frozenset[str] | None:
+        """Host names answered besides loopback ones, or None for any: a token-guarded
+        server on every address with no names configured (the token protects it then)."""
+        wildcard = self.host in WILDCARD_BINDS
+        if wildcard and self.token and not self.allowed_hosts:
+            return None
+        names = {h.lower() for h in self.allowed_hosts}
+        if not wildcard:
+            names.add(self.host.lower())
+        return frozenset(names)
+
+
+WILDCARD_BINDS = frozenset({"0.0.0.0", "::", ""})
 
 
 def is_loopback(host: str) -> bool:
