@@ -13,6 +13,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from imulab.rig.config import RigConfig
 
 MAX_POSES = 20000
+MAX_ANGLE_DEG = 3600.0  # no joint turns ten times round: beyond is a typo, not a plan
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
 
 
 class PlanError(ValueError):
@@ -24,17 +26,18 @@ class GridAxis(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    start_deg: float
-    stop_deg: float
-    step_deg: Annotated[float, Field(gt=0)]
+    start_deg: Angle
+    stop_deg: Angle
+    step_deg: Annotated[float, Field(gt=0, le=2 * MAX_ANGLE_DEG)]
 
     @model_validator(mode="after")
     def _check(self) -> GridAxis:
         if self.stop_deg < self.start_deg:
             raise ValueError("stop_deg must not be below start_deg")
-        if self.count > MAX_POSES:
+        span = (self.stop_deg - self.start_deg) / self.step_deg  # 1e-320 steps: inf
+        if not span < MAX_POSES:
             raise ValueError(
-                f"{self.count:.3g} angles from {self.start_deg:g}° to {self.stop_deg:g}° in "
+                f"{span:.3g} angles from {self.start_deg:g}° to {self.stop_deg:g}° in "
                 f"{self.step_deg:g}° steps: more than the {MAX_POSES} poses a plan may have"
             )
         return self
@@ -53,7 +56,7 @@ class SweepPlan(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    name: str = "custom"
+    name: Annotated[str, Field(max_length=80)] = "custom"
     q1: GridAxis
     q2: GridAxis
     samples_per_pose: Annotated[int, Field(ge=1, le=10000)]

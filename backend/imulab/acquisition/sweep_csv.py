@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -28,6 +28,18 @@ JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
 MAG_COLUMNS = ("mx", "my", "mz")
 # Empty cells allowed: no rig (joints), no temperature sensor, or a 6-axis IMU (no mag).
 OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, *MAG_COLUMNS, "temp")
+
+# Beyond these magnitudes a value is no reading in the contract's units (a 1e308, counts
+# where g belong): refused with the line and column, before any fit tries to use it.
+PLAUSIBLE_ABS = {
+    "t": 1e10,  # s: three centuries
+    "mount": 1e6, "pose": 1e9,
+    "q1_cmd": 3600.0, "q2_cmd": 3600.0, "q1": 3600.0, "q2": 3600.0,  # deg
+    "ax": 1000.0, "ay": 1000.0, "az": 1000.0,  # g: more than any accelerometer's range
+    "gx": 1e5, "gy": 1e5, "gz": 1e5,  # deg/s
+    "mx": 1e5, "my": 1e5, "mz": 1e5,  # µT: 0.1 T
+    "temp": 1000.0,  # °C
+}  # fmt: skip
 
 # One row in COLUMNS order; None for an empty cell.
 Row = tuple[float | int | None, ...]
@@ -154,6 +166,13 @@ def write_sweep_csv(path: str | Path, rows: Iterable[Sequence[float | int | None
 def _parse(text: str, source: str) -> SweepData:
     reader = csv.reader(io.StringIO(text))
     try:
+        return _parse_rows(reader, source)
+    except csv.Error as exc:  # a field over csv's size limit, a NUL byte, a stray quote
+        raise SweepCsvError(f"{source} line {reader.line_num}: not CSV ({exc})") from None
+
+
+def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
+    try:
         header = [h.strip() for h in next(reader)]
     except StopIteration:
         raise SweepCsvError(f"{source} is empty: no header row") from None
@@ -184,6 +203,11 @@ def _parse(text: str, source: str) -> SweepData:
                 ) from None
             if not math.isfinite(v):
                 raise SweepCsvError(f"{source} line {line_no}: column {name} is {cell}")
+            if abs(v) > PLAUSIBLE_ABS[name]:
+                raise SweepCsvError(
+                    f"{source} line {line_no}: column {name} holds {cell[:30]}, beyond "
+                    f"±{PLAUSIBLE_ABS[name]:g}: not a reading in the sweep CSV's units"
+                )
             values[name].append(v)
     if not values["t"]:
         raise SweepCsvError(f"{source} has a header but no samples")

@@ -56,7 +56,13 @@ def fit(
         data = replace(
             data, pose=label_poses(data.t, data.acc_g, data.gyro_dps)
         )  # find the still intervals
-    cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
+    try:
+        cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
+    except FitError:
+        raise
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        # scipy's "residuals are not finite", a singular matrix: data no model can fit
+        raise FitError(f"the {method} fit of {data.source} failed numerically: {exc}") from exc
     extra = {
         **({"device": device} if device else {}),
         "method": method,

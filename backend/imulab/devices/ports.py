@@ -17,6 +17,10 @@ from imulab.devices.interfaces import DeviceError
 BY_ID = Path("/dev/serial/by-id")
 
 
+class PortNotOffered(ValueError):
+    """A client named a port the server does not offer (only listed ports may be opened)."""
+
+
 @dataclass(frozen=True)
 class PortInfo:
     device: str

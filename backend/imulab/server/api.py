@@ -6,16 +6,18 @@ import io
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.plans import PRESETS, SweepPlan, expand, resolve_plan
 from imulab.acquisition.storage import NotFound, new_id
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
-from imulab.calibration.contract import parse_calibration
+from imulab.calibration.contract import Calibration, parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.calibration.plan_check import check_plan
 from imulab.interop.exports import c_header, imucal_json
+from imulab.rig.config import RigConfig
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.live_fusion import LiveFusion
 from imulab.server.session import SweepJob
@@ -41,7 +43,7 @@ class SweepRequest(Body):
 
 
 class FitRequest(Body):
-    method: str = DEFAULT_METHOD
+    method: Annotated[str, Field(max_length=32)] = DEFAULT_METHOD
 
 
 @router.get("/health")
@@ -232,21 +234,41 @@ def fit_run(run_id: str, body: FitRequest, request: Request) -> dict[str, Any]:
     }
 
 
-@router.post("/fits", status_code=200)
-async def fit_upload(
-    request: Request, method: Annotated[str, Query()] = DEFAULT_METHOD
-) -> dict[str, Any]:
-    """Fit an uploaded sweep CSV (the request body); nothing is stored."""
-    limit = app_state(request).settings.max_upload_bytes
-    body = await request.body()
-    if len(body) > limit:
-        raise UploadTooLarge(f"upload of {len(body)} bytes exceeds the {limit}-byte limit")
+async def read_limited(request: Request, limit: int) -> bytes:
+    """The request body, counted as it streams: refused (413) once it passes `limit` bytes,
+    before the rest is read, and at once when its declared length is over."""
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > limit:
+        raise UploadTooLarge(f"upload of {int(declared)} bytes exceeds the {limit}-byte limit")
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise UploadTooLarge(f"upload exceeds the {limit}-byte limit")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def fit_csv_upload(body: bytes, method: str, rig: RigConfig) -> Calibration:
+    """Parse and fit an uploaded sweep CSV (run off the event loop: it takes seconds)."""
     try:
         text = body.decode()
     except UnicodeDecodeError:
         raise BadUpload("the upload is not UTF-8 text (a sweep CSV)") from None
     data = parse_sweep_csv(text, "uploaded CSV")
-    cal = fit([data], method, [source_entry("upload", body)], rig=app_state(request).rig_config)
+    return fit([data], method, [source_entry("upload", body)], rig=rig)
+
+
+@router.post("/fits", status_code=200)
+async def fit_upload(
+    request: Request, method: Annotated[str, Query(max_length=32)] = DEFAULT_METHOD
+) -> dict[str, Any]:
+    """Fit an uploaded sweep CSV (the request body); nothing is stored."""
+    state = app_state(request)
+    body = await read_limited(request, state.settings.max_upload_bytes)
+    # Parsing and fitting in a worker thread: the server keeps answering, the stream flows.
+    cal = await run_in_threadpool(fit_csv_upload, body, method, state.rig_config)
     return {"method": method, "calibration": cal.model_dump(mode="json", exclude_none=True)}
 
 

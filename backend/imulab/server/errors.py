@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from imulab.acquisition.plans import PlanError
@@ -11,6 +15,7 @@ from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.contract import CalibrationError
 from imulab.calibration.poses import FitError
 from imulab.devices.interfaces import DeviceError
+from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
 from imulab.server.session import BusyError
 from imulab.server.state import NotConnectedError
@@ -33,6 +38,7 @@ STATUS: dict[type[Exception], int] = {
     FitError: 422,
     CalibrationError: 422,
     BadUpload: 422,
+    PortNotOffered: 422,
     UploadTooLarge: 413,
     BusyError: 409,
     NotConnectedError: 409,
@@ -40,7 +46,34 @@ STATUS: dict[type[Exception], int] = {
 }
 
 
+ECHO_TEXT_LIMIT = 200
+
+
+def json_safe(value: Any, text_limit: int | None = None) -> Any:
+    """`value` as JSON can carry it: NaN, infinity and other objects as their text (a 422
+    must be able to echo what it refuses, 1e400 or NaN included); strings cut to
+    `text_limit` characters (a refused 1 MB field is not sent back whole)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, str):
+        cut = text_limit is not None and len(value) > text_limit
+        return value[:text_limit] + "…" if cut else value
+    if isinstance(value, int | bool) or value is None:
+        return value
+    if isinstance(value, dict):
+        return {str(k): json_safe(v, text_limit) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v, text_limit) for v in value]
+    return json_safe(str(value), text_limit)
+
+
+def validation_error(_: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    return JSONResponse({"detail": json_safe(exc.errors(), ECHO_TEXT_LIMIT)}, status_code=422)
+
+
 def install_error_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(RequestValidationError, validation_error)
     for exc_type, status in STATUS.items():
 
         def handler(_: Request, exc: Exception, status: int = status) -> JSONResponse:

@@ -7,8 +7,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Request
 from pydantic import Field
 
+from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import rig_kinds
 from imulab.server.api import Body, app_state
+from imulab.server.state import AppState
 
 router = APIRouter(prefix="/api")
 
@@ -32,13 +34,11 @@ def rigs(request: Request) -> dict[str, Any]:
     }
 
 
-@router.get("/ports")
-def ports(request: Request) -> list[dict[str, Any]]:
+def offered_ports(state: AppState) -> list[dict[str, Any]]:
     """The rig config's ports first, then the machine's serial ports with stable names, and
-    the connected emulated rig's pseudo-terminals."""
+    the connected emulated rig's pseudo-terminals: the only ports a client may connect."""
     from imulab.devices.ports import available_ports
 
-    state = app_state(request)
     rig = state.session.describe() if state.session is not None else {}
     emulated = rig.get("ports", {}) if rig.get("kind") == "emulated" else {}
     ports_config = state.rig_config.ports
@@ -56,6 +56,25 @@ def ports(request: Request) -> list[dict[str, Any]]:
     return configured + [p.as_dict() for p in available_ports(emulated)]
 
 
+def check_offered(requested: dict[str, str], offered: list[dict[str, Any]]) -> None:
+    """Refuse a port the server does not offer, whatever it is: the answer is the same for
+    a device, a file or nothing at all, so it tells a client nothing about the machine."""
+    names = {p["device"] for p in offered} | {p["stable_name"] for p in offered}
+    for role, port in requested.items():
+        if port not in names:
+            listed = ", ".join(sorted({p["stable_name"] for p in offered})) or "none"
+            raise PortNotOffered(
+                f"{role} port {port[:100]!r} is not a serial port this server offers; "
+                f"offered: {listed} (GET /api/ports)"
+            )
+
+
+@router.get("/ports")
+def ports(request: Request) -> list[dict[str, Any]]:
+    """The serial ports a `real` connect may use (see `offered_ports`)."""
+    return offered_ports(app_state(request))
+
+
 @router.post("/rig/connect")
 def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
     ports = {
@@ -63,7 +82,12 @@ def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
         for name, port in (("servos", body.servo_port), ("imu", body.imu_port))
         if port is not None
     }
-    return app_state(request).connect(body.kind, body.seed, body.speed, ports).describe()
+    state = app_state(request)
+    if ports:
+        if body.kind != "real":
+            raise PortNotOffered(f"ports are chosen for a real rig only, not for {body.kind!r}")
+        check_offered(ports, offered_ports(state))
+    return state.connect(body.kind, body.seed, body.speed, ports).describe()
 
 
 @router.post("/rig/disconnect")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -85,8 +86,10 @@ def start_training(
     cal: Calibration | None,
     documents: Hub[dict[str, Any]],
     storage: Storage,
+    finished: Callable[[TrainingJob], object] = lambda job: None,
 ) -> threading.Thread:
-    """Run the job in its own thread, publishing progress documents and storing the job."""
+    """Run the job in its own thread, publishing progress documents and storing the job;
+    `finished` is called once it is stored for good (its model then lives in storage)."""
     last_sent = 0.0
 
     def save() -> None:
@@ -124,6 +127,7 @@ def start_training(
         except Exception as exc:  # the job reports it; the server goes on
             job.state, job.error = "failed", str(exc)
         save()
+        finished(job)
         documents.publish(
             {
                 "kind": "train_stop",

@@ -16,30 +16,38 @@ from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.train import TrainOptions
 from imulab.server.api import Body, app_state, attachment, run_csv_text
 from imulab.server.errors import BadUpload
+from imulab.server.session import BusyError
 from imulab.server.training import TrainingJob, start_training
 
 router = APIRouter(prefix="/api")
+MAX_CONCURRENT_TRAININGS = 2  # each holds a core and its sweep in memory
 
 
 class TrainRequest(Body):
     arch: Literal["seed", "sincos", "hybrid", "sklearn"] = "hybrid"
     inputs: Literal["raw", "calibrated"] = "calibrated"
-    calibration_id: str | None = None
-    seed: int = 0
+    calibration_id: Annotated[str | None, Field(max_length=64)] = None
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
     max_epochs: Annotated[int, Field(ge=1, le=100000)] = 2000
 
 
 def _training(request: Request, job_id: str) -> TrainingJob:
+    """A training this server is running; one that has ended is a 409, an unknown one 404."""
     try:
         return app_state(request).trainings[job_id]
     except KeyError:
-        raise NotFound(f"no training job {job_id!r}") from None
+        stored = _stored_training(request, job_id)
+        raise BusyError(f"training {job_id} has already ended ({stored['status']})") from None
 
 
 @router.post("/runs/{run_id}/train", status_code=201)
 def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, Any]:
     """Train a network on a stored run; progress arrives on /ws/documents."""
     state = app_state(request)
+    if len(state.trainings) >= MAX_CONCURRENT_TRAININGS:
+        raise BusyError(
+            f"{len(state.trainings)} trainings are running; wait for one to end or cancel one"
+        )
     data = parse_sweep_csv(run_csv_text(request, run_id), f"run {run_id}")
     cal = None
     if body.calibration_id is not None:
@@ -54,7 +62,15 @@ def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, 
     split_by_pose(static_rows(data), body.seed)  # refuse bad data now, not in the thread
     job = TrainingJob(run_id, options)
     state.trainings[job.id] = job
-    start_training(job, data, state.rig_config, cal, state.documents, state.storage)
+    start_training(
+        job,
+        data,
+        state.rig_config,
+        cal,
+        state.documents,
+        state.storage,
+        finished=lambda done: state.trainings.pop(done.id, None),  # stored: its model too
+    )
     return job.as_dict()
 
 
