@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 from imulab import __version__
 from imulab.acquisition.plans import PlanError
+from imulab.acquisition.storage import StorageError
 from imulab.acquisition.sweep_csv import (
     SweepCsvError,
 )
@@ -22,6 +23,7 @@ from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_impo
 from imulab.commands.fusion import cmd_orientation
 from imulab.commands.learning import cmd_predict, cmd_train
 from imulab.commands.serve import cmd_serve
+from imulab.devices.faults import FAULTS, NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
 from imulab.interop.imu_tk import CountsToUnits
@@ -41,6 +43,9 @@ USER_ERRORS = (
     DeviceError,
     SettingsError,
     ModelError,
+    StorageError,
+    UnknownFault,
+    NotInjectable,
 )
 
 
@@ -65,6 +70,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         help="simulated clock speed (× real time); 0 = as fast as possible",
+    )
+    sweep.add_argument(
+        "--installed-mount",
+        type=int,
+        default=0,
+        help="the mount the IMU is on now (a plan starting on another asks for the remount)",
+    )
+    sweep.add_argument(
+        "--fault",
+        metavar="NAME[@POSE]",
+        help="rehearse a device fault on a sim or emulated rig from pose POSE on "
+        f"({', '.join(FAULTS)}); the run ends with it, as a fault ends a CLI sweep",
     )
     sweep.add_argument("--out", required=True, help="sweep CSV to write")
     sweep.set_defaults(func=cmd_sweep)
@@ -151,10 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--sim-speed", type=float, default=1.0, help="simulated clock speed")
     serve.add_argument(
         "--db",
-        default="var/imulab.sqlite",
-        help="SQLite file, or a database URL (postgresql+psycopg://user@host/db)",
+        help="SQLite file, or a database URL (postgresql+psycopg://user@host/db); default: "
+        "IMULAB_DB, else var/imulab.sqlite in the checkout, else the user's data folder",
     )
-    serve.add_argument("--frontend", default="frontend/dist", help="built frontend folder")
+    serve.add_argument(
+        "--frontend", help="built frontend folder (default: the checkout's frontend/dist)"
+    )
     serve.add_argument("--viser-port", type=int, default=8081, help="port of the 3D view")
     serve.add_argument("--no-3d", action="store_true", help="do not start the 3D view")
     serve.add_argument(

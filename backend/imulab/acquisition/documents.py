@@ -1,8 +1,8 @@
 """The document stream of a run: the one source of truth that storage and the UI subscribe to.
 
-start → (pose | remount | fault)* → stop. A `pose` document carries the rows recorded since
-the previous one: the samples taken while moving and settling (pose = −1) and the pose's
-static samples.
+start → (pose | remount | remounted | fault)* → stop. A `pose` document carries the rows
+recorded since the previous one: the samples taken while moving and settling (pose = −1) and
+the pose's static samples.
 """
 
 from __future__ import annotations
@@ -51,6 +51,16 @@ class RemountNeeded:
 
 
 @dataclass(frozen=True)
+class Remounted:
+    """The operator confirmed the IMU is now on `mount` (the installed mount changed)."""
+
+    run_id: str
+    mount: int
+    kind: Literal["remounted"] = "remounted"
+    time: float = field(default_factory=time.time)
+
+
+@dataclass(frozen=True)
 class Fault:
     run_id: str
     message: str
@@ -68,7 +78,7 @@ class RunStop:
     time: float = field(default_factory=time.time)
 
 
-Document = RunStart | PoseDone | RemountNeeded | Fault | RunStop
+Document = RunStart | PoseDone | RemountNeeded | Remounted | Fault | RunStop
 
 
 def summary(doc: Document) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from imulab.acquisition.documents import (
     ExitStatus,
     Fault,
     PoseDone,
+    Remounted,
     RemountNeeded,
     RunStart,
     RunStop,
@@ -71,8 +72,9 @@ class SweepControl:
             self._aborted = True
 
     def confirm_remount(self, mount: int) -> None:
+        """The operator has put the IMU on `mount`."""
         with self._lock:
-            self._remount_confirmed = max(self._remount_confirmed, mount)
+            self._remount_confirmed = mount
 
     @property
     def paused(self) -> bool:
@@ -86,7 +88,7 @@ class SweepControl:
 
     def remount_confirmed(self, mount: int) -> bool:
         with self._lock:
-            return self._remount_confirmed >= mount
+            return self._remount_confirmed == mount
 
 
 @dataclass
@@ -110,7 +112,10 @@ class SweepExecutor:
         auto_remount: bool = False,
         truth: dict[str, Any] | None = None,
         pause_on_fault: bool = False,
+        installed_mount: int = 0,
     ) -> None:
+        """`installed_mount`: where the IMU sits now; a plan that starts on another mount
+        asks for the remount before its first pose."""
         plan.check_against(config)
         self.rig, self.config, self.plan, self.run_id = rig, config, plan, run_id
         self.emit = emit
@@ -119,6 +124,7 @@ class SweepExecutor:
         self.auto_remount = auto_remount
         self.truth = truth
         self.pause_on_fault = pause_on_fault
+        self.installed_mount = installed_mount
         self.poses = expand(plan)
         self._progress = _Progress()
         self._ids = [j.servo_id for j in config.joints]
@@ -140,11 +146,9 @@ class SweepExecutor:
         reason = "all poses done"
         try:
             self._prepare_servos()
-            mount = 0
             for pose in self.poses:
-                if pose.mount != mount:
-                    mount = pose.mount
-                    self._wait_for_remount(mount)
+                if pose.mount != self.installed_mount:
+                    self._wait_for_remount(pose.mount)
                 self._checkpoint()
                 self.emit(self._measure_pose_or_pause(pose))
         except SweepAborted:
@@ -212,12 +216,13 @@ class SweepExecutor:
             self.control.state = "running"
 
     def _wait_for_remount(self, mount: int) -> None:
-        name = self.config.mounts[mount].name
+        now, then = self.config.mounts[self.installed_mount], self.config.mounts[mount]
         self.emit(
             RemountNeeded(
                 self.run_id,
                 mount,
-                f"Remount the IMU as mount {mount} ({name}), then continue the sweep.",
+                f"The IMU is on mount {self.installed_mount} ({now.name}): remount it as mount "
+                f"{mount} ({then.name}), then continue the sweep.",
             )
         )
         if self.auto_remount:
@@ -228,6 +233,8 @@ class SweepExecutor:
             if self.control.aborted:
                 raise SweepAborted
         self.rig.remounted(mount)
+        self.installed_mount = mount
+        self.emit(Remounted(self.run_id, mount))
         self.control.state = "running"
 
     # --- one pose ------------------------------------------------------------------------

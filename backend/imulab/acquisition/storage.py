@@ -79,6 +79,14 @@ jobs_table = sa.Table(
     sa.Column("detail_json", sa.Text, nullable=False),
 )
 
+rig_state_table = sa.Table(
+    "rig_state",
+    metadata,
+    sa.Column("rig", sa.String(200), primary_key=True),  # back-end kind / rig config name
+    sa.Column("installed_mount", sa.Integer, nullable=False),
+    sa.Column("updated", sa.Float, nullable=False),
+)
+
 JOB_STATUSES = ("queued", "running", "paused", "completed", "failed", "cancelled")
 _ACTIVE_JOB = ("queued", "running", "paused")
 _URL = re.compile(r"^[a-z][a-z0-9+]*://")
@@ -86,6 +94,15 @@ _URL = re.compile(r"^[a-z][a-z0-9+]*://")
 
 class NotFound(KeyError):
     """No run, calibration or job with that id."""
+
+
+class StorageError(RuntimeError):
+    """The database cannot be opened (nothing listens, wrong password, unwritable file)."""
+
+
+def hide_password(url: str) -> str:
+    """A database URL fit for a log: user@host kept, the password replaced."""
+    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
 
 
 @dataclass(frozen=True)
@@ -153,7 +170,14 @@ class Storage:
         # One writer at a time keeps each run's document numbering simple and gap-free.
         self._write_lock = threading.RLock()
         self._seq: dict[str, int] = {}
-        metadata.create_all(self.engine)
+        try:
+            metadata.create_all(self.engine)
+        except sa.exc.OperationalError as exc:
+            self.engine.dispose()
+            lines = [ln.strip() for ln in str(exc.orig or exc).splitlines() if ln.strip()]
+            raise StorageError(
+                f"cannot open the database {hide_password(self.url)}: {' '.join(lines[:2])}"
+            ) from None
         with self._writer.begin() as conn:  # runs and jobs still going when the last process died
             conn.execute(
                 runs_table.update()
@@ -166,7 +190,7 @@ class Storage:
                 )
             ).all():
                 body = {**json.loads(detail), "reason": "the server stopped during the job"}
-                body.update({k: "failed" for k in ("status", "state") if k in body})
+                body.update({k: "failed" for k in ("status", "state", "exit_status") if k in body})
                 conn.execute(
                     jobs_table.update()
                     .where(jobs_table.c.id == job_id)
@@ -398,3 +422,20 @@ class Storage:
         job = dict(row._mapping)
         job["detail"] = json.loads(job.pop("detail_json"))
         return job
+
+    # --- the rig's physical state ---------------------------------------------------------
+    def installed_mount(self, rig: str) -> int:
+        """The mount the IMU was last left on, on this rig (0 when never recorded)."""
+        query = sa.select(rig_state_table.c.installed_mount).where(rig_state_table.c.rig == rig)
+        with self.engine.connect() as conn:
+            mount = conn.execute(query).scalar()
+        return int(mount) if mount is not None else 0
+
+    def set_installed_mount(self, rig: str, mount: int) -> None:
+        values = {"installed_mount": mount, "updated": time.time()}
+        with self._write_lock, self._writer.begin() as conn:
+            done = conn.execute(
+                rig_state_table.update().where(rig_state_table.c.rig == rig).values(**values)
+            )
+            if done.rowcount == 0:
+                conn.execute(rig_state_table.insert().values(rig=rig, **values))

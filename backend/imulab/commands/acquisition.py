@@ -7,16 +7,17 @@ import json
 import logging
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
+from imulab import __version__
 from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import resolve_plan
-from imulab.acquisition.sweep_csv import (
-    COLUMNS,
-    write_rows,
-)
+from imulab.acquisition.plans import PlanError, resolve_plan
+from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
 from imulab.calibration.plan_check import check_plan
+from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
+from imulab.devices.interfaces import RigBackend
 from imulab.devices.registry import open_rig
 from imulab.rig.config import load_rig_config
 
@@ -27,9 +28,15 @@ class _CsvWriter:
     """Document subscriber that appends each pose's rows to `OUT.partial` as it completes,
     and renames it to OUT when the run ends (so a crash keeps every finished pose)."""
 
-    def __init__(self, out: Path, control: SweepControl | None = None) -> None:
+    def __init__(
+        self,
+        out: Path,
+        control: SweepControl | None = None,
+        fault_at: tuple[int, Callable[[], None]] | None = None,
+    ) -> None:
         self.out = out
         self.control = control  # set: remounts are confirmed by the operator at the terminal
+        self.fault_at = fault_at  # (pose, inject): a rehearsed fault from that pose on
         self.partial = out.with_name(out.name + ".partial")
         self.file = self.partial.open("w", newline="")
         self.file.write(",".join(COLUMNS) + "\n")
@@ -38,6 +45,8 @@ class _CsvWriter:
         if isinstance(doc, PoseDone):
             write_rows(self.file, doc.rows, header=False)
             self.file.flush()
+            if self.fault_at is not None and doc.poses_done == self.fault_at[0]:
+                self.fault_at[1]()
             if doc.poses_done % max(1, doc.poses_total // 20) == 0 or (
                 doc.poses_done == doc.poses_total
             ):
@@ -60,14 +69,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     plan = resolve_plan(args.plan, args.mounts)
     plan.check_against(config)
     speed = math.inf if args.speed == 0 else args.speed
+    if not 0 <= args.installed_mount < len(config.mounts):
+        raise PlanError(
+            f"--installed-mount {args.installed_mount}: rig {config.name!r} defines mounts "
+            f"0–{len(config.mounts) - 1}"
+        )
     rig = open_rig(args.rig, config, seed=args.seed, speed=speed, run_seed=args.run_seed)
+    rig.remounted(args.installed_mount)  # where the IMU is (a simulated one is put there)
     truth_of = getattr(rig, "truth", None)
     truth = truth_of() if callable(truth_of) else None
     out = Path(args.out)
     # Simulated and emulated rigs remount themselves; a real one waits for the operator.
     self_remounting = args.rig in ("sim", "emulated")
     control = SweepControl()
-    writer = _CsvWriter(out, None if self_remounting else control)
+    fault_at = _fault(args.fault, rig) if args.fault else None
+    if fault_at is not None and fault_at[0] == 0:
+        fault_at[1]()
+    writer = _CsvWriter(out, None if self_remounting else control, fault_at)
     log.info(
         "sweep %r on rig %s: %d poses × %d mount(s)",
         plan.name,
@@ -76,16 +94,46 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         plan.mounts,
     )
     stop = SweepExecutor(
-        rig, config, plan, out.stem, writer, control, auto_remount=self_remounting, truth=truth
+        rig,
+        config,
+        plan,
+        out.stem,
+        writer,
+        control,
+        auto_remount=self_remounting,
+        truth=truth,
+        installed_mount=args.installed_mount,
     ).run()
     writer.finish()
     rig.close()
+    meta = {
+        "format": "imulab-sweep-meta",
+        "rig": rig.describe(),
+        "plan": plan.model_dump(),
+        "installed_mount_at_start": args.installed_mount,
+        "exit_status": stop.exit_status,
+        "poses_done": stop.poses_done,
+        "software": f"imulab {__version__}",
+    }
+    sweep_meta_path(out).write_text(json.dumps(meta, indent=2) + "\n")
     if truth is not None:
         truth_path = out.with_suffix(".truth.json")
         truth_path.write_text(json.dumps(truth, indent=2) + "\n")
         log.info("ground truth of the simulated IMU: %s", truth_path)
     log.info("%s: %d poses written to %s", stop.exit_status, stop.poses_done, out)
     return 0 if stop.exit_status == "success" else 1
+
+
+def _fault(spec: str, rig: RigBackend) -> tuple[int, Callable[[], None]]:
+    """`NAME[@POSE]` → (the pose it starts at, a call that injects it)."""
+    name, _, at = spec.partition("@")
+    if name not in FAULTS:
+        raise UnknownFault(f"no fault {name!r}; faults: {', '.join(FAULTS)}")
+    if not isinstance(rig, FaultInjector):
+        raise NotInjectable(f"the {rig.name} rig's faults are real ones: use --rig sim or emulated")
+    if at and not at.isdigit():
+        raise PlanError(f"--fault {spec}: POSE must be a pose number, got {at!r}")
+    return int(at or 0), lambda: rig.inject_fault(name)
 
 
 def cmd_plan_check(args: argparse.Namespace) -> int:

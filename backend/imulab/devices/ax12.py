@@ -46,6 +46,9 @@ ERROR_BITS = {
 }
 
 
+NO_ANSWER = "does not answer (no status packet): check its power, cable and ID"
+
+
 def describe_error(error: int) -> str:
     """The status packet's error byte as words."""
     words = [text for bit, text in ERROR_BITS.items() if error & bit]

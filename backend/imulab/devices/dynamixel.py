@@ -19,7 +19,7 @@ from imulab.devices.interfaces import DeviceError
 T = TypeVar("T")
 RETRIES = 1
 COMM_WORDS = {
-    dxl.COMM_RX_TIMEOUT: "does not answer (no status packet): check its power, cable and ID",
+    dxl.COMM_RX_TIMEOUT: ax12.NO_ANSWER,
     dxl.COMM_RX_CORRUPT: "answers with corrupted packets: check the cable and the baud rate",
     dxl.COMM_TX_FAIL: "cannot be written to: is the port still there?",
     dxl.COMM_PORT_BUSY: "port busy",
@@ -53,8 +53,9 @@ class DynamixelBus:
         self._lock = threading.Lock()
         try:
             opened = self._port.openPort() and self._port.setBaudRate(baud)
-        except OSError as exc:
-            raise DeviceError(f"cannot open the servo port {port}: {exc.strerror}") from exc
+        except OSError as exc:  # termios' errors carry no strerror: say what it means
+            reason = exc.strerror or "it is not a serial port"
+            raise DeviceError(f"cannot open the servo port {port}: {reason}") from exc
         if not opened:
             raise DeviceError(f"cannot open the servo port {port} at {baud} baud")
 

@@ -7,6 +7,7 @@ import math
 import time
 from typing import Any
 
+from imulab.devices import faults
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulators.ax12_emulator import Ax12Emulator
 from imulab.devices.emulators.imu_emulator import ImuEmulator
@@ -69,6 +70,18 @@ class EmulatedRig:
             "sample_rate_hz": self.physics.imu.sample_rate_hz,
             "ports": {"servos": self.servo_emulator.path, "imu": self.imu_emulator.path},
         }
+
+    # --- faults an operator can rehearse (FaultInjector): the emulators misbehave, so the
+    # real drivers see them as they would on hardware
+    def inject_fault(self, name: str) -> None:
+        faults.inject(name, self.servo_emulator.faults, self.imu_emulator.faults)
+
+    def clear_faults(self) -> None:
+        self.servo_emulator.faults.clear()
+        self.imu_emulator.faults.clear()
+
+    def active_faults(self) -> list[str]:
+        return faults.active(self.servo_emulator.faults, self.imu_emulator.faults)
 
     def close(self) -> None:
         self.imu_emulator.close()

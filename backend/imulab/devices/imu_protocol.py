@@ -29,6 +29,17 @@ class CountsLine:
     temp: int
 
 
+STALL_S = 1.0  # no complete line for this long: the stream has stalled
+
+
+def stall_message(stall_s: float = STALL_S) -> str:
+    """What a reader says when no line arrives (the same words for every IMU back-end)."""
+    return (
+        f"the IMU stream stalled: no complete line for {stall_s:g} s "
+        "(unplugged, or the Teensy stopped?)"
+    )
+
+
 class LineError(ValueError):
     """A line that is not a valid IMU line (the reader counts and skips it)."""
 

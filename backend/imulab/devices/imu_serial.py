@@ -12,10 +12,8 @@ import time
 import serial
 
 from imulab.devices.imu_format import sample_from_counts
-from imulab.devices.imu_protocol import WRAP_US, LineError, decode
+from imulab.devices.imu_protocol import STALL_S, WRAP_US, LineError, decode, stall_message
 from imulab.devices.interfaces import DeviceError, ImuSample
-
-STALL_S = 1.0
 
 
 class SerialImu:
@@ -67,10 +65,7 @@ class SerialImu:
         deadline = time.monotonic() + self._stall_s
         while (end := self._buffer.find(b"\n")) < 0:
             if time.monotonic() > deadline:
-                raise DeviceError(
-                    f"the IMU stream stalled: no complete line for {self._stall_s:g} s "
-                    "(unplugged, or the Teensy stopped?)"
-                )
+                raise DeviceError(stall_message(self._stall_s))
             try:
                 self._buffer += self._serial.read(max(1, self._serial.in_waiting))
             except (serial.SerialException, OSError) as exc:

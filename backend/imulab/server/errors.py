@@ -14,6 +14,7 @@ from imulab.acquisition.storage import NotFound
 from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.contract import CalibrationError
 from imulab.calibration.poses import FitError
+from imulab.devices.faults import NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
@@ -39,6 +40,8 @@ STATUS: dict[type[Exception], int] = {
     CalibrationError: 422,
     BadUpload: 422,
     PortNotOffered: 422,
+    UnknownFault: 422,
+    NotInjectable: 409,
     UploadTooLarge: 413,
     BusyError: 409,
     NotConnectedError: 409,

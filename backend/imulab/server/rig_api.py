@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Request
 from pydantic import Field
 
+from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import rig_kinds
 from imulab.server.api import Body, app_state
@@ -121,3 +122,59 @@ def rig_jog(body: JogRequest, request: Request) -> dict[str, Any]:
 def rig_torque(body: TorqueRequest, request: Request) -> dict[str, Any]:
     """Torque on or off on both servos (off: the arm moves freely by hand)."""
     return app_state(request).require_session().set_torque(body.enabled)
+
+
+class MountRequest(Body):
+    mount: Annotated[int, Field(ge=0, le=64)]
+
+
+@router.get("/rig/mount")
+def installed_mount(request: Request) -> dict[str, Any]:
+    """The mount the IMU is on now (remount confirmations and declarations set it)."""
+    return app_state(request).require_session().installed()
+
+
+@router.post("/rig/mount")
+def declare_mount(body: MountRequest, request: Request) -> dict[str, Any]:
+    """Declare the mount the IMU is on (remounted by hand); refused during a sweep."""
+    return app_state(request).require_session().declare_mount(body.mount)
+
+
+class FaultRequest(Body):
+    fault: Annotated[str, Field(max_length=32, description=", ".join(FAULTS))]
+
+
+def _injector(request: Request) -> FaultInjector:
+    backend = app_state(request).require_session().backend
+    if not isinstance(backend, FaultInjector):
+        raise NotInjectable(
+            f"the {backend.name} rig's faults are real ones: only a simulated or emulated rig "
+            "can rehearse them"
+        )
+    return backend
+
+
+@router.get("/rig/faults")
+def rig_faults(request: Request) -> dict[str, Any]:
+    """The faults this rig can rehearse (name → what happens) and those set now."""
+    backend = app_state(request).require_session().backend
+    if not isinstance(backend, FaultInjector):
+        return {"available": {}, "active": []}
+    return {"available": FAULTS, "active": backend.active_faults()}
+
+
+@router.post("/rig/faults")
+def inject_fault(body: FaultRequest, request: Request) -> dict[str, Any]:
+    """Make a simulated or emulated rig misbehave now (a sweep pauses with the fault's
+    reason, as it would on hardware); allowed during a sweep, that is the point."""
+    injector = _injector(request)
+    injector.inject_fault(body.fault)
+    return {"available": FAULTS, "active": injector.active_faults()}
+
+
+@router.delete("/rig/faults")
+def clear_faults(request: Request) -> dict[str, Any]:
+    """Clear every injected fault (then Resume a paused sweep)."""
+    injector = _injector(request)
+    injector.clear_faults()
+    return {"available": FAULTS, "active": injector.active_faults()}

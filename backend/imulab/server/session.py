@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, TypeVar
 
-from imulab.acquisition.documents import Document, summary
+from imulab.acquisition.documents import Document, Remounted, summary
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import SweepPlan
+from imulab.acquisition.plans import PlanError, SweepPlan
 from imulab.acquisition.storage import Storage, new_id
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend
 from imulab.rig.config import RigConfig
@@ -90,6 +90,8 @@ class SweepJob:
             self.fault = None
         elif doc.kind == "remount":
             self.remount = {"mount": doc.mount, "instruction": doc.instruction}
+        elif doc.kind == "remounted":
+            self.remount = None
         elif doc.kind == "fault":
             self.fault = doc.message
         elif doc.kind == "stop":
@@ -136,7 +138,13 @@ class RigSession:
         self.jobs: dict[str, SweepJob] = {}
         self.error: str | None = None
         self.fusion: LiveFusion | None = None  # set by the app when a calibration is active
-        self.mount = 0
+        # Which mount the IMU sits on is a fact of the physical rig: it outlives a sweep, a
+        # reconnect and a restart (stored per rig), and only the operator changes it.
+        self.rig_key = f"{backend.name}/{config.name}"
+        self.mount = storage.installed_mount(self.rig_key)
+        if not 0 <= self.mount < len(config.mounts):
+            self.mount = 0
+        backend.remounted(self.mount)  # a simulated rig puts its IMU there too
         self.commanded_deg: tuple[float, float] | None = None  # the last goal: sweep or jog
         self._pending: SweepJob | None = None
         self._current: SweepJob | None = None
@@ -204,7 +212,6 @@ class RigSession:
 
     def jog(self, q1_deg: float, q2_deg: float) -> dict[str, Any]:
         """Move both joints to (q1, q2) at a gentle speed, torque on; checked against limits."""
-        from imulab.acquisition.plans import PlanError
         from imulab.devices.ax12 import speed_unit_from_rpm
 
         goals: dict[int, int] = {}
@@ -225,6 +232,25 @@ class RigSession:
         self.command(move)
         self.commanded_deg = (q1_deg, q2_deg)
         return {"goal_deg": [q1_deg, q2_deg]}
+
+    def declare_mount(self, mount: int) -> dict[str, Any]:
+        """The operator says the IMU is on `mount` now (remounted by hand, between sweeps)."""
+        if not 0 <= mount < len(self.config.mounts):
+            raise PlanError(
+                f"mount {mount} is not one of rig {self.config.name!r}'s mounts "
+                f"(0–{len(self.config.mounts) - 1})"
+            )
+        self.command(lambda backend: backend.remounted(mount))
+        self._installed(mount)
+        return self.installed()
+
+    def installed(self) -> dict[str, Any]:
+        """The installed mount: its number and name."""
+        return {"mount": self.mount, "name": self.config.mounts[self.mount].name}
+
+    def _installed(self, mount: int) -> None:
+        self.mount = mount
+        self.storage.set_installed_mount(self.rig_key, mount)
 
     def set_torque(self, enabled: bool) -> dict[str, Any]:
         """Torque on or off on every joint (off: the arm can be moved by hand)."""
@@ -247,6 +273,7 @@ class RigSession:
             "error": self.error,
             "busy": self.busy,
             "mounts": [m.name for m in self.config.mounts],
+            "installed_mount": self.mount,
         }
 
     def close(self, timeout_s: float = 10.0) -> None:
@@ -331,8 +358,8 @@ class RigSession:
         truth = getattr(self.backend, "truth", None)
 
         def emit(doc: Document) -> None:
-            if doc.kind in ("pose", "remount"):
-                self.mount = doc.mount
+            if isinstance(doc, Remounted):
+                self._installed(doc.mount)
             self.storage(doc)
             job.observe(doc)
             if doc.kind != "pose" or doc.poses_done % 10 == 0 or job.fault is not None:
@@ -349,6 +376,7 @@ class RigSession:
             on_sample=self._on_sample,
             pause_on_fault=True,
             truth=truth() if callable(truth) else None,
+            installed_mount=self.mount,
         )
         executor.run()
         self.save(job)

@@ -9,28 +9,15 @@ from __future__ import annotations
 
 import random
 import time
-from dataclasses import dataclass, field
 
 from imulab.devices import ax12
 from imulab.devices.emulators.pty_device import PtyDevice
+from imulab.devices.faults import ServoFaults
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.sim.servo import SimServoBus
 
 INST_PING, INST_READ, INST_WRITE, INST_SYNC_WRITE = 0x01, 0x02, 0x03, 0x83
 BROADCAST = 0xFE
-
-
-@dataclass
-class ServoFaults:
-    """What the emulator does wrong, set by tests while it runs."""
-
-    silent: set[int] = field(default_factory=set)  # ids that never answer
-    corrupt_probability: float = 0.0  # chance a status packet's checksum is wrong
-    error_bits: dict[int, int] = field(default_factory=dict)  # id → error byte in every status
-    stalled: set[int] = field(default_factory=set)  # ids whose goals are ignored
-    # Seconds before each status packet: a USB adapter's latency timer (an FTDI's default is
-    # 16 ms; ROBOTIS advise 1 ms).
-    response_delay_s: float = 0.0
 
 
 def checksum(body: bytes) -> int:

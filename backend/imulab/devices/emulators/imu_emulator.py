@@ -6,19 +6,12 @@ from __future__ import annotations
 
 import random
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 from imulab.devices.emulators.pty_device import PtyDevice
+from imulab.devices.faults import StreamFaults
 from imulab.devices.imu_protocol import WRAP_US, encode
 from imulab.devices.sim.imu import SimImu
-
-
-@dataclass
-class StreamFaults:
-    garbage_probability: float = 0.0  # chance of junk bytes before a line
-    truncate_probability: float = 0.0  # chance a line is cut short (a lost byte)
-    stalled: bool = False  # lines stop until cleared
-    unplugged: bool = False  # lines stop for good
 
 
 class ImuEmulator(PtyDevice):

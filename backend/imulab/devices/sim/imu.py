@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from imulab.devices.faults import StreamFaults
 from imulab.devices.imu_format import (
     ACC_LSB_PER_G,
     GYRO_LSB_PER_DPS,
@@ -17,8 +18,8 @@ from imulab.devices.imu_format import (
     clip_int16,
     sample_from_counts,
 )
-from imulab.devices.imu_protocol import CountsLine
-from imulab.devices.interfaces import Clock, ImuSample
+from imulab.devices.imu_protocol import STALL_S, CountsLine, stall_message
+from imulab.devices.interfaces import Clock, DeviceError, ImuSample
 from imulab.devices.sim.error_model import ImuErrorModel
 
 Arr = NDArray[np.float64]
@@ -71,6 +72,7 @@ class SimImu:
         self._temp_c = temp_c
         self._next_index = int(np.ceil(clock.now() * sample_rate_hz))
         self.dropped_lines = 0
+        self.faults = StreamFaults()  # what an operator rehearses (the Rig page's faults)
 
     @property
     def sample_rate_hz(self) -> float:
@@ -87,6 +89,12 @@ class SimImu:
 
     def read_counts(self) -> CountsLine:
         """The next sample as the chip's counts (what the firmware puts on the line)."""
+        if self.faults.stalled or self.faults.unplugged:
+            self.clock.sleep(STALL_S)  # a reader waits this long before it gives up
+            raise DeviceError(stall_message())
+        if self.faults.garbage_probability and self._rng.random() < self.faults.garbage_probability:
+            self._next_index += 1  # the line arrived corrupted: the reader skips it
+            self.dropped_lines += 1
         now = self.clock.now()
         t = self._next_index / self._rate
         if now - t > MAX_BACKLOG_S:  # nobody read for a while: the oldest lines were lost

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from imulab.devices import faults
 from imulab.devices.sim.clock import SimClock
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.imu import SimImu
@@ -106,6 +107,17 @@ class SimRig:
             "clock_speed": None if math.isinf(self.clock.speed) else self.clock.speed,
             "sample_rate_hz": self.imu.sample_rate_hz,
         }
+
+    # --- faults an operator can rehearse (FaultInjector) --------------------------------
+    def inject_fault(self, name: str) -> None:
+        faults.inject(name, self.servos.faults, self.imu.faults)
+
+    def clear_faults(self) -> None:
+        self.servos.faults.clear()
+        self.imu.faults.clear()
+
+    def active_faults(self) -> list[str]:
+        return faults.active(self.servos.faults, self.imu.faults)
 
     def close(self) -> None:
         """Nothing to release for an in-process rig."""

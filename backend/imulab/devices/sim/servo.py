@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imulab.devices.ax12 import AX12_MODEL_NUMBER, rpm_from_speed_unit
+from imulab.devices.ax12 import AX12_MODEL_NUMBER, NO_ANSWER, describe_error, rpm_from_speed_unit
+from imulab.devices.faults import ServoFaults
 from imulab.devices.interfaces import Clock, DeviceError
 from imulab.rig.config import AX12_DEG_PER_UNIT, AX12_UNITS
 
@@ -97,12 +98,21 @@ class SimServoBus:
         self.clock = clock
         self._rng = rng
         self._servos = {sid: _SimServo(float(u)) for sid, u in start_units.items()}
+        self.faults = ServoFaults()  # what an operator rehearses (the Rig page's faults)
 
     def _servo(self, servo_id: int) -> _SimServo:
+        """The servo a bus transaction reaches, or the fault a real bus would report."""
+        if servo_id in self.faults.silent:
+            raise DeviceError(f"servo {servo_id} {NO_ANSWER}")
         try:
-            return self._servos[servo_id]
+            servo = self._servos[servo_id]
         except KeyError:
             raise DeviceError(f"servo {servo_id} does not answer (no such id on the bus)") from None
+        if self.faults.error_bits.get(servo_id):
+            raise DeviceError(
+                f"servo {servo_id} reports: {describe_error(self.faults.error_bits[servo_id])}"
+            )
+        return servo
 
     def ping(self, servo_id: int) -> int:
         self._servo(servo_id)
@@ -122,7 +132,7 @@ class SimServoBus:
             servo = self._servo(servo_id)
             if not 0 <= goal < AX12_UNITS:
                 raise DeviceError(f"servo {servo_id}: goal {goal} is outside 0–1023 (range error)")
-            if not servo.torque:
+            if not servo.torque or servo_id in self.faults.stalled:
                 continue
             start = servo.pot_unit(t)
             rest = float(self._rng.uniform(-1.0, 1.0)) if abs(goal - start) > 0.5 else 0.0
@@ -149,13 +159,14 @@ class SimServoBus:
         }
 
     # Simulator-only views (the IMU model reads the truth from here).
+    # (physics, not bus transactions: faults do not reach them)
     def link_unit(self, servo_id: int, t: float) -> float:
         """True output-link position in units at simulated time t."""
-        return self._servo(servo_id).link_unit(t)
+        return self._servos[servo_id].link_unit(t)
 
     def pot_unit(self, servo_id: int, t: float) -> float:
         """Unrounded potentiometer position in units at simulated time t."""
-        return self._servo(servo_id).pot_unit(t)
+        return self._servos[servo_id].pot_unit(t)
 
     def all_quiet(self, t: float) -> bool:
         """True when no servo moves or rings at time t."""
