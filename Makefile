@@ -5,14 +5,14 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: install frontend run test lint pytest bench chromium postgres clean
+.PHONY: install frontend run test lint pytest bench chromium postgres clean notebooks
 
 install: $(VENV)/.installed frontend
 
 $(VENV)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev,learning]'
+	$(BIN)/pip install --quiet -e '.[dev,learning,notebooks]'
 	touch $@
 
 frontend/node_modules/.installed: frontend/package.json frontend/package-lock.json
@@ -25,6 +25,10 @@ frontend: frontend/node_modules/.installed
 run: install
 	mkdir -p var
 	$(BIN)/imulab serve --host $(HOST) --port $(PORT) --rig sim --db var/imulab.sqlite --frontend frontend/dist
+
+# The notebooks in JupyterLab, on the project's interpreter (their python3 kernel is this venv).
+notebooks: install
+	$(BIN)/jupyter lab --notebook-dir notebooks
 
 # Debian's Chromium drives the browser tests (Playwright's own download does not work here).
 chromium:

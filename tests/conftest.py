@@ -117,7 +117,10 @@ def postgres_url() -> Iterator[str]:
 
 @contextlib.contextmanager
 def served_imulab(
-    *args: str, log: Path | None = None, env: dict[str, str] | None = None
+    *args: str,
+    log: Path | None = None,
+    env: dict[str, str] | None = None,
+    cwd: Path | None = None,
 ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """`imulab serve --port P ARGS…` as its own process, as an operator starts it; yields
     (its URL, the process) once it answers, and stops it afterwards."""
@@ -129,6 +132,7 @@ def served_imulab(
         stdout=out,
         stderr=subprocess.STDOUT,
         env={**os.environ, "IMULAB_TOKEN": "", **(env or {})},
+        cwd=cwd,
     )
     url = f"http://127.0.0.1:{port}"
     try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -84,3 +85,66 @@ def test_the_installed_command_reports_errors_without_a_traceback(tmp_path: Path
 def test_serve_refuses_a_wide_bind_without_a_token(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["serve", "--host", "0.0.0.0", "--no-3d"]) == 2
     assert "refusing to listen on 0.0.0.0 without an access token" in capsys.readouterr().err
+
+
+def test_fit_prints_the_quality_gates_and_names_the_device_the_sweep_recorded(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run.csv"
+    assert (
+        main(["sweep", "--plan", "quick", "--mounts", "2", "--seed", "8", "--out", str(run)]) == 0
+    )
+    meta = json.loads((tmp_path / "run.meta.json").read_text())
+    assert meta["rig"]["device_id"] == "sim-imu-8" and meta["exit_status"] == "success"
+    capsys.readouterr()
+    for method in ("full", "seed", "ellipsoid"):
+        out = tmp_path / f"{method}.json"
+        assert main(["fit", str(run), "--method", method, "--out", str(out)]) == 0
+        err = capsys.readouterr().err
+        assert "quality gate, accelerometer: PASS" in err or "accelerometer: FAIL" in err, err
+        # the quick plan covers too little of the sphere for MotionCal's coverage gate
+        assert "magnetometer: FAIL: coverage" in err and "sweep more poses" in err, err
+        cal = json.loads(out.read_text())
+        assert cal["device"] == "sim-imu-8"  # as a server fit of the same run would say
+        assert set(cal["report"]["quality"]) == {"accelerometer", "magnetometer"}
+
+
+def test_a_rehearsed_fault_ends_a_cli_sweep_with_its_reason(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "f.csv"
+    assert main(["sweep", "--plan", "quick", "--fault", "servo-silent@5", "--out", str(out)]) == 1
+    assert "servo 2 does not answer" in capsys.readouterr().err
+    data = read_sweep_csv(out)
+    assert sorted(set(data.pose[data.pose >= 0])) == [0, 1, 2, 3, 4]  # the poses before it
+    assert main(["sweep", "--fault", "gremlins", "--out", str(out)]) == 2
+    assert "no fault 'gremlins'" in capsys.readouterr().err
+
+
+def test_a_database_that_does_not_answer_is_one_line(tmp_path: Path) -> None:
+    exe = Path(sys.executable).with_name("imulab")
+    url = "postgresql+psycopg://lab:secret@127.0.0.1:1/imulab"
+    result = subprocess.run(
+        [str(exe), "serve", "--db", url, "--no-3d", "--rig", ""],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=60,
+    )
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "cannot open the database" in result.stderr and "secret" not in result.stderr
+
+
+def test_serve_started_elsewhere_finds_the_built_console(tmp_path: Path) -> None:
+    from tests.conftest import served_imulab
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    db = tmp_path / "db.sqlite"
+    with served_imulab("--no-3d", "--rig", "", cwd=elsewhere, env={"IMULAB_DB": str(db)}) as (
+        url,
+        _,
+    ):
+        page = urllib.request.urlopen(url + "/", timeout=10).read().decode()
+    assert "not built" not in page and "<script" in page
+    assert db.is_file() and list(elsewhere.iterdir()) == []  # no var/ where it was started

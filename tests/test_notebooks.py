@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
@@ -30,6 +33,27 @@ def test_notebook_is_stored_without_outputs(path: Path) -> None:
             assert cell.outputs == [] and cell.execution_count is None, (
                 f"{path.name}: outputs are committed; clear them (Kernel → Restart & Clear)"
             )
+
+
+def test_the_install_provides_jupyter_and_the_kernel_the_notebooks_ask_for() -> None:
+    """`make notebooks` opens JupyterLab from the project's venv, whose python3 kernel is the
+    venv's own interpreter (with imulab), which is the kernel every notebook names."""
+    venv_bin = Path(sys.executable).parent
+    assert (venv_bin / "jupyter-lab").is_file(), "the install does not provide JupyterLab"
+    listed = subprocess.run(
+        [str(venv_bin / "jupyter"), "kernelspec", "list", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    kernels = json.loads(listed.stdout)["kernelspecs"]
+    for path in NOTEBOOKS:
+        name = nbformat.read(path, as_version=4).metadata["kernelspec"]["name"]
+        assert name in kernels, f"{path.name} asks for kernel {name!r}; jupyter has {list(kernels)}"
+        spec = kernels[name]["spec"]
+        # jupyter starts a "python" kernel with its own interpreter: the venv's
+        assert spec["argv"][0] in ("python", "python3", sys.executable), spec["argv"]
+        assert Path(kernels[name]["resource_dir"]).is_relative_to(venv_bin.parent)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)

@@ -153,6 +153,12 @@ def write_rows(
     return n
 
 
+def sweep_meta_path(csv_path: str | Path) -> Path:
+    """Where `imulab sweep` keeps what the CSV cannot hold (rig, device, plan): RUN.meta.json."""
+    path = Path(csv_path)
+    return path.with_name(path.stem + ".meta.json")
+
+
 def write_sweep_csv(path: str | Path, rows: Iterable[Sequence[float | int | None]]) -> int:
     """Write a sweep CSV atomically (a crash never leaves half a file under the name)."""
     path = Path(path)

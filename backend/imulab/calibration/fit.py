@@ -16,6 +16,7 @@ from imulab.calibration.contract import Calibration
 from imulab.calibration.ellipsoid import fit_ellipsoid
 from imulab.calibration.full import fit_full
 from imulab.calibration.poses import FitError, PoseStats, pose_stats
+from imulab.calibration.quality import gates, residual_figures
 from imulab.calibration.seed_method import fit_seed
 from imulab.calibration.static_detection import label_poses
 from imulab.rig.config import RigConfig, load_rig_config
@@ -63,6 +64,8 @@ def fit(
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         # scipy's "residuals are not finite", a singular matrix: data no model can fit
         raise FitError(f"the {method} fit of {data.source} failed numerically: {exc}") from exc
+    if "quality" not in report:
+        report = {**report, **_gates_of(cal, data, report, rig or load_rig_config())}
     extra = {
         **({"device": device} if device else {}),
         "method": method,
@@ -72,6 +75,21 @@ def fit(
         "report": report,
     }
     return Calibration.model_validate({**cal.model_dump(), **extra})
+
+
+def _gates_of(
+    cal: Calibration, data: SweepData, report: dict[str, Any], rig: RigConfig
+) -> dict[str, Any]:
+    """Residual figures and quality gates over the static poses, for the methods that do
+    not compute their own (the gates are the same for every method)."""
+    stats = pose_stats(data)
+    acc = cal.accelerometer.apply(stats.acc_g)
+    mag = cal.magnetometer.apply(stats.mag_uT) if data.has_magnetometer else None
+    field = report.get("field_magnitude_uT")
+    if mag is not None and field is None:
+        field = float(np.median(np.linalg.norm(mag, axis=1)))
+    figures = residual_figures(acc, mag, field)
+    return {"residuals": figures, "quality": gates(figures, rig.gates)}
 
 
 def _refuse_dead_channels(data: SweepData) -> None:

@@ -2,7 +2,9 @@
 
 Main parameters: accelerometer bias (g) and scale (the matrix diagonal), gyroscope bias
 (deg/s), magnetometer bias (µT). Drift is each parameter's change from the device's first
-calibration of the same method, in units and in that first calibration's σ.
+calibration of the same method, in units and in that first calibration's σ, for the
+parameters both calibrations determined: one that a sweep left at its datasheet prior (a
+one-mount run's accelerometer z scale) has no drift to report, only a prior.
 """
 
 from __future__ import annotations
@@ -42,6 +44,20 @@ def main_parameters(cal: Calibration) -> dict[str, tuple[float, float | None]]:
     return out
 
 
+def fit_name(parameter: str) -> str:
+    """The fit's own name of a history parameter: acc_scale_z → 'acc M[z,z]'."""
+    sensor, kind, axis = parameter.split("_")
+    return f"{sensor} M[{axis},{axis}]" if kind == "scale" else f"{sensor} bias {axis}"
+
+
+def undetermined(cal: Calibration) -> set[str]:
+    """History parameters the calibration's sweep did not determine (its report says)."""
+    extra = cal.model_extra or {}
+    blocks = ((extra.get("report") or {}).get("observability") or {}).values()
+    named = {name for block in blocks for name in block.get("undetermined", [])}
+    return {p for p in main_parameters(cal) if fit_name(p) in named}
+
+
 def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dict[str, Any]:
     """Group stored calibrations (their listing row, the calibration) by device and method.
 
@@ -52,7 +68,11 @@ def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dic
     for row, cal in entries:
         extra = cal.model_extra or {}
         device = str(extra.get("device") or UNKNOWN_DEVICE)
-        params = {k: {"value": v, "std": s} for k, (v, s) in main_parameters(cal).items()}
+        loose = undetermined(cal)
+        params = {
+            k: {"value": v, "std": s, "determined": k not in loose}
+            for k, (v, s) in main_parameters(cal).items()
+        }
         groups.setdefault((device, row["method"]), []).append(
             {
                 "id": row["id"],
@@ -69,9 +89,11 @@ def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dic
         for name, p in first.items():
             change = last[name]["value"] - p["value"]
             sigma = p["std"]
+            both = p["determined"] and last[name]["determined"]
             drift[name] = {
                 "change": change,
-                "sigmas": abs(change) / sigma if sigma else None,
+                "sigmas": abs(change) / sigma if sigma and both else None,
+                "determined": both,
             }
         devices.append({"device": device, "method": method, "calibrations": cals, "drift": drift})
     return {"devices": devices, "largest_drift_sigmas": _largest(devices)}

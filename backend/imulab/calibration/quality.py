@@ -37,34 +37,35 @@ def coverage_percent(vectors: Arr) -> float:
 
 def residual_figures(
     acc_cal: Arr,
-    mag_cal: Arr,
-    field_uT: float,
+    mag_cal: Arr | None,
+    field_uT: float | None,
     acc_expected: Arr | None = None,
     mag_expected: Arr | None = None,
 ) -> dict[str, float]:
-    """Figures over static poses (calibrated means, one row per pose)."""
+    """Figures over static poses (calibrated means, one row per pose); the magnetometer's
+    only where there is one."""
     acc_norm = np.linalg.norm(acc_cal, axis=1)
-    mag_norm = np.linalg.norm(mag_cal, axis=1)
-    dip = np.degrees(
-        np.arcsin(np.clip(np.sum(acc_cal * mag_cal, axis=1) / (acc_norm * mag_norm), -1.0, 1.0))
-    )
-    figures = {
-        "acc_norm_residual_mg_rms": float(1000 * np.sqrt(np.mean((acc_norm - 1.0) ** 2))),
-        "mag_field_uT": float(field_uT),
-        "mag_fit_error_percent": float(
-            100 * np.sqrt(np.mean((mag_norm - field_uT) ** 2)) / field_uT
-        ),
-        "mag_variance_percent": float(100 * np.std(mag_norm) / np.mean(mag_norm)),
-        "mag_wobble_percent": float(100 * (mag_norm.max() - mag_norm.min()) / (2 * field_uT)),
-        "mag_coverage_percent": coverage_percent(mag_cal),
-        "dip_angle_deg": float(np.mean(dip)),
-        "dip_spread_deg": float(np.std(dip)),
-    }
+    figures = {"acc_norm_residual_mg_rms": float(1000 * np.sqrt(np.mean((acc_norm - 1.0) ** 2)))}
+    if mag_cal is not None and field_uT is not None:
+        mag_norm = np.linalg.norm(mag_cal, axis=1)
+        cos_dip = np.sum(acc_cal * mag_cal, axis=1) / (acc_norm * mag_norm)
+        dip = np.degrees(np.arcsin(np.clip(cos_dip, -1.0, 1.0)))
+        figures |= {
+            "mag_field_uT": float(field_uT),
+            "mag_fit_error_percent": float(
+                100 * np.sqrt(np.mean((mag_norm - field_uT) ** 2)) / field_uT
+            ),
+            "mag_variance_percent": float(100 * np.std(mag_norm) / np.mean(mag_norm)),
+            "mag_wobble_percent": float(100 * (mag_norm.max() - mag_norm.min()) / (2 * field_uT)),
+            "mag_coverage_percent": coverage_percent(mag_cal),
+            "dip_angle_deg": float(np.mean(dip)),
+            "dip_spread_deg": float(np.std(dip)),
+        }
     if acc_expected is not None:
         figures["acc_vector_residual_mg_rms"] = float(
             1000 * np.sqrt(np.mean(np.sum((acc_cal - acc_expected) ** 2, axis=1)))
         )
-    if mag_expected is not None:
+    if mag_cal is not None and mag_expected is not None:
         figures["mag_vector_residual_uT_rms"] = float(
             np.sqrt(np.mean(np.sum((mag_cal - mag_expected) ** 2, axis=1)))
         )
@@ -83,6 +84,11 @@ def gates(figures: dict[str, float], thresholds: QualityGates) -> dict[str, Any]
             figures["acc_norm_residual_mg_rms"], thresholds.acc_norm_residual_mg
         )
     }
+    out: dict[str, Any] = {
+        "accelerometer": {"pass": all(c["pass"] for c in acc.values()), "checks": acc}
+    }
+    if "mag_fit_error_percent" not in figures:
+        return out
     mag = {
         "fit_error_percent": check(
             figures["mag_fit_error_percent"], thresholds.mag_fit_error_percent
@@ -94,7 +100,32 @@ def gates(figures: dict[str, float], thresholds: QualityGates) -> dict[str, Any]
         "wobble_percent": check(figures["mag_wobble_percent"], thresholds.mag_wobble_percent),
         "dip_spread_deg": check(figures["dip_spread_deg"], thresholds.dip_spread_deg),
     }
-    return {
-        "accelerometer": {"pass": all(c["pass"] for c in acc.values()), "checks": acc},
-        "magnetometer": {"pass": all(c["pass"] for c in mag.values()), "checks": mag},
-    }
+    out["magnetometer"] = {"pass": all(c["pass"] for c in mag.values()), "checks": mag}
+    return out
+
+
+GATE_WORDS = {
+    "norm_residual_mg": ("norm residual", "mg"),
+    "fit_error_percent": ("fit error", "%"),
+    "coverage_percent": ("coverage", "%"),
+    "variance_percent": ("variance", "%"),
+    "wobble_percent": ("wobble", "%"),
+    "dip_spread_deg": ("dip spread", "°"),
+}
+
+
+def describe_gates(quality: dict[str, Any]) -> list[str]:
+    """One line per sensor: PASS or FAIL, and each failing check against its limit."""
+    lines = []
+    for sensor, verdict in quality.items():
+        failed = []
+        for name, c in verdict["checks"].items():
+            if not c["pass"]:
+                words, unit = GATE_WORDS.get(name, (name, ""))
+                below = "<" if name == "coverage_percent" else ">"
+                failed.append(f"{words} {c['value']:.3g} {unit} {below} {c['limit']:g} {unit}")
+        state = "PASS" if verdict["pass"] else "FAIL: " + "; ".join(failed)
+        if not verdict["checks"].get("coverage_percent", {"pass": True})["pass"]:
+            state += " (the field's directions cover too little of the sphere: sweep more poses)"
+        lines.append(f"{sensor}: {state}")
+    return lines

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 from dataclasses import replace
@@ -11,6 +12,7 @@ from pathlib import Path
 from imulab.acquisition.sweep_csv import (
     SweepCsvError,
     read_sweep_csv,
+    sweep_meta_path,
     write_sweep_csv,
 )
 from imulab.calibration.contract import (
@@ -20,6 +22,7 @@ from imulab.calibration.contract import (
     parse_calibration,
 )
 from imulab.calibration.fit import fit, source_entry
+from imulab.calibration.quality import describe_gates
 from imulab.interop.exports import c_header, imucal_json
 from imulab.interop.imu_tk import CountsToUnits, import_imu_tk
 from imulab.interop.imucal import import_imucal
@@ -36,23 +39,45 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for path in args.sweeps:
         sweeps.append(read_sweep_csv(path))
         sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
-    cal = fit(
-        sweeps, args.method, sources, rig=load_rig_config(args.rig_config), device=args.device
-    )
+    device = args.device or recorded_device(args.sweeps)
+    cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config), device=device)
     out = Path(args.out)
     write_atomically(out, cal.to_json())
     report = cal.model_dump().get("report", {})
     log.info(
-        "%s fit of %d pose(s): accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
+        "%s fit of %d pose(s)%s: accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
         args.method,
         report.get("poses", 0),
+        f" of {device}" if device else "",
         report.get("accelerometer_norm_residual_mg_rms", math.nan),
         report.get("magnetometer_norm_residual_uT_rms", math.nan),
     )
+    quality = report.get("quality", {})
+    for line, verdict in zip(describe_gates(quality), quality.values(), strict=True):
+        (log.info if verdict["pass"] else log.warning)("quality gate, %s", line)
     for note in report.get("notes", []):
         log.warning("%s", note)
     log.info("calibration written to %s", out)
     return 0
+
+
+def recorded_device(paths: list[str]) -> str | None:
+    """The IMU's name from the sweeps' metadata files (`RUN.meta.json`, written by `imulab
+    sweep`), when they agree; None without them."""
+    devices = set()
+    for path in paths:
+        meta = sweep_meta_path(path)
+        if meta.is_file():
+            try:
+                devices.add(json.loads(meta.read_text())["rig"]["device_id"])
+            except (ValueError, KeyError, TypeError):
+                log.warning("%s is not a sweep's metadata file: ignored", meta)
+    if len(devices) > 1:
+        raise SweepCsvError(
+            f"the sweeps were recorded with different IMUs ({', '.join(sorted(devices))}): "
+            "fit them separately, or name the device with --device"
+        )
+    return devices.pop() if devices else None
 
 
 def write_atomically(path: str | Path, text: str) -> None:

@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 
 from imulab import __version__
+from imulab.acquisition.storage import Storage, hide_password
 from imulab.devices.registry import UnknownRigError, rig_kinds
+from imulab.paths import default_database, default_frontend
 from imulab.server.settings import SettingsError
 
 log = logging.getLogger("imulab")
@@ -45,9 +47,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = ServerSettings(
         host=args.host,
         port=args.port,
-        database=args.db,
+        database=args.db or default_database(),
         rig_config=Path(args.rig_config) if args.rig_config else None,
-        frontend_dir=Path(args.frontend),
+        frontend_dir=Path(args.frontend) if args.frontend else default_frontend(),
         viser_port=None if args.no_3d else args.viser_port,
         token=read_token(args),
         allowed_hosts=tuple(h.strip() for h in allowed if h.strip()),
@@ -60,8 +62,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     )
     if args.rig and args.rig not in rig_kinds():
         raise UnknownRigError(f"unknown rig {args.rig!r}; available: {', '.join(rig_kinds())}")
+    Storage(settings.database).close()  # a database it cannot open is one line, not a traceback
     app = create_app(settings)
     log.info("imulab %s at http://%s:%d", __version__, args.host, args.port)
+    log.info("database: %s", hide_password(str(settings.database)))
+    frontend = settings.frontend_dir
+    if frontend is None or not (frontend / "index.html").is_file():
+        log.warning("the console is not built (%s): run `make install`", frontend or "no checkout")
     # The device thread wakes for every IMU line (~1 ms at a fast simulated clock); with
     # Python's default 5 ms switch interval it can wait that long for the event loop to let
     # go of the interpreter, and the stream slows down.

@@ -20,7 +20,7 @@ from imulab.interop.exports import c_header, imucal_json
 from imulab.rig.config import RigConfig
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.live_fusion import LiveFusion
-from imulab.server.session import SweepJob
+from imulab.server.session import BusyError, SweepJob
 from imulab.server.state import AppState
 
 router = APIRouter(prefix="/api")
@@ -89,11 +89,23 @@ def plan_check(body: PlanCheckRequest, request: Request) -> dict[str, Any]:
 
 # --- sweeps --------------------------------------------------------------------------------
 def _job(request: Request, job_id: str) -> SweepJob:
-    session = app_state(request).require_session()
-    try:
+    """A sweep the connected rig is running or ran; one from an earlier connection or server
+    has ended and cannot be steered (409), an unknown one is 404."""
+    session = app_state(request).session
+    if session is not None and job_id in session.jobs:
         return session.jobs[job_id]
-    except KeyError:
-        raise NotFound(f"no sweep {job_id!r} on the connected rig") from None
+    stored = _stored_sweep(request, job_id)
+    raise BusyError(f"sweep {job_id} has ended ({stored['status']}): nothing to steer")
+
+
+def _stored_sweep(request: Request, job_id: str) -> dict[str, Any]:
+    try:
+        stored = app_state(request).storage.job(job_id)
+    except NotFound:
+        raise NotFound(f"no sweep {job_id!r}") from None
+    if stored["kind"] != "sweep":
+        raise NotFound(f"no sweep {job_id!r} ({job_id} is a {stored['kind']} job)")
+    return stored
 
 
 @router.post("/sweeps", status_code=201)
@@ -117,13 +129,23 @@ def list_sweeps(request: Request) -> list[dict[str, Any]]:
 
 @router.get("/sweeps/{job_id}")
 def get_sweep(job_id: str, request: Request) -> dict[str, Any]:
-    return _job(request, job_id).as_dict()
+    """The sweep's state; after a reconnect or a restart, as it was last stored."""
+    session = app_state(request).session
+    if session is not None and job_id in session.jobs:
+        return session.jobs[job_id].as_dict()
+    stored = _stored_sweep(request, job_id)
+    return {**stored["detail"], "status": stored["status"]}
 
 
 @router.get("/sweeps/{job_id}/poses")
 def sweep_poses(job_id: str, request: Request) -> list[list[float]]:
     """The sweep's poses in visiting order: [index, mount, q1_deg, q2_deg]."""
-    return [[p.index, p.mount, p.q1_deg, p.q2_deg] for p in expand(_job(request, job_id).plan)]
+    session = app_state(request).session
+    if session is not None and job_id in session.jobs:
+        plan = session.jobs[job_id].plan
+    else:
+        plan = SweepPlan.model_validate(_stored_sweep(request, job_id)["detail"]["plan"])
+    return [[p.index, p.mount, p.q1_deg, p.q2_deg] for p in expand(plan)]
 
 
 @router.post("/sweeps/{job_id}/pause")

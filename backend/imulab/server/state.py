@@ -52,6 +52,7 @@ class AppState:
         # The calibration the live stream applies (id, calibration), if one is active.
         self.active_calibration: tuple[str, Calibration] | None = None
         self.trainings: dict[str, TrainingJob] = {}
+        self._connected: tuple[str, int, float, dict[str, str]] | None = None  # to reopen
         self._lock = threading.Lock()
 
     def connect(
@@ -62,26 +63,44 @@ class AppState:
         if kind not in rig_kinds():
             raise UnknownRigError(f"unknown rig {kind!r}; available: {', '.join(rig_kinds())}")
         with self._lock:
+            previous = self._connected
             if self.session is not None:
                 if self.session.busy:
                     raise BusyError("the connected rig is running a sweep; abort it first")
-                self.session.close()
+                self.session.close()  # its ports are free for the new one
                 self.session = None
-            config = with_ports(self.rig_config, ports or {})
-            backend = open_rig(kind, config, seed=seed, speed=speed)
-            self.session = RigSession(
-                backend, config, self.storage, self.live, self.documents, self.scene
-            )
-            if self.active_calibration is not None:
-                cal_id, cal = self.active_calibration
-                self.session.fusion = LiveFusion(cal_id, cal, self.rig_config)
-            return self.session
+            try:
+                return self._open(kind, seed, speed, ports or {})
+            except Exception as exc:
+                if previous is None:
+                    raise
+                # A failed connect must not leave the lab without the rig it had.
+                self._open(*previous)
+                exc.args = (
+                    f"{exc.args[0] if exc.args else exc} (the {previous[0]} rig that "
+                    "was connected is connected again)",
+                    *exc.args[1:],
+                )
+                raise
+
+    def _open(self, kind: str, seed: int, speed: float, ports: dict[str, str]) -> RigSession:
+        config = with_ports(self.rig_config, ports)
+        backend = open_rig(kind, config, seed=seed, speed=speed)
+        self.session = RigSession(
+            backend, config, self.storage, self.live, self.documents, self.scene
+        )
+        self._connected = (kind, seed, speed, ports)
+        if self.active_calibration is not None:
+            cal_id, cal = self.active_calibration
+            self.session.fusion = LiveFusion(cal_id, cal, self.rig_config)
+        return self.session
 
     def disconnect(self) -> None:
         with self._lock:
             if self.session is not None:
                 self.session.close()
                 self.session = None
+            self._connected = None
 
     def require_session(self) -> RigSession:
         session = self.session

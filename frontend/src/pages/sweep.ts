@@ -108,7 +108,7 @@ export function showJob(job: Job): void {
 }
 
 export async function refreshJob(): Promise<void> {
-  if (!shared.job) return;
+  if (!shared.job || !shared.sweepActive) return; // an ended sweep does not change
   try {
     const before = shared.job;
     const job = await api.sweep(before.id);
