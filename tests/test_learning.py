@@ -144,12 +144,14 @@ def test_bad_input_gets_clear_errors(
     )
     with pytest.raises(FitError, match="no joint angles"):
         train(no_rig, rig_config, TrainOptions(arch="seed", inputs="raw"))
-    with pytest.raises(FitError, match="needs --calibration"):
+    with pytest.raises(FitError, match="needs a calibration"):
         train(data, rig_config, TrainOptions(arch="hybrid"))
 
 
 def test_train_and_predict_from_the_cli(
-    part: tuple[SweepData, SweepData, Calibration], tmp_path: Path
+    part: tuple[SweepData, SweepData, Calibration],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     data, other, cal = part
     sweep, second = tmp_path / "s.csv", tmp_path / "o.csv"
@@ -178,6 +180,17 @@ def test_train_and_predict_from_the_cli(
     )
     saved = json.loads(model.read_text())
     assert "separate_sweep" in saved["metrics"]
+    # the defaults, as a new user types them: hybrid, calibrated, no calibration given
+    capsys.readouterr()
+    defaults = tmp_path / "defaults.json"
+    assert main(["train", str(sweep), "--max-epochs", "50", "--out", str(defaults)]) == 0
+    err = capsys.readouterr().err
+    assert "no --calibration: fitted one with the full method" in err
+    assert json.loads(defaults.read_text())["calibration"]["method"] == "full"
+    # a route that needs far more poses than the run has is warned about before it trains
+    args = ["train", str(sweep), "--arch", "seed", "--inputs", "raw", "--max-epochs", "5"]
+    assert main([*args, "--out", str(tmp_path / "few.json")]) == 0
+    assert "too few for the seed route" in capsys.readouterr().err
     for source in (model, tmp_path / "cal.json"):
         out = tmp_path / f"angles-{source.stem}.csv"
         assert main(["predict", str(source), str(second), "--out", str(out)]) == 0
@@ -204,7 +217,20 @@ def test_training_job_over_the_api(tmp_path: Path) -> None:
             assert time.monotonic() < deadline
             time.sleep(0.05)
         run = job["id"]
-        assert client.post(f"/api/runs/{run}/train", json={"arch": "hybrid"}).status_code == 422
+        # the defaults work: a hybrid with no calibration fits one from the run and says so
+        advice = client.get(f"/api/runs/{run}/train/advice", params={"arch": "hybrid"}).json()
+        assert advice["needs_calibration"] and advice["poses"] == 24
+        assert "too few even for the hybrid route" in advice["warning"]
+        hybrid = client.post(f"/api/runs/{run}/train", json={"max_epochs": 50}).json()
+        deadline = time.monotonic() + 60
+        while (h := client.get(f"/api/trainings/{hybrid['id']}").json())["state"] != "completed":
+            assert h["state"] in ("queued", "running") and time.monotonic() < deadline, h
+            time.sleep(0.05)
+        assert any("fitted one with the full method" in n for n in h["notes"])
+        assert any("too few" in n for n in h["notes"])  # the warning stays with the job
+        stored = {c["id"]: c for c in client.get(f"/api/calibrations?run_id={run}").json()}
+        assert stored[h["calibration_id"]]["method"] == "full"
+        assert h["metrics"]["test"]["q2"]["rmse_deg"] < 2.0
         cal_id = client.post(f"/api/runs/{run}/fit", json={}).json()["id"]
         with client.websocket_connect("/ws/documents") as docs:
             started = client.post(

@@ -7,6 +7,8 @@ import json
 import logging
 from pathlib import Path
 
+import numpy as np
+
 from imulab.acquisition.sweep_csv import (
     concat,
     read_sweep_csv,
@@ -14,7 +16,12 @@ from imulab.acquisition.sweep_csv import (
 from imulab.calibration.contract import (
     load_calibration,
 )
-from imulab.commands.calibration import load_model_or_calibration, write_atomically
+from imulab.commands.calibration import (
+    load_model_or_calibration,
+    recorded_device,
+    write_atomically,
+)
+from imulab.learning.advice import advise
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics
 from imulab.learning.model_file import NetworkModel
@@ -25,11 +32,24 @@ log = logging.getLogger("imulab")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from imulab.learning.train import TrainOptions, train
+    from imulab.learning.train import TrainOptions, default_calibration, train
 
     rig = load_rig_config(args.rig_config)
     data = concat([read_sweep_csv(p) for p in args.sweeps])
+    advice = advise(args.arch, args.inputs, len(np.unique(data.pose[data.pose >= 0])))
+    if advice.warning:
+        log.warning("warning: %s", advice.warning)
     cal = load_calibration(args.calibration) if args.calibration else None
+    if cal is None and advice.needs_calibration:
+        cal = default_calibration(data, rig, recorded_device(args.sweeps))
+        report = cal.model_dump()["report"]
+        log.info(
+            "no --calibration: fitted one with the full method from the training sweep "
+            "(%d poses, accelerometer %.2f mg, magnetometer %.3f µT RMS)",
+            report["poses"],
+            report["accelerometer_norm_residual_mg_rms"],
+            report["magnetometer_norm_residual_uT_rms"],
+        )
     opts = TrainOptions(
         arch=args.arch,
         inputs=args.inputs,

@@ -231,7 +231,10 @@ def train(
         raise FitError(f"unknown architecture {opts.arch!r}; available: {', '.join(ARCHS)}")
     inputs: Inputs = "calibrated" if opts.arch == "hybrid" else opts.inputs
     if inputs == "calibrated" and cal is None:
-        raise FitError(f"the {opts.arch} route with calibrated inputs needs --calibration")
+        raise FitError(
+            f"the {opts.arch} route with calibrated inputs needs a calibration "
+            "(default_calibration() fits one from the training sweep)"
+        )
     data = static_rows(sweep)
     split = split_by_pose(data, opts.seed)
     spec = SPECS.get(opts.arch, _Spec((64, 64), "silu", "sincos", 0.0))
@@ -290,6 +293,14 @@ def train(
         "metrics": metrics,
     }
     return NetworkModel.model_validate({**model.model_dump(), **extra})
+
+
+def default_calibration(sweep: SweepData, rig: RigConfig, device: str | None = None) -> Calibration:
+    """The calibration a route needs when none is given: the full method on the training
+    sweep itself (the geometric route's own answer, as the hybrid starts from it)."""
+    from imulab.calibration.fit import fit
+
+    return fit([sweep], "full", rig=rig, device=device)
 
 
 def cancel_flag() -> tuple[threading.Event, Progress]:

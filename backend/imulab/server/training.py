@@ -13,9 +13,16 @@ import numpy as np
 from imulab.acquisition.storage import Storage, new_id
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
+from imulab.learning.advice import needs_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.model_file import NetworkModel
-from imulab.learning.train import TrainingCancelled, TrainOptions, predict_angles, train
+from imulab.learning.train import (
+    TrainingCancelled,
+    TrainOptions,
+    default_calibration,
+    predict_angles,
+    train,
+)
 from imulab.rig.config import RigConfig
 from imulab.server.hubs import Hub
 
@@ -36,6 +43,8 @@ class TrainingJob:
     model: NetworkModel | None = None
     # Per held-out (test) pose: [q1 true, q2 true, q1 predicted, q2 predicted], degrees.
     test_poses: list[list[float]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # warnings, and what was done for it
+    calibration_id: str | None = None  # the calibration it trained with, if any
     cancel: threading.Event = field(default_factory=threading.Event)
 
     def as_dict(self) -> dict[str, Any]:
@@ -56,6 +65,8 @@ class TrainingJob:
             "error": self.error,
             "metrics": metrics,
             "test_poses": self.test_poses,
+            "notes": self.notes,
+            "calibration_id": self.calibration_id,
         }
 
     def record(self) -> dict[str, Any]:
@@ -87,6 +98,7 @@ def start_training(
     documents: Hub[dict[str, Any]],
     storage: Storage,
     finished: Callable[[TrainingJob], object] = lambda job: None,
+    device: str | None = None,
 ) -> threading.Thread:
     """Run the job in its own thread, publishing progress documents and storing the job;
     `finished` is called once it is stored for good (its model then lives in storage)."""
@@ -116,9 +128,18 @@ def start_training(
         return not job.cancel.is_set()
 
     def work() -> None:
+        nonlocal cal
         job.state = "running"
         save()
         try:
+            if cal is None and needs_calibration(job.options.arch, job.options.inputs):
+                cal = default_calibration(data, rig, device)
+                job.calibration_id = storage.add_calibration(job.run_id, "full", cal.to_json())
+                job.notes.append(
+                    f"no calibration chosen: fitted one with the full method from the run "
+                    f"({job.calibration_id})"
+                )
+                save()
             job.model = train(data, rig, job.options, cal, progress)
             job.test_poses = test_pose_predictions(job.model, data, rig, job.options.seed)
             job.state = "completed"

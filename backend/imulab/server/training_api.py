@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from pydantic import Field
@@ -12,10 +13,10 @@ from pydantic import Field
 from imulab.acquisition.storage import NotFound
 from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import parse_calibration
+from imulab.learning.advice import advise
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.train import TrainOptions
 from imulab.server.api import Body, app_state, attachment, run_csv_text
-from imulab.server.errors import BadUpload
 from imulab.server.session import BusyError
 from imulab.server.training import TrainingJob, start_training
 
@@ -40,9 +41,24 @@ def _training(request: Request, job_id: str) -> TrainingJob:
         raise BusyError(f"training {job_id} has already ended ({stored['status']})") from None
 
 
+@router.get("/runs/{run_id}/train/advice")
+def train_advice(
+    run_id: str,
+    request: Request,
+    arch: Literal["seed", "sincos", "hybrid", "sklearn"] = "hybrid",
+    inputs: Literal["raw", "calibrated"] = "calibrated",
+) -> dict[str, Any]:
+    """Before training: the run's poses against what the route needs, and whether a
+    calibration will be fitted for it (none chosen and the route needs one)."""
+    record = app_state(request).storage.run(run_id)
+    return advise(arch, inputs, record.poses_done).as_dict()
+
+
 @router.post("/runs/{run_id}/train", status_code=201)
 def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, Any]:
-    """Train a network on a stored run; progress arrives on /ws/documents."""
+    """Train a network on a stored run; progress arrives on /ws/documents. A route that
+    needs a calibration, given none, fits one with the full method from the run (stored
+    with the run's calibrations) and says so in the job's `notes`."""
     state = app_state(request)
     if len(state.trainings) >= MAX_CONCURRENT_TRAININGS:
         raise BusyError(
@@ -52,15 +68,14 @@ def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, 
     cal = None
     if body.calibration_id is not None:
         cal = parse_calibration(state.storage.calibration_json(body.calibration_id))
-    elif body.arch == "hybrid" or body.inputs == "calibrated":
-        raise BadUpload(
-            f"the {body.arch} route with calibrated inputs needs calibration_id (fit the run first)"
-        )
     options = TrainOptions(
         arch=body.arch, inputs=body.inputs, seed=body.seed, max_epochs=body.max_epochs
     )
     split_by_pose(static_rows(data), body.seed)  # refuse bad data now, not in the thread
     job = TrainingJob(run_id, options)
+    advice = advise(body.arch, body.inputs, len(np.unique(data.pose[data.pose >= 0])))
+    if advice.warning:
+        job.notes.append(advice.warning)
     state.trainings[job.id] = job
     start_training(
         job,
@@ -70,6 +85,7 @@ def start_train(run_id: str, body: TrainRequest, request: Request) -> dict[str, 
         state.documents,
         state.storage,
         finished=lambda done: state.trainings.pop(done.id, None),  # stored: its model too
+        device=state.storage.run(run_id).rig.get("device_id"),
     )
     return job.as_dict()
 
