@@ -27,6 +27,7 @@ from imulab.devices.faults import FAULTS, NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
 from imulab.interop.imu_tk import CountsToUnits
+from imulab.interop.units import UNIT_CHOICES
 from imulab.learning.model_file import ModelError
 from imulab.rig.config import RigConfigError
 from imulab.server.settings import SettingsError
@@ -101,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     imp.add_argument("--acc-counts-per-g", type=float, default=CountsToUnits.acc_counts_per_g)
     imp.add_argument("--gyro-counts-per-dps", type=float, default=CountsToUnits.gyro_counts_per_dps)
+    imp.add_argument(
+        "--units",
+        default="auto",
+        choices=UNIT_CHOICES,
+        help="imu-tk: the capture's units (default: found from gravity at rest and the turns)",
+    )
     imp.add_argument("--sampling-hz", type=float, default=102.4, help="imucal session rate")
     imp.add_argument("--out", required=True, help="sweep CSV to write")
     imp.set_defaults(func=cmd_import)

@@ -25,9 +25,11 @@ COLUMNS = (
 )  # fmt: skip
 REQUIRED = COLUMNS[:-1]
 JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
+GYRO_COLUMNS = ("gx", "gy", "gz")
 MAG_COLUMNS = ("mx", "my", "mz")
-# Empty cells allowed: no rig (joints), no temperature sensor, or a 6-axis IMU (no mag).
-OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, *MAG_COLUMNS, "temp")
+# Empty cells allowed: no rig (joints), no temperature sensor, a 6-axis IMU (no mag) or an
+# e-compass (no gyro). A sensor's three columns are all filled or all empty, on every row.
+OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, *GYRO_COLUMNS, *MAG_COLUMNS, "temp")
 
 # Beyond these magnitudes a value is no reading in the contract's units (a 1e308, counts
 # where g belong): refused with the line and column, before any fit tries to use it.
@@ -119,6 +121,10 @@ class SweepData:
             temp_c=np.full(n, np.nan),
             source=source,
         )
+
+    @property
+    def has_gyroscope(self) -> bool:
+        return bool(np.isfinite(self.gyro_dps).all()) and len(self) > 0
 
     @property
     def has_magnetometer(self) -> bool:
@@ -218,13 +224,17 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
     if not values["t"]:
         raise SweepCsvError(f"{source} has a header but no samples")
     col = {k: np.asarray(v, dtype=float) for k, v in values.items()}
-    mag_empty = np.isnan(np.column_stack([col[c] for c in MAG_COLUMNS]))
-    if mag_empty.any() and not mag_empty.all():
-        line = int(np.flatnonzero(mag_empty.any(axis=1) & ~mag_empty.all())[0]) + 2
-        raise SweepCsvError(
-            f"{source}: the magnetometer columns are empty on some rows only (first near "
-            f"data row {line - 1}); leave them empty everywhere for a 6-axis IMU"
-        )
+    for sensor, columns, device in (
+        ("magnetometer", MAG_COLUMNS, "a 6-axis IMU"),
+        ("gyroscope", GYRO_COLUMNS, "an accelerometer + magnetometer part"),
+    ):
+        empty = np.isnan(np.column_stack([col[c] for c in columns]))
+        if empty.any() and not empty.all():
+            first = int(np.flatnonzero(empty.any(axis=1))[0]) + 1
+            raise SweepCsvError(
+                f"{source}: the {sensor} columns are empty on some rows only (first at data "
+                f"row {first}); leave them empty on every row for {device}"
+            )
     for name in ("mount", "pose"):
         if not np.all(col[name] == np.round(col[name])):
             raise SweepCsvError(f"{source}: column {name} must hold whole numbers")

@@ -86,6 +86,17 @@ class Calibration(BaseModel):
         return json.dumps(self.model_dump(mode="json", exclude_none=True), indent=2) + "\n"
 
 
+NO_GYROSCOPE_NOTE = (
+    "gyroscope: the capture has no gyroscope (an accelerometer + magnetometer part): its "
+    "section is the identity, marked fitted: false"
+)
+
+
+def uncalibrated_gyroscope() -> GyroCalibration:
+    """The gyroscope section of a part without one: the identity, marked as not fitted."""
+    return GyroCalibration(unit="deg/s", bias=[0.0] * 3, matrix=np.eye(3).tolist(), fitted=False)
+
+
 def identity_calibration() -> Calibration:
     """A calibration that changes nothing."""
     eye = np.eye(3).tolist()

@@ -62,8 +62,9 @@ def diagnostics(data: SweepData, cal: Calibration) -> dict[str, Any]:
         "acc_raw_g": _rounded(stats.acc_g),
         "acc_cal_g": _rounded(acc_cal),
         "acc_norm_residual_mg": np.round(acc_norm_mg, 4).tolist(),
-        "gyro_raw_dps": _rounded(stats.gyro_dps),
-        "gyro_cal_dps": _rounded(gyro_cal),
+        # None for a part without a gyroscope (an e-compass)
+        "gyro_raw_dps": _rounded(stats.gyro_dps) if data.has_gyroscope else None,
+        "gyro_cal_dps": _rounded(gyro_cal) if data.has_gyroscope else None,
         "gravity_direction": _rounded(up, 4),
         "coverage": {
             "share_of_sphere": sphere_coverage(up),
@@ -72,8 +73,12 @@ def diagnostics(data: SweepData, cal: Calibration) -> dict[str, Any]:
         },
         "summary": {
             "acc_norm_residual_mg_rms": float(np.sqrt(np.mean(acc_norm_mg**2))),
-            "gyro_raw_mean_dps": np.mean(stats.gyro_dps, axis=0).tolist(),
-            "gyro_cal_rms_dps": float(np.sqrt(np.mean(gyro_cal**2))),
+            "gyro_raw_mean_dps": np.mean(stats.gyro_dps, axis=0).tolist()
+            if data.has_gyroscope
+            else None,
+            "gyro_cal_rms_dps": float(np.sqrt(np.mean(gyro_cal**2)))
+            if data.has_gyroscope
+            else None,
         },
     }
     if data.has_magnetometer:

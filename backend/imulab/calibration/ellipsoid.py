@@ -20,7 +20,13 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from imulab.acquisition.sweep_csv import SweepData
-from imulab.calibration.contract import Calibration, GyroCalibration, SensorCalibration
+from imulab.calibration.contract import (
+    NO_GYROSCOPE_NOTE,
+    Calibration,
+    GyroCalibration,
+    SensorCalibration,
+    uncalibrated_gyroscope,
+)
 from imulab.calibration.gyro_gravity import fit_gyro_from_gravity
 from imulab.calibration.poses import FitError, PoseStats
 from imulab.rig.config import RigConfig
@@ -188,22 +194,13 @@ def fit_ellipsoid(
             1000 * np.sqrt(np.mean((norm_d - 1.0) ** 2))
         )
 
-    weights = stats.n_samples / stats.n_samples.sum()
-    g_b = weights @ stats.gyro_dps
-    g_b_std = np.full(
-        3, float(np.sqrt(np.sum(weights**2 * stats.mean_sigma(stats.gyro_noise_dps) ** 2)))
+    gyroscope = (
+        _gyroscope(data, stats, (stats.acc_g - b_a) @ T_a.T, notes, report)
+        if data.has_gyroscope
+        else uncalibrated_gyroscope()
     )
-    gyro_fit = fit_gyro_from_gravity(data, stats, (stats.acc_g - b_a) @ T_a.T, g_b)
-    if gyro_fit is None:
-        g_M, g_M_std = np.eye(3), None
-        notes.append(
-            "gyroscope: too few tilting moves between still intervals for its scale "
-            "and misalignment; bias only (turns about the vertical do not count)"
-        )
-    else:
-        g_M, g_M_std = gyro_fit.matrix, gyro_fit.matrix_std.tolist()
-        report["gyro_transitions_used"] = gyro_fit.transitions
-        report["gyro_gravity_residual_deg_rms"] = gyro_fit.residual_deg
+    if not data.has_gyroscope:
+        notes.append(NO_GYROSCOPE_NOTE)
 
     if data.has_magnetometer:
         b_m, M_sym, b_m_std, M_std, field = fit_magnetometer(data.mag_uT, rig.fit.earth_field_uT)
@@ -241,14 +238,38 @@ def fit_ellipsoid(
             bias_std=b_a_std.tolist(),
             matrix_std=T_a_std.tolist(),
         ),
-        gyroscope=GyroCalibration(
-            unit="deg/s",
-            bias=g_b.tolist(),
-            matrix=g_M.tolist(),
-            bias_std=g_b_std.tolist(),
-            matrix_std=g_M_std,
-        ),
+        gyroscope=gyroscope,
         magnetometer=magnetometer,
         frame="the accelerometer's axes: x along its x axis, y in its xy plane",
     )
     return cal, report
+
+
+def _gyroscope(
+    data: SweepData, stats: PoseStats, acc_cal: Arr, notes: list[str], report: dict[str, Any]
+) -> GyroCalibration:
+    """Bias from the still intervals; scale and misalignment from how the moves between
+    them turn gravity, when there are enough tilting moves."""
+    weights = stats.n_samples / stats.n_samples.sum()
+    g_b = weights @ stats.gyro_dps
+    g_b_std = np.full(
+        3, float(np.sqrt(np.sum(weights**2 * stats.mean_sigma(stats.gyro_noise_dps) ** 2)))
+    )
+    gyro_fit = fit_gyro_from_gravity(data, stats, acc_cal, g_b)
+    if gyro_fit is None:
+        g_M, g_M_std = np.eye(3), None
+        notes.append(
+            "gyroscope: too few tilting moves between still intervals for its scale "
+            "and misalignment; bias only (turns about the vertical do not count)"
+        )
+    else:
+        g_M, g_M_std = gyro_fit.matrix, gyro_fit.matrix_std.tolist()
+        report["gyro_transitions_used"] = gyro_fit.transitions
+        report["gyro_gravity_residual_deg_rms"] = gyro_fit.residual_deg
+    return GyroCalibration(
+        unit="deg/s",
+        bias=g_b.tolist(),
+        matrix=g_M.tolist(),
+        bias_std=g_b_std.tolist(),
+        matrix_std=g_M_std,
+    )

@@ -53,10 +53,9 @@ def fit(
             "(use --method ellipsoid for a 6-axis IMU)"
         )
     _refuse_dead_channels(data)
-    if method == "ellipsoid" and not (data.pose >= 0).any():
-        data = replace(
-            data, pose=label_poses(data.t, data.acc_g, data.gyro_dps)
-        )  # find the still intervals
+    if method == "ellipsoid" and not (data.pose >= 0).any():  # find the still intervals
+        gyro = data.gyro_dps if data.has_gyroscope else None
+        data = replace(data, pose=label_poses(data.t, data.acc_g, gyro))
     try:
         cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
     except FitError:
@@ -94,7 +93,9 @@ def _gates_of(
 
 def _refuse_dead_channels(data: SweepData) -> None:
     """A channel that reads the same value in every sample is a dead sensor axis."""
-    sensors = [("accelerometer", data.acc_g), ("gyroscope", data.gyro_dps)]
+    sensors = [("accelerometer", data.acc_g)]
+    if data.has_gyroscope:
+        sensors.append(("gyroscope", data.gyro_dps))
     if data.has_magnetometer:
         sensors.append(("magnetometer", data.mag_uT))
     for name, values in sensors:

@@ -10,7 +10,13 @@ from numpy.typing import NDArray
 
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
-from imulab.calibration.contract import Calibration, GyroCalibration, SensorCalibration
+from imulab.calibration.contract import (
+    NO_GYROSCOPE_NOTE,
+    Calibration,
+    GyroCalibration,
+    SensorCalibration,
+    uncalibrated_gyroscope,
+)
 from imulab.calibration.full_method import TRIU, AccMagSolution, fit_acc_mag
 from imulab.calibration.gyro_fit import fit_gyro
 from imulab.calibration.observability import describe, sensor_observability
@@ -62,13 +68,17 @@ def fit_full(
     R_wi = _R_world_imu(ref, sol)
     up_expected = R_wi[:, 2, :]  # R_imu_world e_z = third row of R_world_imu
     field_expected = np.einsum("kji,j->ki", R_wi, sol.field_world)
-    gyro = fit_gyro(
-        data,
-        stats,
-        acc_cal,
-        (data.acc_g - sol.acc_bias) @ sol.acc_matrix.T,
-        {int(p): R_wi[i] for i, p in enumerate(stats.pose)},
-        rig.fit.joint_noise_deg,
+    gyro = (
+        fit_gyro(
+            data,
+            stats,
+            acc_cal,
+            (data.acc_g - sol.acc_bias) @ sol.acc_matrix.T,
+            {int(p): R_wi[i] for i, p in enumerate(stats.pose)},
+            rig.fit.joint_noise_deg,
+        )
+        if data.has_gyroscope
+        else None
     )
 
     field = float(np.linalg.norm(sol.field_world))
@@ -78,7 +88,7 @@ def fit_full(
     figures["acc_norm_residual_mg_rms_per_sample"] = float(
         1000 * np.sqrt(np.mean((per_sample - 1.0) ** 2))
     )
-    if gyro.move_residual_deg is not None:
+    if gyro is not None and gyro.move_residual_deg is not None:
         figures["gyro_move_residual_deg_rms"] = gyro.move_residual_deg
 
     names = sol.names
@@ -97,7 +107,7 @@ def fit_full(
             ),
         )
         if n is not None
-    ] + gyro.notes
+    ] + (gyro.notes if gyro is not None else [NO_GYROSCOPE_NOTE])
 
     def block(sl: slice) -> Arr:
         return std[sl]
@@ -133,7 +143,9 @@ def fit_full(
             bias_std=gyro.bias_std.tolist(),
             matrix_std=gyro.matrix_std.tolist(),
             g_sensitivity_std=gyro.g_sensitivity_std.tolist(),
-        ),
+        )
+        if gyro is not None
+        else uncalibrated_gyroscope(),
         magnetometer=SensorCalibration(
             unit="uT",
             bias=sol.mag_bias.tolist(),
@@ -163,7 +175,7 @@ def fit_full(
     report = {
         "poses": len(stats),
         "mounts": len(ref.mount_ids),
-        "gyro_moves_used": gyro.moves_used,
+        "gyro_moves_used": gyro.moves_used if gyro is not None else 0,
         "chi2_per_dof": sol.chi2_per_dof,
         "residuals": figures,
         "quality": gates(figures, rig.gates),

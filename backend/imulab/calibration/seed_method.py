@@ -15,7 +15,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from imulab.calibration.contract import Calibration, GyroCalibration, SensorCalibration
+from imulab.calibration.contract import (
+    NO_GYROSCOPE_NOTE,
+    Calibration,
+    GyroCalibration,
+    SensorCalibration,
+    uncalibrated_gyroscope,
+)
 from imulab.calibration.poses import FitError, PoseStats
 
 Arr = NDArray[np.float64]
@@ -100,10 +106,18 @@ def fit_seed(stats: PoseStats) -> tuple[Calibration, dict[str, Any]]:
         raise FitError("the accelerometer moves along fewer than two axes: the sweep is too small")
     a_b, a_s, a_bs, a_ss, _ = _diagonal_norm_fit(stats.acc_g, acc_excited, 1.0)
     m_b, m_s, m_bs, m_ss, field = _diagonal_norm_fit(stats.mag_uT, mag_excited, None)
-    g_b = np.median(stats.gyro_dps, axis=0)
-    g_bs = (
-        1.4826 * np.median(np.abs(stats.gyro_dps - g_b), axis=0) * np.sqrt(np.pi / 2 / len(stats))
-    )
+    if np.isfinite(stats.gyro_dps).all():
+        g_b = np.median(stats.gyro_dps, axis=0)
+        spread = 1.4826 * np.median(np.abs(stats.gyro_dps - g_b), axis=0)
+        gyroscope = GyroCalibration(
+            unit="deg/s",
+            bias=g_b.tolist(),
+            matrix=np.eye(3).tolist(),
+            bias_std=(spread * np.sqrt(np.pi / 2 / len(stats))).tolist(),
+        )
+    else:
+        gyroscope = uncalibrated_gyroscope()
+        notes.append(NO_GYROSCOPE_NOTE)
 
     acc_cal = (stats.acc_g - a_b) * a_s
     mag_cal = (stats.mag_uT - m_b) * m_s
@@ -126,9 +140,7 @@ def fit_seed(stats: PoseStats) -> tuple[Calibration, dict[str, Any]]:
             bias_std=a_bs.tolist(),
             matrix_std=np.diag(a_ss).tolist(),
         ),
-        gyroscope=GyroCalibration(
-            unit="deg/s", bias=g_b.tolist(), matrix=np.eye(3).tolist(), bias_std=g_bs.tolist()
-        ),
+        gyroscope=gyroscope,
         magnetometer=SensorCalibration(
             unit="uT",
             bias=m_b.tolist(),

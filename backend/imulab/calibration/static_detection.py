@@ -38,9 +38,9 @@ def still_intervals(
 
     The gyroscope matters where a turn leaves gravity alone (about the vertical).
     """
-    if len(t) < 3:
+    if len(t) < 3 or not t[-1] > t[0]:
         return []
-    dt = float(np.median(np.diff(t)))
+    dt = float(t[-1] - t[0]) / (len(t) - 1)  # not the median step: stamps may repeat
     w = max(3, round(window_s / dt))
     still = _quiet(acc, w)
     if gyro is not None:

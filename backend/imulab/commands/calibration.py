@@ -24,8 +24,9 @@ from imulab.calibration.contract import (
 from imulab.calibration.fit import fit, source_entry
 from imulab.calibration.quality import describe_gates
 from imulab.interop.exports import c_header, imucal_json
-from imulab.interop.imu_tk import CountsToUnits, import_imu_tk
+from imulab.interop.imu_tk import CountsToUnits, read_imu_tk
 from imulab.interop.imucal import import_imucal
+from imulab.interop.units import parse_units
 from imulab.learning.export import c_header as net_c_header
 from imulab.learning.export import weights_json
 from imulab.learning.model_file import ModelError, NetworkModel, parse_model
@@ -91,10 +92,13 @@ def cmd_import(args: argparse.Namespace) -> int:
     if args.format == "imu-tk":
         if len(args.inputs) != 2:
             raise SweepCsvError("imu-tk import takes two files: ACC.mat GYRO.mat")
-        units = CountsToUnits(
+        counts = CountsToUnits(
             acc_counts_per_g=args.acc_counts_per_g, gyro_counts_per_dps=args.gyro_counts_per_dps
         )
-        rows = import_imu_tk(args.inputs[0], args.inputs[1], units)
+        imported = read_imu_tk(args.inputs[0], args.inputs[1], counts, parse_units(args.units))
+        for note in imported.notes:
+            log.info("%s", note)
+        rows = imported.rows
     else:
         if len(args.inputs) != 2:
             raise SweepCsvError("imucal import takes two files: SESSION.csv SECTIONS.json")

@@ -54,8 +54,9 @@ def fuse(
     sensors: Calibration, data: SweepData, field_world: Arr, gains: MahonyGains = DEFAULT_GAINS
 ) -> Arr:
     """(n, 3, 3) fused R_world_imu for every row, with `sensors` applied to the readings."""
-    if not data.has_magnetometer:
-        raise FitError(f"{data.source} has no magnetometer: fusion needs all three sensors")
+    if not (data.has_magnetometer and data.has_gyroscope):
+        missing = "magnetometer" if not data.has_magnetometer else "gyroscope"
+        raise FitError(f"{data.source} has no {missing}: fusion needs all three sensors")
     acc, gyro, mag = sensors.apply(data.acc_g, data.gyro_dps, data.mag_uT)
     filt = MahonyFilter(field_world, gains)
     quats = np.empty((len(data), 4))

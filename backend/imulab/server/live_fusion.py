@@ -57,7 +57,7 @@ class LiveFusion:
     ) -> dict[str, Any]:
         raw = np.array([[*sample.acc_g, *sample.gyro_dps, *sample.mag_uT]])
         if not np.isfinite(raw).all():
-            return {"note": "the stream carries no magnetometer: no fused orientation"}
+            return {"note": "the stream lacks a gyroscope or a magnetometer: no fused orientation"}
         acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:]))
         if len(self._gravity) < PLAUSIBILITY_SAMPLES:
             self._gravity.append(float(np.linalg.norm(acc)))
