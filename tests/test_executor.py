@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -194,3 +195,40 @@ def test_the_settle_starts_after_lines_buffered_before_the_servos_arrived(
     in_time, behind = moving_rows(None), moving_rows(40)
     # every pose waited for the 40 buffered lines before its settle time began
     assert np.all(behind - in_time >= 40)
+
+
+def _moving_angle_errors(rig_config: RigConfig, interpolate: bool) -> tuple[np.ndarray, np.ndarray]:
+    """|recorded − true potentiometer angle| (deg) of the moving samples of a sweep, where the
+    arm moves and where it is still, with the joint angles interpolated to each sample's time
+    or as polled before it (the old way)."""
+    rig = SimRig(rig_config, seed=4)
+    j1, j2 = rig_config.joints
+    true: list[tuple[float, float, float]] = []  # (t, q1, q2) as each sample is made
+
+    def truth(sample: Any, _: Any) -> None:
+        t = sample.t_s
+        pots = (rig.servos.pot_unit(j.servo_id, t) for j in (j1, j2))
+        true.append((t, *(j.deg_from_unit(u) for j, u in zip((j1, j2), pots, strict=True))))
+
+    docs: list[Document] = []
+    executor = SweepExecutor(rig, rig_config, PRESETS["quick"], "r", docs.append, on_sample=truth)
+    if not interpolate:
+        executor._at_sample_times = lambda rows, reads: rows  # type: ignore[method-assign]
+    executor.run()
+    at = {round(t - true[0][0], 9): (q1, q2) for t, q1, q2 in true}
+    rows = [r for d in docs if isinstance(d, PoseDone) for r in d.rows if r[2] == -1]
+    recorded = np.array([r[5:7] for r in rows], dtype=float)
+    real = np.array([at[round(float(r[0]), 9)] for r in rows])  # type: ignore[arg-type]
+    t = np.array([float(r[0]) for r in rows])  # type: ignore[arg-type]
+    speed = np.hypot(*np.gradient(real, t, axis=0).T)
+    error = np.abs(recorded - real)
+    return error[speed > 30], error[speed < 1]  # deg/s: moving, and still (settling)
+
+
+def test_moving_samples_carry_the_joint_angles_of_their_own_time(rig_config: RigConfig) -> None:
+    interpolated, at_rest = _moving_angle_errors(rig_config, interpolate=True)
+    polled, _ = _moving_angle_errors(rig_config, interpolate=False)
+    rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
+    # the readback's own resolution (0.29°/unit) is what is left while moving
+    assert rms(interpolated) < 0.3 and rms(at_rest) < 0.2
+    assert rms(polled) > 3 * rms(interpolated)  # a poll before each sample lags the arm

@@ -73,13 +73,19 @@ static void sample() {
   }
 }
 
+// The mean of n readings, rounded to the nearest count (half away from zero): a truncating
+// division would bias every negative mean by up to a count.
+static long meanOf(int64_t sum, int32_t n) {
+  return (long)((sum >= 0 ? sum + n / 2 : sum - n / 2) / n);
+}
+
 static void sendLine() {
   char payload[96];
   int32_t n = count > 0 ? count : 1;
   int len = snprintf(payload, sizeof payload, "IMU,%lu,%ld,%ld,%ld,%ld,%ld,%ld,%d,%d,%d,%d",
-                     (unsigned long)micros(), (long)(sumAcc[0] / n), (long)(sumAcc[1] / n),
-                     (long)(sumAcc[2] / n), (long)(sumGyro[0] / n), (long)(sumGyro[1] / n),
-                     (long)(sumGyro[2] / n), mag[0], mag[1], mag[2], temp);
+                     (unsigned long)micros(), meanOf(sumAcc[0], n), meanOf(sumAcc[1], n),
+                     meanOf(sumAcc[2], n), meanOf(sumGyro[0], n), meanOf(sumGyro[1], n),
+                     meanOf(sumGyro[2], n), mag[0], mag[1], mag[2], temp);
   uint8_t cs = 0;
   for (int i = 0; i < len; ++i) cs ^= (uint8_t)payload[i];
   char line[112];

@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from imulab.acquisition.documents import (
     Document,
     ExitStatus,
@@ -24,6 +26,7 @@ from imulab.acquisition.documents import (
     RunStart,
     RunStop,
 )
+from imulab.acquisition.joint_timing import ClockMap, interpolate_joints
 from imulab.acquisition.plans import PlannedPose, SweepPlan, expand
 from imulab.acquisition.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
@@ -127,6 +130,7 @@ class SweepExecutor:
         self.installed_mount = installed_mount
         self.poses = expand(plan)
         self._progress = _Progress()
+        self._clock = ClockMap()  # the servos' reads (host clock) onto the IMU's clock
         self._ids = [j.servo_id for j in config.joints]
 
     # --- the run -------------------------------------------------------------------------
@@ -275,6 +279,19 @@ class SweepExecutor:
             s.temp_c,
         )
 
+    def _at_sample_times(
+        self, rows: list[Row], reads: list[tuple[float, tuple[float, float]]]
+    ) -> list[Row]:
+        """The moving rows with the joint angles interpolated to each sample's time from the
+        polls on both sides (they carry the poll before them until here)."""
+        if not rows or self._progress.t0 is None:
+            return rows
+        host = np.array([h for h, _ in reads])
+        read_at = self._clock.sensor_time(host) + self.rig.imu.line_delay_s - self._progress.t0
+        sample_at = np.array([float(r[0]) for r in rows])  # type: ignore[arg-type]
+        q = interpolate_joints(read_at, np.array([q for _, q in reads]), sample_at)
+        return [(*r[:5], float(a), float(b), *r[7:]) for r, (a, b) in zip(rows, q, strict=True)]
+
     def _measure_pose(self, pose: PlannedPose) -> PoseDone:
         j1, j2 = self.config.joints
         goals = {
@@ -285,6 +302,7 @@ class SweepExecutor:
         self.rig.servos.set_goals(goals)
         self.control.commanded_deg = (pose.q1_deg, pose.q2_deg)
         rows: list[Row] = []
+        reads: list[tuple[float, tuple[float, float]]] = []  # (host time, q) of every poll
         t_command: float | None = None
         stopped_at: float | None = None
         backlog: int | None = None  # where the IMU lines buffered at arrival end
@@ -293,9 +311,11 @@ class SweepExecutor:
                 raise SweepAborted
             units = {i: self.rig.servos.present_position(i) for i in self._ids}
             q = (j1.deg_from_unit(units[j1.servo_id]), j2.deg_from_unit(units[j2.servo_id]))
+            reads.append((self.rig.clock.now(), q))
             # Four servo transactions per poll: reading one line per poll would fall behind
             # the stream on a slow adapter (an FTDI's 16 ms latency timer), so read them all.
             burst = self._read_burst(q)
+            self._clock.add(self.rig.clock.now(), burst[-1].t_s)
             rows.extend(self._row(b, pose, -1, q) for b in burst)
             s = burst[-1]
             t_command = s.t_s if t_command is None else t_command
@@ -325,6 +345,7 @@ class SweepExecutor:
                 self.control.phase = "settling"
             if s.t_s - stopped_at >= self.plan.settle_s:
                 break
+        rows = self._at_sample_times(rows, reads)
         self.control.phase = "measuring"
         q = self._measured_q()
         for k in range(self.plan.samples_per_pose):

@@ -51,7 +51,9 @@ class EmulatedRig:
         # a busy server can hold for tens of ms; a servo answers within 0.5 ms.
         self.servos = DynamixelBus(self.servo_emulator.path, latency_ms=EMULATOR_LATENCY_MS)
         # the lines' timestamps are the physics' time: their rate there is the link's
-        self.imu = SerialImu(self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz)
+        self.imu = SerialImu(
+            self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz, line_delay_s=0.0
+        )
         self.speed = speed
 
     def remounted(self, mount: int) -> None:

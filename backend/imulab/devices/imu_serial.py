@@ -25,13 +25,18 @@ class SerialImu:
         baud: int = 57600,
         sample_rate_hz: float = 57600 / 850,
         stall_s: float = STALL_S,
+        line_delay_s: float | None = None,
     ) -> None:
+        """`line_delay_s`: a line's transfer time; None: one line's worth at `baud` (a
+        pseudo-terminal carries it at once, so an emulator passes 0)."""
         try:
             self._serial = serial.Serial(port, baud, timeout=stall_s)
         except serial.SerialException as exc:
             raise DeviceError(f"cannot open the IMU port {port}: {exc}") from exc
         self.port_name = port
         self._rate = sample_rate_hz
+        # the link is full at the sample rate: a line takes one sample period to send
+        self._line_delay_s = 1.0 / sample_rate_hz if line_delay_s is None else line_delay_s
         self._stall_s = stall_s
         self.corrupt_lines = 0
         self.dropped_lines = 0
@@ -43,6 +48,10 @@ class SerialImu:
     @property
     def sample_rate_hz(self) -> float:
         return self._rate
+
+    @property
+    def line_delay_s(self) -> float:
+        return self._line_delay_s
 
     def read(self) -> ImuSample:
         """The next valid line as a sample; DeviceError when nothing arrives for stall_s."""

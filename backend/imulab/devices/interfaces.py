@@ -71,6 +71,12 @@ class ImuStream(Protocol):
     @property
     def sample_rate_hz(self) -> float: ...
 
+    @property
+    def line_delay_s(self) -> float:
+        """How long before its last byte arrives a line was stamped (its transfer time over
+        the serial link; 0 for a stream made in-process), in the stream's seconds."""
+        ...
+
     def read(self) -> ImuSample:
         """The next sample; DeviceError when the stream stalls or the device is gone."""
         ...

@@ -78,6 +78,10 @@ class SimImu:
     def sample_rate_hz(self) -> float:
         return self._rate
 
+    @property
+    def line_delay_s(self) -> float:
+        return 0.0  # each line is made when it is read
+
     def read(self) -> ImuSample:
         """The next sample in time order, waiting (in simulated time) until it exists."""
         line = self.read_counts()
