@@ -110,6 +110,17 @@ def test_rig_page_connects_reads_servo_health_jogs_and_frees_the_arm(
     page.click("#torque-off")
     expect(page.locator("#jog-status")).to_contain_text("torque off")
     expect(health.first.locator("td").nth(5)).to_have_text("0 %")
+    # the operator declares a remount done by hand, and takes it back
+    expect(page.locator("#mount-status")).to_contain_text("The IMU is on mount 0 (flat)")
+    page.select_option("#mount-select", "1")
+    page.click("#mount-declare")
+    expect(page.locator("#mount-status")).to_contain_text("mount 1 (quarter turn about tool x)")
+    page.select_option("#mount-select", "0")
+    page.click("#mount-declare")
+    expect(page.locator("#mount-status")).to_contain_text("mount 0 (flat)")
+    # a simulated rig offers its faults for rehearsal
+    expect(page.locator("#panel-faults")).to_be_visible()
+    expect(page.locator("#fault-status")).to_have_text("no fault injected")
 
 
 def test_plan_page_predicts_what_a_grid_determines_and_previews_it(server: str, page: Page) -> None:
@@ -122,6 +133,8 @@ def test_plan_page_predicts_what_a_grid_determines_and_previews_it(server: str, 
     expect(page.locator("#plan-notes")).to_contain_text("Remount the IMU as mount 1")
     expect(page.locator("#plan-std tr.warn")).to_have_count(3)  # acc M[·,z]: one mount
     expect(page.locator("#plan-grid-plot canvas")).to_have_count(1)
+    # every pose is drawn, those that share a q1 column too (4 columns of 5)
+    expect(page.locator("#plan-grid-plot")).to_have_attribute("data-points", "20")
     page.fill("#plan-mounts", "2")
     expect(page.locator("#plan-use")).to_be_disabled()  # an edit needs a new check
     page.click("#plan-check")
@@ -159,9 +172,26 @@ def test_sweep_page_runs_the_plan_through_a_remount_and_fills_the_pose_grid(
     expect(page.locator("#sweep-status")).to_contain_text("40 / 40")
     expect(page.locator("#pose-grid .cell.done")).to_have_count(40)
 
+    # the server knows the IMU now sits on mount 1, across a reconnect too; a slow clock
+    # (half real time) makes each pose's phases last seconds, so the page can be watched
+    open_page(page, server, "rig")
+    expect(page.locator("#mount-status")).to_contain_text("The IMU is on mount 1")
+    page.fill("#rig-speed", "0.5")
+    page.click("#connect")
+    expect(page.locator("#rig-info")).to_contain_text("clock × 0.5")
+    expect(page.locator("#mount-status")).to_contain_text("The IMU is on mount 1")
+
+    open_page(page, server, "sweep")
     page.select_option("#plan", "seed")
     page.fill("#mounts", "1")
     page.click("#start")
+    # a second sweep starts on mount 0: it asks for that remount before its first pose
+    expect(page.locator("#remount")).to_be_visible()
+    expect(page.locator("#remount-text")).to_contain_text("is on mount 1")
+    expect(page.locator("#remount-text")).to_contain_text("as mount 0")
+    expect(page.locator("#pose-grid .cell.done")).to_have_count(0)
+    shot(page, "page-sweep-second-remount")
+    page.click("#remounted")
     expect(page.locator("#sweep-phase")).to_contain_text(
         re.compile("moving|waiting to settle|recording")
     )
@@ -174,6 +204,12 @@ def test_sweep_page_runs_the_plan_through_a_remount_and_fills_the_pose_grid(
     page.click("#abort")
     expect(page.locator("#sweep-status")).to_contain_text("aborted")
     expect(page.locator("#job-pill")).to_be_hidden()
+    # back to a fast clock for the pages that follow; the IMU is on mount 0 now
+    open_page(page, server, "rig")
+    page.fill("#rig-speed", "20")
+    page.click("#connect")
+    expect(page.locator("#rig-info")).to_contain_text("clock × 20")
+    expect(page.locator("#mount-status")).to_contain_text("The IMU is on mount 0")
 
 
 def test_live_page_plots_the_stream(server: str, page: Page) -> None:
@@ -227,18 +263,25 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     page.click("#activate-live")
     open_page(page, server, "live")
     expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-", timeout=10_000)
-    expect(page.locator("#fused-readout")).to_contain_text("from the rig's")
+    # on the mount the server knows the IMU is on, the fused orientation agrees with the rig
+    expect(page.locator("#fused-readout")).to_contain_text(
+        re.compile(r"fused orientation [01]\.\d\d° from the rig's"), timeout=30_000
+    )
     shot(page, "page-live-calibrated")
 
 
 def test_training_page_trains_and_plots_predicted_against_true(server: str, page: Page) -> None:
     open_page(page, server, "training")
     expect(page.locator("#train-run option")).to_have_count(1)
-    expect(page.locator("#train-cal option")).to_have_count(3)  # none, seed, full
+    expect(page.locator("#train-cal option")).to_have_count(3)  # none (fit one), seed, full
     page.select_option("#train-arch", "sincos")
+    # 40 poses are far too few for a route that learns the angles alone: said before training
+    expect(page.locator("#train-advice")).to_be_visible()
+    expect(page.locator("#train-advice")).to_contain_text("too few for the sincos route")
     page.fill("#train-epochs", "200")
     page.click("#train-start")
     expect(page.locator("#train-status")).to_contain_text("completed", timeout=60_000)
+    expect(page.locator("#train-status")).to_contain_text("too few")  # stays with the job
     expect(page.locator("#plot-loss canvas")).to_have_count(1)
     expect(page.locator("#plot-pred-q1 canvas")).to_have_count(1)
     expect(page.locator("#train-metrics tbody tr")).to_have_count(3)

@@ -121,8 +121,8 @@ export interface Diagnostics {
   mag_raw_uT?: number[][];
   mag_cal_uT?: number[][];
   field_uT?: number;
-  gyro_raw_dps: number[][];
-  gyro_cal_dps: number[][];
+  gyro_raw_dps: number[][] | null; // null: the part has no gyroscope
+  gyro_cal_dps: number[][] | null;
   gravity_direction: number[][];
   coverage: { share_of_sphere: number; radius_deg: number; poses: number };
   summary: Record<string, number | number[]>;
@@ -141,6 +141,8 @@ export interface Training {
   error: string | null;
   metrics: Record<string, Record<string, { rmse_deg: number; max_error_deg: number } | number>> | null;
   test_poses: number[][];
+  notes?: string[];
+  calibration_id?: string | null;
 }
 
 export interface ParameterPoint {
@@ -153,7 +155,7 @@ export interface History {
     device: string;
     method: string;
     calibrations: { id: string; run_id: string; created: number; parameters: Record<string, ParameterPoint> }[];
-    drift: Record<string, { change: number; sigmas: number | null }>;
+    drift: Record<string, { change: number; sigmas: number | null; determined?: boolean }>;
   }[];
   largest_drift_sigmas: number | null;
 }
@@ -175,6 +177,23 @@ export interface PortInfo {
 }
 
 export type RigInfo = Record<string, unknown>;
+
+export interface InstalledMount {
+  mount: number;
+  name: string;
+}
+
+export interface Faults {
+  available: Record<string, string>;
+  active: string[];
+}
+
+export interface TrainingAdvice {
+  poses: number;
+  recommended: number;
+  needs_calibration: boolean;
+  warning: string | null;
+}
 
 async function call<T>(method: string, path: string, body?: unknown): Promise<T> {
   const response = await fetch(path, {
@@ -204,6 +223,11 @@ export const api = {
   health: () => call<{ joints: ServoHealth[] }>("GET", "/api/rig/health"),
   jog: (q1_deg: number, q2_deg: number) => call<unknown>("POST", "/api/rig/jog", { q1_deg, q2_deg }),
   torque: (enabled: boolean) => call<unknown>("POST", "/api/rig/torque", { enabled }),
+  mount: () => call<InstalledMount>("GET", "/api/rig/mount"),
+  declareMount: (mount: number) => call<InstalledMount>("POST", "/api/rig/mount", { mount }),
+  faults: () => call<Faults>("GET", "/api/rig/faults"),
+  injectFault: (fault: string) => call<Faults>("POST", "/api/rig/faults", { fault }),
+  clearFaults: () => call<Faults>("DELETE", "/api/rig/faults"),
   plans: () => call<Record<string, PlanInfo>>("GET", "/api/plans"),
   preview: (plan: SweepPlan) => call<PlanPreview>("POST", "/api/plans/preview", { plan }),
   methods: () => call<string[]>("GET", "/api/methods"),
@@ -226,6 +250,8 @@ export const api = {
   activate: (calId: string) => call<{ id: string }>("POST", `/api/calibrations/${calId}/activate`),
   train: (runId: string, body: { arch: string; inputs: string; calibration_id: string | null; max_epochs: number }) =>
     call<Training>("POST", `/api/runs/${runId}/train`, body),
+  trainAdvice: (runId: string, arch: string, inputs: string) =>
+    call<TrainingAdvice>("GET", `/api/runs/${runId}/train/advice?arch=${encodeURIComponent(arch)}&inputs=${encodeURIComponent(inputs)}`),
   trainings: () => call<Training[]>("GET", "/api/trainings"),
   training: (id: string) => call<Training>("GET", `/api/trainings/${id}`),
   cancelTraining: (id: string) => call<Training>("DELETE", `/api/trainings/${id}`),

@@ -5,7 +5,7 @@ import { enterHistoryPage, initHistoryPage } from "./pages/history";
 import { initLivePage, onLive, resetLive } from "./pages/live";
 import { initPlanPage } from "./pages/plan";
 import { refreshRuns, initResultsPage } from "./pages/results";
-import { initRigPage, refreshHealth, showConnected } from "./pages/rig";
+import { initRigPage, refreshHealth, refreshMount, showConnected } from "./pages/rig";
 import { initSweepPage, refreshJob, showJob } from "./pages/sweep";
 import { enterTrainingPage, initTrainingPage, onTrainingDocument } from "./pages/training";
 import { shared } from "./state";
@@ -22,7 +22,10 @@ function route(): void {
   document.body.classList.toggle("no-3d", !WITH_3D.has(page));
   // uPlot sizes itself on a resize; a page shown from hidden has just been resized.
   window.dispatchEvent(new Event("resize"));
-  if (page === "rig") void refreshHealth();
+  if (page === "rig") {
+    void refreshHealth();
+    void refreshMount();
+  }
   if (page === "results") void refreshRuns();
   if (page === "training") void enterTrainingPage();
   if (page === "history") void enterHistoryPage();
@@ -52,6 +55,11 @@ async function init(): Promise<void> {
   initHistoryPage();
   // The 3D view comes through this server (its token and address), not viser's own port.
   if (viz.path !== null) $<HTMLIFrameElement>("viser").src = viz.path;
+  // A new viser client starts at the server's framing camera: reloading it resets the view.
+  $("view-reset").addEventListener("click", () => {
+    const frame = $<HTMLIFrameElement>("viser");
+    if (frame.src) frame.src = frame.src;
+  });
   showConnected(rigs.connected);
   // Another browser (or this one, reloaded) may be watching a sweep already under way.
   const latest: Job | undefined = sweeps[sweeps.length - 1];

@@ -88,18 +88,21 @@ export class LineChart {
     private readonly options: { logY?: boolean; timeX?: boolean; height?: number } = {},
   ) {}
 
-  show(x: number[], series: LineSeries[]): void {
+  /** `xRange` fixes the x axis (a single calibration's date would otherwise span years). */
+  show(x: number[], series: LineSeries[], xRange?: [number, number]): void {
     this.plot?.destroy();
     const height = this.options.height ?? 200;
+    const xScale: uPlot.Scale = { time: this.options.timeX ?? false };
+    if (xRange) Object.assign(xScale, { auto: false, range: xRange as uPlot.Range.MinMax });
     this.plot = new uPlot(
       {
         title: this.title,
         width: widthOf(this.container, 600),
         height,
-        scales: { x: { time: this.options.timeX ?? false }, y: this.options.logY ? { distr: 3 } : {} },
+        scales: { x: xScale, y: this.options.logY ? { distr: 3 } : {} },
         axes: [{ label: this.xLabel }, { label: this.yLabel, size: 70 }],
         series: [
-          {},
+          { label: this.xLabel },
           ...series.map((s, i) => ({
             label: s.label,
             stroke: s.color ?? COLORS[i % COLORS.length],
@@ -123,7 +126,12 @@ export interface ScatterSeries {
   color?: string;
 }
 
-/** A scatter plot (points only) of several clouds, on equal axes when `square`. */
+const pointsPath = uPlot.paths.points?.();
+const linePath = uPlot.paths.linear?.();
+
+/** A scatter plot of several clouds (uPlot's faceted mode: each cloud its own x and y, so
+ *  points that share an x — a pose grid's columns — are all drawn), on equal axes when
+ *  `square`. */
 export class ScatterChart {
   private plot: uPlot | null = null;
 
@@ -138,37 +146,45 @@ export class ScatterChart {
   /** `range` sets both axes (equal scales); `yRange` overrides the y axis alone. */
   show(series: ScatterSeries[], range?: [number, number], diagonal = false, yRange?: [number, number]): void {
     this.plot?.destroy();
-    // uPlot wants one sorted x: join each cloud's sorted (x, y) table, null elsewhere.
-    const tables = series.map((s) => {
-      const order = s.x.map((_, i) => i).sort((a, b) => s.x[a] - s.x[b]);
-      return [order.map((i) => s.x[i]), order.map((i) => s.y[i])] as uPlot.AlignedData;
-    });
-    if (diagonal && range) tables.push([[range[0], range[1]], [range[0], range[1]]]);
-    const data = uPlot.join(tables);
+    const data: (number[][] | null)[] = [null, ...series.map((s) => [s.x, s.y])];
+    if (diagonal && range) data.push([[range[0], range[1]], [range[0], range[1]]]);
     const width = Math.min(widthOf(this.container, 300), this.square ? SQUARE_MAX : Infinity);
-    const scale = range ? { range: range as uPlot.Range.MinMax, auto: false } : {};
-    const yScale = yRange ? { range: yRange as uPlot.Range.MinMax, auto: false } : scale;
+    const padded = (values: number[]): uPlot.Range.MinMax => {
+      const lo = Math.min(...values), hi = Math.max(...values);
+      const pad = Math.max((hi - lo) * 0.06, Math.abs(hi) * 0.02, 1e-6);
+      return [lo - pad, hi + pad];
+    };
+    const xs = series.flatMap((s) => s.x), ys = series.flatMap((s) => s.y);
+    const xRange = range ?? (xs.length ? padded(xs) : [0, 1]);
+    const yr = yRange ?? range ?? (ys.length ? padded(ys) : [0, 1]);
+    const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }] as uPlot.Series.Facet[];
     this.plot = new uPlot(
       {
+        mode: 2 as uPlot.Mode,
         title: this.title,
         width,
         height: this.square ? width : 220,
-        scales: { x: { time: false, ...scale }, y: yScale },
+        scales: { x: { time: false, auto: false, range: xRange as uPlot.Range.MinMax }, y: { auto: false, range: yr as uPlot.Range.MinMax } },
         axes: [{ label: this.xLabel }, { label: this.yLabel, size: 55 }],
+        legend: { live: false },
+        cursor: { drag: { x: false, y: false } },
         series: [
           {},
           ...series.map((s, i) => ({
             label: s.label,
             stroke: s.color ?? COLORS[i % COLORS.length],
-            paths: () => null,
-            points: { show: true, size: 4, fill: s.color ?? COLORS[i % COLORS.length] },
+            fill: s.color ?? COLORS[i % COLORS.length],
+            paths: pointsPath,
+            points: { show: false, size: 5, width: 0 },
+            facets,
           })),
-          ...(diagonal && range ? [{ label: "ideal", stroke: "#868e96", dash: [4, 4], points: { show: false }, spanGaps: true }] : []),
+          ...(diagonal && range ? [{ label: "ideal", stroke: "#868e96", dash: [4, 4], paths: linePath, points: { show: false }, facets }] : []),
         ],
       },
-      data,
+      data as unknown as uPlot.AlignedData,
       this.container,
     );
     fitToContainer(this.plot, this.container, 220, this.square);
+    this.container.dataset.points = String(xs.length); // what is drawn, for a person or a test
   }
 }

@@ -17,7 +17,22 @@ from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform, wxyz_from_matrix
 
 MIN_UPDATE_INTERVAL_S = 0.05
-FUSED_POSITION = (0.0, 0.35, 0.41)  # the fused IMU box stands beside the rig
+FUSED_POSITION = (0.0, 0.22, 0.46)  # the fused IMU box stands beside the rig's IMU
+IMU_BOX_M = (0.08, 0.055, 0.02)  # drawn larger than the chip so its axes can be read
+AXES_M = 0.07
+# The camera frames the rig (its base is at the origin, the IMU about 0.46 m up).
+CAMERA_POSITION = (0.78, -0.7, 0.78)
+CAMERA_LOOK_AT = (0.0, 0.06, 0.33)
+CAMERA_FOV_RAD = np.radians(40.0)  # viser's 75° shows the whole table, the rig a speck
+
+
+def add_labelled_axes(scene: Any, name: str, length: float) -> None:
+    """A frame's x, y, z axes (red, green, blue) with their letters at the tips."""
+    scene.add_frame(name, axes_length=length, axes_radius=length / 18)
+    for i, axis in enumerate("xyz"):
+        tip = [0.0, 0.0, 0.0]
+        tip[i] = length * 1.15
+        scene.add_label(f"{name}/{axis}", axis, position=tuple(tip))
 
 
 class RigScene:
@@ -33,14 +48,16 @@ class RigScene:
         self._kin: RigKinematics | None = None
         self._config: RigConfig | None = None
         self.commanded: tuple[float, float, int] | None = None  # (q1°, q2°, mount) shown
+        self.mount = 0  # the mount the IMU box is drawn on
         self._handles: dict[str, Any] = {}
         self.plan_poses = 0  # poses shown by the plan preview
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
         self.server.gui.main_panel.minimize()  # the rig, not viser's controls, fills the view
-        self.server.initial_camera.position = (0.9, -0.9, 0.75)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.3)
         scene = self.server.scene
-        scene.set_up_direction("+z")
+        scene.set_up_direction("+z")  # before the camera: its pose is read in this frame
+        self.server.initial_camera.position = CAMERA_POSITION
+        self.server.initial_camera.look_at = CAMERA_LOOK_AT
+        self.server.initial_camera.fov = float(CAMERA_FOV_RAD)
         scene.add_grid("/ground", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
         self.label = scene.add_label("/status", "no rig connected", position=(0.0, 0.0, 0.7))
 
@@ -67,12 +84,24 @@ class RigScene:
             self._handles["imu"] = scene.add_box(
                 "/world/tool/imu",
                 color=(30, 120, 200),
-                dimensions=(0.06, 0.04, 0.015),
+                dimensions=IMU_BOX_M,
                 position=tuple(T[:3, 3]),
                 wxyz=wxyz_from_matrix(T[:3, :3]),
             )
+            add_labelled_axes(scene, "/world/tool/imu/axes", AXES_M)
+            self.mount = mount
             self.label.text = f"{config.name}"
         self.update(0.0, 0.0, force=True)
+
+    def show_mount(self, mount: int) -> None:
+        """Put the IMU box on the tool as `mount` holds it (the installed mount changed)."""
+        with self._lock:
+            if self._config is None:
+                return
+            T = mount_transform(self._config.mounts[mount])
+            handle = self._handles["imu"]
+            handle.position, handle.wxyz = tuple(T[:3, 3]), wxyz_from_matrix(T[:3, :3])
+            self.mount = mount
 
     def update(self, q1_deg: float, q2_deg: float, force: bool = False) -> None:
         """Pose the model at measured joint angles; rate-limited unless forced."""
@@ -105,7 +134,7 @@ class RigScene:
                 self._handles["commanded"] = self.server.scene.add_box(
                     "/commanded",
                     color=(30, 120, 200),
-                    dimensions=(0.066, 0.046, 0.021),  # around the measured box when they agree
+                    dimensions=(IMU_BOX_M[0] * 1.1, IMU_BOX_M[1] * 1.1, IMU_BOX_M[2] * 1.4),
                     opacity=0.3,
                     wxyz=wxyz,
                     position=position,
@@ -134,14 +163,14 @@ class RigScene:
                 self._handles["fused"] = scene.add_box(
                     "/fused/imu",
                     color=(230, 120, 30),
-                    dimensions=(0.06, 0.04, 0.015),
+                    dimensions=IMU_BOX_M,
                     position=FUSED_POSITION,
                 )
-                scene.add_frame("/fused/imu/axes", axes_length=0.06, axes_radius=0.003)
+                add_labelled_axes(scene, "/fused/imu/axes", AXES_M)
                 self._handles["fused_label"] = scene.add_label(
                     "/fused/label",
                     "fused",
-                    position=(FUSED_POSITION[0], FUSED_POSITION[1], FUSED_POSITION[2] + 0.12),
+                    position=(FUSED_POSITION[0], FUSED_POSITION[1], FUSED_POSITION[2] + 0.1),
                 )
             self._handles["fused"].wxyz = wxyz_from_matrix(R_world_imu)
             self._handles["fused_label"].text = (

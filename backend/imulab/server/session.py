@@ -154,7 +154,7 @@ class RigSession:
         )
         self._closing = threading.Event()
         if scene is not None:
-            scene.show_rig(config)
+            scene.show_rig(config, self.mount)
         self._thread = threading.Thread(target=self._loop, name=f"rig-{backend.name}", daemon=True)
         self._thread.start()
 
@@ -251,6 +251,8 @@ class RigSession:
     def _installed(self, mount: int) -> None:
         self.mount = mount
         self.storage.set_installed_mount(self.rig_key, mount)
+        if self.scene is not None:
+            self.scene.show_mount(mount)
 
     def set_torque(self, enabled: bool) -> dict[str, Any]:
         """Torque on or off on every joint (off: the arm can be moved by hand)."""

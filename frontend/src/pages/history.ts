@@ -4,6 +4,7 @@ import { $, fillSelect, fillTable, tableHead, timeOf } from "../dom";
 import { LineChart } from "../plots";
 
 let history: History | null = null;
+const HOURS_6 = 6 * 3600;
 let charts: Record<"accBias" | "accScale" | "gyroBias" | "magBias", LineChart>;
 
 const GROUPS = [
@@ -22,12 +23,14 @@ function show(): void {
   }
   const cals = group.calibrations;
   const drift = Object.entries(group.drift).filter(([, d]) => d.sigmas !== null);
+  const undetermined = Object.entries(group.drift).filter(([, d]) => d.determined === false).map(([name]) => name.replaceAll("_", " "));
   const worst = drift.sort((a, b) => (b[1].sigmas ?? 0) - (a[1].sigmas ?? 0))[0];
   $("history-summary").textContent =
     cals.length < 2
       ? `One calibration of ${group.device} (${group.method}); drift shows from the second on.`
       : `${cals.length} calibrations of ${group.device} (${group.method}) from ${timeOf(cals[0].created)} to ${timeOf(cals[cals.length - 1].created)}.` +
-        (worst ? ` Largest change since the first: ${worst[0].replaceAll("_", " ")}, ${(worst[1].sigmas ?? 0).toFixed(1)}σ${(worst[1].sigmas ?? 0) > 3 ? " — more than the fits' uncertainty explains: recalibrate, or check the part" : " — within the fits' uncertainty"}.` : "");
+        (worst ? ` Largest change since the first: ${worst[0].replaceAll("_", " ")}, ${(worst[1].sigmas ?? 0).toFixed(1)}σ${(worst[1].sigmas ?? 0) > 3 ? " — more than the fits' uncertainty explains: recalibrate, or check the part" : " — within the fits' uncertainty"}.` : "") +
+        (undetermined.length ? ` Not compared (one of the two sweeps did not determine them): ${undetermined.join(", ")}.` : "");
   const table = $<HTMLTableElement>("history-table");
   tableHead(table, ["calibration", "run", "created", "acc bias x (mg)", "gyro bias x (°/s)", "mag bias x (µT)"]);
   fillTable(
@@ -38,10 +41,14 @@ function show(): void {
     })),
   );
   const x = cals.map((c) => c.created);
+  // The time axis spans the calibrations (a single one: the day around it), not uPlot's years.
+  const [first, last] = [Math.min(...x), Math.max(...x)];
+  const pad = Math.max(HOURS_6, 0.05 * (last - first));
   for (const [chartKey, prefix] of GROUPS) {
     charts[chartKey].show(
       x,
       ["x", "y", "z"].map((axis) => ({ label: axis, values: cals.map((c) => c.parameters[`${prefix}_${axis}`].value), points: true })),
+      [first - pad, last + pad],
     );
   }
 }

@@ -145,12 +145,16 @@ async function showDiagnostics(id: string): Promise<void> {
   const normSeries = [{ label: "accelerometer |a| − 1 g (mg)", values: d.acc_norm_residual_mg }];
   if (d.mag_norm_residual_uT) normSeries.push({ label: "magnetometer |m| − field (µT × 10)", values: d.mag_norm_residual_uT.map((v) => v * 10) });
   charts.norm.show(index, normSeries);
-  charts.gyro.show(index, [
-    { label: "raw x", values: column(d.gyro_raw_dps, 0), color: "#d9480f" },
-    { label: "raw y", values: column(d.gyro_raw_dps, 1), color: "#2f9e44" },
-    { label: "raw z", values: column(d.gyro_raw_dps, 2), color: "#1971c2" },
-    { label: "calibrated |ω|", values: d.gyro_cal_dps.map((g) => Math.hypot(g[0], g[1], g[2])), color: "#868e96", dash: [4, 3] },
-  ]);
+  const [raw, cal] = [d.gyro_raw_dps, d.gyro_cal_dps];
+  $("plot-gyro-bias").hidden = raw === null || cal === null;
+  if (raw !== null && cal !== null) {
+    charts.gyro.show(index, [
+      { label: "raw x", values: column(raw, 0), color: "#d9480f" },
+      { label: "raw y", values: column(raw, 1), color: "#2f9e44" },
+      { label: "raw z", values: column(raw, 2), color: "#1971c2" },
+      { label: "calibrated |ω|", values: cal.map((g) => Math.hypot(g[0], g[1], g[2])), color: "#868e96", dash: [4, 3] },
+    ]);
+  }
   const azimuth = d.gravity_direction.map((u) => (Math.atan2(u[1], u[0]) * 180) / Math.PI);
   const elevation = d.gravity_direction.map((u) => (Math.asin(Math.max(-1, Math.min(1, u[2]))) * 180) / Math.PI);
   charts.coverage.show([{ label: "gravity direction in the sensor frame", x: azimuth, y: elevation, color: "#ae3ec9" }], [-180, 180], false, [-90, 90]);

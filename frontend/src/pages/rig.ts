@@ -6,6 +6,59 @@ import { shared } from "../state";
 const HEALTH_EVERY_MS = 2000;
 const HOT_C = 65; // the AX-12A shuts down near 70 °C
 
+/** The installed mount: what the server knows, and the operator's declaration. */
+async function refreshMount(): Promise<void> {
+  const select = $<HTMLSelectElement>("mount-select");
+  if (!shared.connected) {
+    $("mount-status").textContent = "No rig connected.";
+    return;
+  }
+  try {
+    const installed = await api.mount();
+    $("mount-status").textContent = `The IMU is on mount ${installed.mount} (${installed.name}).`;
+    $("mount-status").dataset.mount = String(installed.mount);
+    if (document.activeElement !== select) select.value = String(installed.mount);
+  } catch (err) {
+    setStatus("mount-status", errorText(err), "error");
+  }
+}
+
+async function declareMount(): Promise<void> {
+  try {
+    await api.declareMount(Number($<HTMLSelectElement>("mount-select").value));
+    await refreshMount();
+  } catch (err) {
+    setStatus("mount-status", errorText(err), "error");
+  }
+}
+
+/** Fault rehearsal: offered by simulated and emulated rigs only. */
+async function refreshFaults(): Promise<void> {
+  const panel = $("panel-faults");
+  if (!shared.connected) {
+    panel.hidden = true;
+    return;
+  }
+  const faults = await api.faults();
+  const names = Object.keys(faults.available);
+  panel.hidden = names.length === 0;
+  const select = $<HTMLSelectElement>("fault-select");
+  if (select.options.length !== names.length) fillSelect(select, Object.entries(faults.available).map(([name, words]) => [name, `${name} — ${words}`]));
+  showFaults(faults.active);
+}
+
+function showFaults(active: string[]): void {
+  setStatus("fault-status", active.length ? `active: ${active.join(", ")}` : "no fault injected", active.length ? "error" : "ok");
+}
+
+async function faultCall(action: () => Promise<{ active: string[] }>): Promise<void> {
+  try {
+    showFaults((await action()).active);
+  } catch (err) {
+    setStatus("fault-status", errorText(err), "error");
+  }
+}
+
 export function showConnected(info: RigInfo | null): void {
   shared.connected = info;
   const pill = $("rig-status");
@@ -16,6 +69,8 @@ export function showConnected(info: RigInfo | null): void {
       (info.error ? ` — ${info.error}` : "")
     : "Not connected.";
   shared.emit("rig");
+  void refreshMount();
+  void refreshFaults().catch((err) => setStatus("fault-status", errorText(err), "error"));
 }
 
 async function connect(): Promise<void> {
@@ -92,7 +147,7 @@ async function rigCall(action: () => Promise<unknown>, done: string): Promise<vo
 
 function updateButtons(): void {
   const idle = shared.connected !== null && !shared.sweepActive;
-  for (const id of ["jog", "torque-on", "torque-off"]) $<HTMLButtonElement>(id).disabled = !idle;
+  for (const id of ["jog", "torque-on", "torque-off", "mount-declare"]) $<HTMLButtonElement>(id).disabled = !idle;
   $<HTMLButtonElement>("disconnect").disabled = !shared.connected || shared.sweepActive;
   $<HTMLButtonElement>("connect").disabled = shared.sweepActive;
 }
@@ -106,6 +161,13 @@ export function initRigPage(kinds: Record<string, string>): void {
     if (real) void refreshPorts().catch((err) => setStatus("rig-info", errorText(err), "error"));
   });
   setUpJog();
+  fillSelect($<HTMLSelectElement>("mount-select"), shared.config.mounts.map((m, i): [string, string] => [String(i), `mount ${i} — ${m.name}`]));
+  $("mount-declare").addEventListener("click", () => void declareMount());
+  $("fault-inject").addEventListener("click", () => void faultCall(() => api.injectFault($<HTMLSelectElement>("fault-select").value)));
+  $("fault-clear").addEventListener("click", () => void faultCall(api.clearFaults));
+  shared.on("job", () => {
+    if (!shared.sweepActive) void refreshMount(); // a sweep's remounts changed it
+  });
   $("connect").addEventListener("click", () => void connect());
   $("disconnect").addEventListener("click", () => void api.disconnect().then(() => showConnected(null)));
   $("jog").addEventListener("click", () => {
@@ -121,4 +183,4 @@ export function initRigPage(kinds: Record<string, string>): void {
   updateButtons();
 }
 
-export { refreshHealth };
+export { refreshHealth, refreshMount };

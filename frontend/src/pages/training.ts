@@ -22,6 +22,7 @@ function showTraining(t: Training): void {
   $<HTMLButtonElement>("train-start").disabled = active;
   let text = `${t.id} · ${t.arch} (${t.inputs}) · ${t.status} · epoch ${t.epoch}`;
   if (t.error) text += ` — ${t.error}`;
+  if (t.notes?.length) text += ` · ${t.notes.join("; ")}`;
   setStatus("train-status", text, t.status === "failed" ? "error" : t.status === "completed" ? "ok" : "");
   if (t.history.length) {
     loss.show(
@@ -82,7 +83,29 @@ async function refreshChoices(): Promise<void> {
 async function refreshCalibrations(): Promise<void> {
   const run = $<HTMLSelectElement>("train-run").value;
   const cals = run ? await api.calibrations(run) : [];
-  fillSelect($<HTMLSelectElement>("train-cal"), [["", "none (raw inputs only)"], ...cals.map((c): [string, string] => [c.id, `${c.method} · ${c.id}`])], cals[0]?.id ?? "");
+  fillSelect(
+    $<HTMLSelectElement>("train-cal"),
+    [["", "none chosen: fit one from the run (full method) if the route needs it"], ...cals.map((c): [string, string] => [c.id, `${c.method} · ${c.id}`])],
+    cals[0]?.id ?? "",
+  );
+  await refreshAdvice();
+}
+
+/** Before training: too few poses for the route, and a calibration to be fitted for it. */
+async function refreshAdvice(): Promise<void> {
+  const run = $<HTMLSelectElement>("train-run").value;
+  const box = $("train-advice");
+  if (!run) {
+    box.hidden = true;
+    return;
+  }
+  const advice = await api.trainAdvice(run, $<HTMLSelectElement>("train-arch").value, $<HTMLSelectElement>("train-inputs").value);
+  const lines: string[] = [];
+  if (advice.warning) lines.push(`Warning: ${advice.warning}.`);
+  if (advice.needs_calibration && !$<HTMLSelectElement>("train-cal").value) lines.push("No calibration chosen: one will be fitted from the run with the full method and stored with it.");
+  box.textContent = lines.join(" ");
+  box.hidden = lines.length === 0;
+  box.dataset.kind = advice.warning ? "warning" : "";
 }
 
 async function start(): Promise<void> {
@@ -119,6 +142,7 @@ export function initTrainingPage(): void {
   predQ1 = new ScatterChart($("plot-pred-q1"), "q1", "true (°)", "predicted (°)");
   predQ2 = new ScatterChart($("plot-pred-q2"), "q2", "true (°)", "predicted (°)");
   $("train-run").addEventListener("change", () => void refreshCalibrations());
+  for (const id of ["train-arch", "train-inputs", "train-cal"]) $(id).addEventListener("change", () => void refreshAdvice());
   $("train-start").addEventListener("click", () => void start());
   $("train-cancel").addEventListener("click", () => {
     if (current) void api.cancelTraining(current.id).then(showTraining);
