@@ -10,7 +10,7 @@ from imulab.acquisition.plans import resolve_plan
 from imulab.calibration.contract import identity_calibration
 from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
-from imulab.fusion.scoring import fuse, rig_reference_of, score
+from imulab.fusion.scoring import fuse, score
 from imulab.rig.config import load_rig_config
 
 
@@ -19,7 +19,7 @@ def main() -> None:
     _, data = record(SimRig(config, seed=0), config, resolve_plan("seed", mounts=2), "bench")
     full = fit([data], "full", rig=config)
     seed = fit([data], "seed", rig=config)
-    _, field = rig_reference_of(full)
+    _, field = full.rig_frame("the benchmark")
     t0 = time.perf_counter()
     fuse(full, data, field)
     per_sample = (time.perf_counter() - t0) / len(data)

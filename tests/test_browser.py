@@ -250,7 +250,7 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     cal = parse_calibration(path.read_text())
     truth = get_json(f"{server}/api/runs/{run_id}/truth")["calibration"]
     # two mounts: every acc parameter determined, the bias within a few σ of the truth
-    bias_std = np.asarray(cal.accelerometer.model_extra["bias_std"])  # type: ignore[index]
+    bias_std = np.asarray(cal.accelerometer.bias_std)
     error = np.asarray(cal.accelerometer.bias) - truth["accelerometer"]["bias"]
     assert np.all(np.abs(error) < 4 * bias_std)
     with page.expect_download() as header_info:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from typing import Any
 
@@ -230,3 +231,19 @@ def test_a_dead_channel_is_refused_by_every_method(
     for method in ("full", "seed", "ellipsoid"):
         with pytest.raises(FitError, match="gyroscope channel\\(s\\) z never change"):
             fit([dead], method, rig=rig_config)
+
+
+def test_a_stored_calibration_reads_and_writes_back_unchanged() -> None:
+    """The JSON contract stays as it was: a full-method file written before the calibration's
+    fields were typed (tests/data) parses into the typed model and is written back the same."""
+    from pathlib import Path
+
+    from imulab.calibration.contract import parse_calibration
+
+    text = (Path(__file__).parent / "data" / "calibration_v1_full.json").read_text()
+    cal = parse_calibration(text)
+    assert json.loads(cal.to_json()) == json.loads(text)  # every field and value, none added
+    assert cal.mounts is not None and [m.mount for m in cal.mounts] == [0, 1]
+    assert cal.earth_field is not None and cal.report is not None and cal.noise is not None
+    assert cal.report.quality is not None and "accelerometer" in cal.report.quality
+    assert set(cal.mount_rotations()) == {0, 1}

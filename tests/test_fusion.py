@@ -10,12 +10,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
-from imulab.calibration.contract import Calibration, identity_calibration
+from imulab.calibration.contract import Calibration, CalibrationError, identity_calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
-from imulab.fusion.scoring import fuse, orientation_errors, rig_reference_of, score
+from imulab.fusion.scoring import fuse, orientation_errors, score
 from imulab.rig.config import RigConfig
 
 from .conftest import run_sim_sweep
@@ -63,7 +63,7 @@ def test_a_magnetic_disturbance_is_rejected(
     session: tuple[SweepData, Calibration, Calibration], rig_config: RigConfig
 ) -> None:
     data, full, _ = session
-    mounts, field = rig_reference_of(full)
+    mounts, field = full.rig_frame("the test")
     mag = data.mag_uT.copy()
     window = (data.t > 20) & (data.t < 30)
     mag[window] += [40.0, 25.0, -10.0]  # a steel tool next to the rig for ten seconds
@@ -86,7 +86,7 @@ def test_bad_input(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     data, full, seed = session
-    with pytest.raises(FitError, match="needs a full-method calibration"):
+    with pytest.raises(CalibrationError, match="needs a full-method calibration"):
         score({"seed": seed}, seed, data, rig_config)
     six_axis = SweepData.without_rig(data.t, data.pose, data.acc_g, data.gyro_dps, "6-axis")
     with pytest.raises(FitError, match="no magnetometer"):

@@ -47,9 +47,9 @@ def test_diagnostics_show_the_ellipsoid_become_a_sphere_and_the_gyro_bias(
     assert summary["mag_raw_roundness"] > 10 * summary["mag_cal_roundness"]
     assert summary["mag_cal_roundness"] < 0.005
     # the per-pose acc norm residual is what the fit reports
-    report = cal.model_extra["report"]  # type: ignore[index]
+    assert cal.report is not None
     assert summary["acc_norm_residual_mg_rms"] == pytest.approx(
-        report["accelerometer_norm_residual_mg_rms"], rel=0.25
+        cal.report.accelerometer_norm_residual_mg_rms, rel=0.25
     )
     # the raw gyro per static pose is the true bias (plus g-sensitivity, small); calibrated ≈ 0
     true_bias = rig.error_model.gyro_bias_dps

@@ -5,7 +5,9 @@ orthonormal sensor frame:
     acc  = matrix_a @ (raw_acc − bias_a)
     gyro = matrix_g @ (raw_gyro − bias_g) − g_sensitivity @ acc
     mag  = matrix_m @ (raw_mag − bias_m)
-Extra fields (uncertainties, residuals, notes, provenance) are kept as they are.
+imulab's own additions are typed fields here (uncertainties, the mounts and the Earth field
+the rig fit found, the noise, the report, provenance); any other field a file carries is
+kept as it is. The JSON is the same either way: fields without a value are left out.
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ def _finite(values: list[Any]) -> list[Any]:
     return values
 
 
+def _none_if_nan(value: float | None) -> float | None:
+    return None if value is None or not np.isfinite(value) else float(value)
+
+
 class SensorCalibration(BaseModel):
     """Affine model of one sensor: calibrated = matrix @ (raw − bias)."""
 
@@ -43,6 +49,9 @@ class SensorCalibration(BaseModel):
     unit: str
     bias: Vec3
     matrix: Mat3
+    bias_std: Vec3 | None = None  # 1σ of each parameter, where the method knows it
+    matrix_std: Mat3 | None = None
+    fitted: bool | None = None  # False: the identity, for a sensor the data did not have
 
     _check_bias = field_validator("bias")(_finite)
     _check_matrix = field_validator("matrix")(_finite)
@@ -56,6 +65,7 @@ class GyroCalibration(SensorCalibration):
     """Gyroscope: also subtracts the g-sensitivity times calibrated acceleration."""
 
     g_sensitivity: Mat3 | None = None
+    g_sensitivity_std: Mat3 | None = None
 
     def apply_with_acc(self, raw: Arr, acc_g: Arr) -> Arr:
         """Calibrated rate (deg/s) from raw rate and calibrated acceleration (g)."""
@@ -63,6 +73,82 @@ class GyroCalibration(SensorCalibration):
         if self.g_sensitivity is not None:
             out = out - np.asarray(acc_g, dtype=float) @ np.asarray(self.g_sensitivity).T
         return out
+
+
+class _Open(BaseModel):
+    """Typed where imulab reads it; other fields kept as they are."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class MountFit(_Open):
+    """Where the rig fit found the IMU on one mount: R_tool_imu (IMU axes in the tool frame)."""
+
+    mount: int
+    name: str = ""
+    R_tool_imu: Mat3
+    rotation_from_nominal_deg: Vec3 | None = None
+    rotation_std_deg: Vec3 | None = None
+
+
+class EarthField(_Open):
+    """The field the rig fit found, in the rig's world frame (x north where the rig says)."""
+
+    world_uT: Vec3
+    world_std_uT: Vec3 | None = None
+    magnitude_uT: float | None = None
+    dip_deg: float | None = None
+
+
+class NoiseFigures(_Open):
+    """Per-sample noise (1σ) the fit measured and used; None where a sensor is absent."""
+
+    acc_g: float | None = None
+    gyro_dps: float | None = None
+    mag_uT: float | None = None
+    joint_deg: float | None = None
+
+    _finite_or_none = field_validator("acc_g", "gyro_dps", "mag_uT", "joint_deg")(_none_if_nan)
+
+
+class GateCheck(_Open):
+    value: float
+    limit: float
+    pass_: bool = Field(alias="pass")
+
+    model_config = ConfigDict(extra="allow", populate_by_name=True, serialize_by_alias=True)
+
+
+class GateVerdict(_Open):
+    pass_: bool = Field(alias="pass")
+    checks: dict[str, GateCheck]
+
+    model_config = ConfigDict(extra="allow", populate_by_name=True, serialize_by_alias=True)
+
+
+class SensorObservability(_Open):
+    parameters: int
+    rank: int
+    condition: float | None = None
+    undetermined: list[str] = Field(default_factory=list)
+
+
+class FitReport(_Open):
+    """What a fit says about itself: residuals, gates, what it left undetermined, notes."""
+
+    poses: int | None = None
+    notes: list[str] = Field(default_factory=list)
+    quality: dict[str, GateVerdict] | None = None
+    observability: dict[str, SensorObservability] | None = None
+    residuals: dict[str, float] | None = None
+    accelerometer_norm_residual_mg_rms: float | None = None
+    magnetometer_norm_residual_uT_rms: float | None = None
+    field_magnitude_uT: float | None = None
+
+
+class SourceSweep(_Open):
+    name: str
+    sha256: str
 
 
 class Calibration(BaseModel):
@@ -75,6 +161,31 @@ class Calibration(BaseModel):
     accelerometer: SensorCalibration
     gyroscope: GyroCalibration
     magnetometer: SensorCalibration
+    device: str | None = None  # the IMU's name: its history is kept by it
+    method: str | None = None
+    created: str | None = None
+    software: str | None = None
+    sources: list[SourceSweep] | None = None
+    frame: str | None = None  # what the common sensor frame is, in words
+    mounts: list[MountFit] | None = None  # the rig fit's mounts (full method)
+    earth_field: EarthField | None = None
+    noise: NoiseFigures | None = None
+    report: FitReport | None = None
+
+    def mount_rotations(self) -> dict[int, Arr]:
+        """R_tool_imu per mount number (empty without a rig fit)."""
+        return {m.mount: np.asarray(m.R_tool_imu, dtype=float) for m in self.mounts or []}
+
+    def rig_frame(self, what: str) -> tuple[dict[int, Arr], Arr]:
+        """(R_tool_imu per mount, the Earth field in the world frame) of a full-method
+        calibration; CalibrationError naming `what` needs them otherwise."""
+        mounts = self.mount_rotations()
+        if not mounts or self.earth_field is None:
+            raise CalibrationError(
+                f"{what} needs a full-method calibration (its mounts and the Earth field the "
+                "rig fit found)"
+            )
+        return mounts, np.asarray(self.earth_field.world_uT, dtype=float)
 
     def apply(self, acc: Arr, gyro: Arr, mag: Arr) -> tuple[Arr, Arr, Arr]:
         """Calibrated (acc_g, gyro_dps, mag_uT) from raw arrays of shape (..., 3)."""

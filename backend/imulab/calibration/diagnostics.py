@@ -48,9 +48,8 @@ def diagnostics(data: SweepData, cal: Calibration) -> dict[str, Any]:
     """Per-pose series and summary figures for plots (JSON-ready)."""
     stats = pose_stats(data)
     acc_cal, gyro_cal, mag_cal = cal.apply(stats.acc_g, stats.gyro_dps, stats.mag_uT)
-    extra = cal.model_extra or {}
     mag_norm = np.linalg.norm(mag_cal, axis=1)
-    fitted_field = (extra.get("report") or {}).get("field_magnitude_uT")
+    fitted_field = cal.report.field_magnitude_uT if cal.report is not None else None
     # Without a fitted field (seed, ellipsoid), the cloud's own median radius.
     field_uT = float(fitted_field) if fitted_field is not None else float(np.median(mag_norm))
     acc_norm_mg = (np.linalg.norm(acc_cal, axis=1) - 1.0) * 1000.0

@@ -24,9 +24,7 @@ def main_parameters(cal: Calibration) -> dict[str, tuple[float, float | None]]:
     out: dict[str, tuple[float, float | None]] = {}
 
     def add(prefix: str, sensor: SensorCalibration, scale: bool) -> None:
-        extra = sensor.model_extra or {}
-        bias_std = extra.get("bias_std")
-        matrix_std = extra.get("matrix_std")
+        bias_std, matrix_std = sensor.bias_std, sensor.matrix_std
         for i, axis in enumerate("xyz"):
             out[f"{prefix}_bias_{axis}"] = (
                 float(sensor.bias[i]),
@@ -52,9 +50,8 @@ def fit_name(parameter: str) -> str:
 
 def undetermined(cal: Calibration) -> set[str]:
     """History parameters the calibration's sweep did not determine (its report says)."""
-    extra = cal.model_extra or {}
-    blocks = ((extra.get("report") or {}).get("observability") or {}).values()
-    named = {name for block in blocks for name in block.get("undetermined", [])}
+    blocks = (cal.report.observability or {}) if cal.report is not None else {}
+    named = {name for block in blocks.values() for name in block.undetermined}
     return {p for p in main_parameters(cal) if fit_name(p) in named}
 
 
@@ -66,8 +63,7 @@ def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dic
     """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for row, cal in entries:
-        extra = cal.model_extra or {}
-        device = str(extra.get("device") or UNKNOWN_DEVICE)
+        device = cal.device or UNKNOWN_DEVICE
         loose = undetermined(cal)
         params = {
             k: {"value": v, "std": s, "determined": k not in loose}

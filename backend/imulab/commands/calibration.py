@@ -18,6 +18,7 @@ from imulab.acquisition.sweep_csv import (
 from imulab.calibration.contract import (
     Calibration,
     CalibrationError,
+    FitReport,
     load_calibration,
     parse_calibration,
 )
@@ -44,22 +45,26 @@ def cmd_fit(args: argparse.Namespace) -> int:
     cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config), device=device)
     out = Path(args.out)
     write_atomically(out, cal.to_json())
-    report = cal.model_dump().get("report", {})
+    report = cal.report or FitReport()
     log.info(
         "%s fit of %d pose(s)%s: accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
         args.method,
-        report.get("poses", 0),
+        report.poses or 0,
         f" of {device}" if device else "",
-        report.get("accelerometer_norm_residual_mg_rms", math.nan),
-        report.get("magnetometer_norm_residual_uT_rms", math.nan),
+        _or_nan(report.accelerometer_norm_residual_mg_rms),
+        _or_nan(report.magnetometer_norm_residual_uT_rms),
     )
-    quality = report.get("quality", {})
+    quality = report.model_dump()["quality"] or {}
     for line, verdict in zip(describe_gates(quality), quality.values(), strict=True):
         (log.info if verdict["pass"] else log.warning)("quality gate, %s", line)
-    for note in report.get("notes", []):
+    for note in report.notes:
         log.warning("%s", note)
     log.info("calibration written to %s", out)
     return 0
+
+
+def _or_nan(value: float | None) -> float:
+    return math.nan if value is None else value
 
 
 def recorded_device(paths: list[str]) -> str | None:

@@ -42,13 +42,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration) if args.calibration else None
     if cal is None and advice.needs_calibration:
         cal = default_calibration(data, rig, recorded_device(args.sweeps))
-        report = cal.model_dump()["report"]
+        fitted = cal.report
+        assert fitted is not None
         log.info(
             "no --calibration: fitted one with the full method from the training sweep "
-            "(%d poses, accelerometer %.2f mg, magnetometer %.3f µT RMS)",
-            report["poses"],
-            report["accelerometer_norm_residual_mg_rms"],
-            report["magnetometer_norm_residual_uT_rms"],
+            "(%s poses, accelerometer %.2f mg, magnetometer %.3f µT RMS)",
+            fitted.poses,
+            fitted.accelerometer_norm_residual_mg_rms,
+            fitted.magnetometer_norm_residual_uT_rms,
         )
     opts = TrainOptions(
         arch=args.arch,
@@ -71,7 +72,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         q = predict_angles(model, other, rig)[keep]
         report["metrics"]["separate_sweep"] = angle_metrics(q, other.q_deg[keep], rig)
     write_atomically(args.out, json.dumps(report) + "\n")
-    if cal is not None and cal.model_dump().get("mounts") and args.eval:
+    if cal is not None and cal.mounts and args.eval:
         # the other route, on the same separate sweep, for the table
         other = read_sweep_csv(args.eval)
         keep = other.pose >= 0

@@ -21,18 +21,6 @@ SETTLING_S = 2.0  # the filter's start is not scored
 DEFAULT_GAINS = MahonyGains()
 
 
-def rig_reference_of(cal: Calibration) -> tuple[dict[int, Arr], Arr]:
-    """(R_tool_imu per mount, field in the world frame) from a full-method calibration."""
-    extra = cal.model_dump()
-    mounts = {int(m["mount"]): np.array(m["R_tool_imu"]) for m in extra.get("mounts", [])}
-    field = extra.get("earth_field", {}).get("world_uT")
-    if not mounts or field is None:
-        raise FitError(
-            "scoring against the rig needs a full-method calibration (mounts and the Earth field)"
-        )
-    return mounts, np.asarray(field, dtype=float)
-
-
 PLAUSIBLE_GRAVITY = 0.05  # calibrated gravity at rest within 5 % of 1 g
 
 
@@ -91,7 +79,7 @@ def score(
     """RMS and max error, static and moving, for each named calibration of the sensors."""
     if not data.has_joint_angles:
         raise FitError(f"{data.source} has no joint angles to score against")
-    mounts, field = rig_reference_of(reference)
+    mounts, field = reference.rig_frame("scoring against the rig")
     gains = gains or MahonyGains.from_config(rig.fusion)
     check_same_device(reference, data)
     # each mount's first seconds are the filter's start, not scored

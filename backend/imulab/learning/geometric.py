@@ -56,20 +56,13 @@ def inverse_kinematics(R_world_tool: Arr, rig: RigConfig) -> Arr:
 
 def geometric_angles(cal: Calibration, data: SweepData, rig: RigConfig) -> Arr:
     """(n, 2) joint angles (deg) for every row, from the calibration's model of the rig."""
-    extra = cal.model_dump()
-    mounts = {int(m["mount"]): np.array(m["R_tool_imu"]) for m in extra.get("mounts", [])}
-    field = extra.get("earth_field", {}).get("world_uT")
-    if not mounts or field is None:
-        raise FitError(
-            "this calibration has no mount rotations or Earth field (fit it with "
-            "--method full) so it cannot give joint angles"
-        )
+    mounts, field = cal.rig_frame("joint angles from a calibration")
     if not data.has_magnetometer:
         raise FitError(f"{data.source} has no magnetometer data: q1 cannot be found without it")
     missing = sorted(set(np.unique(data.mount).tolist()) - set(mounts))
     if missing:
         raise FitError(f"{data.source} has mount(s) {missing} the calibration never saw")
     acc, _, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT)
-    R_world_imu = R_world_imu_triad(acc, mag, np.asarray(field))
+    R_world_imu = R_world_imu_triad(acc, mag, field)
     R_imu_tool = np.array([mounts[int(m)].T for m in data.mount])
     return inverse_kinematics(R_world_imu @ R_imu_tool, rig)

@@ -26,10 +26,11 @@ class LiveFusion:
     def __init__(self, cal_id: str, cal: Calibration, rig: RigConfig) -> None:
         self.cal_id, self.cal = cal_id, cal
         self.kinematics = RigKinematics(rig)
-        extra = cal.model_dump()
-        self.mounts = {int(m["mount"]): np.array(m["R_tool_imu"]) for m in extra.get("mounts", [])}
-        field = extra.get("earth_field", {}).get("world_uT")
-        self.field_world: Arr | None = None if field is None else np.asarray(field, dtype=float)
+        self.mounts = cal.mount_rotations()
+        field = cal.earth_field
+        self.field_world: Arr | None = (
+            None if field is None else np.asarray(field.world_uT, dtype=float)
+        )
         self.gains = MahonyGains.from_config(rig.fusion)
         self.filter: MahonyFilter | None = None
         self._gravity: list[float] = []
