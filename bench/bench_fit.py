@@ -19,7 +19,7 @@ import numpy as np
 
 from imulab.acquisition.memory import record
 from imulab.acquisition.plans import resolve_plan
-from imulab.calibration.ellipsoid import fit_magnetometer
+from imulab.calibration.methods.ellipsoid import fit_magnetometer
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import pose_stats
 from imulab.devices.sim.rig import SimRig

@@ -20,7 +20,7 @@ from imulab.acquisition.plans import PRESETS
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
-from imulab.learning.export import c_header
+from imulab.learning.network_exports import c_header
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics
 from imulab.learning.model_file import NetworkModel

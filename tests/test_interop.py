@@ -15,7 +15,7 @@ from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.cli import main
 from imulab.devices.sim.rig import SimRig
-from imulab.interop.exports import c_header, imucal_json
+from imulab.interop.calibration_exports import c_header, imucal_json
 
 RAW = np.array(
     [

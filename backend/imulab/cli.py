@@ -1,4 +1,5 @@
-"""The `imulab` command: sweep, fit and serve."""
+"""The `imulab` command: sweep, plan check, fit, import, apply, export, train, predict,
+orientation, ports and serve (each one's work is in `imulab.commands`)."""
 
 from __future__ import annotations
 

@@ -192,13 +192,6 @@ class SweepExecutor:
                 self.control.state = "running"
                 self._prepare_servos()
 
-    def _backlog_mark(self) -> int | None:
-        mark = getattr(self.rig.imu, "backlog_mark", None)  # serial IMUs; in-process ones
-        return int(mark()) if callable(mark) else None  # produce lines on demand
-
-    def _imu_bytes_read(self) -> int:
-        return int(getattr(self.rig.imu, "bytes_read", 0))
-
     def _prepare_servos(self) -> None:
         speed_unit = speed_unit_from_rpm(self.plan.speed_rpm)
         for servo_id in self._ids:
@@ -338,8 +331,8 @@ class SweepExecutor:
                 # Lines still buffered when the servos report arrival were sent before it
                 # (a reader that fell behind): the settle starts after them.
                 if backlog is None:
-                    backlog = self._backlog_mark()
-                if backlog is not None and self._imu_bytes_read() < backlog:
+                    backlog = self.rig.imu.backlog_mark()
+                if self.rig.imu.bytes_read < backlog:
                     continue
                 stopped_at = s.t_s
                 self.control.phase = "settling"

@@ -16,19 +16,11 @@ from numpy.typing import NDArray
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import pose_stats
+from imulab.calibration.sphere import fibonacci_sphere
 
 Arr = NDArray[np.float64]
 COVERAGE_DIRECTIONS = 200
 COVERAGE_RADIUS_DEG = 20.0
-
-
-def fibonacci_sphere(n: int) -> Arr:
-    """n nearly evenly spread unit vectors, shape (n, 3)."""
-    k = np.arange(n) + 0.5
-    z = 1 - 2 * k / n
-    phi = np.pi * (1 + 5**0.5) * k
-    r = np.sqrt(1 - z**2)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
 
 
 def sphere_coverage(directions: Arr, radius_deg: float = COVERAGE_RADIUS_DEG) -> float:

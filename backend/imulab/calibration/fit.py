@@ -13,11 +13,11 @@ import numpy as np
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
 from imulab.calibration.contract import Calibration
-from imulab.calibration.ellipsoid import fit_ellipsoid
-from imulab.calibration.full import fit_full
-from imulab.calibration.poses import FitError, PoseStats, pose_stats
+from imulab.calibration.methods.ellipsoid import fit_ellipsoid
+from imulab.calibration.methods.full import fit_full
+from imulab.calibration.methods.seed import fit_seed
+from imulab.calibration.poses import FitError, PoseStats, pose_stats, refuse_dead_channels
 from imulab.calibration.quality import gates, residual_figures
-from imulab.calibration.seed_method import fit_seed
 from imulab.calibration.static_detection import label_poses
 from imulab.rig.config import RigConfig, load_rig_config
 
@@ -92,21 +92,11 @@ def _gates_of(
 
 
 def _refuse_dead_channels(data: SweepData) -> None:
-    """A channel that reads the same value in every sample is a dead sensor axis."""
-    sensors = [("accelerometer", data.acc_g)]
+    refuse_dead_channels(data.acc_g, "accelerometer", data.source)
     if data.has_gyroscope:
-        sensors.append(("gyroscope", data.gyro_dps))
+        refuse_dead_channels(data.gyro_dps, "gyroscope", data.source)
     if data.has_magnetometer:
-        sensors.append(("magnetometer", data.mag_uT))
-    for name, values in sensors:
-        dead = [
-            axis for axis, spread in zip("xyz", np.ptp(values, axis=0), strict=True) if spread == 0
-        ]
-        if dead:
-            raise FitError(
-                f"{data.source}: {name} channel(s) {', '.join(dead)} never change: "
-                "a dead sensor axis or a stuck reading?"
-            )
+        refuse_dead_channels(data.mag_uT, "magnetometer", data.source)
 
 
 def source_entry(name: str, content: bytes) -> dict[str, str]:

@@ -1,4 +1,5 @@
-"""What a sweep determines, in numbers (rank, conditioning) and in plain words.
+"""What a sweep determines, in numbers (rank, conditioning) and in plain words, and the
+remount that would determine the rest.
 
 Each parameter's information from the data is compared with its datasheet prior: where
 the posterior uncertainty is still most of the prior's, the sweep did not determine it.
@@ -11,6 +12,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import mount_transform
 
 Arr = NDArray[np.float64]
 UNDETERMINED_RATIO = 0.7  # posterior σ above this share of the prior σ: the prior decides
@@ -43,4 +47,22 @@ def describe(sensor: str, block: dict[str, Any], advice: str) -> str | None:
     return (
         f"{sensor}: this sweep does not determine {listed}; those stay at the datasheet "
         f"prior, with its uncertainty. {advice}"
+    )
+
+
+def remount_advice(rig: RigConfig, used: NDArray[np.int64]) -> str:
+    """Name the rig's mount whose gravity plane differs most from the ones recorded."""
+
+    def normal(i: int) -> Arr:  # gravity sweeps the plane normal to the tool's z axis
+        return mount_transform(rig.mounts[i])[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+
+    candidates = [i for i in range(len(rig.mounts)) if i not in set(used.tolist())]
+    if not candidates:
+        return "Add a mount whose gravity plane differs from those recorded (rig config)."
+    best = max(
+        candidates, key=lambda c: min(np.linalg.norm(np.cross(normal(c), normal(u))) for u in used)
+    )
+    return (
+        f"Remount the IMU as mount {best} ({rig.mounts[best].name}), sweep again and fit "
+        "both sweeps together."
     )

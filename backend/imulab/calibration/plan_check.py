@@ -16,11 +16,11 @@ from scipy.spatial.transform import Rotation
 
 from imulab.acquisition.plans import SweepPlan, expand
 from imulab.calibration import priors
-from imulab.calibration.full_method import fit_acc_mag
+from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.gyro_fit import MAX_OTHER_JOINT_DEG, MIN_MOVE_DEG
-from imulab.calibration.observability import describe, sensor_observability
+from imulab.calibration.observability import describe, remount_advice, sensor_observability
+from imulab.calibration.pose_kinematics import pose_kinematics
 from imulab.calibration.poses import PoseStats
-from imulab.calibration.rig_reference import rig_reference
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 
@@ -97,14 +97,12 @@ def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
     dip = np.radians(rig.fit.earth_field_dip_deg)
     field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
     stats = _nominal_stats(plan, rig, field_world)
-    ref = rig_reference(stats, rig)
+    ref = pose_kinematics(stats, rig)
     sol = fit_acc_mag(stats, ref, rig.fit, stats.acc_noise_g, stats.mag_noise_uT)
     std = sol.std()
     R_world_imu = ref.R_world_tool @ sol.R_tool_imu[ref.mount_index]
     acc_obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "acc ")
     mag_obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "mag ")
-    from imulab.calibration.full import remount_advice
-
     notes = [
         n
         for n in (

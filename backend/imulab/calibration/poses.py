@@ -23,6 +23,20 @@ class FitError(ValueError):
     """Data that cannot support the requested fit; the message says what is missing."""
 
 
+DEAD_CHANNEL_SPREAD = 1e-6  # in the sensor's units: a reading that never moves is stuck
+
+
+def refuse_dead_channels(values: Arr, sensor: str, source: str) -> None:
+    """A channel that reads (nearly) the same value in every sample is a dead sensor axis."""
+    dead = [axis for axis, spread in zip("xyz", np.ptp(values, axis=0), strict=True)
+            if spread < DEAD_CHANNEL_SPREAD]  # fmt: skip
+    if dead:
+        raise FitError(
+            f"{source}: {sensor} channel(s) {', '.join(dead)} never change: "
+            "a dead sensor axis or a stuck reading?"
+        )
+
+
 @dataclass(frozen=True)
 class PoseStats:
     """Robust per-pose means (trimmed) of the static samples, one row per pose."""
@@ -43,7 +57,7 @@ class PoseStats:
         return len(self.pose)
 
     def mean_sigma(self, per_sample_sigma: float) -> Arr:
-        """1σ of each pose's median, from the per-sample σ."""
+        """1σ of each pose's trimmed mean, from the per-sample σ."""
         return np.sqrt(TRIMMED_VARIANCE_FACTOR / self.n_samples) * per_sample_sigma
 
 

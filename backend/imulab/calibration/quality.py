@@ -13,25 +13,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from imulab.calibration.sphere import fibonacci_sphere
 from imulab.rig.config import QualityGates
 
 Arr = NDArray[np.float64]
 SPHERE_CELLS = 100
 
 
-def _sphere_cell_centres(n: int = SPHERE_CELLS) -> Arr:
-    """n nearly equal-area cells: the Fibonacci lattice's points are their centres."""
-    i = np.arange(n) + 0.5
-    z = 1 - 2 * i / n
-    phi = np.pi * (1 + 5**0.5) * i
-    r = np.sqrt(1 - z**2)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-
-
 def coverage_percent(vectors: Arr) -> float:
     """Share of sphere cells that the directions of `vectors` fall into, percent."""
     units = vectors / np.linalg.norm(vectors, axis=1, keepdims=True)
-    cells = np.argmax(units @ _sphere_cell_centres().T, axis=1)
+    cells = np.argmax(units @ fibonacci_sphere(SPHERE_CELLS).T, axis=1)
     return 100.0 * len(np.unique(cells)) / SPHERE_CELLS
 
 

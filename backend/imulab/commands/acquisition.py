@@ -17,7 +17,7 @@ from imulab.acquisition.plans import PlanError, resolve_plan
 from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
 from imulab.calibration.plan_check import check_plan
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
-from imulab.devices.interfaces import RigBackend
+from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig
 from imulab.rig.config import load_rig_config
 
@@ -76,8 +76,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         )
     rig = open_rig(args.rig, config, seed=args.seed, speed=speed, run_seed=args.run_seed)
     rig.remounted(args.installed_mount)  # where the IMU is (a simulated one is put there)
-    truth_of = getattr(rig, "truth", None)
-    truth = truth_of() if callable(truth_of) else None
+    truth = rig.truth() if isinstance(rig, Simulated) else None
     out = Path(args.out)
     # Simulated and emulated rigs remount themselves; a real one waits for the operator.
     self_remounting = args.rig in ("sim", "emulated")

@@ -24,13 +24,13 @@ from imulab.calibration.contract import (
 )
 from imulab.calibration.fit import fit, source_entry
 from imulab.calibration.quality import describe_gates
-from imulab.interop.exports import c_header, imucal_json
+from imulab.interop.calibration_exports import c_header, imucal_json
 from imulab.interop.imu_tk import CountsToUnits, read_imu_tk
 from imulab.interop.imucal import import_imucal
 from imulab.interop.units import parse_units
-from imulab.learning.export import c_header as net_c_header
-from imulab.learning.export import weights_json
 from imulab.learning.model_file import ModelError, NetworkModel, parse_model
+from imulab.learning.network_exports import c_header as net_c_header
+from imulab.learning.network_exports import weights_json
 from imulab.rig.config import load_rig_config
 
 log = logging.getLogger("imulab")

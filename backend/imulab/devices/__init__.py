@@ -1,5 +1,7 @@
-"""Device interfaces and their back-ends (simulated now; real drivers and emulators later).
+"""Device interfaces and their back-ends: `sim` (in-process physics), `emulated` (the real
+drivers against emulated devices on pseudo-terminals) and `real` (dynamixel-sdk and pyserial
+on the rig's ports).
 
 Runtime code depends only on `imulab.devices.interfaces`; back-ends are chosen by name in
-`imulab.devices.registry`.
+`imulab.devices.registry`, which imports a back-end only when it is opened.
 """

@@ -40,7 +40,7 @@ class SerialImu:
         self._stall_s = stall_s
         self.corrupt_lines = 0
         self.dropped_lines = 0
-        self.bytes_read = 0  # bytes of the lines handed out or skipped
+        self._bytes_read = 0  # bytes of the lines handed out or skipped
         self._buffer = bytearray()  # read from the port, not yet split into lines
         self._last_us: int | None = None
         self._wraps = 0
@@ -81,7 +81,7 @@ class SerialImu:
                 raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
         line = bytes(self._buffer[: end + 1])
         del self._buffer[: end + 1]
-        self.bytes_read += len(line)
+        self._bytes_read += len(line)
         return line
 
     def read_burst(self) -> list[ImuSample]:
@@ -92,11 +92,15 @@ class SerialImu:
             samples.append(self.read())
         return samples
 
+    @property
+    def bytes_read(self) -> int:
+        return self._bytes_read
+
     def backlog_mark(self) -> int:
         """`bytes_read` once every line already waiting in the port's buffer is read: a
         reader that fell behind can tell the lines sent before a moment from those after."""
         try:
-            return self.bytes_read + len(self._buffer) + self._serial.in_waiting
+            return self._bytes_read + len(self._buffer) + self._serial.in_waiting
         except (serial.SerialException, OSError) as exc:
             raise DeviceError(f"the IMU port {self.port_name} failed: {exc}") from exc
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol, runtime_checkable
 
 
 class DeviceError(RuntimeError):
@@ -85,6 +85,25 @@ class ImuStream(Protocol):
         """The next sample and every line already waiting behind it: a reader that polls the
         servos between reads keeps up with the stream however slow the servo bus is."""
         ...
+
+    @property
+    def bytes_read(self) -> int:
+        """Bytes of the lines handed out so far (0 for a stream made in-process)."""
+        ...
+
+    def backlog_mark(self) -> int:
+        """`bytes_read` once every line already waiting is read: a reader that fell behind
+        can tell the lines sent before a moment from those after (== `bytes_read` when
+        nothing waits, as in-process)."""
+        ...
+
+
+@runtime_checkable
+class Simulated(Protocol):
+    """A back-end whose truth is known (simulated and emulated rigs): the IMU's error model,
+    the mounts and the Earth field, JSON-ready, stored beside each of its runs."""
+
+    def truth(self) -> dict[str, Any]: ...
 
 
 class RigBackend(Protocol):

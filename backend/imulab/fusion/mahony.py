@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from imulab.fusion.triad import triad
 from imulab.rig.config import FusionConfig
 
 Arr = NDArray[np.float64]
@@ -67,15 +68,8 @@ class MahonyFilter:
 
     def _start(self, acc: Arr, mag: Arr) -> None:
         """First sample: the TRIAD solution, so the filter need not converge from identity."""
-        up, east = np.array([0.0, 0.0, 1.0]), np.cross(np.array([0.0, 0.0, 1.0]), self._field_dir)
-        world = np.column_stack(
-            [up, east / np.linalg.norm(east), np.cross(up, east / np.linalg.norm(east))]
-        )
-        a = acc / np.linalg.norm(acc)
-        e = np.cross(a, mag)
-        e /= np.linalg.norm(e)
-        body = np.column_stack([a, e, np.cross(a, e)])
-        x, y, z, w = Rotation.from_matrix(world @ body.T).as_quat()
+        R_world_imu = triad(acc, mag, np.array([0.0, 0.0, 1.0]), self._field_dir)
+        x, y, z, w = Rotation.from_matrix(R_world_imu).as_quat()
         self.q = np.array([w, x, y, z])
         self.initialised = True
 

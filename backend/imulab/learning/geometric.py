@@ -14,25 +14,15 @@ from numpy.typing import NDArray
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
+from imulab.fusion.triad import triad
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
 
 
-def _triad_basis(v1: Arr, v2: Arr) -> Arr:
-    """Orthonormal bases (k, 3, 3) with columns t1 ∥ v1, t2 ∥ v1 × v2, t3 = t1 × t2."""
-    t1 = v1 / np.linalg.norm(v1, axis=-1, keepdims=True)
-    t2 = np.cross(t1, v2)
-    t2 /= np.linalg.norm(t2, axis=-1, keepdims=True)
-    return np.stack([t1, t2, np.cross(t1, t2)], axis=-1)
-
-
 def R_world_imu_triad(acc_g: Arr, mag_uT: Arr, field_world_uT: Arr) -> Arr:
     """(k, 3, 3) orientations of the IMU frame from calibrated gravity and field."""
-    up = np.broadcast_to([0.0, 0.0, 1.0], acc_g.shape)
-    field = np.broadcast_to(field_world_uT, mag_uT.shape)
-    world, body = _triad_basis(up, field), _triad_basis(acc_g, mag_uT)
-    return world @ body.transpose(0, 2, 1)
+    return triad(acc_g, mag_uT, np.array([0.0, 0.0, 1.0]), field_world_uT)
 
 
 def inverse_kinematics(R_world_tool: Arr, rig: RigConfig) -> Arr:

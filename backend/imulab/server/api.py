@@ -16,7 +16,7 @@ from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.calibration.contract import Calibration, parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS, fit, source_entry
 from imulab.calibration.plan_check import check_plan
-from imulab.interop.exports import c_header, imucal_json
+from imulab.interop.calibration_exports import c_header, imucal_json
 from imulab.rig.config import RigConfig
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.live_fusion import LiveFusion

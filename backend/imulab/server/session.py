@@ -21,7 +21,7 @@ from imulab.acquisition.documents import Document, Remounted, summary
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import PlanError, SweepPlan
 from imulab.acquisition.storage import Storage, new_id
-from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend
+from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
 from imulab.rig.config import RigConfig
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
@@ -357,7 +357,6 @@ class RigSession:
                 self.scene.update_fused(fused["R_world_imu"], fused.get("error_deg"))
 
     def _run(self, job: SweepJob) -> None:
-        truth = getattr(self.backend, "truth", None)
 
         def emit(doc: Document) -> None:
             if isinstance(doc, Remounted):
@@ -377,7 +376,7 @@ class RigSession:
             job.control,
             on_sample=self._on_sample,
             pause_on_fault=True,
-            truth=truth() if callable(truth) else None,
+            truth=self.backend.truth() if isinstance(self.backend, Simulated) else None,
             installed_mount=self.mount,
         )
         executor.run()

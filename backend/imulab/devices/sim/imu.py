@@ -82,6 +82,13 @@ class SimImu:
     def line_delay_s(self) -> float:
         return 0.0  # each line is made when it is read
 
+    @property
+    def bytes_read(self) -> int:
+        return 0  # no bytes: lines are made on demand, so none ever wait
+
+    def backlog_mark(self) -> int:
+        return 0
+
     def read(self) -> ImuSample:
         """The next sample in time order, waiting (in simulated time) until it exists."""
         line = self.read_counts()

@@ -21,7 +21,7 @@ DIFF_DEG = 0.01
 
 
 @dataclass(frozen=True)
-class RigReference:
+class PoseKinematics:
     R_world_tool: Arr  # (k, 3, 3)
     dR_world_tool: Arr  # (k, 2, 3, 3): derivative per radian of q1, q2
     up_tool: Arr  # (k, 3)
@@ -31,7 +31,7 @@ class RigReference:
     mount_ids: NDArray[np.int64]  # the sweep's mount numbers, in index order
 
 
-def rig_reference(stats: PoseStats, rig: RigConfig) -> RigReference:
+def pose_kinematics(stats: PoseStats, rig: RigConfig) -> PoseKinematics:
     """Kinematic quantities for every static pose of a sweep with joint angles."""
     if not np.isfinite(stats.q_deg).all():
         raise FitError("this sweep has no joint angles (q1, q2): use --method ellipsoid")
@@ -52,7 +52,7 @@ def rig_reference(stats: PoseStats, rig: RigConfig) -> RigReference:
             f"{len(rig.mounts)} (0–{len(rig.mounts) - 1})"
         )
     nominal = np.array([mount_transform(rig.mounts[m])[:3, :3] for m in mount_ids])
-    return RigReference(
+    return PoseKinematics(
         R_world_tool=R,
         dR_world_tool=dR,
         up_tool=np.einsum("kji,j->ki", R, UP_WORLD),

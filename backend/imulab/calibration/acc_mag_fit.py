@@ -26,8 +26,8 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from imulab.calibration import priors
+from imulab.calibration.pose_kinematics import PoseKinematics
 from imulab.calibration.poses import FitError, PoseStats
-from imulab.calibration.rig_reference import RigReference
 from imulab.rig.config import FitConfig
 
 Arr = NDArray[np.float64]
@@ -83,7 +83,7 @@ class _Layout:
 
 
 def fit_acc_mag(
-    stats: PoseStats, ref: RigReference, config: FitConfig, acc_noise: float, mag_noise: float
+    stats: PoseStats, ref: PoseKinematics, config: FitConfig, acc_noise: float, mag_noise: float
 ) -> AccMagSolution:
     """Joint least-squares fit; acc_noise/mag_noise are per-sample 1σ (g, µT)."""
     n_mounts = len(ref.mount_ids)
@@ -205,7 +205,7 @@ def _soft_l1(r: Arr, c: float = ROBUST_SCALE) -> Arr:
 
 
 def _initial_guess(
-    stats: PoseStats, ref: RigReference, lay: _Layout, prior_mean: Arr, config: FitConfig
+    stats: PoseStats, ref: PoseKinematics, lay: _Layout, prior_mean: Arr, config: FitConfig
 ) -> Arr:
     """Datasheet values for the accelerometer; a sphere fit and the mean field for the rest."""
     p = prior_mean.copy()

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
+from imulab.calibration.acc_mag_fit import TRIU, AccMagSolution, fit_acc_mag
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
@@ -17,14 +18,12 @@ from imulab.calibration.contract import (
     SensorCalibration,
     uncalibrated_gyroscope,
 )
-from imulab.calibration.full_method import TRIU, AccMagSolution, fit_acc_mag
 from imulab.calibration.gyro_fit import fit_gyro
-from imulab.calibration.observability import describe, sensor_observability
+from imulab.calibration.observability import describe, remount_advice, sensor_observability
+from imulab.calibration.pose_kinematics import PoseKinematics, pose_kinematics
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.quality import gates, residual_figures
-from imulab.calibration.rig_reference import RigReference, rig_reference
 from imulab.rig.config import RigConfig
-from imulab.rig.kinematics import mount_transform
 
 Arr = NDArray[np.float64]
 
@@ -33,32 +32,14 @@ def _or(value: float, fallback: float) -> float:
     return value if np.isfinite(value) and value > 0 else fallback
 
 
-def remount_advice(rig: RigConfig, used: NDArray[np.int64]) -> str:
-    """Name the rig's mount whose gravity plane differs most from the ones recorded."""
-
-    def normal(i: int) -> Arr:  # gravity sweeps the plane normal to the tool's z axis
-        return mount_transform(rig.mounts[i])[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-
-    candidates = [i for i in range(len(rig.mounts)) if i not in set(used.tolist())]
-    if not candidates:
-        return "Add a mount whose gravity plane differs from those recorded (rig config)."
-    best = max(
-        candidates, key=lambda c: min(np.linalg.norm(np.cross(normal(c), normal(u))) for u in used)
-    )
-    return (
-        f"Remount the IMU as mount {best} ({rig.mounts[best].name}), sweep again and fit "
-        "both sweeps together."
-    )
-
-
-def _R_world_imu(ref: RigReference, sol: AccMagSolution) -> Arr:
+def _R_world_imu(ref: PoseKinematics, sol: AccMagSolution) -> Arr:
     return ref.R_world_tool @ sol.R_tool_imu[ref.mount_index]
 
 
 def fit_full(
     data: SweepData, stats: PoseStats, rig: RigConfig
 ) -> tuple[Calibration, dict[str, Any]]:
-    ref = rig_reference(stats, rig)
+    ref = pose_kinematics(stats, rig)
     acc_noise = _or(stats.acc_noise_g, priors.DATASHEET_ACC_NOISE_G)
     mag_noise = _or(stats.mag_noise_uT, priors.DATASHEET_MAG_NOISE_UT)
     sol = fit_acc_mag(stats, ref, rig.fit, acc_noise, mag_noise)

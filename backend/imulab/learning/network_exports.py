@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 
-from imulab.interop.exports import c_array
+from imulab.interop.calibration_exports import c_array
 from imulab.learning.model_file import ModelError, NetworkModel
 from imulab.rig.config import RigConfig
 

@@ -22,20 +22,17 @@ from imulab.calibration.contract import (
     SensorCalibration,
     uncalibrated_gyroscope,
 )
-from imulab.calibration.poses import FitError, PoseStats
+from imulab.calibration.poses import FitError, PoseStats, refuse_dead_channels
 
 Arr = NDArray[np.float64]
 EXCITED_FRACTION = (
     0.5  # an axis whose reading spans less than this share of the widest is not excited
 )
-DEAD_CHANNEL_SPREAD = 1e-6
 
 
 def _excited_axes(values: Arr, sensor: str) -> NDArray[np.bool_]:
+    refuse_dead_channels(values, sensor, "the sweep's static poses")
     span = values.max(axis=0) - values.min(axis=0)
-    dead = [("xyz"[i]) for i in range(3) if span[i] < DEAD_CHANNEL_SPREAD]
-    if dead:
-        raise FitError(f"{sensor} channel(s) {', '.join(dead)} never change: a dead sensor axis?")
     return np.asarray(span >= EXCITED_FRACTION * span.max())
 
 
