@@ -20,10 +20,10 @@ from imulab.acquisition.plans import PRESETS
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
-from imulab.learning.network_exports import c_header
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics
 from imulab.learning.model_file import NetworkModel
+from imulab.learning.network_exports import c_header
 from imulab.learning.train import TrainOptions, predict_angles, train
 from imulab.rig.config import RigConfig, load_rig_config
 

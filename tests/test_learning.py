@@ -17,10 +17,10 @@ from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
 from imulab.learning.dataset import split_by_pose, static_rows
-from imulab.learning.network_exports import c_header
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics
 from imulab.learning.model_file import ModelError, NetworkModel, parse_model
+from imulab.learning.network_exports import c_header
 from imulab.learning.train import TrainOptions, predict_angles, train
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
