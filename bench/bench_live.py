@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import websockets
 
-from imulab.acquisition.storage import Storage
+from imulab.storage import Storage
 
 SPEED = 15.0
 CLIENTS = int(os.environ.get("BENCH_CLIENTS", "10"))

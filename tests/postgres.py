@@ -69,3 +69,14 @@ class PostgresServer:
 
     def stop(self) -> None:
         self._run(str(self.bin / "pg_ctl"), "-D", str(self.data), "-m", "fast", "stop")
+
+
+def fresh_database(url: str) -> str:
+    """A new, empty database on the server `url` points at; its SQLAlchemy URL."""
+    import uuid
+
+    base, _, _ = url.rpartition("/")
+    name = f"imulab_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(base.replace("+psycopg", "") + "/postgres", autocommit=True) as conn:
+        conn.execute(f"CREATE DATABASE {name}")
+    return f"{base}/{name}"

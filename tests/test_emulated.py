@@ -289,7 +289,7 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
     import urllib.request
     from contextlib import closing
 
-    from imulab.acquisition.storage import Storage
+    from imulab.storage import Storage
 
     from .conftest import served_imulab
 
@@ -314,12 +314,17 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
             time.sleep(0.2)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
-    storage = Storage(db)
-    record_ = storage.run(run_id)
-    assert record_.status == "interrupted" and record_.poses_done >= 4
+    storage = Storage(db)  # a reader: the run still says 'running', but its server is gone
+    assert storage.run(run_id).status == "running" and storage.run(run_id).stale
     poses = [r[2] for r in storage.rows(run_id) if r[2] >= 0]  # type: ignore[operator]
-    assert sorted(set(poses)) == list(range(record_.poses_done))
+    done = storage.run(run_id).poses_done
+    assert done >= 4 and sorted(set(poses)) == list(range(done))
     assert all(poses.count(p) == 20 for p in set(poses))
-    job = storage.job(run_id)  # the sweep's job record says what happened to it
-    assert job["status"] == "failed" and "server stopped" in job["detail"]["reason"]
     storage.close()
+    with served_imulab(*args) as (url, _):  # the rig's server again: it says what happened
+        with urllib.request.urlopen(f"{url}/api/runs/{run_id}", timeout=10) as response:
+            record_ = json.loads(response.read())
+        assert record_["status"] == "interrupted" and not record_["stale"]
+        with urllib.request.urlopen(f"{url}/api/jobs/{run_id}", timeout=10) as response:
+            job = json.loads(response.read())  # the sweep's job record says it too
+        assert job["status"] == "failed" and "server stopped" in job["detail"]["reason"]

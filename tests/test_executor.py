@@ -13,9 +13,9 @@ import pytest
 from imulab.acquisition.documents import Document, PoseDone
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
-from imulab.acquisition.storage import Storage
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
+from imulab.storage import Storage
 
 TINY = SweepPlan(
     name="tiny",

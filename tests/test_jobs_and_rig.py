@@ -105,7 +105,7 @@ def test_the_server_runs_on_postgresql(postgres_url: str) -> None:
 def test_a_restart_reports_the_jobs_it_interrupted_as_failed(tmp_path: Path) -> None:
     """A server killed mid-job leaves 'running' records; the next one says what happened,
     through both the jobs and the trainings routes."""
-    from imulab.acquisition.storage import Storage
+    from imulab.storage import Storage
 
     db = tmp_path / "db.sqlite"
     before = Storage(db)

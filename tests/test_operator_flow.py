@@ -200,3 +200,26 @@ def test_history_compares_only_what_both_calibrations_determined(rig_config: Any
     assert drift["acc_bias_x"]["determined"] is True
     determined = [d["sigmas"] for d in drift.values() if d["sigmas"] is not None]
     assert determined and max(determined) < 5  # the same part: within a few σ
+
+
+def test_a_fit_is_a_job_that_can_be_left_to_run(client: TestClient) -> None:
+    connect(client, seed=7)
+    run_id, _ = sweep_through_remounts(client, {"plan": "quick"})
+    started = client.post(f"/api/runs/{run_id}/fit", json={"method": "seed", "wait": False})
+    assert started.status_code == 202
+    job = started.json()
+    assert job["kind"] == "fit" and job["run_id"] == run_id
+    deadline = time.monotonic() + TIMEOUT_S
+    while (view := client.get(f"/api/jobs/{job['id']}").json())["status"] != "completed":
+        assert view["status"] in ("queued", "running") and time.monotonic() < deadline, view
+        time.sleep(0.02)
+    assert view["progress"] == {"done": 1, "total": 1}
+    cal_id = view["detail"]["calibration_id"]
+    assert client.get(f"/api/calibrations/{cal_id}").status_code == 200
+    docs = client.get(f"/api/jobs/{job['id']}/documents").json()
+    assert docs[-1]["kind"] == "fit_stop" and docs[-1]["calibration_id"] == cal_id
+    # a fit that fails is a job that says why, and the waiting form answers 422
+    bad = client.post(f"/api/runs/{run_id}/fit", json={"method": "nope"})
+    assert bad.status_code == 422 and "unknown method 'nope'" in bad.json()["detail"]
+    failed = client.get("/api/jobs", params={"kind": "fit", "status": "failed"}).json()
+    assert failed and "unknown method" in failed[0]["detail"]["error"]

@@ -16,10 +16,10 @@ import pytest
 
 from imulab.acquisition.executor import SweepExecutor
 from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.storage import NotFound, Storage
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
+from imulab.storage import NotFound, Owner, Storage
 from tests.conftest import run_sim_sweep
 
 
@@ -57,7 +57,7 @@ CRASHING_SWEEP = """
 import sys
 from imulab.acquisition.executor import SweepExecutor
 from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.storage import Storage
+from imulab.storage import Storage
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import load_rig_config
 config = load_rig_config()
@@ -87,7 +87,7 @@ def test_kill_9_mid_sweep_loses_at_most_the_pose_in_progress(tmp_path: Path) -> 
     finally:
         if proc.poll() is None:
             proc.kill()
-    storage = Storage(db)
+    storage = Storage(db, Owner(rig="bench"))  # the next recorder: it repairs on start
     record = storage.run("run-crash")
     assert record.status == "interrupted" and record.poses_done >= 5
     poses = sorted({r[2] for r in storage.rows("run-crash") if r[2] >= 0})  # type: ignore[operator]
@@ -139,7 +139,7 @@ def test_jobs_are_stored_and_a_restart_fails_the_ones_left_running(database: str
     with pytest.raises(ValueError, match="unknown job status"):
         storage.save_job(done, "train", None, "finished", {})
     storage.close()
-    reopened = Storage(database)
+    reopened = Storage(database, Owner(rig=f"rig-{uuid.uuid4().hex[:6]}"))  # a server starts
     assert reopened.job(done)["status"] == "completed"
     assert reopened.job(done)["detail"] == {"epoch": 9}
     left = reopened.job(running)

@@ -10,7 +10,6 @@ from collections.abc import Sequence
 
 from imulab import __version__
 from imulab.acquisition.plans import PlanError
-from imulab.acquisition.storage import StorageError
 from imulab.acquisition.sweep_csv import (
     SweepCsvError,
 )
@@ -32,6 +31,7 @@ from imulab.interop.units import UNIT_CHOICES
 from imulab.learning.model_file import ModelError
 from imulab.rig.config import RigConfigError
 from imulab.server.settings import SettingsError
+from imulab.storage import StorageError
 
 log = logging.getLogger("imulab")
 USER_ERRORS = (
@@ -201,6 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     serve.add_argument(
         "--max-upload-mb", type=float, default=64.0, help="largest sweep CSV an upload may be"
+    )
+    serve.add_argument(
+        "--rig-name",
+        help="this rig's name on a database several servers share (default: the host's "
+        "name and the rig config's; or IMULAB_RIG_NAME)",
     )
     serve.add_argument(
         "--servo-port", help="the real rig's servo bus (else IMULAB_SERVO_PORT, else the config)"

@@ -23,6 +23,7 @@ class RunStart:
     rig: dict[str, Any]
     poses_total: int
     truth: dict[str, Any] | None = None
+    rig_config: dict[str, Any] | None = None  # the config it is recorded with (a snapshot)
     kind: Literal["start"] = "start"
     time: float = field(default_factory=time.time)
 
@@ -90,4 +91,5 @@ def summary(doc: Document) -> dict[str, Any]:
     data = asdict(doc)
     if isinstance(doc, RunStart):
         data.pop("truth")
+        data.pop("rig_config")
     return data

@@ -143,6 +143,7 @@ class SweepExecutor:
                 self.rig.describe(),
                 len(self.poses),
                 self.truth,
+                rig_config=self.config.model_dump(),
             )
         )
         self.control.state = "running"

@@ -58,8 +58,8 @@ def undetermined(cal: Calibration) -> set[str]:
 def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dict[str, Any]:
     """Group stored calibrations (their listing row, the calibration) by device and method.
 
-    Returns {"devices": [{device, method, calibrations: [{id, run_id, created, parameters}],
-    drift: {name: {value, sigmas}}}]} with calibrations oldest first.
+    Returns {"devices": [{device, method, rigs, calibrations: [{id, run_id, created, rig,
+    parameters}], drift: {name: {change, sigmas, determined}}}]}, calibrations oldest first.
     """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for row, cal in entries:
@@ -74,6 +74,7 @@ def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dic
                 "id": row["id"],
                 "run_id": row["run_id"],
                 "created": row["created"],
+                "rig": row.get("rig"),  # a device may be calibrated on several rigs
                 "parameters": params,
             }
         )
@@ -91,7 +92,10 @@ def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dic
                 "sigmas": abs(change) / sigma if sigma and both else None,
                 "determined": both,
             }
-        devices.append({"device": device, "method": method, "calibrations": cals, "drift": drift})
+        rigs = sorted({c["rig"] for c in cals if c["rig"]})
+        devices.append(
+            {"device": device, "method": method, "rigs": rigs, "calibrations": cals, "drift": drift}
+        )
     return {"devices": devices, "largest_drift_sigmas": _largest(devices)}
 
 

@@ -9,10 +9,11 @@ import sys
 from pathlib import Path
 
 from imulab import __version__
-from imulab.acquisition.storage import Storage, hide_password
 from imulab.devices.registry import UnknownRigError, rig_kinds
 from imulab.paths import default_database, default_frontend
+from imulab.rig.config import load_rig_config
 from imulab.server.settings import SettingsError
+from imulab.storage import Owner, Storage, hide_password
 
 log = logging.getLogger("imulab")
 
@@ -40,6 +41,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     from imulab.server.app import create_app
     from imulab.server.settings import ServerSettings
+    from imulab.server.state import default_rig_name
 
     allowed = [*args.allowed_host, *os.environ.get("IMULAB_ALLOWED_HOSTS", "").split(",")]
     if not args.max_upload_mb > 0:
@@ -54,6 +56,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         token=read_token(args),
         allowed_hosts=tuple(h.strip() for h in allowed if h.strip()),
         max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
+        rig_name=args.rig_name or os.environ.get("IMULAB_RIG_NAME") or None,
         connect_rig=args.rig or None,
         sim_seed=args.seed,
         sim_speed=args.sim_speed,
@@ -62,7 +65,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     )
     if args.rig and args.rig not in rig_kinds():
         raise UnknownRigError(f"unknown rig {args.rig!r}; available: {', '.join(rig_kinds())}")
-    Storage(settings.database).close()  # a database it cannot open is one line, not a traceback
+    # A database it cannot open, or a rig another live server already serves: one line now,
+    # not a traceback from inside the web server's start.
+    rig_name = settings.rig_name or default_rig_name(load_rig_config(settings.rig_config))
+    Storage(settings.database, Owner(rig=rig_name)).close()
     app = create_app(settings)
     log.info("imulab %s at http://%s:%d", __version__, args.host, args.port)
     log.info("database: %s", hide_password(str(settings.database)))

@@ -10,17 +10,20 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from imulab import __version__
-from imulab.server import (
-    api,
-    jobs_api,
-    results_api,
-    rig_api,
-    streams,
-    training_api,
-    viser_proxy,
-)
+from imulab.server import streams, viser_proxy
 from imulab.server.errors import install_error_handlers
 from imulab.server.guards import HostOriginGuard, TokenGuard
+from imulab.server.routes import (
+    calibrations,
+    jobs,
+    meta,
+    plans,
+    rig,
+    runs,
+    sweeps,
+    trainings,
+    uploads,
+)
 from imulab.server.settings import ServerSettings
 from imulab.server.state import AppState
 
@@ -54,11 +57,8 @@ def create_app(settings: ServerSettings) -> FastAPI:
 
     app = FastAPI(title="imulab", version=__version__, lifespan=lifespan)
     install_error_handlers(app)
-    app.include_router(rig_api.router)
-    app.include_router(api.router)
-    app.include_router(jobs_api.router)
-    app.include_router(results_api.router)
-    app.include_router(training_api.router)
+    for routes in (meta, rig, plans, sweeps, runs, uploads, calibrations, jobs, trainings):
+        app.include_router(routes.router)
     app.include_router(streams.router)
     app.include_router(viser_proxy.router)
 

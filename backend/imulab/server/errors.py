@@ -10,7 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from imulab.acquisition.plans import PlanError
-from imulab.acquisition.storage import NotFound
+from imulab.acquisition.session import BusyError
 from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.contract import CalibrationError
 from imulab.calibration.poses import FitError
@@ -18,8 +18,9 @@ from imulab.devices.faults import NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
-from imulab.server.session import BusyError
+from imulab.jobs import JobEnded, JobNotHere
 from imulab.server.state import NotConnectedError
+from imulab.storage import NotFound
 
 
 class UploadTooLarge(ValueError):
@@ -44,6 +45,8 @@ STATUS: dict[type[Exception], int] = {
     NotInjectable: 409,
     UploadTooLarge: 413,
     BusyError: 409,
+    JobEnded: 409,
+    JobNotHere: 409,
     NotConnectedError: 409,
     DeviceError: 503,
 }

@@ -32,6 +32,9 @@ class ServerSettings:
     imu_port: str | None = None
     # Host names the server answers to besides loopback ones (its name on the lab network).
     allowed_hosts: tuple[str, ...] = ()
+    # This server's rig, as its runs and jobs name it on a shared database (default: the
+    # host's name and the rig config's).
+    rig_name: str | None = None
 
     def check_safe(self) -> None:
         """Refuse a non-loopback bind without a token (a lab network is not a safe place)."""

@@ -1,20 +1,23 @@
-"""What the server holds: storage, the hubs, the 3D scene and the connected rig session."""
+"""What the server holds: storage, the jobs, the hubs, the 3D scene and the connected rig."""
 
 from __future__ import annotations
 
+import socket
 import threading
 from typing import Any
 
-from imulab.acquisition.storage import Storage
+from imulab.acquisition.session import BusyError, RigSession
 from imulab.calibration.contract import Calibration
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
+from imulab.jobs import JobRegistry
 from imulab.rig.config import RigConfig, load_rig_config
+from imulab.server.fitting import Fitter
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
+from imulab.server.live_view import LiveSample, LiveView
 from imulab.server.scene import RigScene
-from imulab.server.session import BusyError, LiveSample, RigSession
 from imulab.server.settings import ServerSettings
-from imulab.server.training import TrainingJob
+from imulab.storage import Owner, Storage
 
 LIVE_BUFFER_SAMPLES = 20000
 DOCUMENT_BUFFER = 5000
@@ -31,6 +34,11 @@ def with_ports(config: RigConfig, ports: dict[str, str]) -> RigConfig:
     return config.model_copy(update={"ports": config.ports.model_copy(update=ports)})
 
 
+def default_rig_name(config: RigConfig) -> str:
+    """This machine's rig, unless the server is given a name: host and rig config."""
+    return f"{socket.gethostname()}/{config.name}"
+
+
 class AppState:
     def __init__(self, settings: ServerSettings) -> None:
         self.settings = settings
@@ -40,18 +48,21 @@ class AppState:
             if port
         }
         self.rig_config: RigConfig = with_ports(load_rig_config(settings.rig_config), overrides)
-        self.storage = Storage(settings.database)
+        self.rig_name = settings.rig_name or default_rig_name(self.rig_config)
+        self.storage = Storage(settings.database, Owner(rig=self.rig_name))
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
+        self.jobs = JobRegistry(self.storage, self.documents.publish)
+        self.fitter = Fitter(self.storage, self.jobs, self.rig_config)
         self.scene = (
             # viser has no access token of its own: it stays on this machine whatever the
             # API binds to (a remote 3D view needs the proxy under the token-guarded app).
             RigScene("127.0.0.1", settings.viser_port) if settings.viser_port is not None else None
         )
+        self.view = LiveView(self.live, self.documents, self.scene)
         self.session: RigSession | None = None
         # The calibration the live stream applies (id, calibration), if one is active.
         self.active_calibration: tuple[str, Calibration] | None = None
-        self.trainings: dict[str, TrainingJob] = {}
         self._connected: tuple[str, int, float, dict[str, str]] | None = None  # to reopen
         self._lock = threading.Lock()
 
@@ -76,30 +87,36 @@ class AppState:
                     raise
                 # A failed connect must not leave the lab without the rig it had.
                 self._open(*previous)
-                exc.args = (
-                    f"{exc.args[0] if exc.args else exc} (the {previous[0]} rig that "
-                    "was connected is connected again)",
-                    *exc.args[1:],
-                )
+                said = exc.args[0] if exc.args else exc
+                again = f"(the {previous[0]} rig that was connected is connected again)"
+                exc.args = (f"{said} {again}", *exc.args[1:])
                 raise
 
     def _open(self, kind: str, seed: int, speed: float, ports: dict[str, str]) -> RigSession:
         config = with_ports(self.rig_config, ports)
         backend = open_rig(kind, config, seed=seed, speed=speed)
-        self.session = RigSession(
-            backend, config, self.storage, self.live, self.documents, self.scene
-        )
+        session = RigSession(backend, config, self.storage, self.jobs, self.view, self.rig_name)
+        self.view.session = self.session = session
+        if self.scene is not None:
+            self.scene.show_rig(config, session.mount)
         self._connected = (kind, seed, speed, ports)
-        if self.active_calibration is not None:
-            cal_id, cal = self.active_calibration
-            self.session.fusion = LiveFusion(cal_id, cal, self.rig_config)
-        return self.session
+        return session
+
+    def activate(self, cal_id: str | None, cal: Calibration | None) -> None:
+        """The calibration the live stream applies and fuses with (None: raw again)."""
+        self.active_calibration = (cal_id, cal) if cal_id is not None and cal is not None else None
+        self.view.fusion = (
+            LiveFusion(cal_id, cal, self.rig_config)
+            if cal_id is not None and cal is not None
+            else None
+        )
 
     def disconnect(self) -> None:
         with self._lock:
             if self.session is not None:
                 self.session.close()
                 self.session = None
+            self.view.session = None
             self._connected = None
 
     def require_session(self) -> RigSession:
@@ -112,6 +129,7 @@ class AppState:
 
     def close(self) -> None:
         self.disconnect()
+        self.fitter.close()
         if self.scene is not None:
             self.scene.close()
         self.storage.close()

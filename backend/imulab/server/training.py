@@ -1,18 +1,18 @@
-"""Training as a server job: a thread per job, progress on the document stream, cancel."""
+"""Training as a server job: a thread per job, its epochs as documents, cancel; the trained
+model is stored with the job (and read from storage once the job has ended)."""
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, Field
 
-from imulab.acquisition.storage import Storage, new_id
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
+from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.learning.advice import needs_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.model_file import NetworkModel
@@ -24,55 +24,92 @@ from imulab.learning.train import (
     train,
 )
 from imulab.rig.config import RigConfig
-from imulab.server.hubs import Hub
+from imulab.storage import new_id
 
 PROGRESS_EVERY_S = 0.2
 
 
-@dataclass
-class TrainingJob:
-    run_id: str
-    options: TrainOptions
-    id: str = field(default_factory=lambda: new_id("train"))
-    state: str = "queued"
+class TrainDetail(BaseModel):
+    """A training job's own fields (the /api/trainings shape); a record stored by an older
+    server may lack the later ones."""
+
+    id: str
+    kind: str = "train"
+    status: JobStatus
+    state: JobStatus
+    run_id: str = ""
+    arch: str = ""
+    inputs: str = ""
     epoch: int = 0
+    max_epochs: int = 0
     train_loss: float | None = None
     validation_loss: float | None = None
-    history: list[tuple[int, float, float]] = field(default_factory=list)
+    history: list[tuple[int, float, float]] = Field(
+        default_factory=list, description="[epoch, train, validation]"
+    )
     error: str | None = None
-    model: NetworkModel | None = None
-    # Per held-out (test) pose: [q1 true, q2 true, q1 predicted, q2 predicted], degrees.
-    test_poses: list[list[float]] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)  # warnings, and what was done for it
-    calibration_id: str | None = None  # the calibration it trained with, if any
-    cancel: threading.Event = field(default_factory=threading.Event)
+    metrics: dict[str, Any] | None = None
+    # per held-out (test) pose: [q1 true, q2 true, q1 predicted, q2 predicted], degrees
+    test_poses: list[list[float]] = Field(default_factory=list)
+    notes: list[str] = Field(default_factory=list)
+    calibration_id: str | None = None
 
-    def as_dict(self) -> dict[str, Any]:
+
+class TrainingJob(Job):
+    kind = "train"
+
+    def __init__(self, run_id: str, options: TrainOptions) -> None:
+        super().__init__(new_id("train"), run_id)
+        self.options = options
+        self.state = JobStatus.QUEUED
+        self.epoch = 0
+        self.train_loss: float | None = None
+        self.validation_loss: float | None = None
+        self.history: list[tuple[int, float, float]] = []
+        self.error: str | None = None
+        self.model: NetworkModel | None = None
+        self.test_poses: list[list[float]] = []
+        self.notes: list[str] = []  # warnings, and what was done for it
+        self.calibration_id: str | None = None  # the calibration it trained with, if any
+        self.cancelled = threading.Event()
+        self._stored_epochs = 0  # history[:n] is in storage as documents
+
+    @property
+    def status(self) -> JobStatus:
+        return self.state
+
+    @property
+    def progress(self) -> Progress:
+        return Progress(done=self.epoch, total=self.options.max_epochs)
+
+    def detail(self) -> dict[str, Any]:
         metrics = self.model.model_dump().get("metrics") if self.model is not None else None
-        return {
-            "id": self.id,
-            "kind": "train",
-            "status": self.state,
-            "run_id": self.run_id,
-            "arch": self.options.arch,
-            "inputs": self.options.inputs,
-            "state": self.state,
-            "epoch": self.epoch,
-            "max_epochs": self.options.max_epochs,
-            "train_loss": self.train_loss,
-            "validation_loss": self.validation_loss,
-            "history": self.history,
-            "error": self.error,
-            "metrics": metrics,
-            "test_poses": self.test_poses,
-            "notes": self.notes,
-            "calibration_id": self.calibration_id,
-        }
+        return TrainDetail(
+            id=self.id,
+            status=self.state,
+            state=self.state,
+            run_id=self.run_id or "",
+            arch=self.options.arch,
+            inputs=self.options.inputs,
+            epoch=self.epoch,
+            max_epochs=self.options.max_epochs,
+            train_loss=self.train_loss,
+            validation_loss=self.validation_loss,
+            history=self.history,
+            error=self.error,
+            metrics=metrics,
+            test_poses=self.test_poses,
+            notes=self.notes,
+            calibration_id=self.calibration_id,
+        ).model_dump(mode="json")
 
     def record(self) -> dict[str, Any]:
         """What storage keeps: the job and, once trained, the model itself."""
         model = self.model.model_dump() if self.model is not None else None
-        return {**self.as_dict(), "model": model}
+        return {**self.detail(), "model": model}
+
+    def cancel(self) -> None:
+        self.cancelled.set()
 
 
 def test_pose_predictions(
@@ -95,17 +132,23 @@ def start_training(
     data: SweepData,
     rig: RigConfig,
     cal: Calibration | None,
-    documents: Hub[dict[str, Any]],
-    storage: Storage,
-    finished: Callable[[TrainingJob], object] = lambda job: None,
+    jobs: JobRegistry,
     device: str | None = None,
 ) -> threading.Thread:
-    """Run the job in its own thread, publishing progress documents and storing the job;
-    `finished` is called once it is stored for good (its model then lives in storage)."""
+    """Run the job in its own thread: progress documents, stored as it goes."""
     last_sent = 0.0
 
     def save() -> None:
-        storage.save_job(job.id, "train", job.run_id, job.state, job.record())
+        new = job.history[job._stored_epochs :]  # every epoch is a document of the job
+        jobs.storage.add_job_documents(
+            job.id,
+            [
+                {"kind": "epoch", "epoch": e, "train_loss": t, "validation_loss": v}
+                for e, t, v in new
+            ],
+        )
+        job._stored_epochs += len(new)
+        jobs.save(job)
 
     def progress(epoch: int, train_loss: float, val_loss: float) -> bool:
         nonlocal last_sent
@@ -115,7 +158,7 @@ def start_training(
         if now - last_sent >= PROGRESS_EVERY_S:
             last_sent = now
             save()
-            documents.publish(
+            jobs.publish(
                 {
                     "kind": "train",
                     "job_id": job.id,
@@ -125,36 +168,38 @@ def start_training(
                     "validation_loss": val_loss,
                 }
             )
-        return not job.cancel.is_set()
+        return not job.cancelled.is_set()
 
     def work() -> None:
         nonlocal cal
-        job.state = "running"
-        save()
+        job.state = JobStatus.RUNNING
+        jobs.save(job)
         try:
             if cal is None and needs_calibration(job.options.arch, job.options.inputs):
                 cal = default_calibration(data, rig, device)
-                job.calibration_id = storage.add_calibration(job.run_id, "full", cal.to_json())
+                job.calibration_id = jobs.storage.add_calibration(
+                    job.run_id or "", "full", cal.to_json()
+                )
                 job.notes.append(
                     f"no calibration chosen: fitted one with the full method from the run "
                     f"({job.calibration_id})"
                 )
-                save()
+                jobs.save(job)
             job.model = train(data, rig, job.options, cal, progress)
             job.test_poses = test_pose_predictions(job.model, data, rig, job.options.seed)
-            job.state = "completed"
+            job.state = JobStatus.COMPLETED
         except TrainingCancelled:
-            job.state = "cancelled"
+            job.state = JobStatus.CANCELLED
         except Exception as exc:  # the job reports it; the server goes on
-            job.state, job.error = "failed", str(exc)
+            job.state, job.error = JobStatus.FAILED, str(exc)
         save()
-        finished(job)
-        documents.publish(
+        jobs.finish(job)  # stored, its model too: the registry lets go of it
+        jobs.publish(
             {
                 "kind": "train_stop",
                 "job_id": job.id,
                 "run_id": job.run_id,
-                "state": job.state,
+                "state": job.state.value,
                 "error": job.error,
             }
         )

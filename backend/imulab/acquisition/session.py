@@ -1,85 +1,101 @@
-"""A connected rig in the server: one thread owns its devices and runs sweeps one at a time.
+"""A connected rig: one thread owns its devices and runs sweeps, one at a time, as jobs.
 
-When no sweep runs, the thread keeps reading the IMU so the live plots and the 3D view go on.
-Every document a sweep emits goes to storage first, then to the document hub.
+When no sweep runs, the thread keeps reading the IMU so live views go on. Data flows one
+way, to a `SessionListener` (the server's live stream and 3D view): every sample with the
+joint angles read beside it, every document after storage has it, every change of the
+installed mount. The session knows nothing of the web.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import Future
-from dataclasses import dataclass, field
-from functools import cached_property
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
-from imulab.acquisition.documents import Document, Remounted, summary
+from pydantic import BaseModel, Field
+
+from imulab.acquisition.documents import Document, Remounted
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import PlanError, SweepPlan
-from imulab.acquisition.storage import Storage, new_id
+from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
+from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
-from imulab.server.hubs import Hub
-from imulab.server.live_fusion import LiveFusion
-from imulab.server.scene import RigScene
+from imulab.storage import Storage, new_id
 
 log = logging.getLogger(__name__)
 DEVICE_RETRY_S = 1.0
 COMMAND_TIMEOUT_S = 5.0
 JOG_SPEED_RPM = 10.0
+SAVE_EVERY_POSES = 10
 T = TypeVar("T")
 # A sweep control's states as a job's status (the finer state stays in `state`).
 SWEEP_STATUS = {
-    "queued": "queued",
-    "running": "running",
-    "paused": "paused",
-    "fault": "paused",
-    "waiting_remount": "paused",
-    "completed": "completed",
-    "cancelled": "cancelled",
-    "failed": "failed",
+    "queued": JobStatus.QUEUED,
+    "running": JobStatus.RUNNING,
+    "paused": JobStatus.PAUSED,
+    "fault": JobStatus.PAUSED,
+    "waiting_remount": JobStatus.PAUSED,
+    "completed": JobStatus.COMPLETED,
+    "cancelled": JobStatus.CANCELLED,
+    "failed": JobStatus.FAILED,
 }
 
 
-@dataclass(frozen=True)
-class LiveSample:
-    """What the live websocket sends: a raw sample, the measured joint angles and, while a
-    calibration is active, the fused orientation."""
-
-    sample: ImuSample
-    q_deg: tuple[float, float] | None
-    fused: dict[str, Any] | None = None
-    published_s: float = field(default_factory=time.time)  # wall clock, for latency
-
-    @cached_property
-    def row_json(self) -> str:
-        """The raw sample as the live stream's JSON row, encoded once for every client."""
-        s = self.sample
-        return json.dumps([s.t_s, *s.acc_g, *s.gyro_dps, *s.mag_uT])
-
-
 class BusyError(RuntimeError):
-    """The rig already runs a sweep."""
+    """The rig already runs a sweep (or another job holds what was asked for)."""
 
 
-@dataclass
-class SweepJob:
-    """A sweep as a resource: its plan, state, progress and control."""
+class SessionListener(Protocol):
+    """Who follows the rig: called on the device thread, so each must be quick."""
+
+    def sample(self, sample: ImuSample, q_deg: tuple[float, float] | None) -> None: ...
+
+    def document(self, doc: Document) -> None: ...
+
+    def mount_changed(self, mount: int) -> None: ...
+
+
+class SweepDetail(BaseModel):
+    """A sweep job's own fields (the /api/sweeps shape); a record stored by an older server
+    may lack the later ones."""
 
     id: str
-    plan: SweepPlan
-    control: SweepControl = field(default_factory=SweepControl)
+    kind: str = "sweep"
+    run_id: str
+    plan: dict[str, Any] = Field(default_factory=dict)
+    status: JobStatus
+    state: str = ""
     poses_done: int = 0
     poses_total: int = 0
     remount: dict[str, Any] | None = None
     fault: str | None = None
     exit_status: str | None = None
     reason: str = ""
-    started: float = field(default_factory=time.time)
+    pose: int | None = None
+    phase: str = ""
+    failed_poses: list[int] = Field(default_factory=list)
+
+
+class SweepJob(Job):
+    """A sweep as a job: its plan, the operator's control, and what its documents said."""
+
+    kind = "sweep"
+
+    def __init__(self, plan: SweepPlan) -> None:
+        run_id = new_id("run")
+        super().__init__(run_id, run_id)
+        self.plan = plan
+        self.control = SweepControl()
+        self.poses_done = 0
+        self.poses_total = plan.poses_per_mount() * plan.mounts
+        self.remount: dict[str, Any] | None = None
+        self.fault: str | None = None
+        self.exit_status: str | None = None
+        self.reason = ""
 
     def observe(self, doc: Document) -> None:
         if doc.kind == "start":
@@ -98,27 +114,33 @@ class SweepJob:
             self.exit_status, self.reason = doc.exit_status, doc.reason
 
     @property
-    def status(self) -> str:
-        return SWEEP_STATUS.get(self.control.state, "running")
+    def status(self) -> JobStatus:
+        return SWEEP_STATUS.get(self.control.state, JobStatus.RUNNING)
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "id": self.id,
-            "kind": "sweep",
-            "run_id": self.id,
-            "plan": self.plan.model_dump(),
-            "status": self.status,
-            "state": self.control.state,
-            "poses_done": self.poses_done,
-            "poses_total": self.poses_total,
-            "remount": self.remount,
-            "fault": self.fault,
-            "exit_status": self.exit_status,
-            "reason": self.reason,
-            "pose": self.control.pose,
-            "phase": self.control.phase,
-            "failed_poses": sorted(self.control.failed_poses),
-        }
+    @property
+    def progress(self) -> Progress:
+        return Progress(done=self.poses_done, total=self.poses_total)
+
+    def detail(self) -> dict[str, Any]:
+        return SweepDetail(
+            id=self.id,
+            run_id=self.id,
+            plan=self.plan.model_dump(),
+            status=self.status,
+            state=self.control.state,
+            poses_done=self.poses_done,
+            poses_total=self.poses_total,
+            remount=self.remount,
+            fault=self.fault,
+            exit_status=self.exit_status,
+            reason=self.reason,
+            pose=self.control.pose,
+            phase=self.control.phase,
+            failed_poses=sorted(self.control.failed_poses),
+        ).model_dump(mode="json")
+
+    def cancel(self) -> None:
+        self.control.abort()
 
 
 class RigSession:
@@ -129,23 +151,21 @@ class RigSession:
         backend: RigBackend,
         config: RigConfig,
         storage: Storage,
-        live: Hub[LiveSample],
-        documents: Hub[dict[str, Any]],
-        scene: RigScene | None,
+        jobs: JobRegistry,
+        listener: SessionListener,
+        rig_name: str,
     ) -> None:
         self.backend, self.config, self.storage = backend, config, storage
-        self.live, self.documents, self.scene = live, documents, scene
-        self.jobs: dict[str, SweepJob] = {}
+        self.jobs, self.listener = jobs, listener
         self.error: str | None = None
-        self.fusion: LiveFusion | None = None  # set by the app when a calibration is active
         # Which mount the IMU sits on is a fact of the physical rig: it outlives a sweep, a
         # reconnect and a restart (stored per rig), and only the operator changes it.
-        self.rig_key = f"{backend.name}/{config.name}"
+        self.rig_key = f"{rig_name}/{backend.name}"
         self.mount = storage.installed_mount(self.rig_key)
         if not 0 <= self.mount < len(config.mounts):
             self.mount = 0
         backend.remounted(self.mount)  # a simulated rig puts its IMU there too
-        self.commanded_deg: tuple[float, float] | None = None  # the last goal: sweep or jog
+        self._commanded_deg: tuple[float, float] | None = None  # the last jog's goal
         self._pending: SweepJob | None = None
         self._current: SweepJob | None = None
         self._lock = threading.Lock()
@@ -153,27 +173,27 @@ class RigSession:
             queue.SimpleQueue()
         )
         self._closing = threading.Event()
-        if scene is not None:
-            scene.show_rig(config, self.mount)
         self._thread = threading.Thread(target=self._loop, name=f"rig-{backend.name}", daemon=True)
         self._thread.start()
 
-    # --- requests from the API -------------------------------------------------------------
+    # --- requests -----------------------------------------------------------------------
     def start_sweep(self, plan: SweepPlan) -> SweepJob:
         plan.check_against(self.config)
         with self._lock:
             if self._pending is not None or self._current is not None:
                 raise BusyError("a sweep is already running on this rig; abort it or wait")
-            job = SweepJob(new_id("run"), plan)
-            job.poses_total = plan.poses_per_mount() * plan.mounts
-            self.jobs[job.id] = job
+            job = SweepJob(plan)
             self._pending = job
-        self.save(job)
+        self.jobs.add(job)
         return job
 
-    def save(self, job: SweepJob) -> None:
-        """The job's record in storage (its documents are stored with the run)."""
-        self.storage.save_job(job.id, "sweep", job.id, job.status, job.as_dict())
+    @property
+    def commanded_deg(self) -> tuple[float, float] | None:
+        """Where the joints were last told to go: a running sweep's pose, or a jog's goal."""
+        job = self._current
+        if job is not None and job.control.commanded_deg is not None:
+            return job.control.commanded_deg
+        return self._commanded_deg
 
     def command(self, action: Callable[[RigBackend], T]) -> T:
         """Run `action` on the device thread between live samples and return its result.
@@ -212,8 +232,6 @@ class RigSession:
 
     def jog(self, q1_deg: float, q2_deg: float) -> dict[str, Any]:
         """Move both joints to (q1, q2) at a gentle speed, torque on; checked against limits."""
-        from imulab.devices.ax12 import speed_unit_from_rpm
-
         goals: dict[int, int] = {}
         for joint, q in zip(self.config.joints, (q1_deg, q2_deg), strict=True):
             if not joint.min_deg <= q <= joint.max_deg:
@@ -230,7 +248,7 @@ class RigSession:
             backend.servos.set_goals(goals)
 
         self.command(move)
-        self.commanded_deg = (q1_deg, q2_deg)
+        self._commanded_deg = (q1_deg, q2_deg)
         return {"goal_deg": [q1_deg, q2_deg]}
 
     def declare_mount(self, mount: int) -> dict[str, Any]:
@@ -251,8 +269,7 @@ class RigSession:
     def _installed(self, mount: int) -> None:
         self.mount = mount
         self.storage.set_installed_mount(self.rig_key, mount)
-        if self.scene is not None:
-            self.scene.show_mount(mount)
+        self.listener.mount_changed(mount)
 
     def set_torque(self, enabled: bool) -> dict[str, Any]:
         """Torque on or off on every joint (off: the arm can be moved by hand)."""
@@ -305,7 +322,7 @@ class RigSession:
                     self._run_commands()
                     q = self._read_q()
                     for sample in self.backend.imu.read_burst():
-                        self._on_sample(sample, q)
+                        self.listener.sample(sample, q)
                 self.error = None
             except DeviceError as exc:
                 self.error = str(exc)
@@ -340,32 +357,15 @@ class RigSession:
             j2.deg_from_unit(servos.present_position(j2.servo_id)),
         )
 
-    def _on_sample(self, sample: ImuSample, q: tuple[float, float] | None) -> None:
-        fusion = self.fusion
-        fused = fusion.update(sample, q, self.mount) if fusion is not None else None
-        self.live.publish(LiveSample(sample, q, fused))
-        if self.scene is not None:
-            if q is not None:
-                self.scene.update(*q)
-            job = self._current
-            if job is not None and job.control.commanded_deg is not None:
-                self.commanded_deg = job.control.commanded_deg
-            goal = self.commanded_deg
-            if goal is not None and self.scene.commanded != (*goal, self.mount):
-                self.scene.update_commanded(*goal, self.mount)
-            if fused is not None and "R_world_imu" in fused:
-                self.scene.update_fused(fused["R_world_imu"], fused.get("error_deg"))
-
     def _run(self, job: SweepJob) -> None:
-
         def emit(doc: Document) -> None:
             if isinstance(doc, Remounted):
                 self._installed(doc.mount)
             self.storage(doc)
             job.observe(doc)
-            if doc.kind != "pose" or doc.poses_done % 10 == 0 or job.fault is not None:
-                self.save(job)
-            self.documents.publish(summary(doc))
+            if doc.kind != "pose" or doc.poses_done % SAVE_EVERY_POSES == 0 or job.fault:
+                self.jobs.save(job)
+            self.listener.document(doc)
 
         executor = SweepExecutor(
             self.backend,
@@ -374,10 +374,10 @@ class RigSession:
             job.id,
             emit,
             job.control,
-            on_sample=self._on_sample,
+            on_sample=self.listener.sample,
             pause_on_fault=True,
             truth=self.backend.truth() if isinstance(self.backend, Simulated) else None,
             installed_mount=self.mount,
         )
         executor.run()
-        self.save(job)
+        self.jobs.finish(job)

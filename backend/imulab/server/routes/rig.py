@@ -1,4 +1,5 @@
-"""REST routes for the rig: connect a back-end, its ports, servo health, jog and torque."""
+"""The rig: connect a back-end, its ports, servo health, jog, torque, the installed mount
+and rehearsed faults."""
 
 from __future__ import annotations
 
@@ -10,7 +11,18 @@ from pydantic import Field
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import rig_kinds
-from imulab.server.api import Body, app_state
+from imulab.server.responses import (
+    Disconnected,
+    Faults,
+    InstalledMount,
+    JogGoal,
+    PortView,
+    RigDescription,
+    Rigs,
+    ServoHealth,
+    Torque,
+)
+from imulab.server.routes.common import Body, app_state
 from imulab.server.state import AppState
 
 router = APIRouter(prefix="/api")
@@ -25,14 +37,18 @@ class ConnectRequest(Body):
 
 
 @router.get("/rigs")
-def rigs(request: Request) -> dict[str, Any]:
+def rigs(request: Request) -> Rigs:
+    """The back-ends this server offers, its rig config and name, and the connected rig."""
     state = app_state(request)
     session = state.session
-    return {
-        "kinds": rig_kinds(),
-        "config": state.rig_config.model_dump(),
-        "connected": session.describe() if session is not None else None,
-    }
+    return Rigs.model_validate(
+        {
+            "kinds": rig_kinds(),
+            "config": state.rig_config.model_dump(),
+            "connected": session.describe() if session is not None else None,
+            "rig_name": state.rig_name,
+        }
+    )
 
 
 def offered_ports(state: AppState) -> list[dict[str, Any]]:
@@ -71,13 +87,13 @@ def check_offered(requested: dict[str, str], offered: list[dict[str, Any]]) -> N
 
 
 @router.get("/ports")
-def ports(request: Request) -> list[dict[str, Any]]:
+def ports(request: Request) -> list[PortView]:
     """The serial ports a `real` connect may use (see `offered_ports`)."""
-    return offered_ports(app_state(request))
+    return [PortView.model_validate(p) for p in offered_ports(app_state(request))]
 
 
 @router.post("/rig/connect")
-def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
+def connect(body: ConnectRequest, request: Request) -> RigDescription:
     ports = {
         name: port
         for name, port in (("servos", body.servo_port), ("imu", body.imu_port))
@@ -88,13 +104,15 @@ def connect(body: ConnectRequest, request: Request) -> dict[str, Any]:
         if body.kind != "real":
             raise PortNotOffered(f"ports are chosen for a real rig only, not for {body.kind!r}")
         check_offered(ports, offered_ports(state))
-    return state.connect(body.kind, body.seed, body.speed, ports).describe()
+    return RigDescription.model_validate(
+        state.connect(body.kind, body.seed, body.speed, ports).describe()
+    )
 
 
 @router.post("/rig/disconnect")
-def disconnect(request: Request) -> dict[str, str]:
+def disconnect(request: Request) -> Disconnected:
     app_state(request).disconnect()
-    return {"status": "disconnected"}
+    return Disconnected(status="disconnected")
 
 
 class JogRequest(Body):
@@ -107,21 +125,23 @@ class TorqueRequest(Body):
 
 
 @router.get("/rig/health")
-def rig_health(request: Request) -> dict[str, Any]:
+def rig_health(request: Request) -> ServoHealth:
     """Per joint: temperature (°C), voltage (V), load (signed share of the limit), angle (°)."""
-    return app_state(request).require_session().servo_health()
+    return ServoHealth.model_validate(app_state(request).require_session().servo_health())
 
 
 @router.post("/rig/jog")
-def rig_jog(body: JogRequest, request: Request) -> dict[str, Any]:
+def rig_jog(body: JogRequest, request: Request) -> JogGoal:
     """Move the joints to (q1, q2), degrees, within their limits; refused during a sweep."""
-    return app_state(request).require_session().jog(body.q1_deg, body.q2_deg)
+    return JogGoal.model_validate(
+        app_state(request).require_session().jog(body.q1_deg, body.q2_deg)
+    )
 
 
 @router.post("/rig/torque")
-def rig_torque(body: TorqueRequest, request: Request) -> dict[str, Any]:
+def rig_torque(body: TorqueRequest, request: Request) -> Torque:
     """Torque on or off on both servos (off: the arm moves freely by hand)."""
-    return app_state(request).require_session().set_torque(body.enabled)
+    return Torque.model_validate(app_state(request).require_session().set_torque(body.enabled))
 
 
 class MountRequest(Body):
@@ -129,15 +149,16 @@ class MountRequest(Body):
 
 
 @router.get("/rig/mount")
-def installed_mount(request: Request) -> dict[str, Any]:
+def installed_mount(request: Request) -> InstalledMount:
     """The mount the IMU is on now (remount confirmations and declarations set it)."""
-    return app_state(request).require_session().installed()
+    return InstalledMount.model_validate(app_state(request).require_session().installed())
 
 
 @router.post("/rig/mount")
-def declare_mount(body: MountRequest, request: Request) -> dict[str, Any]:
+def declare_mount(body: MountRequest, request: Request) -> InstalledMount:
     """Declare the mount the IMU is on (remounted by hand); refused during a sweep."""
-    return app_state(request).require_session().declare_mount(body.mount)
+    session = app_state(request).require_session()
+    return InstalledMount.model_validate(session.declare_mount(body.mount))
 
 
 class FaultRequest(Body):
@@ -155,26 +176,26 @@ def _injector(request: Request) -> FaultInjector:
 
 
 @router.get("/rig/faults")
-def rig_faults(request: Request) -> dict[str, Any]:
+def rig_faults(request: Request) -> Faults:
     """The faults this rig can rehearse (name → what happens) and those set now."""
     backend = app_state(request).require_session().backend
     if not isinstance(backend, FaultInjector):
-        return {"available": {}, "active": []}
-    return {"available": FAULTS, "active": backend.active_faults()}
+        return Faults(available={}, active=[])
+    return Faults(available=FAULTS, active=backend.active_faults())
 
 
 @router.post("/rig/faults")
-def inject_fault(body: FaultRequest, request: Request) -> dict[str, Any]:
+def inject_fault(body: FaultRequest, request: Request) -> Faults:
     """Make a simulated or emulated rig misbehave now (a sweep pauses with the fault's
     reason, as it would on hardware); allowed during a sweep, that is the point."""
     injector = _injector(request)
     injector.inject_fault(body.fault)
-    return {"available": FAULTS, "active": injector.active_faults()}
+    return Faults(available=FAULTS, active=injector.active_faults())
 
 
 @router.delete("/rig/faults")
-def clear_faults(request: Request) -> dict[str, Any]:
+def clear_faults(request: Request) -> Faults:
     """Clear every injected fault (then Resume a paused sweep)."""
     injector = _injector(request)
     injector.clear_faults()
-    return {"available": FAULTS, "active": injector.active_faults()}
+    return Faults(available=FAULTS, active=injector.active_faults())

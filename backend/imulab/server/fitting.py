@@ -1,0 +1,107 @@
+"""Fits of stored runs as jobs, off the request thread: a worker pool loads the run's samples
+from storage (as a sweep, no CSV in between), fits it with the rig config the run was
+recorded with, and stores the calibration."""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+from pydantic import BaseModel
+
+from imulab.calibration.fit import fit
+from imulab.jobs import Job, JobRegistry, JobStatus, Progress
+from imulab.rig.config import RigConfig
+from imulab.storage import Storage, new_id, samples_digest
+
+FIT_WORKERS = 2  # a fit takes one core: two let a second wait less, more would queue anyway
+
+
+class FitDetail(BaseModel):
+    """A fit job's own fields."""
+
+    id: str
+    kind: str = "fit"
+    run_id: str
+    method: str
+    status: JobStatus
+    calibration_id: str | None = None
+    error: str | None = None
+
+
+class FitJob(Job):
+    kind = "fit"
+
+    def __init__(self, run_id: str, method: str) -> None:
+        super().__init__(new_id("fit"), run_id)
+        self.method = method
+        self.state = JobStatus.QUEUED
+        self.calibration_id: str | None = None
+        self.error: str | None = None
+        self._cancelled = threading.Event()
+
+    @property
+    def status(self) -> JobStatus:
+        return self.state
+
+    @property
+    def progress(self) -> Progress:
+        return Progress(done=1 if self.state == JobStatus.COMPLETED else 0, total=1)
+
+    def detail(self) -> dict[str, Any]:
+        return FitDetail(
+            id=self.id,
+            run_id=self.run_id or "",
+            method=self.method,
+            status=self.state,
+            calibration_id=self.calibration_id,
+            error=self.error,
+        ).model_dump(mode="json", exclude_none=True)
+
+    def cancel(self) -> None:
+        """A queued fit does not start; one under way runs to its end (a fit takes seconds)."""
+        self._cancelled.set()
+
+
+class Fitter:
+    """Runs fit jobs in a small pool of worker threads."""
+
+    def __init__(self, storage: Storage, jobs: JobRegistry, rig: RigConfig) -> None:
+        self.storage, self.jobs, self.rig = storage, jobs, rig
+        self._pool = ThreadPoolExecutor(FIT_WORKERS, thread_name_prefix="fit")
+
+    def submit(self, run_id: str, method: str) -> tuple[FitJob, Future[str]]:
+        """Queue a fit of a stored run; the future gives the stored calibration's id."""
+        record = self.storage.run(run_id)  # an unknown run is a 404 now, not in the job
+        job = FitJob(run_id, method)
+        self.jobs.add(job)
+        device = record.rig.get("device_id")
+        future = self._pool.submit(self._run, job, None if device is None else str(device))
+        return job, future
+
+    def _run(self, job: FitJob, device: str | None) -> str:
+        if job._cancelled.is_set():
+            job.state = JobStatus.CANCELLED
+            self.jobs.finish(job)
+            raise RuntimeError(f"fit {job.id} was cancelled before it started")
+        job.state = JobStatus.RUNNING
+        self.jobs.save(job)
+        run_id = job.run_id or ""
+        try:
+            data = self.storage.sweep_data(run_id)
+            rig = self.storage.run_config(run_id) or self.rig  # the run's own rig, if known
+            source = {"name": f"run {run_id}", "sha256": samples_digest(data)}
+            cal = fit([data], job.method, [source], rig=rig, device=device)
+            job.calibration_id = self.storage.add_calibration(run_id, job.method, cal.to_json())
+            job.state = JobStatus.COMPLETED
+        except Exception as exc:
+            job.state, job.error = JobStatus.FAILED, str(exc.args[0] if exc.args else exc)
+            raise
+        finally:
+            self.jobs.finish(job)
+            self.jobs.emit(job, {**job.detail(), "kind": "fit_stop"})
+        return job.calibration_id
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)

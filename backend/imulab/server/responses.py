@@ -1,0 +1,252 @@
+"""What the API answers, route by route: the response models (the OpenAPI schema the console's
+TypeScript types are generated from, frontend/src/api-types.ts).
+
+Rich documents (a calibration, a run's documents, a simulator's truth) are their own models
+or open JSON; the shapes here are the ones the console and lab scripts read field by field.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from imulab.acquisition.plans import SweepPlan
+from imulab.calibration.contract import Calibration, SensorObservability
+
+
+class Open(BaseModel):
+    """Typed where the console reads it; other fields are passed on as they are."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class Health(BaseModel):
+    status: str
+
+
+class Viz(BaseModel):
+    port: int | None
+    path: str | None
+
+
+class PresetPlan(SweepPlan):
+    """A preset plan, and how many poses it has over all its mounts."""
+
+    poses: int
+
+
+class GyroPrediction(BaseModel):
+    bias_std_dps: float
+    matrix_std: list[list[float]]
+
+
+class PlanCheck(Open):
+    """A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
+    leaves undetermined, and its duration."""
+
+    plan: str
+    poses: int
+    duration_s: float
+    noise_assumed: dict[str, float]
+    std: dict[str, float]
+    gyroscope: GyroPrediction
+    observability: dict[str, SensorObservability]
+    notes: list[str]
+
+
+class PlanPreview(BaseModel):
+    plan: SweepPlan
+    poses: list[tuple[int, float, float]] = Field(description="[mount, q1_deg, q2_deg]")
+    check: PlanCheck
+
+
+class PreviewCleared(BaseModel):
+    poses: int
+
+
+class RunView(BaseModel):
+    """A stored run, of any rig."""
+
+    id: str
+    created: float
+    status: str
+    reason: str
+    rig: dict[str, Any] = Field(description="the back-end's description (device_id, …)")
+    plan: dict[str, Any]
+    poses_total: int
+    poses_done: int
+    has_truth: bool
+    rig_name: str | None = Field(None, description="the rig it was recorded on")
+    device_id: str | None = None
+    owner: str | None = None
+    stale: bool = Field(False, description="still 'running', its server gone")
+
+
+class CalibrationRow(BaseModel):
+    id: str
+    run_id: str
+    method: str
+    created: float
+    rig: str | None = None
+
+
+class RunDetail(RunView):
+    calibrations: list[CalibrationRow]
+
+
+class FitResult(BaseModel):
+    id: str = Field(description="the stored calibration's id")
+    job_id: str
+    run_id: str
+    method: str
+    calibration: Calibration
+
+
+class UploadFit(BaseModel):
+    method: str
+    calibration: Calibration
+
+
+class ActiveCalibration(BaseModel):
+    id: str | None
+
+
+class Coverage(BaseModel):
+    share_of_sphere: float
+    radius_deg: float
+    poses: int
+
+
+class Diagnostics(Open):
+    """Per pose of one calibration's run: raw and calibrated clouds, norm residuals, the
+    gyroscope at rest (None without one), the gravity directions covered."""
+
+    id: str
+    run_id: str
+    method: str
+    poses: list[int]
+    mount: list[int]
+    q_deg: list[list[float]] | None
+    acc_raw_g: list[list[float]]
+    acc_cal_g: list[list[float]]
+    acc_norm_residual_mg: list[float]
+    gyro_raw_dps: list[list[float]] | None
+    gyro_cal_dps: list[list[float]] | None
+    gravity_direction: list[list[float]]
+    coverage: Coverage
+    summary: dict[str, Any]
+    mag_raw_uT: list[list[float]] | None = None
+    mag_cal_uT: list[list[float]] | None = None
+    field_uT: float | None = None
+    mag_norm_residual_uT: list[float] | None = None
+
+
+class ParameterPoint(BaseModel):
+    value: float
+    std: float | None
+    determined: bool = True
+
+
+class Drift(BaseModel):
+    change: float
+    sigmas: float | None
+    determined: bool = True
+
+
+class HistoryEntry(BaseModel):
+    id: str
+    run_id: str
+    created: float
+    rig: str | None = None
+    parameters: dict[str, ParameterPoint]
+
+
+class DeviceHistory(BaseModel):
+    device: str
+    method: str
+    rigs: list[str] = Field(default_factory=list, description="the rigs it was calibrated on")
+    calibrations: list[HistoryEntry]
+    drift: dict[str, Drift]
+
+
+class History(BaseModel):
+    devices: list[DeviceHistory]
+    largest_drift_sigmas: float | None
+
+
+class RigDescription(Open):
+    """The connected back-end: what it is, its IMU's name, its clock, the installed mount."""
+
+    kind: str
+    rig: str
+    device_id: str | None = None
+    clock_speed: float | None = None
+    sample_rate_hz: float
+    error: str | None = None
+    busy: bool = False
+    mounts: list[str] = Field(default_factory=list)
+    installed_mount: int = 0
+
+
+class RigConfigView(Open):
+    name: str
+    joints: list[dict[str, Any]]
+    mounts: list[dict[str, Any]]
+
+
+class Rigs(BaseModel):
+    kinds: dict[str, str]
+    config: RigConfigView
+    connected: RigDescription | None
+    rig_name: str = Field(description="this server's rig, as runs and jobs name it")
+
+
+class PortView(BaseModel):
+    device: str
+    stable_name: str
+    description: str
+    serial_number: str | None
+    kind: str
+
+
+class Disconnected(BaseModel):
+    status: str
+
+
+class JointHealth(Open):
+    joint: str
+    servo_id: int
+    temperature_c: float
+    voltage_v: float
+    load: float
+    q_deg: float
+
+
+class ServoHealth(BaseModel):
+    joints: list[JointHealth]
+
+
+class JogGoal(BaseModel):
+    goal_deg: list[float]
+
+
+class Torque(BaseModel):
+    torque: bool
+
+
+class InstalledMount(BaseModel):
+    mount: int
+    name: str
+
+
+class Faults(BaseModel):
+    available: dict[str, str]
+    active: list[str]
+
+
+class TrainingAdviceView(BaseModel):
+    poses: int
+    recommended: int
+    needs_calibration: bool
+    warning: str | None

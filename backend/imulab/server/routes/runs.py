@@ -1,0 +1,90 @@
+"""Stored runs of every rig: list (by rig, by device), one run, its documents, its truth, its
+samples as the sweep CSV, and fitting it (a fit job)."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import JSONResponse, Response
+from pydantic import Field
+
+from imulab.acquisition.sweep_csv import write_rows
+from imulab.calibration.contract import parse_calibration
+from imulab.calibration.fit import DEFAULT_METHOD
+from imulab.jobs import JobView
+from imulab.server.responses import CalibrationRow, FitResult, RunDetail, RunView
+from imulab.server.routes.common import Body, app_state, attachment
+from imulab.storage import NotFound
+
+router = APIRouter(prefix="/api")
+Filter = Annotated[str | None, Query(max_length=200)]
+
+
+class FitRequest(Body):
+    method: Annotated[str, Field(max_length=32)] = DEFAULT_METHOD
+    wait: bool = Field(
+        True,
+        description="answer with the calibration once fitted; false: at once, with the job "
+        "(202), whose end arrives on /ws/documents",
+    )
+
+
+@router.get("/runs")
+def list_runs(request: Request, rig: Filter = None, device: Filter = None) -> list[RunView]:
+    """Runs of every rig sharing the database, newest first; `rig` or `device` filter them."""
+    return [
+        RunView.model_validate(r.as_dict()) for r in app_state(request).storage.runs(rig, device)
+    ]
+
+
+@router.get("/runs/{run_id}")
+def get_run(run_id: str, request: Request) -> RunDetail:
+    storage = app_state(request).storage
+    calibrations = [CalibrationRow.model_validate(c) for c in storage.calibrations(run_id)]
+    return RunDetail.model_validate({**storage.run(run_id).as_dict(), "calibrations": calibrations})
+
+
+@router.get("/runs/{run_id}/documents")
+def run_documents(run_id: str, request: Request) -> list[dict[str, Any]]:
+    """The run's documents in order: start, pose (without rows), remount, fault, stop."""
+    return app_state(request).storage.documents(run_id)
+
+
+@router.get("/runs/{run_id}/truth")
+def run_truth(run_id: str, request: Request) -> dict[str, Any]:
+    """The simulator's true parameters of a simulated run."""
+    truth = app_state(request).storage.truth(run_id)
+    if truth is None:
+        raise NotFound(f"run {run_id} was not simulated: it has no ground truth")
+    return truth
+
+
+@router.get("/runs/{run_id}/csv", response_class=Response)
+def run_csv(run_id: str, request: Request) -> Response:
+    """The run as the sweep CSV (contract 1)."""
+    buffer = io.StringIO()
+    write_rows(buffer, app_state(request).storage.rows(run_id))
+    return attachment(buffer.getvalue(), "text/csv", f"{run_id}.csv")
+
+
+@router.post(
+    "/runs/{run_id}/fit",
+    status_code=201,
+    responses={202: {"model": JobView}},
+    response_model_exclude_none=True,
+)
+async def fit_run(run_id: str, body: FitRequest, request: Request) -> FitResult:
+    """Fit a stored run, as a job off the request thread, with the rig config the run was
+    recorded with. By default the answer waits for the calibration (201); with
+    `wait: false` it is the job at once (202)."""
+    state = app_state(request)
+    job, future = state.fitter.submit(run_id, body.method)
+    if not body.wait:
+        view = state.jobs.view(job.id)
+        return JSONResponse(view.model_dump(mode="json"), status_code=202)  # type: ignore[return-value]
+    cal_id = await asyncio.wrap_future(future)  # a FitError here is the route's 422
+    cal = parse_calibration(state.storage.calibration_json(cal_id), cal_id)
+    return FitResult(id=cal_id, job_id=job.id, run_id=run_id, method=body.method, calibration=cal)
