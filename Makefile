@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: install frontend run test lint pytest bench chromium postgres clean notebooks
+.PHONY: install frontend run test lint pytest bench chromium postgres clean notebooks api-types
 
 install: $(VENV)/.installed frontend
 
@@ -25,6 +25,12 @@ frontend: frontend/node_modules/.installed
 run: install
 	mkdir -p var
 	$(BIN)/imulab serve --host $(HOST) --port $(PORT) --rig sim --db var/imulab.sqlite --frontend frontend/dist
+
+# The console's TypeScript types, generated from the server's OpenAPI schema (committed;
+# the tests check they match the schema).
+api-types: $(VENV)/.installed frontend/node_modules/.installed
+	$(BIN)/python -m imulab.server.openapi > frontend/openapi.json
+	cd frontend && npx openapi-typescript openapi.json -o src/api-types.ts
 
 # The notebooks in JupyterLab, on the project's interpreter (their python3 kernel is this venv).
 notebooks: install

@@ -227,6 +227,11 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     open_page(page, server, "results")
     runs = page.locator("#runs tbody tr")
     expect(runs).to_have_count(2)
+    # runs of every rig sharing the database, filterable by rig and by device
+    expect(page.locator("#runs-rig option")).to_have_count(2)  # every rig, and this one
+    page.select_option("#runs-device", "sim-imu-5")
+    expect(runs).to_have_count(2)
+    expect(runs.first.locator("td").nth(2)).to_have_text("sim-imu-5")
     completed = runs.filter(has_text="completed")
     run_id = completed.get_attribute("data-key")
     completed.click()

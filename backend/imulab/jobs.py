@@ -15,7 +15,7 @@ from collections.abc import Callable
 from enum import StrEnum
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.storage import NotFound, Storage
 
@@ -44,12 +44,16 @@ class JobNotHere(RuntimeError):
 
 
 class Progress(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
     done: int = 0
     total: int = 0
 
 
 class JobView(BaseModel):
     """A job as the API shows it, live or stored."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
     id: str
     kind: JobKind

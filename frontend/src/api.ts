@@ -1,198 +1,40 @@
-// Typed calls to the imulab REST API; every error carries the server's message.
+// Typed calls to the imulab REST API; every error carries the server's message. The shapes
+// are generated from the server's OpenAPI schema (api-types.ts, `make api-types`): none is
+// copied by hand, so a changed route fails the type check here instead of in the browser.
+import type { components } from "./api-types";
 
-export interface GridAxis {
-  start_deg: number;
-  stop_deg: number;
-  step_deg: number;
-}
+type Schemas = components["schemas"];
 
-export interface SweepPlan {
-  name: string;
-  q1: GridAxis;
-  q2: GridAxis;
-  samples_per_pose: number;
-  settle_s: number;
-  speed_rpm: number;
-  serpentine: boolean;
-  mounts: number;
-}
+export type GridAxis = Schemas["GridAxis"];
+export type SweepPlan = Schemas["SweepPlan"];
+export type PlanInfo = Schemas["PresetPlan"];
+export type PlanCheck = Schemas["PlanCheck"];
+export type PlanPreview = Schemas["PlanPreview"];
+export type Job = Schemas["SweepDetail"];
+export type JobView = Schemas["JobView"];
+export type Run = Schemas["RunView"];
+export type CalibrationRow = Schemas["CalibrationRow"];
+export type SensorCal = Schemas["SensorCalibration"];
+export type QualityCheck = Schemas["GateCheck"];
+export type Calibration = Schemas["Calibration"];
+export type FitResult = Schemas["FitResult"];
+export type Diagnostics = Schemas["Diagnostics"];
+export type Training = Schemas["TrainDetail"];
+export type ParameterPoint = Schemas["ParameterPoint"];
+export type History = Schemas["History"];
+export type ServoHealth = Schemas["JointHealth"];
+export type PortInfo = Schemas["PortView"];
+export type RigInfo = Schemas["RigDescription"];
+export type Rigs = Schemas["Rigs"];
+export type InstalledMount = Schemas["InstalledMount"];
+export type Faults = Schemas["Faults"];
+export type TrainingAdvice = Schemas["TrainingAdviceView"];
+export type ConnectRequest = Schemas["ConnectRequest"];
+export type TrainRequest = Schemas["TrainRequest"];
 
-export interface PlanInfo extends SweepPlan {
-  poses: number;
-}
-
-export interface PlanCheck {
-  poses: number;
-  duration_s: number;
-  std: Record<string, number>;
-  gyroscope: { bias_std_dps: number; matrix_std: number[][] };
-  observability: Record<string, { parameters: number; rank: number; condition: number | null; undetermined: string[] }>;
-  notes: string[];
-}
-
-export interface PlanPreview {
-  plan: SweepPlan;
-  poses: [number, number, number][];
-  check: PlanCheck;
-}
-
-export interface Job {
-  id: string;
-  run_id: string;
-  status: string;
-  state: string;
-  plan: SweepPlan;
-  poses_done: number;
-  poses_total: number;
-  remount: { mount: number; instruction: string } | null;
-  fault: string | null;
-  exit_status: string | null;
-  reason: string;
-  pose: number | null;
-  phase: string;
-  failed_poses: number[];
-}
-
-export interface Run {
-  id: string;
-  status: string;
-  poses_done: number;
-  poses_total: number;
-  created: number;
-  has_truth: boolean;
-  rig: Record<string, unknown>;
-  plan: SweepPlan;
-}
-
-export interface CalibrationRow {
-  id: string;
-  run_id: string;
-  method: string;
-  created: number;
-}
-
-export interface SensorCal {
-  unit: string;
-  bias: number[];
-  matrix: number[][];
-  bias_std?: number[];
-  matrix_std?: number[][];
-}
-
-export interface QualityCheck {
-  value: number;
-  limit: number;
-  pass: boolean;
-}
-
-export interface Calibration {
-  accelerometer: SensorCal;
-  gyroscope: SensorCal;
-  magnetometer: SensorCal;
-  method?: string;
-  device?: string;
-  report?: {
-    accelerometer_norm_residual_mg_rms: number;
-    magnetometer_norm_residual_uT_rms?: number;
-    field_magnitude_uT?: number;
-    poses: number;
-    notes: string[];
-    quality?: Record<string, { pass: boolean; checks: Record<string, QualityCheck> }>;
-  };
-}
-
+/** A simulated run's truth: the part's exact calibration (an open document, not a model). */
 export interface Truth {
   calibration: { accelerometer: SensorCal; gyroscope: SensorCal; magnetometer: SensorCal };
-}
-
-export interface FitResult {
-  id: string;
-  job_id: string;
-  run_id: string;
-  method: string;
-  calibration: Calibration;
-}
-
-export interface Diagnostics {
-  poses: number[];
-  mount: number[];
-  acc_norm_residual_mg: number[];
-  mag_norm_residual_uT?: number[];
-  mag_raw_uT?: number[][];
-  mag_cal_uT?: number[][];
-  field_uT?: number;
-  gyro_raw_dps: number[][] | null; // null: the part has no gyroscope
-  gyro_cal_dps: number[][] | null;
-  gravity_direction: number[][];
-  coverage: { share_of_sphere: number; radius_deg: number; poses: number };
-  summary: Record<string, number | number[]>;
-}
-
-export interface Training {
-  id: string;
-  run_id: string;
-  arch: string;
-  inputs: string;
-  status: string;
-  state: string;
-  epoch: number;
-  max_epochs: number;
-  history: [number, number, number][];
-  error: string | null;
-  metrics: Record<string, Record<string, { rmse_deg: number; max_error_deg: number } | number>> | null;
-  test_poses: number[][];
-  notes?: string[];
-  calibration_id?: string | null;
-}
-
-export interface ParameterPoint {
-  value: number;
-  std: number | null;
-}
-
-export interface History {
-  devices: {
-    device: string;
-    method: string;
-    calibrations: { id: string; run_id: string; created: number; parameters: Record<string, ParameterPoint> }[];
-    drift: Record<string, { change: number; sigmas: number | null; determined?: boolean }>;
-  }[];
-  largest_drift_sigmas: number | null;
-}
-
-export interface ServoHealth {
-  joint: string;
-  servo_id: number;
-  temperature_c: number;
-  voltage_v: number;
-  load: number;
-  q_deg: number;
-}
-
-export interface PortInfo {
-  device: string;
-  stable_name: string;
-  description: string;
-  kind: string;
-}
-
-export type RigInfo = Record<string, unknown>;
-
-export interface InstalledMount {
-  mount: number;
-  name: string;
-}
-
-export interface Faults {
-  available: Record<string, string>;
-  active: string[];
-}
-
-export interface TrainingAdvice {
-  poses: number;
-  recommended: number;
-  needs_calibration: boolean;
-  warning: string | null;
 }
 
 async function call<T>(method: string, path: string, body?: unknown): Promise<T> {
@@ -211,14 +53,9 @@ async function call<T>(method: string, path: string, body?: unknown): Promise<T>
 }
 
 export const api = {
-  rigs: () =>
-    call<{ kinds: Record<string, string>; config: { joints: { name: string; min_deg: number; max_deg: number }[]; mounts: { name: string }[] }; connected: RigInfo | null }>(
-      "GET",
-      "/api/rigs",
-    ),
+  rigs: () => call<Rigs>("GET", "/api/rigs"),
   ports: () => call<PortInfo[]>("GET", "/api/ports"),
-  connect: (body: { kind: string; seed: number; speed: number; servo_port?: string; imu_port?: string }) =>
-    call<RigInfo>("POST", "/api/rig/connect", body),
+  connect: (body: Partial<ConnectRequest>) => call<RigInfo>("POST", "/api/rig/connect", body),
   disconnect: () => call<unknown>("POST", "/api/rig/disconnect"),
   health: () => call<{ joints: ServoHealth[] }>("GET", "/api/rig/health"),
   jog: (q1_deg: number, q2_deg: number) => call<unknown>("POST", "/api/rig/jog", { q1_deg, q2_deg }),
@@ -240,7 +77,10 @@ export const api = {
   resume: (id: string) => call<Job>("POST", `/api/sweeps/${id}/resume`),
   abort: (id: string) => call<Job>("DELETE", `/api/sweeps/${id}`),
   remounted: (id: string) => call<Job>("POST", `/api/sweeps/${id}/remounted`),
-  runs: () => call<Run[]>("GET", "/api/runs"),
+  runs: (filter: { rig?: string; device?: string } = {}) => {
+    const query = new URLSearchParams(Object.entries(filter).filter(([, v]) => v) as [string, string][]).toString();
+    return call<Run[]>("GET", query ? `/api/runs?${query}` : "/api/runs");
+  },
   truth: (runId: string) => call<Truth>("GET", `/api/runs/${runId}/truth`),
   calibrations: (runId?: string) =>
     call<CalibrationRow[]>("GET", runId ? `/api/calibrations?run_id=${encodeURIComponent(runId)}` : "/api/calibrations"),
@@ -248,8 +88,7 @@ export const api = {
   diagnostics: (id: string) => call<Diagnostics>("GET", `/api/calibrations/${id}/diagnostics`),
   fit: (runId: string, method: string) => call<FitResult>("POST", `/api/runs/${runId}/fit`, { method }),
   activate: (calId: string) => call<{ id: string }>("POST", `/api/calibrations/${calId}/activate`),
-  train: (runId: string, body: { arch: string; inputs: string; calibration_id: string | null; max_epochs: number }) =>
-    call<Training>("POST", `/api/runs/${runId}/train`, body),
+  train: (runId: string, body: Partial<TrainRequest>) => call<Training>("POST", `/api/runs/${runId}/train`, body),
   trainAdvice: (runId: string, arch: string, inputs: string) =>
     call<TrainingAdvice>("GET", `/api/runs/${runId}/train/advice?arch=${encodeURIComponent(arch)}&inputs=${encodeURIComponent(inputs)}`),
   trainings: () => call<Training[]>("GET", "/api/trainings"),

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Protocol, TypeVar
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.documents import Document, Remounted
 from imulab.acquisition.executor import SweepControl, SweepExecutor
@@ -59,7 +59,14 @@ class SessionListener(Protocol):
     def mount_changed(self, mount: int) -> None: ...
 
 
+class RemountPrompt(BaseModel):
+    mount: int
+    instruction: str
+
+
 class SweepDetail(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
     """A sweep job's own fields (the /api/sweeps shape); a record stored by an older server
     may lack the later ones."""
 
@@ -71,7 +78,7 @@ class SweepDetail(BaseModel):
     state: str = ""
     poses_done: int = 0
     poses_total: int = 0
-    remount: dict[str, Any] | None = None
+    remount: RemountPrompt | None = None
     fault: str | None = None
     exit_status: str | None = None
     reason: str = ""

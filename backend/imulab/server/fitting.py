@@ -8,7 +8,7 @@ import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ConfigDict
 
 from imulab.calibration.fit import fit
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
@@ -19,6 +19,8 @@ FIT_WORKERS = 2  # a fit takes one core: two let a second wait less, more would 
 
 
 class FitDetail(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
     """A fit job's own fields."""
 
     id: str

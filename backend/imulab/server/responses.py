@@ -13,19 +13,27 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.plans import SweepPlan
 from imulab.calibration.contract import Calibration, SensorObservability
+from imulab.rig.config import RigConfig
 
 
-class Open(BaseModel):
+class Out(BaseModel):
+    """An answer: every field is in it (a default is a value, not an absence), which the
+    schema says, so the generated TypeScript types need no `?` where there is none."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+
+class Open(Out):
     """Typed where the console reads it; other fields are passed on as they are."""
 
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="allow", json_schema_serialization_defaults_required=True)
 
 
-class Health(BaseModel):
+class Health(Out):
     status: str
 
 
-class Viz(BaseModel):
+class Viz(Out):
     port: int | None
     path: str | None
 
@@ -36,7 +44,7 @@ class PresetPlan(SweepPlan):
     poses: int
 
 
-class GyroPrediction(BaseModel):
+class GyroPrediction(Out):
     bias_std_dps: float
     matrix_std: list[list[float]]
 
@@ -55,17 +63,17 @@ class PlanCheck(Open):
     notes: list[str]
 
 
-class PlanPreview(BaseModel):
+class PlanPreview(Out):
     plan: SweepPlan
     poses: list[tuple[int, float, float]] = Field(description="[mount, q1_deg, q2_deg]")
     check: PlanCheck
 
 
-class PreviewCleared(BaseModel):
+class PreviewCleared(Out):
     poses: int
 
 
-class RunView(BaseModel):
+class RunView(Out):
     """A stored run, of any rig."""
 
     id: str
@@ -83,7 +91,7 @@ class RunView(BaseModel):
     stale: bool = Field(False, description="still 'running', its server gone")
 
 
-class CalibrationRow(BaseModel):
+class CalibrationRow(Out):
     id: str
     run_id: str
     method: str
@@ -95,7 +103,7 @@ class RunDetail(RunView):
     calibrations: list[CalibrationRow]
 
 
-class FitResult(BaseModel):
+class FitResult(Out):
     id: str = Field(description="the stored calibration's id")
     job_id: str
     run_id: str
@@ -103,16 +111,16 @@ class FitResult(BaseModel):
     calibration: Calibration
 
 
-class UploadFit(BaseModel):
+class UploadFit(Out):
     method: str
     calibration: Calibration
 
 
-class ActiveCalibration(BaseModel):
+class ActiveCalibration(Out):
     id: str | None
 
 
-class Coverage(BaseModel):
+class Coverage(Out):
     share_of_sphere: float
     radius_deg: float
     poses: int
@@ -142,19 +150,19 @@ class Diagnostics(Open):
     mag_norm_residual_uT: list[float] | None = None
 
 
-class ParameterPoint(BaseModel):
+class ParameterPoint(Out):
     value: float
     std: float | None
     determined: bool = True
 
 
-class Drift(BaseModel):
+class Drift(Out):
     change: float
     sigmas: float | None
     determined: bool = True
 
 
-class HistoryEntry(BaseModel):
+class HistoryEntry(Out):
     id: str
     run_id: str
     created: float
@@ -162,7 +170,7 @@ class HistoryEntry(BaseModel):
     parameters: dict[str, ParameterPoint]
 
 
-class DeviceHistory(BaseModel):
+class DeviceHistory(Out):
     device: str
     method: str
     rigs: list[str] = Field(default_factory=list, description="the rigs it was calibrated on")
@@ -170,7 +178,7 @@ class DeviceHistory(BaseModel):
     drift: dict[str, Drift]
 
 
-class History(BaseModel):
+class History(Out):
     devices: list[DeviceHistory]
     largest_drift_sigmas: float | None
 
@@ -189,20 +197,14 @@ class RigDescription(Open):
     installed_mount: int = 0
 
 
-class RigConfigView(Open):
-    name: str
-    joints: list[dict[str, Any]]
-    mounts: list[dict[str, Any]]
-
-
-class Rigs(BaseModel):
+class Rigs(Out):
     kinds: dict[str, str]
-    config: RigConfigView
+    config: RigConfig
     connected: RigDescription | None
     rig_name: str = Field(description="this server's rig, as runs and jobs name it")
 
 
-class PortView(BaseModel):
+class PortView(Out):
     device: str
     stable_name: str
     description: str
@@ -210,7 +212,7 @@ class PortView(BaseModel):
     kind: str
 
 
-class Disconnected(BaseModel):
+class Disconnected(Out):
     status: str
 
 
@@ -223,29 +225,29 @@ class JointHealth(Open):
     q_deg: float
 
 
-class ServoHealth(BaseModel):
+class ServoHealth(Out):
     joints: list[JointHealth]
 
 
-class JogGoal(BaseModel):
+class JogGoal(Out):
     goal_deg: list[float]
 
 
-class Torque(BaseModel):
+class Torque(Out):
     torque: bool
 
 
-class InstalledMount(BaseModel):
+class InstalledMount(Out):
     mount: int
     name: str
 
 
-class Faults(BaseModel):
+class Faults(Out):
     available: dict[str, str]
     active: list[str]
 
 
-class TrainingAdviceView(BaseModel):
+class TrainingAdviceView(Out):
     poses: int
     recommended: int
     needs_calibration: bool

@@ -8,7 +8,7 @@ import time
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
@@ -29,7 +29,18 @@ from imulab.storage import new_id
 PROGRESS_EVERY_S = 0.2
 
 
+class JointMetrics(BaseModel):
+    """How far predicted angles are from the rig's on one joint."""
+
+    rmse_deg: float
+    max_error_deg: float
+    mse_rad2: float
+    percent_of_range: float
+
+
 class TrainDetail(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
     """A training job's own fields (the /api/trainings shape); a record stored by an older
     server may lack the later ones."""
 
@@ -48,7 +59,8 @@ class TrainDetail(BaseModel):
         default_factory=list, description="[epoch, train, validation]"
     )
     error: str | None = None
-    metrics: dict[str, Any] | None = None
+    # per part (train, validation, test, …): {"samples": n, joint name: its figures}
+    metrics: dict[str, dict[str, JointMetrics | int]] | None = None
     # per held-out (test) pose: [q1 true, q2 true, q1 predicted, q2 predicted], degrees
     test_poses: list[list[float]] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)

@@ -22,22 +22,23 @@ function show(): void {
     return;
   }
   const cals = group.calibrations;
+  const rigs = group.rigs.length ? ` on ${group.rigs.length > 1 ? "rigs" : "rig"} ${group.rigs.join(", ")}` : "";
   const drift = Object.entries(group.drift).filter(([, d]) => d.sigmas !== null);
   const undetermined = Object.entries(group.drift).filter(([, d]) => d.determined === false).map(([name]) => name.replaceAll("_", " "));
   const worst = drift.sort((a, b) => (b[1].sigmas ?? 0) - (a[1].sigmas ?? 0))[0];
   $("history-summary").textContent =
     cals.length < 2
-      ? `One calibration of ${group.device} (${group.method}); drift shows from the second on.`
-      : `${cals.length} calibrations of ${group.device} (${group.method}) from ${timeOf(cals[0].created)} to ${timeOf(cals[cals.length - 1].created)}.` +
+      ? `One calibration of ${group.device} (${group.method})${rigs}; drift shows from the second on.`
+      : `${cals.length} calibrations of ${group.device} (${group.method})${rigs} from ${timeOf(cals[0].created)} to ${timeOf(cals[cals.length - 1].created)}.` +
         (worst ? ` Largest change since the first: ${worst[0].replaceAll("_", " ")}, ${(worst[1].sigmas ?? 0).toFixed(1)}σ${(worst[1].sigmas ?? 0) > 3 ? " — more than the fits' uncertainty explains: recalibrate, or check the part" : " — within the fits' uncertainty"}.` : "") +
         (undetermined.length ? ` Not compared (one of the two sweeps did not determine them): ${undetermined.join(", ")}.` : "");
   const table = $<HTMLTableElement>("history-table");
-  tableHead(table, ["calibration", "run", "created", "acc bias x (mg)", "gyro bias x (°/s)", "mag bias x (µT)"]);
+  tableHead(table, ["calibration", "run", "rig", "created", "acc bias x (mg)", "gyro bias x (°/s)", "mag bias x (µT)"]);
   fillTable(
     table,
     cals.map((c) => ({
       key: c.id,
-      cells: [c.id, c.run_id, timeOf(c.created), (1000 * c.parameters.acc_bias_x.value).toFixed(2), c.parameters.gyro_bias_x.value.toFixed(3), c.parameters.mag_bias_x.value.toFixed(2)],
+      cells: [c.id, c.run_id, c.rig ?? "—", timeOf(c.created), (1000 * c.parameters.acc_bias_x.value).toFixed(2), c.parameters.gyro_bias_x.value.toFixed(3), c.parameters.mag_bias_x.value.toFixed(2)],
     })),
   );
   const x = cals.map((c) => c.created);

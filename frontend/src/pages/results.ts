@@ -64,14 +64,15 @@ function qualityBadges(cal: Calibration): string {
 
 function calibrationColumn(title: string, cal: Calibration, truth?: Truth): string {
   const report = cal.report;
-  const notes = report?.notes.map((n) => `<li>${n}</li>`).join("") ?? "";
-  const residuals = report
-    ? `<p>Residuals over ${report.poses} poses: accelerometer norm ${fmt(report.accelerometer_norm_residual_mg_rms, 2)} mg RMS` +
-      (report.magnetometer_norm_residual_uT_rms !== undefined
-        ? `, magnetometer ${fmt(report.magnetometer_norm_residual_uT_rms, 3)} µT RMS; field ${fmt(report.field_magnitude_uT ?? 0, 2)} µT`
-        : "") +
-      ".</p>"
-    : "";
+  const notes = (report?.notes ?? []).map((n) => `<li>${n}</li>`).join("");
+  const accMg = report?.accelerometer_norm_residual_mg_rms;
+  const magUt = report?.magnetometer_norm_residual_uT_rms;
+  const residuals =
+    report && accMg != null
+      ? `<p>Residuals over ${report.poses} poses: accelerometer norm ${fmt(accMg, 2)} mg RMS` +
+        (magUt != null ? `, magnetometer ${fmt(magUt, 3)} µT RMS; field ${fmt(report.field_magnitude_uT ?? 0, 2)} µT` : "") +
+        ".</p>"
+      : "";
   return (
     `<div class="cal-column"><h3>${title}</h3><div class="gates">${qualityBadges(cal)}</div>` +
     SENSORS.map(([key, name]) => sensorTable(name, cal[key], truth?.calibration[key])).join("") +
@@ -177,8 +178,25 @@ async function selectRun(id: string, selectCal?: string, compare?: string): Prom
   }
 }
 
+/** The rig and device filters' choices, from every stored run; the choice is kept. */
+function fillFilter(id: string, values: (string | null)[], all: string): void {
+  const select = $<HTMLSelectElement>(id);
+  const kept = select.value;
+  const seen = [...new Set(values.filter((v): v is string => Boolean(v)))].sort();
+  fillSelect(select, [["", all], ...seen.map((v): [string, string] => [v, v])], seen.includes(kept) ? kept : "");
+}
+
+function statusText(r: Run): string {
+  return r.stale ? `${r.status} (its server has gone)` : r.status;
+}
+
 export async function refreshRuns(select?: string): Promise<void> {
-  runs = await api.runs();
+  const every = await api.runs();
+  fillFilter("runs-rig", every.map((r) => r.rig_name), "every rig");
+  fillFilter("runs-device", every.map((r) => r.device_id), "every device");
+  const rig = $<HTMLSelectElement>("runs-rig").value;
+  const device = $<HTMLSelectElement>("runs-device").value;
+  runs = rig || device ? await api.runs({ rig, device }) : every;
   const counts = new Map<string, number>();
   for (const c of await api.calibrations()) counts.set(c.run_id, (counts.get(c.run_id) ?? 0) + 1);
   if (select) selectedRun = select;
@@ -186,7 +204,7 @@ export async function refreshRuns(select?: string): Promise<void> {
     $<HTMLTableElement>("runs"),
     runs.map((r) => ({
       key: r.id,
-      cells: [r.id, String(r.rig.device_id ?? "—"), r.status, `${r.poses_done}/${r.poses_total}`, String(counts.get(r.id) ?? 0)],
+      cells: [r.id, r.rig_name ?? "—", r.device_id ?? "—", statusText(r), `${r.poses_done}/${r.poses_total}`, String(counts.get(r.id) ?? 0)],
       selected: r.id === selectedRun,
     })),
     (key) => void selectRun(key),
@@ -219,6 +237,7 @@ export function initResultsPage(methods: string[]): void {
     coverage: new ScatterChart($("plot-coverage"), "Coverage: gravity directions visited", "azimuth (°)", "elevation (°)", false),
   };
   fillSelect($<HTMLSelectElement>("method"), methods.map((m) => [m, m]), methods[0]);
+  for (const id of ["runs-rig", "runs-device"]) $(id).addEventListener("change", () => void refreshRuns());
   $("fit").addEventListener("click", () => void fitRun([$<HTMLSelectElement>("method").value]));
   $("fit-compare").addEventListener("click", () => void fitRun(["seed", "full"]));
   $("cal-select").addEventListener("change", () => void showCalibration());

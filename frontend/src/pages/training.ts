@@ -1,5 +1,5 @@
 // Training page: train a route on a run, live loss curves, predicted vs true angles, download.
-import { api, type Training } from "../api";
+import { api, type Training, type TrainRequest } from "../api";
 import { $, errorText, fillSelect, fillTable, setLink, setStatus, tableHead } from "../dom";
 import { LineChart, ScatterChart } from "../plots";
 import { shared } from "../state";
@@ -116,8 +116,8 @@ async function start(): Promise<void> {
   }
   try {
     const t = await api.train(run, {
-      arch: $<HTMLSelectElement>("train-arch").value,
-      inputs: $<HTMLSelectElement>("train-inputs").value,
+      arch: $<HTMLSelectElement>("train-arch").value as TrainRequest["arch"],
+      inputs: $<HTMLSelectElement>("train-inputs").value as TrainRequest["inputs"],
       calibration_id: $<HTMLSelectElement>("train-cal").value || null,
       max_epochs: Number($<HTMLInputElement>("train-epochs").value),
     });
