@@ -131,7 +131,9 @@ def test_plan_page_predicts_what_a_grid_determines_and_previews_it(server: str, 
     page.click("#plan-check")
     expect(page.locator("#plan-summary")).to_contain_text("20 poses")
     expect(page.locator("#plan-notes")).to_contain_text("Remount the IMU as mount 1")
-    expect(page.locator("#plan-std tr.warn")).to_have_count(3)  # acc M[·,z]: one mount
+    # acc M[·,z]: one mount; the rig's own parameters are listed too
+    expect(page.locator("#plan-std tr.warn:not(.rig)")).to_have_count(3)
+    expect(page.locator("#plan-std tr.rig").first).to_contain_text("rig base tilt x")
     expect(page.locator("#plan-grid-plot canvas")).to_have_count(1)
     # every pose is drawn, those that share a q1 column too (4 columns of 5)
     expect(page.locator("#plan-grid-plot")).to_have_attribute("data-points", "20")
@@ -139,7 +141,7 @@ def test_plan_page_predicts_what_a_grid_determines_and_previews_it(server: str, 
     expect(page.locator("#plan-use")).to_be_disabled()  # an edit needs a new check
     page.click("#plan-check")
     expect(page.locator("#plan-summary")).to_contain_text("40 poses over 2 mounts")
-    expect(page.locator("#plan-std tr.warn")).to_have_count(0)
+    expect(page.locator("#plan-std tr.warn:not(.rig)")).to_have_count(0)
     expect(page.locator("#plan-notes")).to_contain_text("Every parameter")
     shot(page, "page-plan", full_page=True)
     page.fill("#q1-stop", "400")

@@ -10,10 +10,10 @@ from imulab.acquisition.plans import GridAxis, SweepPlan
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
 from imulab.calibration.static_detection import label_poses
+from imulab.devices.sim.truth import truth_in_fit_frame
 from imulab.rig.config import MountConfig, RigConfig
 
 from .conftest import run_sim_sweep
-from .truth import truth_in_fit_frame
 
 
 def _without_rig(data: SweepData, relabel: bool) -> SweepData:

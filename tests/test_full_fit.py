@@ -15,10 +15,10 @@ from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.devices.sim.rig import SimRig
+from imulab.devices.sim.truth import truth_in_fit_frame
 from imulab.rig.config import RigConfig
 
 from .conftest import run_sim_sweep, select_rows
-from .truth import truth_in_fit_frame
 
 # 10 × 16 poses per mount: enough for every parameter, fast enough for the suite.
 MEDIUM = SweepPlan(

@@ -17,6 +17,7 @@ from imulab.cli import main
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
 from imulab.fusion.scoring import fuse, orientation_errors, score
 from imulab.rig.config import RigConfig
+from imulab.rig.kinematics import RigKinematics
 
 from .conftest import run_sim_sweep
 from .test_full_fit import MEDIUM
@@ -64,16 +65,15 @@ def test_a_magnetic_disturbance_is_rejected(
 ) -> None:
     data, full, _ = session
     mounts, field = full.rig_frame("the test")
+    kin = RigKinematics(rig_config, full.rig_geometry())
     mag = data.mag_uT.copy()
     window = (data.t > 20) & (data.t < 30)
     mag[window] += [40.0, 25.0, -10.0]  # a steel tool next to the rig for ten seconds
     disturbed = replace(data, mag_uT=mag)
-    filt_err = orientation_errors(fuse(full, disturbed, field), disturbed, mounts, rig_config)
+    filt_err = orientation_errors(fuse(full, disturbed, field), disturbed, mounts, kin)
     trusting = MahonyGains(mag_norm_tolerance=10.0, mag_dip_tolerance_deg=180.0)
-    naive_err = orientation_errors(
-        fuse(full, disturbed, field, trusting), disturbed, mounts, rig_config
-    )
-    clean_err = orientation_errors(fuse(full, data, field), data, mounts, rig_config)
+    naive_err = orientation_errors(fuse(full, disturbed, field, trusting), disturbed, mounts, kin)
+    clean_err = orientation_errors(fuse(full, data, field), data, mounts, kin)
     # the gyro carries the heading through it: within a degree of the undisturbed run
     assert filt_err[window].max() < clean_err[window].max() + 1.0
     assert naive_err[window].max() > 3 * clean_err[window].max()

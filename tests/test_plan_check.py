@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import PRESETS, PlanError, resolve_plan
+from imulab.acquisition.plans import PRESETS, GridAxis, PlanError, resolve_plan
 from imulab.calibration.fit import fit
 from imulab.calibration.plan_check import check_plan, plan_duration_s
 from imulab.cli import main
@@ -45,6 +45,11 @@ def test_predicted_uncertainty_matches_the_fit_of_a_simulated_sweep(
         "acc M[x,x]": cal["accelerometer"]["matrix_std"][0][0],
         "acc M[z,z]": cal["accelerometer"]["matrix_std"][2][2],
         "mag M[x,x]": cal["magnetometer"]["matrix_std"][0][0],
+        # the rig's own parameters are in the planner's information too
+        "rig servo 2 axis x": cal["report"]["rig"]["std"]["servo2_axis_deg"][0],
+        "rig base tilt y": cal["report"]["rig"]["std"]["base_tilt_deg"][1],
+        "rig q2 gain": cal["report"]["rig"]["std"]["pot_gain"][1],
+        "rig servo 2 field x": cal["report"]["rig"]["std"]["servo2_field_uT"][0],
     }
     # the datasheet noise the planner assumes is not the part's, so within a factor of 2.5
     for name, std in reported.items():
@@ -56,7 +61,28 @@ def test_one_mount_plan_is_warned_about_before_it_runs(rig_config: RigConfig) ->
     assert report["std"]["acc M[z,z]"] == pytest.approx(0.03 / np.sqrt(3), rel=0.02)
     assert "Remount the IMU as mount 1" in report["notes"][0]
     two = check_plan(resolve_plan("seed", mounts=2), rig_config)
-    assert two["notes"] == [] and two["std"]["acc M[z,z]"] < 1e-4
+    sensors = [n for n in two["notes"] if not n.startswith("the rig")]
+    assert sensors == [] and two["std"]["acc M[z,z]"] < 1e-4
+
+
+def test_a_plan_that_cannot_see_the_rig_says_so(rig_config: RigConfig) -> None:
+    still_q1 = resolve_plan("quick", mounts=2).model_copy(
+        update={"q1": GridAxis(start_deg=90, stop_deg=90, step_deg=1)}
+    )
+    report = check_plan(still_q1, rig_config)
+    rig_note = next(n for n in report["notes"] if n.startswith("the rig: this sweep does not"))
+    assert "q1 gain" in rig_note and "q2 gain" not in rig_note
+    assert "rig q1 gain" in report["observability"]["rig"]["undetermined"]
+    assert any("torque-check" in n for n in report["notes"])
+    with_check = check_plan(still_q1.model_copy(update={"torque_check": True}), rig_config)
+    assert not any("torque-check" in n for n in with_check["notes"])
+    assert "rig holding field x" in with_check["std"]
+    nominal = rig_config.model_copy(
+        update={"fit": rig_config.fit.model_copy(update={"rig_model": False})}
+    )
+    exact = check_plan(resolve_plan("quick", mounts=2), nominal)
+    assert not any(name.startswith("rig ") for name in exact["std"])
+    assert any("nominal chain as exact" in n for n in exact["notes"])
 
 
 def test_plan_check_from_the_cli_and_the_api(

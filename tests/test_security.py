@@ -22,7 +22,7 @@ import websockets.exceptions
 from websockets.sync.client import connect as ws_connect
 
 from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import COLUMNS, write_rows
+from imulab.acquisition.sweep_csv import CONTRACT_COLUMNS, write_rows
 
 from .conftest import run_sim_sweep, served_imulab
 
@@ -190,7 +190,7 @@ def test_training_with_a_negative_seed_is_a_422(loopback: str) -> None:
 
 
 def test_bad_sweep_csvs_get_a_422(loopback: str) -> None:
-    header = ",".join(COLUMNS) + "\n"
+    header = ",".join(CONTRACT_COLUMNS) + "\n"
     row = "0,0,0,0,0,0,0,{ax},0,1,0,0,0,20,0,-40,\n"
     huge = header + row.format(ax="1e308") * 10
     status, _, body = call(loopback, "POST", "/api/fits", huge)

@@ -10,6 +10,7 @@ import pytest
 
 from imulab.acquisition.sweep_csv import (
     COLUMNS,
+    CONTRACT_COLUMNS,
     SweepCsvError,
     SweepData,
     concat,
@@ -19,7 +20,8 @@ from imulab.acquisition.sweep_csv import (
 )
 from imulab.devices.sim.rig import SimRig
 
-HEADER = ",".join(COLUMNS)
+CONTRACT = CONTRACT_COLUMNS
+HEADER = ",".join(CONTRACT)
 GOOD_ROW = "0.5,0,3,10,20,10.1,19.9,0.01,0.02,1.0,0.1,0.2,0.3,20,5,-30,25"
 
 
@@ -53,7 +55,7 @@ def test_round_trip_of_a_simulated_sweep(quick_sweep: tuple[SimRig, SweepData]) 
 
 
 def test_column_order_is_free_and_extras_ignored() -> None:
-    cols = [*list(COLUMNS), "note"]
+    cols = [*list(CONTRACT), "note"]
     values = [*GOOD_ROW.split(","), "hello"]
     order = list(reversed(range(len(cols))))
     text = ",".join(cols[i] for i in order) + "\n" + ",".join(values[i] for i in order) + "\n"

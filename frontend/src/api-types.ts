@@ -334,6 +334,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rig/calibration": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Rig Calibration
+         * @description The rig's own calibration and its history: the connected rig's unless `rig` names
+         *     one (as runs name it: rig name / back-end).
+         */
+        get: operations["rig_calibration_api_rig_calibration_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rig/connect": {
         parameters: {
             query?: never;
@@ -1073,7 +1094,9 @@ export interface components {
         };
         /**
          * EarthField
-         * @description The field the rig fit found, in the rig's world frame (x north where the rig says).
+         * @description The field fixed in the rig's base (the Earth's, and the rig's own magnets fixed with
+         *     it), in the level world frame: z up (against gravity), x along the base's x axis turned
+         *     level. On a tilted base this is not the base frame; mounts are relative to the tool.
          */
         EarthField: {
             /** Dip Deg */
@@ -1126,6 +1149,12 @@ export interface components {
              * @default 2
              */
             mount_uncertainty_deg: number;
+            /**
+             * Rig Model
+             * @default true
+             */
+            rig_model: boolean;
+            rig_priors?: components["schemas"]["RigPriors"];
         };
         /**
          * FitReport
@@ -1154,6 +1183,7 @@ export interface components {
             residuals?: {
                 [key: string]: number;
             } | null;
+            rig?: components["schemas"]["RigCalibration"] | null;
         } & {
             [key: string]: unknown;
         };
@@ -1628,6 +1658,11 @@ export interface components {
              * @default 30
              */
             speed_rpm: number;
+            /**
+             * Torque Check
+             * @default false
+             */
+            torque_check: boolean;
         };
         /** PreviewCleared */
         PreviewCleared: {
@@ -1691,6 +1726,57 @@ export interface components {
             mount: number;
         };
         /**
+         * RigCalibration
+         * @description A rig's calibration: `geometry` its parameters, `std` their 1σ (same shapes), the
+         *     names the sweep determined and those left at their prior, and the words for a person.
+         */
+        RigCalibration: {
+            /** Determined */
+            determined?: string[];
+            /** Drift */
+            drift?: string[];
+            /**
+             * Format
+             * @default imulab-rig-calibration
+             */
+            format: string;
+            geometry: components["schemas"]["RigGeometry"];
+            /**
+             * Holding Field Measured
+             * @default false
+             */
+            holding_field_measured: boolean;
+            /** Rig */
+            rig?: string | null;
+            std: components["schemas"]["RigGeometry"];
+            /** Undetermined */
+            undetermined?: string[];
+            /**
+             * Version
+             * @default 1
+             */
+            version: number;
+            /** Words */
+            words?: string[];
+        } & {
+            [key: string]: unknown;
+        };
+        /**
+         * RigCalibrationEntry
+         * @description One of a rig's calibrations: which sweep and IMU fit it came from, and when.
+         */
+        RigCalibrationEntry: {
+            calibration: components["schemas"]["RigCalibration"];
+            /** Calibration Id */
+            calibration_id: string | null;
+            /** Created */
+            created: number;
+            /** Id */
+            id: string;
+            /** Run Id */
+            run_id: string;
+        };
+        /**
          * RigConfig
          * @description A whole rig: its DH chain, two joints and the IMU mounts it supports.
          */
@@ -1713,6 +1799,7 @@ export interface components {
             /** Name */
             name: string;
             ports?: components["schemas"]["PortsConfig"];
+            simulator?: components["schemas"]["SimulatorConfig"];
         };
         /**
          * RigDescription
@@ -1741,10 +1828,105 @@ export interface components {
             mounts: string[];
             /** Rig */
             rig: string;
+            /**
+             * Rig Key
+             * @description the physical rig (name / back-end): its own state
+             * @default
+             */
+            rig_key: string;
             /** Sample Rate Hz */
             sample_rate_hz: number;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * RigGeometry
+         * @description How a built rig differs from its nominal DH chain, and the rig's own magnetic field.
+         *
+         *     The simulator's truth (a rig config's [simulator.build]) and a rig calibration's estimate
+         *     have this form. Frames: `level` has gravity along +z; `base` is the DH chain's frame 0
+         *     (servo 1's axis along z); `link1` turns with servo 1 and carries servo 2.
+         */
+        RigGeometry: {
+            /** Base Tilt Deg */
+            base_tilt_deg?: number[];
+            /** Holding Field Ut */
+            holding_field_uT?: number[];
+            /** Joint Zero Deg */
+            joint_zero_deg?: number[];
+            /** Pot Gain */
+            pot_gain?: number[];
+            /** Pot Harmonics Deg */
+            pot_harmonics_deg?: number[][];
+            /** Servo1 Field Ut */
+            servo1_field_uT?: number[];
+            /** Servo2 Axis Deg */
+            servo2_axis_deg?: number[];
+            /** Servo2 Field Ut */
+            servo2_field_uT?: number[];
+        };
+        /**
+         * RigHealth
+         * @description A rig's own calibration: the latest (the prior of its next fit, the live view's
+         *     kinematics), its history in the order of the sweeps, and what drifted last time.
+         */
+        RigHealth: {
+            /** Drift */
+            drift: string[];
+            /** History */
+            history: components["schemas"]["RigCalibrationEntry"][];
+            latest: components["schemas"]["RigCalibrationEntry"] | null;
+            /**
+             * Rig
+             * @description the physical rig: its name and back-end
+             */
+            rig: string;
+        };
+        /**
+         * RigPriors
+         * @description How far the fit lets a rig's parameters stray from nominal (1σ), before its data speak.
+         */
+        RigPriors: {
+            /**
+             * Base Tilt Deg
+             * @default 1
+             */
+            base_tilt_deg: number;
+            /**
+             * Drift Deg
+             * @default 0.05
+             */
+            drift_deg: number;
+            /**
+             * Drift Gain
+             * @default 0.0005
+             */
+            drift_gain: number;
+            /**
+             * Drift Ut
+             * @default 0.5
+             */
+            drift_uT: number;
+            /**
+             * Pot Gain
+             * @default 0.01
+             */
+            pot_gain: number;
+            /**
+             * Pot Harmonic Deg
+             * @default 0.3
+             */
+            pot_harmonic_deg: number;
+            /**
+             * Servo2 Axis Deg
+             * @default 1
+             */
+            servo2_axis_deg: number;
+            /**
+             * Servo Field Ut
+             * @default 30
+             */
+            servo_field_uT: number;
         };
         /** Rigs */
         Rigs: {
@@ -1889,6 +2071,36 @@ export interface components {
             /** Joints */
             joints: components["schemas"]["JointHealth"][];
         };
+        /**
+         * SimulatorConfig
+         * @description What the simulated rig gets wrong (the fit never reads this: it is the truth).
+         */
+        SimulatorConfig: {
+            /**
+             * Acc Step G
+             * @default 0
+             */
+            acc_step_g: number;
+            /**
+             * Backlash
+             * @default motion
+             * @enum {string}
+             */
+            backlash: "motion" | "load" | "random";
+            build?: components["schemas"]["RigGeometry"];
+            /**
+             * Gear Play Deg
+             * @default 0.15
+             */
+            gear_play_deg: number;
+            /** Load Com M */
+            load_com_m?: number[];
+            /**
+             * Noise Scale
+             * @default 1
+             */
+            noise_scale: number;
+        };
         /** SourceSweep */
         SourceSweep: {
             /** Name */
@@ -1983,6 +2195,11 @@ export interface components {
              * @default 30
              */
             speed_rpm: number;
+            /**
+             * Torque Check
+             * @default false
+             */
+            torque_check: boolean;
         };
         /** Torque */
         Torque: {
@@ -2668,6 +2885,38 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["PortView"][];
+                };
+            };
+        };
+    };
+    rig_calibration_api_rig_calibration_get: {
+        parameters: {
+            query?: {
+                /** @description a rig key */
+                rig?: string | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RigHealth"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
                 };
             };
         };

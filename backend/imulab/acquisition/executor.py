@@ -131,6 +131,7 @@ class SweepExecutor:
         self.poses = expand(plan)
         self._progress = _Progress()
         self._clock = ClockMap()  # the servos' reads (host clock) onto the IMU's clock
+        self._torque = 1.0  # servo 2 holds (0 while the torque check releases it)
         self._ids = [j.servo_id for j in config.joints]
 
     # --- the run -------------------------------------------------------------------------
@@ -271,6 +272,7 @@ class SweepExecutor:
             *s.gyro_dps,
             *s.mag_uT,
             s.temp_c,
+            self._torque,
         )
 
     def _at_sample_times(
@@ -287,6 +289,20 @@ class SweepExecutor:
         return [(*r[:5], float(a), float(b), *r[7:]) for r, (a, b) in zip(rows, q, strict=True)]
 
     def _measure_pose(self, pose: PlannedPose) -> PoseDone:
+        """Move to the pose, settle, record; a torque-check pose is recorded with servo 2's
+        torque released (its holding current's field is then absent)."""
+        servo2 = self.config.joints[1].servo_id
+        if not pose.torque:
+            self.rig.servos.set_torque(servo2, False)
+            self._torque = 0.0
+        try:
+            return self._measure(pose)
+        finally:
+            if not pose.torque:
+                self._torque = 1.0
+                self.rig.servos.set_torque(servo2, True)
+
+    def _measure(self, pose: PlannedPose) -> PoseDone:
         j1, j2 = self.config.joints
         goals = {
             j1.servo_id: round(j1.unit_from_deg(pose.q1_deg)),

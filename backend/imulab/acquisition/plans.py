@@ -64,6 +64,9 @@ class SweepPlan(BaseModel):
     speed_rpm: Annotated[float, Field(gt=0.0, le=59.0)] = 30.0
     serpentine: bool = True
     mounts: Annotated[int, Field(ge=1, le=16)] = 1
+    # At each mount's last pose, record it again with servo 2's torque released: the field
+    # its holding current makes at the IMU is the difference (the rig's calibration).
+    torque_check: bool = False
 
     def grid(self) -> list[tuple[float, float]]:
         """(q1, q2) of one mount's poses, in the order they are visited.
@@ -87,7 +90,7 @@ class SweepPlan(BaseModel):
         return self
 
     def poses_per_mount(self) -> int:
-        return self.q1.count * self.q2.count
+        return self.q1.count * self.q2.count + (1 if self.torque_check else 0)
 
     def check_against(self, rig: RigConfig) -> None:
         """Raise PlanError if any pose is outside a joint's limits or mounts are undefined."""
@@ -130,22 +133,28 @@ PRESETS: dict[str, SweepPlan] = {
 
 @dataclass(frozen=True)
 class PlannedPose:
-    """One static pose of a sweep; `index` is unique across the whole run."""
+    """One static pose of a sweep; `index` is unique across the whole run. `torque` False:
+    the pose recorded with servo 2's torque released (the torque check)."""
 
     index: int
     mount: int
     q1_deg: float
     q2_deg: float
+    torque: bool = True
 
 
 def expand(plan: SweepPlan) -> list[PlannedPose]:
-    """Every pose of the run in order, mount by mount."""
+    """Every pose of the run in order, mount by mount (each mount's torque check last)."""
     grid = plan.grid()
-    return [
-        PlannedPose(mount * len(grid) + i, mount, q1, q2)
-        for mount in range(plan.mounts)
-        for i, (q1, q2) in enumerate(grid)
-    ]
+    per_mount = plan.poses_per_mount()
+    poses = []
+    for mount in range(plan.mounts):
+        first = mount * per_mount
+        poses += [PlannedPose(first + i, mount, q1, q2) for i, (q1, q2) in enumerate(grid)]
+        if plan.torque_check and grid:
+            q1, q2 = grid[-1]
+            poses.append(PlannedPose(first + len(grid), mount, q1, q2, torque=False))
+    return poses
 
 
 def resolve_plan(spec: str, mounts: int | None = None) -> SweepPlan:

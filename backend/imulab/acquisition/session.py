@@ -300,6 +300,7 @@ class RigSession:
             "busy": self.busy,
             "mounts": [m.name for m in self.config.mounts],
             "installed_mount": self.mount,
+            "rig_key": self.rig_key,
         }
 
     def close(self, timeout_s: float = 10.0) -> None:

@@ -2,6 +2,8 @@
 
 Columns (order free, extras ignored): t, mount, pose, q1_cmd, q2_cmd, q1, q2, ax, ay, az,
 gx, gy, gz, mx, my, mz, optional temp. Joint columns may be empty (data without a rig).
+imulab also writes `torque` (1 while servo 2 holds its pose, 0 with its torque released:
+the rig's torque check), an extra column other tools ignore; empty or absent means on.
 """
 
 from __future__ import annotations
@@ -21,15 +23,16 @@ Arr = NDArray[np.float64]
 
 COLUMNS = (
     "t", "mount", "pose", "q1_cmd", "q2_cmd", "q1", "q2",
-    "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz", "temp",
+    "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz", "temp", "torque",
 )  # fmt: skip
-REQUIRED = COLUMNS[:-1]
+CONTRACT_COLUMNS = COLUMNS[:17]  # DESIGN.md's contract; `torque` is imulab's own extra column
+REQUIRED = COLUMNS[:-2]
 JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
 GYRO_COLUMNS = ("gx", "gy", "gz")
 MAG_COLUMNS = ("mx", "my", "mz")
 # Empty cells allowed: no rig (joints), no temperature sensor, a 6-axis IMU (no mag) or an
 # e-compass (no gyro). A sensor's three columns are all filled or all empty, on every row.
-OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, *GYRO_COLUMNS, *MAG_COLUMNS, "temp")
+OPTIONAL_VALUE_COLUMNS = (*JOINT_COLUMNS, *GYRO_COLUMNS, *MAG_COLUMNS, "temp", "torque")
 
 # Beyond these magnitudes a value is no reading in the contract's units (a 1e308, counts
 # where g belong): refused with the line and column, before any fit tries to use it.
@@ -41,6 +44,7 @@ PLAUSIBLE_ABS = {
     "gx": 1e5, "gy": 1e5, "gz": 1e5,  # deg/s
     "mx": 1e5, "my": 1e5, "mz": 1e5,  # µT: 0.1 T
     "temp": 1000.0,  # °C
+    "torque": 1.0,  # on (1) or off (0)
 }  # fmt: skip
 
 # One row in COLUMNS order; None for an empty cell.
@@ -65,6 +69,14 @@ class SweepData:
     mag_uT: Arr  # (n, 3)
     temp_c: Arr
     source: str = "sweep"
+    torque: Arr | None = None  # 1 holding, 0 released; None: on throughout
+
+    @property
+    def torque_on(self) -> Arr:
+        """Servo 2's torque per row, 1 where the file says nothing."""
+        if self.torque is None:
+            return np.ones(len(self.t))
+        return np.where(np.isnan(self.torque), 1.0, self.torque)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -93,6 +105,7 @@ class SweepData:
                 self.gyro_dps,
                 self.mag_uT,
                 self.temp_c,
+                self.torque_on,
             ]
         )
         return [(row[0], int(row[1]), int(row[2]), *row[3:]) for row in columns.tolist()]
@@ -249,6 +262,7 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
         mag_uT=np.column_stack([col["mx"], col["my"], col["mz"]]),
         temp_c=col["temp"],
         source=source,
+        torque=col["torque"] if "torque" in index else None,
     )
 
 
@@ -288,6 +302,7 @@ def concat(sweeps: Sequence[SweepData]) -> SweepData:
                 s.mag_uT,
                 s.temp_c,
                 s.source,
+                s.torque_on,
             )
         )
         pose_offset = int(pose.max()) + 1 if (pose >= 0).any() else pose_offset
@@ -307,4 +322,5 @@ def concat(sweeps: Sequence[SweepData]) -> SweepData:
         cat("mag_uT"),
         cat("temp_c"),
         " + ".join(s.source for s in sweeps),
+        cat("torque"),
     )

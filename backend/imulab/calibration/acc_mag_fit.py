@@ -1,13 +1,16 @@
-"""The rig-referenced full calibration of accelerometer and magnetometer.
+"""The rig-referenced full calibration of accelerometer and magnetometer, with the rig's own
+parameters (calibration/rig_model.py) estimated jointly.
 
-Model, per static pose k on mount m (frames: world = rig base, tool = last DH frame,
-imu = the common sensor frame):
-    T_a (ā_k − b_a) = R_imu_tool_m R_tool_world(q_k) up            (1 g)
-    M_m (m̄_k − b_m) = R_imu_tool_m R_tool_world(q_k) B_world       (µT)
+Model, per static pose k on mount m (frames: base = the rig's DH frame 0, tool = last DH
+frame, imu = the common sensor frame):
+    T_a (ā_k − b_a) = R_imu_tool_m up_tool(k)                                   (1 g)
+    M_m (m̄_k − b_m) = R_imu_tool_m [R_tool_base(k) B_base + servo field_tool(k)]  (µT)
 Unknowns: accelerometer bias and upper-triangular matrix T_a (the common frame is the
 accelerometer's own: its x axis, then its xy plane — the three remaining rotational degrees
 of freedom live in the mount rotations); magnetometer bias and full matrix M_m; one
-rotation per mount (a small rotation of the nominal mount); the Earth field B_world.
+rotation per mount (a small rotation of the nominal mount); the field B in the base frame;
+and the rig's block (base tilt, servo 2's axis, the pots' gain and nonlinearity, servo 2's
+magnets and holding current), each with a prior.
 
 Measured joint angles are noisy, so each pose's 6 residuals are whitened with their own
 covariance: the sensors' noise over the pose's samples plus the joint noise pushed
@@ -26,9 +29,11 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from imulab.calibration import priors
-from imulab.calibration.pose_kinematics import PoseKinematics
 from imulab.calibration.poses import FitError, PoseStats
-from imulab.rig.config import FitConfig
+from imulab.calibration.rig_model import RigModel
+from imulab.rig.calibration import RigCalibration
+from imulab.rig.config import RigConfig, RigGeometry
+from imulab.rig.kinematics import level_from_base
 
 Arr = NDArray[np.float64]
 TRIU = np.triu_indices(3)
@@ -41,23 +46,69 @@ class AccMagSolution:
     acc_matrix: Arr
     mag_bias: Arr
     mag_matrix: Arr
-    field_world: Arr
+    field_base: Arr  # the field fixed in the base frame (the Earth's and servo 1's), µT
     R_tool_imu: Arr  # (mounts, 3, 3)
     params: Arr
     cov: Arr  # parameter covariance (priors included)
     fisher_data: Arr  # information from the data alone, for observability
     names: list[str]
+    prior_mean: Arr
     prior_sigma: Arr
     chi2_per_dof: float
+    nfev: int  # the solver's evaluations, both passes
+    converged: bool  # False: stopped at max_nfev
     acc_noise: float  # per-sample noise measured within poses, g
     mag_noise: float  # µT
+    rig: RigModel
+    R_base_tool: Arr  # (k, 3, 3) of each pose, with the fitted rig
+    up_tool: Arr  # (k, 3) gravity in the tool frame
+    servo_field_tool: Arr  # (k, 3) servo 2's field in the tool frame, µT
 
     def std(self) -> Arr:
         return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
 
+    @property
+    def rig_block(self) -> slice:
+        """The rig's parameters in `params` (and the rows of `cov`)."""
+        return slice(len(self.params) - self.rig.size, len(self.params))
+
+    @property
+    def rig_geometry(self) -> RigGeometry:
+        return self.rig.geometry(self.params[self.rig_block])
+
+    @property
+    def R_level_base(self) -> Arr:
+        return level_from_base(np.asarray(self.rig_geometry.base_tilt_deg))
+
+    @property
+    def R_base_imu(self) -> Arr:
+        """(k, 3, 3) each pose's IMU orientation in the base frame."""
+        return self.R_base_tool @ self.R_tool_imu[self.rig.mount_index]
+
+    @property
+    def R_level_imu(self) -> Arr:
+        """(k, 3, 3) each pose's IMU orientation in the level frame (gravity along +z)."""
+        return self.R_level_base @ self.R_base_imu
+
+    @property
+    def field_level(self) -> Arr:
+        """The field fixed in the base (the Earth's and servo 1's), in the level frame, µT."""
+        return self.R_level_base @ self.field_base
+
+    @property
+    def up_imu(self) -> Arr:
+        """(k, 3) what a calibrated accelerometer should read at each pose, g."""
+        return np.einsum("kji,kj->ki", self.R_tool_imu[self.rig.mount_index], self.up_tool)
+
+    @property
+    def servo_field_imu(self) -> Arr:
+        """(k, 3) servo 2's field (magnets, and coils while holding) in the IMU frame, µT."""
+        R = self.R_tool_imu[self.rig.mount_index]
+        return np.einsum("kji,kj->ki", R, self.servo_field_tool)
+
 
 class _Layout:
-    """Slices of the parameter vector."""
+    """Slices of the parameter vector (the rig's block at its end)."""
 
     def __init__(self, n_mounts: int) -> None:
         self.acc_bias = slice(0, 3)
@@ -66,7 +117,7 @@ class _Layout:
         self.mag_M = slice(12, 21)
         self.field = slice(21, 24)
         self.mounts = slice(24, 24 + 3 * n_mounts)
-        self.size = 24 + 3 * n_mounts
+        self.imu_size = 24 + 3 * n_mounts
         self.n_mounts = n_mounts
 
     def names(self, mount_ids: NDArray[np.int64]) -> list[str]:
@@ -83,16 +134,26 @@ class _Layout:
 
 
 def fit_acc_mag(
-    stats: PoseStats, ref: PoseKinematics, config: FitConfig, acc_noise: float, mag_noise: float
+    stats: PoseStats,
+    rig: RigConfig,
+    acc_noise: float,
+    mag_noise: float,
+    rig_prior: RigCalibration | None = None,
+    max_nfev: int | None = None,
 ) -> AccMagSolution:
-    """Joint least-squares fit; acc_noise/mag_noise are per-sample 1σ (g, µT)."""
-    n_mounts = len(ref.mount_ids)
+    """Joint least-squares fit; acc_noise/mag_noise are per-sample 1σ (g, µT); `rig_prior`
+    takes the rig's parameters from its last calibration (with a drift allowance); `max_nfev` caps
+    each solver pass (for trying hypotheses quickly)."""
+    config = rig.fit
+    n_mounts = len(np.unique(stats.mount))
     lay = _Layout(n_mounts)
+    model = RigModel(stats, rig, fitted=config.rig_model, previous=rig_prior)
+    size = lay.imu_size + model.size
     a, m = stats.acc_g, stats.mag_uT
     sigma_q = np.radians(config.joint_noise_deg)
 
-    prior_mean = np.zeros(lay.size)
-    prior_sigma = np.zeros(lay.size)
+    prior_mean = np.zeros(size)
+    prior_sigma = np.zeros(size)
     prior_mean[lay.acc_T] = np.eye(3)[TRIU]
     prior_sigma[lay.acc_bias] = priors.ACC_BIAS_SIGMA_G
     prior_sigma[lay.acc_T] = np.where(
@@ -103,12 +164,14 @@ def fit_acc_mag(
     prior_sigma[lay.mag_M] = priors.MAG_MATRIX_SIGMA
     prior_sigma[lay.field] = priors.FIELD_SIGMA_UT
     prior_sigma[lay.mounts] = np.radians(config.mount_uncertainty_deg)
+    rig_mean, rig_sigma = model.prior()
+    prior_mean[lay.imu_size :], prior_sigma[lay.imu_size :] = rig_mean, rig_sigma
 
     def unpack(p: Arr) -> tuple[Arr, Arr, Arr, Arr, Arr, Arr]:
         T = np.zeros((3, 3))
         T[TRIU] = p[lay.acc_T]
         deltas = Rotation.from_rotvec(p[lay.mounts].reshape(n_mounts, 3)).as_matrix()
-        R_tool_imu = ref.R_tool_imu_nominal @ deltas
+        R_tool_imu = model.R_tool_imu_nominal @ deltas
         return (
             p[lay.acc_bias],
             T,
@@ -118,6 +181,15 @@ def fit_acc_mag(
             R_tool_imu,
         )
 
+    def in_sensor(p: Arr, frames: tuple[Arr, Arr, Arr]) -> tuple[Arr, Arr]:
+        """Gravity (g) and the field (µT) each pose should show in the calibrated frame."""
+        _, _, _, _, B, R_ti = unpack(p)
+        R_base_tool, up_tool, servo_tool = frames
+        R_pose = R_ti[model.mount_index]  # (k, 3, 3) R_tool_imu of each pose
+        up = np.einsum("kji,kj->ki", R_pose, up_tool)
+        field_tool = np.einsum("kji,j->ki", R_base_tool, B) + servo_tool
+        return up, np.einsum("kji,kj->ki", R_pose, field_tool)
+
     def raw_predictions(p: Arr) -> tuple[Arr, Arr]:
         """What each pose's raw accelerometer and magnetometer should read.
 
@@ -125,20 +197,20 @@ def fit_acc_mag(
         unknowns: compared after calibration, shrinking a matrix would shrink the noise
         with it, and the fit would shrink what the data cannot pin down.
         """
-        b_a, T, b_m, M, B, R_ti = unpack(p)
-        R_pose = R_ti[ref.mount_index]  # (k, 3, 3) R_tool_imu of each pose
-        up = np.einsum("kji,kj->ki", R_pose, ref.up_tool)
-        B_tool = np.einsum("kji,j->ki", ref.R_world_tool, B)
-        field = np.einsum("kji,kj->ki", R_pose, B_tool)
+        b_a, T, b_m, M, _, _ = unpack(p)
+        up, field = in_sensor(p, model.frames(p[lay.imu_size :]))
         return np.linalg.solve(T, up.T).T + b_a, np.linalg.solve(M, field.T).T + b_m
 
     def whitening(p: Arr) -> Arr:
         """Per-pose 6×6 inverse Cholesky factor of the raw residuals' covariance."""
-        _, T, _, M, B, R_ti = unpack(p)
-        R_pose = R_ti[ref.mount_index]
-        d_up = np.einsum("kji,kqj->kqi", R_pose, ref.dup_tool) @ np.linalg.inv(T).T
-        d_field = np.einsum("kji,kqlj,l->kqi", R_pose, ref.dR_world_tool, B) @ np.linalg.inv(M).T
-        J = np.concatenate([d_up, d_field], axis=2).transpose(0, 2, 1)  # (k, 6, 2)
+        _, T, _, M, _, _ = unpack(p)
+        rig_p = p[lay.imu_size :]
+        dR, dup, dservo = model.dq_frames(rig_p)
+        cols = []
+        for j in range(2):  # the raw readings' derivative per radian of each joint
+            up, field = in_sensor(p, (dR[:, j], dup[:, j], dservo[:, j]))
+            cols.append(np.hstack([up @ np.linalg.inv(T).T, field @ np.linalg.inv(M).T]))
+        J = np.stack(cols, axis=2)  # (k, 6, 2)
         C = sigma_q**2 * J @ J.transpose(0, 2, 1)
         diag = np.column_stack(
             [
@@ -166,48 +238,69 @@ def fit_acc_mag(
             [_soft_l1(data_residuals(p, W)), (p - prior_mean) / prior_sigma, gauge_residual(p)]
         )
 
-    p = _initial_guess(stats, ref, lay, prior_mean, config)
+    p = _initial_guess(stats, model, lay, prior_mean, config.earth_field_uT)
+    nfev = 0
     for _ in range(2):  # the whitening depends (weakly) on the mounts and the field
         W = whitening(p)
-        result = least_squares(all_residuals, p, args=(W,), method="trf", x_scale="jac")
+        result = least_squares(
+            all_residuals, p, args=(W,), method="trf", x_scale="jac", max_nfev=max_nfev
+        )
         p = result.x
-    if not result.success:
+        nfev += result.nfev
+    if not result.success and max_nfev is None:
         raise FitError(f"the full fit did not converge: {result.message}")
+    converged = bool(result.success) or result.status > 0
     n_data = 6 * len(stats)
     J = result.jac
     J_data = J[:n_data]
     r_data = data_residuals(p, W)
-    dof = max(1, n_data - lay.size)
+    dof = max(1, n_data - size)
     chi2 = float(r_data @ r_data) / dof
     cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2)
     b_a, T, b_m, M, B, R_ti = unpack(p)
+    R_base_tool, up_tool, servo_tool = model.frames(p[lay.imu_size :])
     return AccMagSolution(
         acc_bias=b_a,
         acc_matrix=T,
         mag_bias=b_m,
         mag_matrix=M,
-        field_world=B,
+        field_base=B,
         R_tool_imu=R_ti,
         params=p,
         cov=cov,
         fisher_data=J_data.T @ J_data,
-        names=lay.names(ref.mount_ids),
+        names=lay.names(model.mount_ids) + model.layout.names(),
+        prior_mean=prior_mean,
         prior_sigma=prior_sigma,
         chi2_per_dof=chi2,
+        nfev=nfev,
+        converged=converged,
         acc_noise=acc_noise,
         mag_noise=mag_noise,
+        rig=model,
+        R_base_tool=R_base_tool,
+        up_tool=up_tool,
+        servo_field_tool=servo_tool,
     )
 
 
 def _soft_l1(r: Arr, c: float = ROBUST_SCALE) -> Arr:
-    """Residuals whose squares are the soft-L1 cost: ≈ r near 0, growing as √|r| past c."""
-    return np.sign(r) * c * np.sqrt(2.0 * (np.sqrt(1.0 + (r / c) ** 2) - 1.0))
+    """Residuals whose squares are the soft-L1 cost 2c²(√(1 + (r/c)²) − 1): ≈ r near 0,
+    growing as √|r| past c. Written as r·√(2 / (1 + √(1 + (r/c)²))), which keeps its
+    precision for tiny r (the plan check's noise-free residuals; the textbook form rounds
+    them, and their derivatives, to zero)."""
+    return r * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + (r / c) ** 2)))
 
 
 def _initial_guess(
-    stats: PoseStats, ref: PoseKinematics, lay: _Layout, prior_mean: Arr, config: FitConfig
+    stats: PoseStats,
+    model: RigModel,
+    lay: _Layout,
+    prior_mean: Arr,
+    earth_field_uT: float | None,
 ) -> Arr:
-    """Datasheet values for the accelerometer; a sphere fit and the mean field for the rest."""
+    """Datasheet values for the accelerometer; a sphere fit and the mean field for the rest;
+    the rig at its prior."""
     p = prior_mean.copy()
     m = stats.mag_uT
     # Sphere fit |m − c|² = r²: linear in (c, r² − |c|²).
@@ -215,12 +308,13 @@ def _initial_guess(
     sol, *_ = np.linalg.lstsq(A, (m**2).sum(axis=1), rcond=None)
     center = sol[:3]
     radius = np.sqrt(max(sol[3] + center @ center, 1e-9))
-    target = config.earth_field_uT or radius
+    target = earth_field_uT or radius
     p[lay.mag_bias] = center
     p[lay.mag_M] = (np.eye(3) * target / radius).ravel()
-    R_pose = ref.R_tool_imu_nominal[ref.mount_index]
+    R_pose = model.R_tool_imu_nominal[model.mount_index]
+    R_base_tool, _, _ = model.frames(p[lay.imu_size :])
     field_imu = (m - center) * target / radius
-    field_world = np.einsum("kij,kjl,kl->ki", ref.R_world_tool, R_pose, field_imu)
+    field_world = np.einsum("kij,kjl,kl->ki", R_base_tool, R_pose, field_imu)
     p[lay.field] = field_world.mean(axis=0)
     if not np.isfinite(p).all():
         raise FitError("could not start the full fit: the magnetometer data are degenerate")

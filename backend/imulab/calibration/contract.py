@@ -20,6 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from imulab.rig.calibration import RigCalibration
+from imulab.rig.config import RigGeometry
 from imulab.versioned_json import parse_versioned
 
 Arr = NDArray[np.float64]
@@ -92,7 +94,9 @@ class MountFit(_Open):
 
 
 class EarthField(_Open):
-    """The field the rig fit found, in the rig's world frame (x north where the rig says)."""
+    """The field fixed in the rig's base (the Earth's, and the rig's own magnets fixed with
+    it), in the level world frame: z up (against gravity), x along the base's x axis turned
+    level. On a tilted base this is not the base frame; mounts are relative to the tool."""
 
     world_uT: Vec3
     world_std_uT: Vec3 | None = None
@@ -144,6 +148,7 @@ class FitReport(_Open):
     accelerometer_norm_residual_mg_rms: float | None = None
     magnetometer_norm_residual_uT_rms: float | None = None
     field_magnitude_uT: float | None = None
+    rig: RigCalibration | None = None  # the rig's calibration from the same fit (full method)
 
 
 class SourceSweep(_Open):
@@ -175,6 +180,12 @@ class Calibration(BaseModel):
     def mount_rotations(self) -> dict[int, Arr]:
         """R_tool_imu per mount number (empty without a rig fit)."""
         return {m.mount: np.asarray(m.R_tool_imu, dtype=float) for m in self.mounts or []}
+
+    def rig_geometry(self) -> RigGeometry | None:
+        """The rig as the fit that made this calibration found it (its mounts are relative
+        to that rig); None where the fit took the nominal chain."""
+        rig = self.report.rig if self.report is not None else None
+        return rig.geometry if rig is not None else None
 
     def rig_frame(self, what: str) -> tuple[dict[int, Arr], Arr]:
         """(R_tool_imu per mount, the Earth field in the world frame) of a full-method

@@ -6,6 +6,7 @@ import hashlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from imulab.calibration.methods.seed import fit_seed
 from imulab.calibration.poses import FitError, PoseStats, pose_stats, refuse_dead_channels
 from imulab.calibration.quality import gates, residual_figures
 from imulab.calibration.static_detection import label_poses
+from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, load_rig_config
 
 Method = Callable[[SweepData, PoseStats, RigConfig], tuple[Calibration, dict[str, Any]]]
@@ -39,13 +41,17 @@ def fit(
     sources: Sequence[dict[str, str]] = (),
     rig: RigConfig | None = None,
     device: str | None = None,
+    rig_prior: RigCalibration | None = None,
 ) -> Calibration:
     """Fit `method` on one or more sweeps (fitted jointly) and stamp the result; `device`
-    names the IMU (its history of calibrations is kept by that name)."""
+    names the IMU (its history of calibrations is kept by that name); `rig_prior` is the
+    rig's last calibration (the full method's prior for the rig's parameters)."""
     try:
         fitter = METHODS[method]
     except KeyError:
         raise FitError(f"unknown method {method!r}; available: {', '.join(METHODS)}") from None
+    if method == "full" and rig_prior is not None:
+        fitter = partial(fit_full, rig_prior=rig_prior)
     data = concat(sweeps)
     if method in NEEDS_MAGNETOMETER and not data.has_magnetometer:
         raise FitError(

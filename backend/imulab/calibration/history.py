@@ -2,9 +2,10 @@
 
 Main parameters: accelerometer bias (g) and scale (the matrix diagonal), gyroscope bias
 (deg/s), magnetometer bias (µT). Drift is each parameter's change from the device's first
-calibration of the same method, in units and in that first calibration's σ, for the
-parameters both calibrations determined: one that a sweep left at its datasheet prior (a
-one-mount run's accelerometer z scale) has no drift to report, only a prior.
+calibration of the same method, in units and in the σ of the difference (both
+calibrations' σ combined), for the parameters both calibrations determined: one that a
+sweep left at its datasheet prior (a one-mount run's accelerometer z scale) has no drift to
+report, only a prior.
 """
 
 from __future__ import annotations
@@ -85,7 +86,8 @@ def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dic
         drift = {}
         for name, p in first.items():
             change = last[name]["value"] - p["value"]
-            sigma = p["std"]
+            s1, s2 = p["std"], last[name]["std"]
+            sigma = float(np.hypot(s1, s2)) if s1 is not None and s2 is not None else s1
             both = p["determined"] and last[name]["determined"]
             drift[name] = {
                 "change": change,

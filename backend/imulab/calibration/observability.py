@@ -39,15 +39,25 @@ def sensor_observability(
     }
 
 
-def describe(sensor: str, block: dict[str, Any], advice: str) -> str | None:
+def describe(
+    sensor: str, block: dict[str, Any], advice: str, prior: str = "the datasheet prior"
+) -> str | None:
     """A sentence for the operator, or None when the sweep determined everything."""
     if not block["undetermined"]:
         return None
     listed = ", ".join(n.split(" ", 1)[1] for n in block["undetermined"])
     return (
-        f"{sensor}: this sweep does not determine {listed}; those stay at the datasheet "
-        f"prior, with its uncertainty. {advice}"
+        f"{sensor}: this sweep does not determine {listed}; those stay at {prior}, "
+        f"with its uncertainty. {advice}"
     )
+
+
+MAG_ADVICE = "Sweep more of both joints' ranges."
+RIG_PRIOR = "the rig's prior (its config, or its last calibration)"
+RIG_ADVICE = (
+    "They are the rig's, not the IMU's: the IMU's σ already carries their uncertainty; more "
+    "of both joints' ranges, on both mounts, narrows them."
+)
 
 
 def remount_advice(rig: RigConfig, used: NDArray[np.int64]) -> str:

@@ -18,8 +18,14 @@ from imulab.acquisition.plans import SweepPlan, expand
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.gyro_fit import MAX_OTHER_JOINT_DEG, MIN_MOVE_DEG
-from imulab.calibration.observability import describe, remount_advice, sensor_observability
-from imulab.calibration.pose_kinematics import pose_kinematics
+from imulab.calibration.observability import (
+    MAG_ADVICE,
+    RIG_ADVICE,
+    RIG_PRIOR,
+    describe,
+    remount_advice,
+    sensor_observability,
+)
 from imulab.calibration.poses import PoseStats
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
@@ -57,6 +63,7 @@ def _nominal_stats(plan: SweepPlan, rig: RigConfig, field_world: Arr) -> PoseSta
         gyro_dps=np.zeros((k, 3)),
         mag_uT=np.array(mag),
         n_samples=np.full(k, plan.samples_per_pose),
+        torque=np.array([1.0 if p.torque else 0.0 for p in poses]),
         acc_noise_g=priors.DATASHEET_ACC_NOISE_G,
         gyro_noise_dps=priors.DATASHEET_GYRO_NOISE_DPS,
         mag_noise_uT=priors.DATASHEET_MAG_NOISE_UT,
@@ -97,20 +104,38 @@ def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
     dip = np.radians(rig.fit.earth_field_dip_deg)
     field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
     stats = _nominal_stats(plan, rig, field_world)
-    ref = pose_kinematics(stats, rig)
-    sol = fit_acc_mag(stats, ref, rig.fit, stats.acc_noise_g, stats.mag_noise_uT)
+    sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
     std = sol.std()
-    R_world_imu = ref.R_world_tool @ sol.R_tool_imu[ref.mount_index]
-    acc_obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "acc ")
-    mag_obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "mag ")
+    R_world_imu = sol.R_base_imu
+    observability = {
+        "accelerometer": sensor_observability(
+            sol.names, sol.fisher_data, sol.prior_sigma, std, "acc "
+        ),
+        "magnetometer": sensor_observability(
+            sol.names, sol.fisher_data, sol.prior_sigma, std, "mag "
+        ),
+    }
     notes = [
-        n
-        for n in (
-            describe("accelerometer", acc_obs, remount_advice(rig, ref.mount_ids)),
-            describe("magnetometer", mag_obs, "Sweep more of both joints' ranges."),
-        )
-        if n is not None
+        describe(
+            "accelerometer", observability["accelerometer"], remount_advice(rig, sol.rig.mount_ids)
+        ),
+        describe("magnetometer", observability["magnetometer"], MAG_ADVICE),
     ]
+    if sol.rig.size:
+        observability["rig"] = sensor_observability(
+            sol.names, sol.fisher_data, sol.prior_sigma, std, "rig "
+        )
+        notes.append(describe("the rig", observability["rig"], RIG_ADVICE, RIG_PRIOR))
+        if not plan.torque_check:
+            notes.append(
+                "the rig: without torque-check poses the field of servo 2's holding current "
+                "is not told apart from its magnets' (set torque_check to measure it)"
+            )
+    else:
+        notes.append(
+            "the rig: this rig's fit takes its nominal chain as exact (fit.rig_model = false): "
+            "a bent bracket or a tilted table will show as IMU error"
+        )
     gyro_bias_std = priors.DATASHEET_GYRO_NOISE_DPS / np.sqrt(
         len(stats) * plan.samples_per_pose * 0.94
     )
@@ -129,6 +154,6 @@ def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
             "bias_std_dps": float(gyro_bias_std),
             "matrix_std": _gyro_matrix_std(stats, rig, R_world_imu).tolist(),
         },
-        "observability": {"accelerometer": acc_obs, "magnetometer": mag_obs},
-        "notes": notes,
+        "observability": observability,
+        "notes": [n for n in notes if n is not None],
     }

@@ -48,6 +48,7 @@ class PoseStats:
     gyro_dps: Arr
     mag_uT: Arr
     n_samples: NDArray[np.int64]
+    torque: Arr  # (k,) servo 2's torque during the pose: 1 on, 0 released (torque check)
     # per-sample noise (1σ, robust, pooled over poses and axes), measured within the poses
     acc_noise_g: float
     gyro_noise_dps: float
@@ -103,15 +104,24 @@ def pose_stats(data: SweepData) -> PoseStats:
         gyro_dps=mean_by_pose(data.gyro_dps),
         mag_uT=mean_by_pose(data.mag_uT),
         n_samples=counts,
+        torque=mean_by_pose(data.torque_on[:, None])[:, 0],
         acc_noise_g=within_pose_noise(data.acc_g),
         gyro_noise_dps=within_pose_noise(data.gyro_dps),
         mag_noise_uT=within_pose_noise(data.mag_uT),
     )
     distinct = _count_distinct(stats.acc_g)
     if distinct < MIN_DISTINCT_POSES:
+        moved = np.ptp(stats.q_deg, axis=0) if np.isfinite(stats.q_deg).all() else np.zeros(2)
+        why = (
+            f": the joints turned {moved.max():.0f}° but gravity barely turned in the IMU — "
+            "is the IMU fixed to the tool, or a servo mounted a quarter turn wrong (both "
+            "axes vertical)?"
+            if len(stats) >= MIN_DISTINCT_POSES and moved.max() > 30.0
+            else ""
+        )
         raise FitError(
             f"{data.source} has {distinct} distinct static pose(s); a fit needs at least "
-            f"{MIN_DISTINCT_POSES} orientations that differ by more than {DISTINCT_ACC_G} g"
+            f"{MIN_DISTINCT_POSES} orientations that differ by more than {DISTINCT_ACC_G} g" + why
         )
     return stats
 

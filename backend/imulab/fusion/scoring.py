@@ -38,14 +38,35 @@ def check_same_device(cal: Calibration, data: SweepData) -> None:
         )
 
 
+def servo_field_imu(data: SweepData, mounts: dict[int, Arr], kinematics: RigKinematics) -> Arr:
+    """(n, 3) servo 2's field in the IMU frame at every row (µT), from the rig's calibration;
+    zero where the rig has none."""
+    g = kinematics.geometry
+    if not (any(g.servo2_field_uT) or any(g.holding_field_uT)):
+        return np.zeros((len(data), 3))
+    return np.array(
+        [
+            mounts[int(m)].T @ kinematics.servo_field_tool(q1, q2, bool(held))
+            for (q1, q2), m, held in zip(data.q_deg, data.mount, data.torque_on, strict=True)
+        ]
+    )
+
+
 def fuse(
-    sensors: Calibration, data: SweepData, field_world: Arr, gains: MahonyGains = DEFAULT_GAINS
+    sensors: Calibration,
+    data: SweepData,
+    field_world: Arr,
+    gains: MahonyGains = DEFAULT_GAINS,
+    rig_field_imu: Arr | None = None,
 ) -> Arr:
-    """(n, 3, 3) fused R_world_imu for every row, with `sensors` applied to the readings."""
+    """(n, 3, 3) fused R_world_imu for every row, with `sensors` applied to the readings and
+    the rig's own field (`rig_field_imu`, µT per row) taken off the magnetometer's."""
     if not (data.has_magnetometer and data.has_gyroscope):
         missing = "magnetometer" if not data.has_magnetometer else "gyroscope"
         raise FitError(f"{data.source} has no {missing}: fusion needs all three sensors")
     acc, gyro, mag = sensors.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    if rig_field_imu is not None:
+        mag = mag - rig_field_imu
     filt = MahonyFilter(field_world, gains)
     quats = np.empty((len(data), 4))
     dt = np.diff(data.t, prepend=data.t[0])
@@ -56,12 +77,13 @@ def fuse(
     return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix()
 
 
-def orientation_errors(fused: Arr, data: SweepData, mounts: dict[int, Arr], rig: RigConfig) -> Arr:
-    """Angle (deg) between fused and DH orientation per row."""
-    kin = RigKinematics(rig)
+def orientation_errors(
+    fused: Arr, data: SweepData, mounts: dict[int, Arr], kinematics: RigKinematics
+) -> Arr:
+    """Angle (deg) between fused and the rig's orientation (level frame) per row."""
     reference = np.array(
         [
-            kin.T_world_tool(q1, q2)[:3, :3] @ mounts[int(m)]
+            kinematics.R_level_tool(q1, q2) @ mounts[int(m)]
             for (q1, q2), m in zip(data.q_deg, data.mount, strict=True)
         ]
     )
@@ -80,6 +102,8 @@ def score(
     if not data.has_joint_angles:
         raise FitError(f"{data.source} has no joint angles to score against")
     mounts, field = reference.rig_frame("scoring against the rig")
+    kinematics = RigKinematics(rig, reference.rig_geometry())  # the rig its mounts belong to
+    rig_field = servo_field_imu(data, mounts, kinematics)
     gains = gains or MahonyGains.from_config(rig.fusion)
     check_same_device(reference, data)
     # each mount's first seconds are the filter's start, not scored
@@ -87,7 +111,8 @@ def score(
     scored = data.t >= np.array([starts[int(m)] for m in data.mount]) + SETTLING_S
     out: dict[str, Any] = {}
     for name, cal in calibrations.items():
-        err = orientation_errors(fuse(cal, data, field, gains), data, mounts, rig)
+        fused = fuse(cal, data, field, gains, rig_field)
+        err = orientation_errors(fused, data, mounts, kinematics)
         parts = {"static": scored & (data.pose >= 0), "moving": scored & (data.pose < 0)}
         out[name] = {
             part: {

@@ -5,7 +5,7 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -14,6 +14,8 @@ AX12_RANGE_DEG = 300.0
 AX12_DEG_PER_UNIT = AX12_RANGE_DEG / (AX12_UNITS - 1)
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+HARMONICS = 2  # Fourier terms per joint in a potentiometer's nonlinearity (sin, cos each)
 
 
 class RigConfigError(ValueError):
@@ -87,6 +89,69 @@ class ImuLinkConfig(_Strict):
         return self.baud / 10.0 / self.line_bytes
 
 
+class RigGeometry(_Strict):
+    """How a built rig differs from its nominal DH chain, and the rig's own magnetic field.
+
+    The simulator's truth (a rig config's [simulator.build]) and a rig calibration's estimate
+    have this form. Frames: `level` has gravity along +z; `base` is the DH chain's frame 0
+    (servo 1's axis along z); `link1` turns with servo 1 and carries servo 2.
+    """
+
+    # R_level_base = Rx(x) Ry(y): the table is not level, so servo 1's axis is not vertical.
+    base_tilt_deg: Vec2 = Field(default_factory=lambda: [0.0, 0.0])
+    # Servo 2's axis turned by Rx(x) Ry(y) in link 1 (brackets: it is not square to servo 1).
+    servo2_axis_deg: Vec2 = Field(default_factory=lambda: [0.0, 0.0])
+    # The horns' zeros: q_true = zero + gain · q + Σₖ aₖ sin(k q) + bₖ cos(k q), per joint.
+    joint_zero_deg: Vec2 = Field(default_factory=lambda: [0.0, 0.0])
+    pot_gain: Vec2 = Field(default_factory=lambda: [1.0, 1.0])
+    # [a1, b1, a2, b2] per joint, degrees: the potentiometer's low-order nonlinearity.
+    pot_harmonics_deg: Annotated[list[list[float]], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: [[0.0] * 2 * HARMONICS, [0.0] * 2 * HARMONICS]
+    )
+    # Fields at the IMU, µT: servo 2's magnets (fixed in link 1), servo 1's (fixed in the
+    # base), servo 2's coils while its torque is on (fixed in link 1).
+    servo2_field_uT: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    servo1_field_uT: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    holding_field_uT: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    @model_validator(mode="after")
+    def _harmonics(self) -> RigGeometry:
+        if any(len(h) != 2 * HARMONICS for h in self.pot_harmonics_deg):
+            raise ValueError(f"pot_harmonics_deg: {2 * HARMONICS} terms per joint")
+        return self
+
+
+class SimulatorConfig(_Strict):
+    """What the simulated rig gets wrong (the fit never reads this: it is the truth)."""
+
+    build: RigGeometry = Field(default_factory=RigGeometry)
+    # Where gear play leaves the output: against the last motion ("motion"), on the side the
+    # load's weight pushes it ("load", as a servo holding a weight does), or anywhere in the
+    # play, drawn afresh at every stop ("random").
+    backlash: Literal["motion", "load", "random"] = "motion"
+    gear_play_deg: Annotated[float, Field(ge=0.0, le=5.0)] = 0.15
+    load_com_m: Vec3 = Field(default_factory=lambda: [0.02, 0.0, 0.05])  # in the tool frame
+    # The part's noise, as a multiple of the datasheet's; a coarser accelerometer step than
+    # the ±2 g range's 0.06 mg (±16 g: 0.49 mg), g.
+    noise_scale: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
+    acc_step_g: Annotated[float, Field(ge=0.0, le=0.01)] = 0.0
+
+
+class RigPriors(_Strict):
+    """How far the fit lets a rig's parameters stray from nominal (1σ), before its data speak."""
+
+    base_tilt_deg: Annotated[float, Field(gt=0.0)] = 1.0
+    servo2_axis_deg: Annotated[float, Field(gt=0.0)] = 1.0
+    pot_gain: Annotated[float, Field(gt=0.0)] = 0.01
+    pot_harmonic_deg: Annotated[float, Field(gt=0.0)] = 0.3
+    servo_field_uT: Annotated[float, Field(gt=0.0)] = 30.0
+    # What a rig may drift between two sweeps, added to its last calibration's σ when that
+    # is the prior (a bracket settles, the table is nudged; more is flagged as drift).
+    drift_deg: Annotated[float, Field(gt=0.0)] = 0.05
+    drift_gain: Annotated[float, Field(gt=0.0)] = 0.0005
+    drift_uT: Annotated[float, Field(gt=0.0)] = 0.5
+
+
 class FitConfig(_Strict):
     """What the rig-referenced fit assumes about the rig and the site."""
 
@@ -100,6 +165,10 @@ class FitConfig(_Strict):
     earth_field_uT: Annotated[float, Field(gt=0.0)] | None = None
     # Only the planner uses this: the field's inclination (down positive), World Magnetic Model.
     earth_field_dip_deg: Annotated[float, Field(ge=-90.0, le=90.0)] = 25.0
+    # The rig's own parameters, fitted with the IMU's (False: the nominal chain is taken as
+    # exact, as before rigs were calibrated).
+    rig_model: bool = True
+    rig_priors: RigPriors = Field(default_factory=RigPriors)
 
 
 class QualityGates(_Strict):
@@ -144,14 +213,20 @@ class RigConfig(_Strict):
     gates: QualityGates = Field(default_factory=QualityGates)
     ports: PortsConfig = Field(default_factory=PortsConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)
+    simulator: SimulatorConfig = Field(default_factory=SimulatorConfig)
+
+
+BUILT_IN = ("seed", "bracket-rig")  # rig configs shipped with imulab, by name
 
 
 def load_rig_config(path: str | Path | None = None) -> RigConfig:
-    """Read a rig config TOML; None reads the seed rig shipped with imulab."""
+    """Read a rig config TOML; None reads the seed rig shipped with imulab, and a built-in's
+    name (seed, bracket-rig) that one."""
     try:
-        if path is None:
-            text = resources.files("imulab.rig").joinpath("configs/seed.toml").read_text()
-            source = "built-in seed rig"
+        if path is None or str(path) in BUILT_IN:
+            name = "seed" if path is None else str(path)
+            text = resources.files("imulab.rig").joinpath(f"configs/{name}.toml").read_text()
+            source = f"built-in {name} rig"
         else:
             text = Path(path).read_text()
             source = str(path)

@@ -1,9 +1,15 @@
-"""Forward kinematics of the rig's DH chain and the IMU pose it implies.
+"""Forward kinematics of the rig's DH chain, as built, and the IMU pose it implies.
 
-Frames: `world` is the rig base (z up, along servo 1's axis); `tool` is the last DH frame
-(z along servo 2's axis); `imu` is the IMU box frame of the current mount. Transforms are
-4×4 homogeneous matrices named T_to_from, rotations R_to_from (R_world_tool maps tool-frame
-vectors into the world frame).
+Frames: `level` has gravity along +z; `base` is the DH chain's frame 0 (servo 1's axis along
+z; the same as `level` on a level table); `link1` turns with servo 1 and carries servo 2;
+`tool` is the last DH frame (z along servo 2's axis); `imu` is the IMU box frame of the
+current mount. Transforms are 4×4 matrices named T_to_from, rotations R_to_from
+(R_base_tool maps tool-frame vectors into the base frame).
+
+A built rig differs from its config (`RigGeometry`): the base tilted, servo 2's axis not
+square to servo 1's, the horns' zeros and the pots' gain and nonlinearity. With a geometry
+the chain is R_base_tool = Rz(q1' + θ1) Rx(α1) E Rz(q2' + θ2) Rx(α2), E = Rx(ex) Ry(ey) the
+axis error and q' = zero + gain·q + Σₖ aₖ sin(k q) + bₖ cos(k q) the true joint angle.
 """
 
 from __future__ import annotations
@@ -12,10 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.rig.config import DHLink, MountConfig, RigConfig
+from imulab.rig.config import DHLink, MountConfig, RigConfig, RigGeometry
 
 Mat = NDArray[np.float64]
 UP_WORLD = np.array([0.0, 0.0, 1.0])
+PERFECT = RigGeometry()
 
 
 def dh_transform(theta_rad: float, link: DHLink) -> Mat:
@@ -40,39 +47,122 @@ def mount_transform(mount: MountConfig) -> Mat:
     return T
 
 
-class RigKinematics:
-    """Forward kinematics for a rig config; angles in DH degrees."""
+# --- the chain, vectorized over poses: what the fit evaluates at every step ----------------
+def _rot(a: Mat, i: int) -> Mat:
+    """Rotations (…, 3, 3) by angles `a` (rad, any shape) about axis i."""
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((*np.shape(a), 3, 3))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    R[..., i, i] = 1.0
+    R[..., j, j], R[..., j, k] = c, -s
+    R[..., k, j], R[..., k, k] = s, c
+    return R
 
-    def __init__(self, config: RigConfig) -> None:
+
+def rot_x(a: Mat) -> Mat:
+    return _rot(a, 0)
+
+
+def rot_y(a: Mat) -> Mat:
+    return _rot(a, 1)
+
+
+def rot_z(a: Mat) -> Mat:
+    return _rot(a, 2)
+
+
+def true_joints_rad(q_deg: Mat, zero_deg: Mat, gain: Mat, harmonics_deg: Mat) -> Mat:
+    """(k, 2) true joint angles (rad) from measured ones (deg): zero + gain·q + harmonics."""
+    q = np.radians(q_deg)
+    out = np.radians(zero_deg) + gain * q
+    h = np.radians(harmonics_deg)  # (2, 2H): a1, b1, a2, b2, …
+    for k in range(h.shape[1] // 2):
+        out = out + h[:, 2 * k] * np.sin((k + 1) * q) + h[:, 2 * k + 1] * np.cos((k + 1) * q)
+    return out
+
+
+def chain_rotations(q_true_rad: Mat, links: list[DHLink], axis_deg: Mat) -> tuple[Mat, Mat]:
+    """(R_base_link1, R_base_tool), each (k, 3, 3), for true joint angles (k, 2) in rad."""
+    l1, l2 = links
+    theta = np.radians([l1.theta_offset_deg, l2.theta_offset_deg])
+    ex, ey = np.radians(axis_deg)
+    fixed_1 = rot_x(np.array(l1.alpha_rad)) @ rot_x(np.array(ex)) @ rot_y(np.array(ey))
+    R_base_link1 = rot_z(q_true_rad[:, 0] + theta[0]) @ fixed_1
+    R_base_tool = R_base_link1 @ rot_z(q_true_rad[:, 1] + theta[1]) @ rot_x(np.array(l2.alpha_rad))
+    return R_base_link1, R_base_tool
+
+
+def level_from_base(tilt_deg: Mat) -> Mat:
+    """R_level_base for a base tilted by Rx(x) Ry(y)."""
+    tx, ty = np.radians(tilt_deg)
+    return rot_x(np.array(tx)) @ rot_y(np.array(ty))
+
+
+class RigKinematics:
+    """Forward kinematics for a rig config as built (`geometry`; the nominal chain by
+    default); angles in DH degrees, as the servos measure them."""
+
+    def __init__(self, config: RigConfig, geometry: RigGeometry | None = None) -> None:
         self.config = config
         self.links = config.links
+        self.geometry = geometry or PERFECT
+        g = self.geometry
+        self._zero = np.asarray(g.joint_zero_deg, dtype=float)
+        self._gain = np.asarray(g.pot_gain, dtype=float)
+        self._harmonics = np.asarray(g.pot_harmonics_deg, dtype=float)
+        self._axis = np.asarray(g.servo2_axis_deg, dtype=float)
+        self.R_level_base = level_from_base(np.asarray(g.base_tilt_deg, dtype=float))
+
+    def true_joints_deg(self, q1_deg: float, q2_deg: float) -> tuple[float, float]:
+        """The links' true angles for measured ones."""
+        q = true_joints_rad(np.array([[q1_deg, q2_deg]]), self._zero, self._gain, self._harmonics)
+        return float(np.degrees(q[0, 0])), float(np.degrees(q[0, 1]))
 
     def link_transforms(self, q1_deg: float, q2_deg: float) -> tuple[Mat, Mat]:
-        """(T_world_link1, T_world_tool) for the joint angles."""
-        q = np.radians([q1_deg, q2_deg])
-        offsets = np.radians([link.theta_offset_deg for link in self.links])
-        T_world_1 = dh_transform(q[0] + offsets[0], self.links[0])
-        T_world_tool = T_world_1 @ dh_transform(q[1] + offsets[1], self.links[1])
-        return T_world_1, T_world_tool
+        """(T_base_link1, T_base_tool) for measured joint angles."""
+        q = true_joints_rad(np.array([[q1_deg, q2_deg]]), self._zero, self._gain, self._harmonics)
+        l1, l2 = self.links
+        axis_error = np.eye(4)
+        axis_error[:3, :3] = rot_x(np.radians(self._axis[0])) @ rot_y(np.radians(self._axis[1]))
+        T_base_1 = dh_transform(q[0, 0] + np.radians(l1.theta_offset_deg), l1) @ axis_error
+        T_base_tool = T_base_1 @ dh_transform(q[0, 1] + np.radians(l2.theta_offset_deg), l2)
+        return T_base_1, T_base_tool
 
     def T_world_tool(self, q1_deg: float, q2_deg: float) -> Mat:
-        """Tool pose in the world frame."""
+        """Tool pose in the base frame ('world' of the DH chain)."""
         return self.link_transforms(q1_deg, q2_deg)[1]
 
     def T_world_imu(self, q1_deg: float, q2_deg: float, T_tool_imu: Mat) -> Mat:
-        """IMU box pose in the world frame for a given mount transform."""
+        """IMU box pose in the base frame for a given mount transform."""
         return self.T_world_tool(q1_deg, q2_deg) @ T_tool_imu
 
     def joint_axes_world(self, q1_deg: float) -> tuple[Mat, Mat]:
-        """Unit rotation axes of joint 1 and joint 2 in the world frame."""
+        """Unit rotation axes of joint 1 and joint 2 in the base frame."""
         z0 = np.array([0.0, 0.0, 1.0])
         T_world_1 = self.link_transforms(q1_deg, 0.0)[0]
         return z0, T_world_1[:3, 2].copy()
 
+    def R_level_tool(self, q1_deg: float, q2_deg: float) -> Mat:
+        """The tool's orientation in the level frame (gravity along +z): what an IMU's fused
+        orientation is compared with."""
+        return self.R_level_base @ self.T_world_tool(q1_deg, q2_deg)[:3, :3]
+
+    def servo_field_tool(self, q1_deg: float, q2_deg: float, holding: bool = True) -> Mat:
+        """Servo 2's field at the IMU in the tool frame, µT: its magnets, and its coils'
+        while it holds (`holding`); both are fixed in link 1, so they turn with q2 here."""
+        g = self.geometry
+        field = np.asarray(g.servo2_field_uT, dtype=float)
+        if holding:
+            field = field + np.asarray(g.holding_field_uT, dtype=float)
+        if not field.any():
+            return np.zeros(3)
+        T1, T_tool = self.link_transforms(q1_deg, q2_deg)
+        return T_tool[:3, :3].T @ T1[:3, :3] @ field
+
     def up_in_imu(self, q1_deg: float, q2_deg: float, R_tool_imu: Mat) -> Mat:
-        """World 'up' (what a still accelerometer reads, in g) in the IMU frame."""
-        R_world_imu = self.T_world_tool(q1_deg, q2_deg)[:3, :3] @ R_tool_imu
-        return R_world_imu.T @ UP_WORLD
+        """Gravity's 'up' (what a still accelerometer reads, in g) in the IMU frame."""
+        R_level_imu = self.R_level_base @ self.T_world_tool(q1_deg, q2_deg)[:3, :3] @ R_tool_imu
+        return R_level_imu.T @ UP_WORLD
 
 
 def wxyz_from_matrix(R: Mat) -> tuple[float, float, float, float]:

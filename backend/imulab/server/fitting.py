@@ -1,17 +1,23 @@
 """Fits of stored runs as jobs, off the request thread: a worker pool loads the run's samples
 from storage (as a sweep, no CSV in between), fits it with the rig config the run was
-recorded with, and stores the calibration."""
+recorded with, and stores the calibration.
+
+A full fit calibrates the rig too: its prior is the rig's last calibration, the new one is
+stored with the rig (its history), and what moved since the last is flagged in both."""
 
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 
 from imulab.calibration.fit import fit
+from imulab.calibration.rig_report import drift
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
+from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 from imulab.storage import Storage, new_id, samples_digest
 
@@ -69,8 +75,16 @@ class FitJob(Job):
 class Fitter:
     """Runs fit jobs in a small pool of worker threads."""
 
-    def __init__(self, storage: Storage, jobs: JobRegistry, rig: RigConfig) -> None:
+    def __init__(
+        self,
+        storage: Storage,
+        jobs: JobRegistry,
+        rig: RigConfig,
+        rig_calibrated: Callable[[str, RigCalibration], None] | None = None,
+    ) -> None:
+        """`rig_calibrated(rig_key, calibration)` hears of every new rig calibration."""
         self.storage, self.jobs, self.rig = storage, jobs, rig
+        self.rig_calibrated = rig_calibrated
         self._pool = ThreadPoolExecutor(FIT_WORKERS, thread_name_prefix="fit")
 
     def submit(self, run_id: str, method: str) -> tuple[FitJob, Future[str]]:
@@ -79,10 +93,12 @@ class Fitter:
         job = FitJob(run_id, method)
         self.jobs.add(job)
         device = record.rig.get("device_id")
-        future = self._pool.submit(self._run, job, None if device is None else str(device))
+        future = self._pool.submit(
+            self._run, job, None if device is None else str(device), record.rig_key
+        )
         return job, future
 
-    def _run(self, job: FitJob, device: str | None) -> str:
+    def _run(self, job: FitJob, device: str | None, rig_key: str | None) -> str:
         if job._cancelled.is_set():
             job.state = JobStatus.CANCELLED
             self.jobs.finish(job)
@@ -94,8 +110,19 @@ class Fitter:
             data = self.storage.sweep_data(run_id)
             rig = self.storage.run_config(run_id) or self.rig  # the run's own rig, if known
             source = {"name": f"run {run_id}", "sha256": samples_digest(data)}
-            cal = fit([data], job.method, [source], rig=rig, device=device)
+            previous = self.last_rig_calibration(rig_key, before_run=run_id)
+            cal = fit([data], job.method, [source], rig=rig, device=device, rig_prior=previous)
+            rig_cal = cal.report.rig if cal.report is not None else None
+            if rig_cal is not None and previous is not None:
+                rig_cal.drift = drift(previous, rig_cal)
+                cal.report.notes.extend(rig_cal.drift)  # type: ignore[union-attr]
             job.calibration_id = self.storage.add_calibration(run_id, job.method, cal.to_json())
+            if rig_cal is not None and rig_key is not None:
+                self.storage.add_rig_calibration(
+                    rig_key, run_id, job.calibration_id, rig_cal.model_dump_json()
+                )
+                if self.rig_calibrated is not None:
+                    self.rig_calibrated(rig_key, rig_cal)
             job.state = JobStatus.COMPLETED
         except Exception as exc:
             job.state, job.error = JobStatus.FAILED, str(exc.args[0] if exc.args else exc)
@@ -104,6 +131,16 @@ class Fitter:
             self.jobs.finish(job)
             self.jobs.emit(job, {**job.detail(), "kind": "fit_stop"})
         return job.calibration_id
+
+    def last_rig_calibration(
+        self, rig_key: str | None, before_run: str | None = None
+    ) -> RigCalibration | None:
+        """The rig's latest calibration (from a sweep before `before_run`): the prior of a
+        fit, the live view's kinematics. None: not calibrated yet."""
+        if rig_key is None:
+            return None
+        row = self.storage.latest_rig_calibration(rig_key, before_run)
+        return None if row is None else RigCalibration.model_validate(row["calibration"])
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

@@ -1,5 +1,10 @@
 """Fusion on the live stream: the active calibration applied to each sample, the Mahony
-filter's orientation, and its angle to the rig's DH orientation when there is a rig."""
+filter's orientation, and its angle to the rig's DH orientation when there is a rig.
+
+On a calibrated rig (its geometry: the tilt, servo 2's axis, the pots, servo 2's magnets)
+the rig's orientation is the one the rig calibration gives, in the level frame, and servo
+2's field (which turns with link 1, so no IMU calibration can remove it) is taken off the
+calibrated field before the filter sees it."""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
 from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
-from imulab.rig.config import RigConfig
+from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import RigKinematics
 
 Arr = NDArray[np.float64]
@@ -23,9 +28,13 @@ PLAUSIBILITY_SAMPLES = 200  # about three seconds of the stream
 class LiveFusion:
     """One filter per active calibration; `note` says what the view cannot show, and why."""
 
-    def __init__(self, cal_id: str, cal: Calibration, rig: RigConfig) -> None:
+    def __init__(
+        self, cal_id: str, cal: Calibration, rig: RigConfig, geometry: RigGeometry | None = None
+    ) -> None:
+        """`geometry`: the rig as calibrated (its latest rig calibration), else the one the
+        calibration's own fit found, else the nominal chain."""
         self.cal_id, self.cal = cal_id, cal
-        self.kinematics = RigKinematics(rig)
+        self.kinematics = RigKinematics(rig, geometry or cal.rig_geometry())
         self.mounts = cal.mount_rotations()
         field = cal.earth_field
         self.field_world: Arr | None = (
@@ -60,6 +69,9 @@ class LiveFusion:
         if not np.isfinite(raw).all():
             return {"note": "the stream lacks a gyroscope or a magnetometer: no fused orientation"}
         acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:]))
+        R_tool_imu = self.mounts.get(mount)
+        if q_deg is not None and R_tool_imu is not None:
+            mag = mag - R_tool_imu.T @ self.kinematics.servo_field_tool(*q_deg)
         if len(self._gravity) < PLAUSIBILITY_SAMPLES:
             self._gravity.append(float(np.linalg.norm(acc)))
             if len(self._gravity) == PLAUSIBILITY_SAMPLES:
@@ -81,7 +93,7 @@ class LiveFusion:
         }
         R_fused = Rotation.from_quat([x, y, z, w]).as_matrix()
         if q_deg is not None and mount in self.mounts:
-            R_rig = self.kinematics.T_world_tool(*q_deg)[:3, :3] @ self.mounts[mount]
+            R_rig = self.kinematics.R_level_tool(*q_deg) @ self.mounts[mount]
             out["error_deg"] = float(
                 np.degrees(np.linalg.norm(Rotation.from_matrix(R_fused.T @ R_rig).as_rotvec()))
             )

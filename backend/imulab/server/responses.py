@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.plans import SweepPlan
 from imulab.calibration.contract import Calibration, SensorObservability
+from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 
 
@@ -195,6 +196,7 @@ class RigDescription(Open):
     busy: bool = False
     mounts: list[str] = Field(default_factory=list)
     installed_mount: int = 0
+    rig_key: str = Field("", description="the physical rig (name / back-end): its own state")
 
 
 class Rigs(Out):
@@ -240,6 +242,26 @@ class Torque(Out):
 class InstalledMount(Out):
     mount: int
     name: str
+
+
+class RigCalibrationEntry(Out):
+    """One of a rig's calibrations: which sweep and IMU fit it came from, and when."""
+
+    id: str
+    run_id: str
+    calibration_id: str | None
+    created: float
+    calibration: RigCalibration
+
+
+class RigHealth(Out):
+    """A rig's own calibration: the latest (the prior of its next fit, the live view's
+    kinematics), its history in the order of the sweeps, and what drifted last time."""
+
+    rig: str = Field(description="the physical rig: its name and back-end")
+    latest: RigCalibrationEntry | None
+    history: list[RigCalibrationEntry]
+    drift: list[str]
 
 
 class Faults(Out):

@@ -1,7 +1,9 @@
 """The viser 3D view of the rig: the DH chain posed at the measured joint angles.
 
-Scene frames: /world (rig base), /world/link1 (after joint 1), /world/tool (after joint 2),
-/world/tool/imu (the IMU box on its nominal mount).
+Scene frames: the scene's root is level (z up); /world is the rig's base, tilted as the
+rig's calibration found it; /world/link1 (after joint 1), /world/tool (after joint 2),
+/world/tool/imu (the IMU box on its nominal mount). The chain is the rig as calibrated
+(servo 2's axis, the pots), the nominal one until the rig has a calibration.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from imulab.rig.config import RigConfig
+from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import RigKinematics, mount_transform, wxyz_from_matrix
 
 MIN_UPDATE_INTERVAL_S = 0.05
@@ -61,12 +63,17 @@ class RigScene:
         scene.add_grid("/ground", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
         self.label = scene.add_label("/status", "no rig connected", position=(0.0, 0.0, 0.7))
 
-    def show_rig(self, config: RigConfig, mount: int = 0) -> None:
-        """Build the rig's bodies for a config (called on connect)."""
+    def show_rig(
+        self, config: RigConfig, mount: int = 0, geometry: RigGeometry | None = None
+    ) -> None:
+        """Build the rig's bodies for a config (called on connect), as calibrated."""
         with self._lock:
-            self._kin = RigKinematics(config)
+            self._kin = RigKinematics(config, geometry)
             self._config = config
             scene = self.server.scene
+            self._handles["world"] = scene.add_frame(
+                "/world", show_axes=False, wxyz=wxyz_from_matrix(self._kin.R_level_base)
+            )
             d1 = config.links[0].d_m
             self._handles["base"] = scene.add_cylinder(
                 "/world/base", radius=0.03, height=d1, color=(90, 90, 110), position=(0, 0, d1 / 2)
@@ -92,6 +99,20 @@ class RigScene:
             self.mount = mount
             self.label.text = f"{config.name}"
         self.update(0.0, 0.0, force=True)
+
+    def show_geometry(self, geometry: RigGeometry | None) -> None:
+        """Draw the rig as a new rig calibration found it."""
+        with self._lock:
+            if self._config is None:
+                return
+            self._kin = RigKinematics(self._config, geometry)
+            self._handles["world"].wxyz = wxyz_from_matrix(self._kin.R_level_base)
+        if self.q_deg is not None:
+            self.update(*self.q_deg, force=True)
+
+    @property
+    def geometry(self) -> RigGeometry | None:
+        return None if self._kin is None else self._kin.geometry
 
     def show_mount(self, mount: int) -> None:
         """Put the IMU box on the tool as `mount` holds it (the installed mount changed)."""
@@ -127,7 +148,7 @@ class RigScene:
             if self._kin is None or self._config is None:
                 return
             _, T_tool = self._kin.link_transforms(q1_deg, q2_deg)
-            T_world_imu = T_tool @ mount_transform(self._config.mounts[mount])
+            T_world_imu = self._level(T_tool @ mount_transform(self._config.mounts[mount]))
             wxyz, position = wxyz_from_matrix(T_world_imu[:3, :3]), tuple(T_world_imu[:3, 3])
             handle = self._handles.get("commanded")
             if handle is None:
@@ -177,13 +198,20 @@ class RigScene:
                 "fused" if error_deg is None else f"fused: {error_deg:.2f}° from the rig"
             )
 
+    def _level(self, T_base: np.ndarray) -> np.ndarray:
+        """A base-frame pose in the scene's level root frame."""
+        out = T_base.copy()
+        if self._kin is not None:
+            out[:3, :] = self._kin.R_level_base @ T_base[:3, :]
+        return out
+
     def show_plan(self, config: RigConfig, poses: list[tuple[int, float, float]]) -> None:
         """Preview a plan: the IMU's axes at every planned (mount, q1, q2), faint and small."""
-        kin = RigKinematics(config)
+        kin = RigKinematics(config, self.geometry)
         wxyzs, positions = [], []
         for mount, q1, q2 in poses:
             _, T_tool = kin.link_transforms(q1, q2)
-            T = T_tool @ mount_transform(config.mounts[mount])
+            T = self._level(T_tool @ mount_transform(config.mounts[mount]))
             wxyzs.append(wxyz_from_matrix(T[:3, :3]))
             positions.append(T[:3, 3])
         with self._lock:

@@ -10,7 +10,8 @@ from imulab.acquisition.session import BusyError, RigSession
 from imulab.calibration.contract import Calibration
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.jobs import JobRegistry
-from imulab.rig.config import RigConfig, load_rig_config
+from imulab.rig.calibration import RigCalibration
+from imulab.rig.config import RigConfig, RigGeometry, load_rig_config
 from imulab.server.fitting import Fitter
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
@@ -53,7 +54,7 @@ class AppState:
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
         self.jobs = JobRegistry(self.storage, self.documents.publish)
-        self.fitter = Fitter(self.storage, self.jobs, self.rig_config)
+        self.fitter = Fitter(self.storage, self.jobs, self.rig_config, self._rig_calibrated)
         self.scene = (
             # viser has no access token of its own: it stays on this machine whatever the
             # API binds to (a remote 3D view needs the proxy under the token-guarded app).
@@ -98,15 +99,35 @@ class AppState:
         session = RigSession(backend, config, self.storage, self.jobs, self.view, self.rig_name)
         self.view.session = self.session = session
         if self.scene is not None:
-            self.scene.show_rig(config, session.mount)
+            self.scene.show_rig(config, session.mount, self.rig_geometry(session.rig_key))
         self._connected = (kind, seed, speed, ports)
+        if self.active_calibration is not None:
+            self.activate(*self.active_calibration)  # the fusion follows this rig's geometry
         return session
 
+    def rig_geometry(self, rig_key: str | None) -> RigGeometry | None:
+        """The rig as its latest calibration found it (None: not calibrated yet)."""
+        latest = self.fitter.last_rig_calibration(rig_key)
+        return latest.geometry if latest is not None else None
+
+    def _rig_calibrated(self, rig_key: str, calibration: RigCalibration) -> None:
+        """A fit calibrated a rig: the connected one's 3D view and fusion follow it."""
+        session = self.session
+        if session is None or session.rig_key != rig_key:
+            return
+        if self.scene is not None:
+            self.scene.show_geometry(calibration.geometry)
+        if self.active_calibration is not None:
+            self.activate(*self.active_calibration)
+
     def activate(self, cal_id: str | None, cal: Calibration | None) -> None:
-        """The calibration the live stream applies and fuses with (None: raw again)."""
+        """The calibration the live stream applies and fuses with (None: raw again), on
+        the connected rig as calibrated."""
         self.active_calibration = (cal_id, cal) if cal_id is not None and cal is not None else None
+        session = self.session
+        geometry = self.rig_geometry(session.rig_key) if session is not None else None
         self.view.fusion = (
-            LiveFusion(cal_id, cal, self.rig_config)
+            LiveFusion(cal_id, cal, self.rig_config, geometry)
             if cal_id is not None and cal is not None
             else None
         )

@@ -89,6 +89,16 @@ instances_table = sa.Table(
     sa.Column("started", sa.Float, nullable=False),
     sa.Column("heartbeat", sa.Float, nullable=False),
 )
+rig_calibrations_table = sa.Table(
+    "rig_calibrations",  # a rig's own calibration (geometry, magnets), with its history
+    metadata,
+    sa.Column("id", ID, primary_key=True),
+    sa.Column("rig", RIG, nullable=False, index=True),
+    sa.Column("run_id", ID, sa.ForeignKey("runs.id"), nullable=False),
+    sa.Column("calibration_id", ID),  # the IMU calibration fitted with it
+    sa.Column("created", sa.Float, nullable=False),
+    sa.Column("json", sa.Text, nullable=False),
+)
 rig_state_table = sa.Table(
     "rig_state",  # a physical rig's state that outlives a server: the installed mount
     metadata,

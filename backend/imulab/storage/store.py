@@ -34,6 +34,7 @@ from imulab.storage.schema import (
     instances_table,
     job_documents_table,
     jobs_table,
+    rig_calibrations_table,
     rig_state_table,
     runs_table,
     samples_table,
@@ -67,6 +68,13 @@ class RunRecord:
     def as_dict(self) -> dict[str, Any]:
         return self.__dict__.copy()
 
+    @property
+    def rig_key(self) -> str | None:
+        """The physical rig it was recorded on (a rig name and its back-end: a simulated rig
+        is not the real one of the same name), as sessions key the rig's own state."""
+        kind = self.rig.get("kind")
+        return None if self.rig_name is None or kind is None else f"{self.rig_name}/{kind}"
+
 
 def new_id(prefix: str) -> str:
     """A sortable, readable id: prefix-YYYYmmdd-HHMMSS-xxxx."""
@@ -78,7 +86,7 @@ def samples_digest(data: SweepData) -> str:
     provenance in a calibration's `sources`."""
     columns = np.column_stack(
         [data.t, data.mount, data.pose, data.q_cmd_deg, data.q_deg, data.acc_g,
-         data.gyro_dps, data.mag_uT, data.temp_c]
+         data.gyro_dps, data.mag_uT, data.temp_c, data.torque_on]
     ).astype(np.float64)  # fmt: skip
     return hashlib.sha256(np.ascontiguousarray(columns).tobytes()).hexdigest()
 
@@ -336,6 +344,7 @@ class Storage:
             mag_uT=np.column_stack([col["mx"], col["my"], col["mz"]]),
             temp_c=col["temp"],
             source=f"run {run_id}",
+            torque=col["torque"],
         )
 
     # --- calibrations ---------------------------------------------------------------------
@@ -515,3 +524,58 @@ class Storage:
             )
             if done.rowcount == 0:
                 conn.execute(rig_state_table.insert().values(rig=rig, **values))
+
+    # --- the rig's own calibrations -------------------------------------------------------
+    def add_rig_calibration(
+        self, rig: str, run_id: str, calibration_id: str | None, rig_json: str
+    ) -> str:
+        rig_cal_id = new_id("rigcal")
+        with self._write_lock, self._writer.begin() as conn:
+            conn.execute(
+                rig_calibrations_table.insert().values(
+                    id=rig_cal_id,
+                    rig=rig,
+                    run_id=run_id,
+                    calibration_id=calibration_id,
+                    created=time.time(),
+                    json=rig_json,
+                )
+            )
+        return rig_cal_id
+
+    def latest_rig_calibration(
+        self, rig: str, before_run: str | None = None
+    ) -> dict[str, Any] | None:
+        """The rig's calibration from its latest sweep (as rig_calibrations orders them);
+        `before_run`: from a sweep recorded before that one (the prior of its fit: never the
+        run's own data twice)."""
+        t, runs = rig_calibrations_table, runs_table
+        query = sa.select(t).join(runs, runs.c.id == t.c.run_id).where(t.c.rig == rig)
+        if before_run is not None:
+            started = sa.select(runs.c.created).where(runs.c.id == before_run).scalar_subquery()
+            query = query.where(runs.c.created < started)
+        query = query.order_by(runs.c.created.desc(), t.c.created.desc()).limit(1)
+        with self.engine.connect() as conn:
+            row = conn.execute(query).first()
+        if row is None:
+            return None
+        out = dict(row._mapping)
+        out["calibration"] = json.loads(out.pop("json"))
+        return out
+
+    def rig_calibrations(self, rig: str) -> list[dict[str, Any]]:
+        """A rig's calibrations in the order of the sweeps they came from (a refit of an old
+        sweep does not become the rig's latest): {id, rig, run_id, calibration_id, created,
+        calibration (the JSON, parsed)}."""
+        t, runs = rig_calibrations_table, runs_table
+        query = (
+            sa.select(t)
+            .join(runs, runs.c.id == t.c.run_id)
+            .where(t.c.rig == rig)
+            .order_by(runs.c.created, t.c.created)
+        )
+        with self.engine.connect() as conn:
+            rows = [dict(r._mapping) for r in conn.execute(query).all()]
+        for row in rows:
+            row["calibration"] = json.loads(row.pop("json"))
+        return rows

@@ -21,6 +21,7 @@ function load(plan: SweepPlan): void {
   setNum("plan-speed", plan.speed_rpm);
   setNum("plan-mounts", plan.mounts);
   $<HTMLInputElement>("plan-serpentine").checked = plan.serpentine;
+  $<HTMLInputElement>("plan-torque-check").checked = plan.torque_check;
 }
 
 function edited(): SweepPlan {
@@ -34,6 +35,7 @@ function edited(): SweepPlan {
     speed_rpm: num("plan-speed"),
     serpentine: $<HTMLInputElement>("plan-serpentine").checked,
     mounts: num("plan-mounts"),
+    torque_check: $<HTMLInputElement>("plan-torque-check").checked,
   };
 }
 
@@ -48,7 +50,8 @@ function show(preview: PlanPreview): void {
   $("plan-summary").textContent =
     `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, about ${minutes(check.duration_s)} at the servos' speed` +
     ` (moves, settling and samples; the remount itself not counted).`;
-  const notes = check.notes.length ? check.notes : ["Every parameter of the full model is determined by this plan."];
+  const imuNotes = check.notes.filter((n) => !n.startsWith("the rig"));
+  const notes = imuNotes.length ? check.notes : ["Every parameter of the IMU's calibration is determined by this plan.", ...check.notes];
   $("plan-notes").replaceChildren(
     ...notes.map((n) => {
       const li = document.createElement("li");
@@ -66,7 +69,8 @@ function show(preview: PlanPreview): void {
     ...Object.entries(check.std).map(([name, sigma]) => {
       const tr = document.createElement("tr");
       const bad = undetermined.has(name);
-      tr.className = bad ? "warn" : "";
+      // the rig's own parameters (its geometry and magnets) are estimated with the IMU's
+      tr.className = [bad ? "warn" : "", name.startsWith("rig ") ? "rig" : ""].join(" ").trim();
       for (const text of [name, sigma.toPrecision(2), bad ? "no — prior only" : "yes"]) {
         const td = document.createElement("td");
         td.textContent = text;

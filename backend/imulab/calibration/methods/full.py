@@ -19,36 +19,58 @@ from imulab.calibration.contract import (
     uncalibrated_gyroscope,
 )
 from imulab.calibration.gyro_fit import fit_gyro
-from imulab.calibration.observability import describe, remount_advice, sensor_observability
-from imulab.calibration.pose_kinematics import PoseKinematics, pose_kinematics
+from imulab.calibration.observability import (
+    MAG_ADVICE,
+    describe,
+    remount_advice,
+    sensor_observability,
+)
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.quality import gates, residual_figures
+from imulab.calibration.rig_faults import MAIN_NFEV, diagnose
+from imulab.calibration.rig_report import rig_calibration, rig_words, summary
+from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
+
+
+def _axial_field_note(sol: AccMagSolution, rig: RigConfig, prior: RigCalibration | None) -> str:
+    """One mount: servo 2's field along its axis is hard iron to the data."""
+    source = (
+        "its value in the rig's last calibration"
+        if prior is not None and "rig servo 2 field z" not in prior.undetermined
+        else "0: the rig has no two-mount calibration yet"
+    )
+    return (
+        f"magnetometer: with one mount, servo 2's field along its own axis is not told apart "
+        f"from hard iron; the fit holds it at {sol.rig.axial_uT:.1f} µT ({source}), and the "
+        f"bias takes any difference. {remount_advice(rig, sol.rig.mount_ids)}"
+    )
 
 
 def _or(value: float, fallback: float) -> float:
     return value if np.isfinite(value) and value > 0 else fallback
 
 
-def _R_world_imu(ref: PoseKinematics, sol: AccMagSolution) -> Arr:
-    return ref.R_world_tool @ sol.R_tool_imu[ref.mount_index]
-
-
 def fit_full(
-    data: SweepData, stats: PoseStats, rig: RigConfig
+    data: SweepData,
+    stats: PoseStats,
+    rig: RigConfig,
+    rig_prior: RigCalibration | None = None,
 ) -> tuple[Calibration, dict[str, Any]]:
-    ref = pose_kinematics(stats, rig)
+    """`rig_prior`: the rig's last calibration, its parameters' prior (else the config's)."""
     acc_noise = _or(stats.acc_noise_g, priors.DATASHEET_ACC_NOISE_G)
     mag_noise = _or(stats.mag_noise_uT, priors.DATASHEET_MAG_NOISE_UT)
-    sol = fit_acc_mag(stats, ref, rig.fit, acc_noise, mag_noise)
+    sol = fit_acc_mag(stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV)
+    rig_notes = diagnose(sol, stats, rig, acc_noise, mag_noise)
     std = sol.std()
     acc_cal = (stats.acc_g - sol.acc_bias) @ sol.acc_matrix.T
-    mag_cal = (stats.mag_uT - sol.mag_bias) @ sol.mag_matrix.T
-    R_wi = _R_world_imu(ref, sol)
-    up_expected = R_wi[:, 2, :]  # R_imu_world e_z = third row of R_world_imu
-    field_expected = np.einsum("kji,j->ki", R_wi, sol.field_world)
+    # the gates judge the Earth's field: servo 2's (which turns with link 1) is the rig's
+    mag_cal = (stats.mag_uT - sol.mag_bias) @ sol.mag_matrix.T - sol.servo_field_imu
+    R_wi = sol.R_base_imu
+    up_expected = sol.up_imu
+    field_expected = np.einsum("kji,j->ki", R_wi, sol.field_base)
     gyro = (
         fit_gyro(
             data,
@@ -62,7 +84,7 @@ def fit_full(
         else None
     )
 
-    field = float(np.linalg.norm(sol.field_world))
+    field = float(np.linalg.norm(sol.field_base))
     figures = residual_figures(acc_cal, mag_cal, field, up_expected, field_expected)
     static = data.pose >= 0
     per_sample = np.linalg.norm((data.acc_g[static] - sol.acc_bias) @ sol.acc_matrix.T, axis=1)
@@ -73,22 +95,37 @@ def fit_full(
         figures["gyro_move_residual_deg_rms"] = gyro.move_residual_deg
 
     names = sol.names
+    rig_cal = rig_calibration(sol, rig.name)
     observability = {
         "accelerometer": sensor_observability(names, sol.fisher_data, sol.prior_sigma, std, "acc "),
         "magnetometer": sensor_observability(names, sol.fisher_data, sol.prior_sigma, std, "mag "),
     }
+
     notes = [
         n
         for n in (
             describe(
-                "accelerometer", observability["accelerometer"], remount_advice(rig, ref.mount_ids)
+                "accelerometer",
+                observability["accelerometer"],
+                remount_advice(rig, sol.rig.mount_ids),
             ),
-            describe(
-                "magnetometer", observability["magnetometer"], "Sweep more of both joints' ranges."
-            ),
+            describe("magnetometer", observability["magnetometer"], MAG_ADVICE),
         )
         if n is not None
     ] + (gyro.notes if gyro is not None else [NO_GYROSCOPE_NOTE])
+    if rig_cal is not None:
+        observability["rig"] = sensor_observability(
+            names, sol.fisher_data, sol.prior_sigma, std, "rig "
+        )
+        notable = rig_words(rig_cal, notable_only=True)
+        if notable:
+            notes.append(
+                "The rig is not its nominal chain (the fit accounts for it, and the rig's "
+                "calibration records it): " + "; ".join(notable) + "."
+            )
+        if not sol.rig.axial_fitted:
+            notes.append(_axial_field_note(sol, rig, rig_prior))
+    notes += rig_notes
 
     def block(sl: slice) -> Arr:
         return std[sl]
@@ -96,7 +133,7 @@ def fit_full(
     acc_matrix_std = np.zeros((3, 3))
     acc_matrix_std[TRIU] = block(slice(3, 9))
     mounts = []
-    for j, m in enumerate(ref.mount_ids):
+    for j, m in enumerate(sol.rig.mount_ids):
         sl = slice(24 + 3 * j, 27 + 3 * j)
         mounts.append(
             {
@@ -107,7 +144,9 @@ def fit_full(
                 "rotation_std_deg": np.degrees(std[sl]).tolist(),
             }
         )
-    dip = float(np.degrees(np.arcsin(-sol.field_world[2] / field)))
+    field_level = sol.field_level
+    dip = float(np.degrees(np.arcsin(-field_level[2] / field)))
+    field_std = np.sqrt(np.diag(sol.R_level_base @ np.diag(std[21:24] ** 2) @ sol.R_level_base.T))
     cal = Calibration(
         accelerometer=SensorCalibration(
             unit="g",
@@ -141,8 +180,8 @@ def fit_full(
         ),
         mounts=mounts,
         earth_field={
-            "world_uT": sol.field_world.tolist(),
-            "world_std_uT": block(slice(21, 24)).tolist(),
+            "world_uT": field_level.tolist(),
+            "world_std_uT": field_std.tolist(),
             "magnitude_uT": field,
             "dip_deg": dip,
         },
@@ -155,7 +194,7 @@ def fit_full(
     )
     report = {
         "poses": len(stats),
-        "mounts": len(ref.mount_ids),
+        "mounts": len(sol.rig.mount_ids),
         "gyro_moves_used": gyro.moves_used if gyro is not None else 0,
         "chi2_per_dof": sol.chi2_per_dof,
         "residuals": figures,
@@ -167,4 +206,6 @@ def fit_full(
         "magnetometer_norm_residual_uT_rms": figures["mag_fit_error_percent"] * field / 100,
         "field_magnitude_uT": field,
     }
+    if rig_cal is not None:
+        report["rig"] = summary(rig_cal)
     return cal, report

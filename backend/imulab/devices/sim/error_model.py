@@ -7,7 +7,7 @@ common frame is the IMU box's frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +65,17 @@ class ImuErrorModel:
             gyro_g_sensitivity_dps_per_g=rng.uniform(-0.1, 0.1, (3, 3)),
             mag_matrix=_inv(soft_iron),
             mag_bias_uT=rng.uniform(-40.0, 40.0, 3),
+        )
+
+    def with_noise_scaled(self, factor: float) -> ImuErrorModel:
+        """The same part with every sensor's noise times `factor`."""
+        if factor == 1.0:
+            return self
+        return replace(
+            self,
+            acc_noise_g=self.acc_noise_g * factor,
+            gyro_noise_dps=self.gyro_noise_dps * factor,
+            mag_noise_uT=self.mag_noise_uT * factor,
         )
 
     def _inverse(self, name: str) -> Arr:

@@ -27,8 +27,10 @@ G_MPS2 = 9.80665
 DIFF_STEP_S = 1e-3
 MAX_BACKLOG_S = 1.0  # the serial buffer holds about this much before lines are lost
 
-# (t) -> T_world_imu, 4×4: where the IMU box is at simulated time t.
+# (t) -> T_level_imu, 4×4: where the IMU box is at simulated time t (gravity along +z).
 PoseAt = Callable[[float], Arr]
+# (t) -> the magnetic field at the IMU in the level frame, µT (the Earth's and the rig's).
+FieldAt = Callable[[float], Arr]
 
 
 def rotvec_from_matrix(R: Arr) -> Arr:
@@ -57,19 +59,21 @@ class SimImu:
         pose_at: PoseAt,
         is_still_at: Callable[[float], bool],
         error_model: ImuErrorModel,
-        field_world_uT: Arr,
+        field_at: FieldAt,
         sample_rate_hz: float,
         rng: np.random.Generator,
         temp_c: float = 30.0,
+        acc_step_g: float = 0.0,
     ) -> None:
         self.clock = clock
         self._pose_at = pose_at
         self._is_still_at = is_still_at
         self.error_model = error_model
-        self.field_world_uT = np.asarray(field_world_uT, dtype=float)
+        self._field_at = field_at
         self._rate = sample_rate_hz
         self._rng = rng
         self._temp_c = temp_c
+        self._acc_step_g = acc_step_g  # a coarser range's step (0: the ±2 g range's)
         self._next_index = int(np.ceil(clock.now() * sample_rate_hz))
         self.dropped_lines = 0
         self.faults = StreamFaults()  # what an operator rehearses (the Rig page's faults)
@@ -134,7 +138,7 @@ class SimImu:
         return (
             R_world_imu.T @ specific_force_world,
             omega_imu,
-            R_world_imu.T @ self.field_world_uT,
+            R_world_imu.T @ self._field_at(t),
         )
 
     def mean_rate(self, t: float) -> Arr:
@@ -149,7 +153,10 @@ class SimImu:
         acc_true, _, field_true = self.truth_at(t)
         omega_true = self.mean_rate(t)
         model, rng = self.error_model, self._rng
-        acc = model.raw_acc(acc_true, rng) * ACC_LSB_PER_G
+        acc_g = model.raw_acc(acc_true, rng)
+        if self._acc_step_g > 0:
+            acc_g = np.round(acc_g / self._acc_step_g) * self._acc_step_g
+        acc = acc_g * ACC_LSB_PER_G
         gyro = model.raw_gyro(omega_true, acc_true, rng) * GYRO_LSB_PER_DPS
         mag = np.array(ak8963_from_accel_axes(tuple(model.raw_mag(field_true, rng)))) / (
             MAG_UT_PER_LSB

@@ -37,12 +37,15 @@ class SimRig:
         self, config: RigConfig, seed: int = 0, speed: float = math.inf, run_seed: int | None = None
     ) -> None:
         """seed draws the part (error model, mount errors); run_seed the noise and the servos'
-        scatter of one sweep (default: seed), so the same IMU can be swept again."""
+        scatter of one sweep (default: seed), so the same IMU can be swept again. The rig is
+        built as the config's [simulator] says (perfectly, unless it says otherwise)."""
         self.config = config
         self.seed = seed
-        self.kinematics = RigKinematics(config)
+        self.build = config.simulator.build
+        self.kinematics = RigKinematics(config, self.build)
         rng = np.random.default_rng(seed)
-        self.error_model = ImuErrorModel.draw(rng)
+        sim = config.simulator
+        self.error_model = ImuErrorModel.draw(rng).with_noise_scaled(sim.noise_scale)
         self.true_T_tool_imu = [self._perturbed(mount_transform(m), rng) for m in config.mounts]
         self.field_world_uT = np.array(MEDELLIN_FIELD_WORLD_UT)
         self.mount = 0
@@ -53,14 +56,19 @@ class SimRig:
         run = seed if run_seed is None else run_seed
         self.run_seed = run
         self.servos = SimServoBus(self.clock, start, np.random.default_rng([run, 1]))
+        self.servos.gear_play_deg = sim.gear_play_deg
+        if sim.backlash == "load":
+            self.servos.backlash_side = self._load_side
+        self.servos.random_play = sim.backlash == "random"
         self.imu = SimImu(
             self.clock,
-            self.T_world_imu_at,
+            self.T_level_imu_at,
             self.servos.all_quiet,
             self.error_model,
-            self.field_world_uT,
+            self.field_at,
             config.imu.sample_rate_hz,
             np.random.default_rng([run, 2]),
+            acc_step_g=sim.acc_step_g,
         )
 
     @staticmethod
@@ -79,9 +87,44 @@ class SimRig:
         )
 
     def T_world_imu_at(self, t: float) -> Arr:
-        """The IMU box's true pose at simulated time t, 4×4."""
+        """The IMU box's true pose in the rig's base frame at simulated time t, 4×4."""
         q1, q2 = self.true_joint_deg(t)
         return self.kinematics.T_world_imu(q1, q2, self.true_T_tool_imu[self.mount])
+
+    def T_level_imu_at(self, t: float) -> Arr:
+        """The IMU box's true pose in the level frame (gravity along +z), 4×4."""
+        T = self.T_world_imu_at(t).copy()
+        T[:3, :] = self.kinematics.R_level_base @ T[:3, :]
+        return T
+
+    def field_at(self, t: float) -> Arr:
+        """The field at the IMU in the level frame, µT: the Earth's, servo 1's magnets (fixed
+        in the base), servo 2's (fixed in link 1) and its coils' while its torque is on."""
+        b = self.build
+        R_level_base = self.kinematics.R_level_base
+        field = self.field_world_uT + R_level_base @ np.asarray(b.servo1_field_uT)
+        if any(b.servo2_field_uT) or any(b.holding_field_uT):
+            q1, q2 = self.true_joint_deg(t)
+            R_level_link1 = R_level_base @ self.kinematics.link_transforms(q1, q2)[0][:3, :3]
+            servo2 = np.asarray(b.servo2_field_uT, dtype=float)
+            if self.servos.torque_on(self.config.joints[1].servo_id):
+                servo2 = servo2 + np.asarray(b.holding_field_uT)
+            field = field + R_level_link1 @ servo2
+        return field
+
+    def _load_side(self, servo_id: int, t: float) -> float | None:
+        """Which way the carried box's weight turns servo 2 (its gear play rests that way);
+        None for servo 1, whose axis its weight does not turn."""
+        if servo_id != self.config.joints[1].servo_id:
+            return None
+        j1, j2 = self.config.joints  # the pots', within the gear play of the links'
+        q1 = j1.deg_from_unit(self.servos.pot_unit(j1.servo_id, t))
+        q2 = j2.deg_from_unit(self.servos.pot_unit(j2.servo_id, t))
+        T_tool = self.kinematics.link_transforms(q1, q2)[1]
+        R_level_tool = self.kinematics.R_level_base @ T_tool[:3, :3]
+        lever = R_level_tool @ np.asarray(self.config.simulator.load_com_m)
+        torque = np.cross(lever, [0.0, 0.0, -1.0]) @ R_level_tool[:, 2]
+        return None if abs(torque) < 1e-9 else float(np.sign(torque))
 
     def remounted(self, mount: int) -> None:
         if not 0 <= mount < len(self.true_T_tool_imu):
@@ -89,11 +132,13 @@ class SimRig:
         self.mount = mount
 
     def truth(self) -> dict[str, Any]:
-        """Everything a fit should recover, JSON-ready."""
+        """Everything a fit should recover, JSON-ready: the part, its mounts, the field and
+        the rig as built."""
         return {
             "calibration": self.error_model.as_calibration().model_dump(mode="json"),
             "R_tool_imu": [T[:3, :3].tolist() for T in self.true_T_tool_imu],
             "field_world_uT": self.field_world_uT.tolist(),
+            "rig": self.build.model_dump(),
             "seed": self.seed,
             "run_seed": self.run_seed,
         }

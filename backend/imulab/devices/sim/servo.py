@@ -11,6 +11,7 @@ Physics per servo, as a function of simulated time:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +41,9 @@ class _Segment:
     t_start: float
     rate_units_s: float
     rest_offset_unit: float
+    play_side: float | None = (
+        None  # where the gear play rests after this move (None: its motion's side)
+    )
 
     @property
     def end_unit(self) -> float:
@@ -69,10 +73,15 @@ class _SimServo:
             return s.end_unit
         return s.start_unit + s.direction * s.rate_units_s * (t - s.t_start)
 
-    def link_unit(self, t: float) -> float:
-        """Where the output link really is (what the IMU feels), in units."""
+    def link_unit(
+        self, t: float, side: float | None = None, play_deg: float = GEAR_PLAY_DEG
+    ) -> float:
+        """Where the output link really is (what the IMU feels), in units: its gear play
+        rests against the last motion, on `side` (+1/−1) where a load pushes it, or where
+        the move left it (a random stop)."""
         s = self.segment
-        unit = self.pot_unit(t) - s.direction * GEAR_PLAY_DEG / 2 / AX12_DEG_PER_UNIT
+        rest = side if side is not None else s.play_side if s.play_side is not None else s.direction
+        unit = self.pot_unit(t) - rest * play_deg / 2 / AX12_DEG_PER_UNIT
         since_stop = t - s.t_stop
         if since_stop > 0 and s.end_unit != s.start_unit:
             ring_deg = RING_DEG_PER_DPS * s.rate_units_s * AX12_DEG_PER_UNIT
@@ -99,6 +108,10 @@ class SimServoBus:
         self._rng = rng
         self._servos = {sid: _SimServo(float(u)) for sid, u in start_units.items()}
         self.faults = ServoFaults()  # what an operator rehearses (the Rig page's faults)
+        # (servo id, t) -> the side a load pushes the gear play to, or None: the last motion's
+        self.backlash_side: Callable[[int, float], float | None] = lambda servo_id, t: None
+        self.gear_play_deg = GEAR_PLAY_DEG
+        self.random_play = False  # each stop leaves the play anywhere (drawn per move)
 
     def _servo(self, servo_id: int) -> _SimServo:
         """The servo a bus transaction reaches, or the fault a real bus would report."""
@@ -136,8 +149,9 @@ class SimServoBus:
                 continue
             start = servo.pot_unit(t)
             rest = float(self._rng.uniform(-1.0, 1.0)) if abs(goal - start) > 0.5 else 0.0
+            side = float(self._rng.uniform(-1.0, 1.0)) if self.random_play else None
             servo.segment = _Segment(
-                start, float(goal), t, speed_units_per_s(servo.speed_unit), rest
+                start, float(goal), t, speed_units_per_s(servo.speed_unit), rest, side
             )
 
     def present_position(self, servo_id: int) -> int:
@@ -162,7 +176,12 @@ class SimServoBus:
     # (physics, not bus transactions: faults do not reach them)
     def link_unit(self, servo_id: int, t: float) -> float:
         """True output-link position in units at simulated time t."""
-        return self._servos[servo_id].link_unit(t)
+        return self._servos[servo_id].link_unit(
+            t, self.backlash_side(servo_id, t), self.gear_play_deg
+        )
+
+    def torque_on(self, servo_id: int) -> bool:
+        return self._servos[servo_id].torque
 
     def pot_unit(self, servo_id: int, t: float) -> float:
         """Unrounded potentiometer position in units at simulated time t."""

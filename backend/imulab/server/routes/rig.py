@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 from pydantic import Field
 
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable
@@ -17,7 +17,9 @@ from imulab.server.responses import (
     InstalledMount,
     JogGoal,
     PortView,
+    RigCalibrationEntry,
     RigDescription,
+    RigHealth,
     Rigs,
     ServoHealth,
     Torque,
@@ -159,6 +161,25 @@ def declare_mount(body: MountRequest, request: Request) -> InstalledMount:
     """Declare the mount the IMU is on (remounted by hand); refused during a sweep."""
     session = app_state(request).require_session()
     return InstalledMount.model_validate(session.declare_mount(body.mount))
+
+
+@router.get("/rig/calibration")
+def rig_calibration(
+    request: Request,
+    rig: Annotated[str | None, Query(max_length=300, description="a rig key")] = None,
+) -> RigHealth:
+    """The rig's own calibration and its history: the connected rig's unless `rig` names
+    one (as runs name it: rig name / back-end)."""
+    state = app_state(request)
+    key = rig if rig is not None else state.require_session().rig_key
+    history = [RigCalibrationEntry.model_validate(r) for r in state.storage.rig_calibrations(key)]
+    latest = history[-1] if history else None
+    return RigHealth(
+        rig=key,
+        latest=latest,
+        history=history,
+        drift=latest.calibration.drift if latest is not None else [],
+    )
 
 
 class FaultRequest(Body):
