@@ -216,6 +216,10 @@ class SweepExecutor:
 
     def _wait_for_remount(self, mount: int) -> None:
         now, then = self.config.mounts[self.installed_mount], self.config.mounts[mount]
+        # waiting before the prompt is out: whoever sees the prompt sees the sweep waiting
+        if self.auto_remount:
+            self.control.confirm_remount(mount)
+        self.control.state = "waiting_remount"
         self.emit(
             RemountNeeded(
                 self.run_id,
@@ -224,9 +228,6 @@ class SweepExecutor:
                 f"{mount} ({then.name}), then continue the sweep.",
             )
         )
-        if self.auto_remount:
-            self.control.confirm_remount(mount)
-        self.control.state = "waiting_remount"
         while not self.control.remount_confirmed(mount):
             self._read()
             if self.control.aborted:

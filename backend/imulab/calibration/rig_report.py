@@ -102,6 +102,37 @@ def drift(previous: RigCalibration, current: RigCalibration) -> list[str]:
     return notes
 
 
+def prior_conflict(sol: AccMagSolution) -> float:
+    """How far, in σ, what this sweep's data say of the rig's parameters is from their
+    prior (the rig's last calibration): past a few σ the prior no longer describes the rig.
+
+    Per parameter, the data's own estimate is recovered from the posterior and the prior
+    (Gaussian: 1/σ_data² = 1/σ_post² − 1/σ_prior²), and compared with the prior in their
+    combined σ; a parameter the data say nothing about cannot conflict.
+    """
+    block = sol.rig_block
+    if block.stop == block.start:
+        return 0.0
+    post, prior = sol.params[block], sol.prior_mean[block]
+    var_post, var_prior = sol.std()[block] ** 2, sol.prior_sigma[block] ** 2
+    info = 1 / np.maximum(var_post, 1e-300) - 1 / var_prior
+    seen = info > 1e-3 / var_prior  # the data narrowed it by more than a rounding
+    if not seen.any():
+        return 0.0
+    var_data = 1 / info[seen]
+    shift = (post - prior)[seen] * var_data / var_post[seen]  # the data's estimate − prior
+    return float(np.max(np.abs(shift) / np.sqrt(var_data + var_prior[seen])))
+
+
+def forgetting_sigma(previous: RigCalibration) -> RigCalibration:
+    """The rig's last calibration as a prior that keeps its values but not its σ (the
+    config's instead): for a rig that moved since. What a sweep cannot see (servo 2's axial
+    field with one mount, its coils' field without a torque check) is still held at it."""
+    held = {"rig servo 2 field z"} & set(previous.determined)
+    names = [*previous.determined, *previous.undetermined]
+    return previous.model_copy(update={"undetermined": [n for n in names if n not in held]})
+
+
 def rig_calibration(sol: AccMagSolution, rig_name: str | None) -> RigCalibration | None:
     """The rig's block of a full fit as the rig's calibration; None where the fit took the
     nominal chain as exact (fit.rig_model = false)."""

@@ -15,7 +15,6 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict
 
 from imulab.calibration.fit import fit
-from imulab.calibration.rig_report import drift
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
@@ -113,9 +112,6 @@ class Fitter:
             previous = self.last_rig_calibration(rig_key, before_run=run_id)
             cal = fit([data], job.method, [source], rig=rig, device=device, rig_prior=previous)
             rig_cal = cal.report.rig if cal.report is not None else None
-            if rig_cal is not None and previous is not None:
-                rig_cal.drift = drift(previous, rig_cal)
-                cal.report.notes.extend(rig_cal.drift)  # type: ignore[union-attr]
             job.calibration_id = self.storage.add_calibration(run_id, job.method, cal.to_json())
             if rig_cal is not None and rig_key is not None:
                 self.storage.add_rig_calibration(

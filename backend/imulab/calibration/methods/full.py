@@ -28,7 +28,15 @@ from imulab.calibration.observability import (
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.quality import gates, residual_figures
 from imulab.calibration.rig_faults import MAIN_NFEV, diagnose
-from imulab.calibration.rig_report import rig_calibration, rig_words, summary
+from imulab.calibration.rig_report import (
+    DRIFT_SIGMAS,
+    drift,
+    forgetting_sigma,
+    prior_conflict,
+    rig_calibration,
+    rig_words,
+    summary,
+)
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 
@@ -62,7 +70,13 @@ def fit_full(
     """`rig_prior`: the rig's last calibration, its parameters' prior (else the config's)."""
     acc_noise = _or(stats.acc_noise_g, priors.DATASHEET_ACC_NOISE_G)
     mag_noise = _or(stats.mag_noise_uT, priors.DATASHEET_MAG_NOISE_UT)
+    previous = rig_prior
     sol = fit_acc_mag(stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV)
+    if rig_prior is not None and prior_conflict(sol) > DRIFT_SIGMAS:
+        # the rig moved since its last calibration (a loosened bracket): that prior is
+        # stale, and would drag this fit towards the rig that was
+        rig_prior = forgetting_sigma(rig_prior)
+        sol = fit_acc_mag(stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV)
     rig_notes = diagnose(sol, stats, rig, acc_noise, mag_noise)
     std = sol.std()
     acc_cal = (stats.acc_g - sol.acc_bias) @ sol.acc_matrix.T
@@ -96,6 +110,8 @@ def fit_full(
 
     names = sol.names
     rig_cal = rig_calibration(sol, rig.name)
+    if rig_cal is not None and previous is not None:
+        rig_cal.drift = drift(previous, rig_cal)
     observability = {
         "accelerometer": sensor_observability(names, sol.fisher_data, sol.prior_sigma, std, "acc "),
         "magnetometer": sensor_observability(names, sol.fisher_data, sol.prior_sigma, std, "mag "),
@@ -125,6 +141,7 @@ def fit_full(
             )
         if not sol.rig.axial_fitted:
             notes.append(_axial_field_note(sol, rig, rig_prior))
+        notes += rig_cal.drift
     notes += rig_notes
 
     def block(sl: slice) -> Arr:
