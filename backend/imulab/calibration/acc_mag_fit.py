@@ -37,6 +37,7 @@ from imulab.rig.kinematics import level_from_base
 
 Arr = NDArray[np.float64]
 TRIU = np.triu_indices(3)
+FD_STEP = float(np.finfo(float).eps) ** 0.5  # forward differences' relative step, as scipy's
 ROBUST_SCALE = 3.0  # whitened residuals beyond ~3σ count less than quadratically
 
 
@@ -190,15 +191,16 @@ def fit_acc_mag(
         field_tool = np.einsum("kji,j->ki", R_base_tool, B) + servo_tool
         return up, np.einsum("kji,kj->ki", R_pose, field_tool)
 
-    def raw_predictions(p: Arr) -> tuple[Arr, Arr]:
-        """What each pose's raw accelerometer and magnetometer should read.
+    def raw_predictions(p: Arr, frames: tuple[Arr, Arr, Arr] | None = None) -> tuple[Arr, Arr]:
+        """What each pose's raw accelerometer and magnetometer should read (`frames`: the
+        rig's at p, where already known).
 
         Residuals live in the raw readings' space, where the noise does not depend on the
         unknowns: compared after calibration, shrinking a matrix would shrink the noise
         with it, and the fit would shrink what the data cannot pin down.
         """
         b_a, T, b_m, M, _, _ = unpack(p)
-        up, field = in_sensor(p, model.frames(p[lay.imu_size :]))
+        up, field = in_sensor(p, model.frames(p[lay.imu_size :]) if frames is None else frames)
         return np.linalg.solve(T, up.T).T + b_a, np.linalg.solve(M, field.T).T + b_m
 
     def whitening(p: Arr) -> Arr:
@@ -227,8 +229,8 @@ def fit_acc_mag(
             return np.array([(field - config.earth_field_uT) / (1e-4 * config.earth_field_uT)])
         return np.array([np.log(abs(np.linalg.det(p[lay.mag_M].reshape(3, 3)))) / 1e-4])
 
-    def data_residuals(p: Arr, W: Arr) -> Arr:
-        a_pred, m_pred = raw_predictions(p)
+    def data_residuals(p: Arr, W: Arr, frames: tuple[Arr, Arr, Arr] | None = None) -> Arr:
+        a_pred, m_pred = raw_predictions(p, frames)
         r = np.concatenate([a - a_pred, m - m_pred], axis=1)
         return np.einsum("kij,kj->ki", W, r).ravel()
 
@@ -238,12 +240,55 @@ def fit_acc_mag(
             [_soft_l1(data_residuals(p, W)), (p - prior_mean) / prior_sigma, gauge_residual(p)]
         )
 
+    def jacobian(p: Arr, W: Arr) -> Arr:
+        """all_residuals' Jacobian by forward differences, as scipy's "2-point" would take
+        it but cheaper: the IMU's columns reuse the rig's frames, and the pots' gain and
+        harmonics (most of the rig's block) follow from one step of each true joint angle."""
+        frames = model.frames(p[lay.imu_size :])
+        e0 = data_residuals(p, W, frames)
+        J = np.zeros((e0.size, size))
+        through_joints = model.joint_columns()
+        chained = {lay.imu_size + c for cols, _ in through_joints for c in cols}
+        for i in range(size):
+            if i in chained:
+                continue
+            step = FD_STEP * max(1.0, abs(p[i]))
+            p1 = p.copy()
+            p1[i] += step
+            own = frames if i < lay.imu_size else None
+            J[:, i] = (data_residuals(p1, W, own) - e0) / (p1[i] - p[i])
+        n_poses = len(stats)
+        for j, (cols, dq_dcol) in enumerate(through_joints):
+            dq = np.zeros((n_poses, 2))
+            dq[:, j] = FD_STEP
+            moved = model.frames(p[lay.imu_size :], dq_true_rad=dq)
+            de_dq = (data_residuals(p, W, moved) - e0).reshape(n_poses, 6) / FD_STEP
+            J[:, lay.imu_size + cols] = (de_dq[:, :, None] * dq_dcol[:, None, :]).reshape(
+                e0.size, len(cols)
+            )
+        J *= _soft_l1_slope(e0)[:, None]
+        g0 = gauge_residual(p)
+        J_gauge = np.zeros((1, size))
+        gauged = lay.field if config.earth_field_uT is not None else lay.mag_M
+        for i in range(*gauged.indices(size)):
+            step = FD_STEP * max(1.0, abs(p[i]))
+            p1 = p.copy()
+            p1[i] += step
+            J_gauge[0, i] = (gauge_residual(p1)[0] - g0[0]) / (p1[i] - p[i])
+        return np.vstack([J, np.diag(1.0 / prior_sigma), J_gauge])
+
     p = _initial_guess(stats, model, lay, prior_mean, config.earth_field_uT)
     nfev = 0
     for _ in range(2):  # the whitening depends (weakly) on the mounts and the field
         W = whitening(p)
         result = least_squares(
-            all_residuals, p, args=(W,), method="trf", x_scale="jac", max_nfev=max_nfev
+            all_residuals,
+            p,
+            jac=jacobian,
+            args=(W,),
+            method="trf",
+            x_scale="jac",
+            max_nfev=max_nfev,
         )
         p = result.x
         nfev += result.nfev
@@ -282,6 +327,12 @@ def fit_acc_mag(
         up_tool=up_tool,
         servo_field_tool=servo_tool,
     )
+
+
+def _soft_l1_slope(r: Arr, c: float = ROBUST_SCALE) -> Arr:
+    """d _soft_l1(r) / dr = √((1 + u)/2) / u with u = √(1 + (r/c)²)."""
+    u = np.sqrt(1.0 + (r / c) ** 2)
+    return np.sqrt((1.0 + u) / 2.0) / u
 
 
 def _soft_l1(r: Arr, c: float = ROBUST_SCALE) -> Arr:

@@ -98,7 +98,7 @@ def fit_gyro(
     bias, bias_std, K, K_std = fit_gyro_static(stats, acc_cal_of)
     notes: list[str] = []
     index = {int(p): i for i, p in enumerate(stats.pose)}
-    W, theta = [], []
+    W, dR = [], []
     for p_a, p_b, rows in moves(data):
         dq = np.abs(stats.q_deg[index[p_b]] - stats.q_deg[index[p_a]])
         if min(dq) > MAX_OTHER_JOINT_DEG or max(dq) < MIN_MOVE_DEG:
@@ -108,8 +108,8 @@ def fit_gyro(
         # static sample of the first pose.
         rate = data.gyro_dps[rows] - bias - acc_cal_rows[rows] @ K.T
         W.append(np.sum(rate[1:] * np.diff(data.t[rows])[:, None], axis=0))
-        dR = R_world_imu[p_a].T @ R_world_imu[p_b]
-        theta.append(np.degrees(Rotation.from_matrix(dR).as_rotvec()))
+        dR.append(R_world_imu[p_a].T @ R_world_imu[p_b])
+    theta = np.degrees(Rotation.from_matrix(np.array(dR)).as_rotvec()) if dR else np.zeros((0, 3))
     M = np.eye(3)
     M_std = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
     residual_deg: float | None = None

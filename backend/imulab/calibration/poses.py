@@ -126,9 +126,13 @@ def pose_stats(data: SweepData) -> PoseStats:
     return stats
 
 
-def _count_distinct(acc: Arr) -> int:
-    kept: list[Arr] = []
+def _count_distinct(acc: Arr, enough: int = MIN_DISTINCT_POSES) -> int:
+    """How many of the poses' mean readings (g) differ by more than DISTINCT_ACC_G, counting
+    no further than `enough`."""
+    kept = np.empty((0, 3))
     for a in acc:
-        if all(np.linalg.norm(a - k) > DISTINCT_ACC_G for k in kept):
-            kept.append(a)
+        if not (np.linalg.norm(kept - a, axis=1) <= DISTINCT_ACC_G).any():
+            kept = np.vstack([kept, a])
+            if len(kept) >= enough:
+                break
     return len(kept)

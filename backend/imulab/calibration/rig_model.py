@@ -209,18 +209,42 @@ class RigModel:
         holding = params[lay.holding_field] if self.has_holding_field else self.holding_uT.copy()
         return tilt, axis, gain, harmonics, servo2, holding
 
-    def frames(self, params: Arr, q_deg: Arr | None = None) -> tuple[Arr, Arr, Arr]:
+    def frames(
+        self, params: Arr, q_deg: Arr | None = None, dq_true_rad: Arr | None = None
+    ) -> tuple[Arr, Arr, Arr]:
         """(R_base_tool (k, 3, 3), up_tool (k, 3), servo field in the tool frame (k, 3)) at
-        the measured angles (or `q_deg`)."""
+        the measured angles (or `q_deg`), the true angles moved by `dq_true_rad` (k, 2)."""
         tilt, axis, gain, harmonics, servo2, holding = self._unpack(params)
         q = self.q_deg if q_deg is None else q_deg
         q_true = true_joints_rad(q, np.zeros(2), gain, harmonics)  # zeros: absorbed
+        if dq_true_rad is not None:
+            q_true = q_true + dq_true_rad
         R_base_link1, R_base_tool = chain_rotations(q_true, list(self.rig.links), axis)
         up_base = level_from_base(tilt).T @ UP_WORLD
         up_tool = np.einsum("kji,j->ki", R_base_tool, up_base)
         R_tool_link1 = np.einsum("kji,kjl->kil", R_base_tool, R_base_link1)
         servo = servo2 + self.torque[:, None] * holding
         return R_base_tool, up_tool, np.einsum("kij,kj->ki", R_tool_link1, servo)
+
+    def joint_columns(self) -> list[tuple[Arr, Arr]]:
+        """Per joint j, the rig block's columns that act through its true angle q'_j alone
+        (its pot's gain and harmonics) and d q'_j / d column (rad per unit) at each pose,
+        (k, n): the fit's Jacobian gets them by the chain rule, one evaluation per joint."""
+        lay = self.layout
+        if lay.size == 0:
+            return []
+        q = np.radians(self.q_deg)
+        per_joint = 2 * HARMONICS
+        out = []
+        for j in range(2):
+            cols = [lay.gain.start + j]
+            cols += [lay.harmonics.start + j * per_joint + i for i in range(per_joint)]
+            d = [q[:, j]]
+            for k in range(HARMONICS):
+                d += [np.sin((k + 1) * q[:, j]), np.cos((k + 1) * q[:, j])]
+            scale = np.array([1.0] + [np.radians(1.0)] * per_joint)  # harmonics are in deg
+            out.append((np.array(cols), np.column_stack(d) * scale))
+        return out
 
     def dq_frames(self, params: Arr) -> tuple[Arr, Arr, Arr]:
         """Derivatives per radian of q1 and q2 of frames()'s three outputs: (k, 2, …)."""
