@@ -148,3 +148,39 @@ def test_serve_started_elsewhere_finds_the_built_console(tmp_path: Path) -> None
         page = urllib.request.urlopen(url + "/", timeout=10).read().decode()
     assert "not built" not in page and "<script" in page
     assert db.is_file() and list(elsewhere.iterdir()) == []  # no var/ where it was started
+
+
+def test_fit_writes_the_rigs_calibration_and_takes_it_as_the_next_prior(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run.csv"
+    sweep = ["sweep", "--rig-config", "bracket-rig", "--plan", "quick", "--mounts", "2"]
+    assert main([*sweep, "--seed", "5", "--out", str(run)]) == 0
+    fit_args = ["fit", str(run), "--rig-config", "bracket-rig", "--method", "full"]
+    first, rig_json = tmp_path / "cal.json", tmp_path / "rig.json"
+    capsys.readouterr()
+    assert main([*fit_args, "--out", str(first), "--rig-out", str(rig_json)]) == 0
+    assert "rig: servo 2's axis is" in capsys.readouterr().err
+    rig = json.loads(rig_json.read_text())
+    assert rig["format"] == "imulab-rig-calibration" and "servo2_axis_deg" in rig["geometry"]
+    assert rig == load_calibration(first).model_dump()["report"]["rig"]
+    assert "servo2_field_uT" not in json.dumps(load_calibration(first).model_dump()["magnetometer"])
+
+    # the same sweep again, the rig's calibration as its prior: what it knew is kept
+    again = tmp_path / "again.json"
+    assert main([*fit_args, "--out", str(again), "--rig-prior", str(rig_json)]) == 0
+    std_first = rig["std"]["servo2_axis_deg"][0]
+    std_again = load_calibration(again).model_dump()["report"]["rig"]["std"]["servo2_axis_deg"][0]
+    assert 0 < std_again < std_first
+
+    # a prior that is not a rig calibration, or a method that does not calibrate the rig:
+    # exit 2, one line naming the problem, the calibration already written kept
+    capsys.readouterr()
+    first_text = first.read_text()
+    (tmp_path / "bad.json").write_text('{"geometry": {"pot_gain": "steep"}}')
+    assert main([*fit_args, "--out", str(first), "--rig-prior", str(tmp_path / "bad.json")]) == 2
+    assert "bad.json is not an imulab rig calibration: geometry" in capsys.readouterr().err
+    seed_rig = tmp_path / "seed-rig.json"
+    assert main([*fit_args[:-1], "seed", "--out", str(first), "--rig-out", str(seed_rig)]) == 2
+    assert "does not calibrate the rig" in capsys.readouterr().err
+    assert first.read_text() == first_text and not seed_rig.exists()

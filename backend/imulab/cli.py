@@ -94,6 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     fitp.add_argument("--rig-config", help="rig config TOML the sweeps ran on (default: seed)")
     fitp.add_argument("--out", required=True, help="calibration JSON to write")
     fitp.add_argument("--device", help="the IMU's name, kept in the calibration (its history)")
+    fitp.add_argument(
+        "--rig-prior",
+        help="the rig's last calibration JSON (from --rig-out): the prior for its parameters",
+    )
+    fitp.add_argument("--rig-out", help="write the rig's own calibration (full method) here")
     fitp.set_defaults(func=cmd_fit)
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")

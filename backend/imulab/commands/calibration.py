@@ -9,6 +9,8 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from imulab.acquisition.sweep_csv import (
     SweepCsvError,
     read_sweep_csv,
@@ -31,6 +33,7 @@ from imulab.interop.units import parse_units
 from imulab.learning.model_file import ModelError, NetworkModel, parse_model
 from imulab.learning.network_exports import c_header as net_c_header
 from imulab.learning.network_exports import weights_json
+from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import load_rig_config
 
 log = logging.getLogger("imulab")
@@ -42,7 +45,15 @@ def cmd_fit(args: argparse.Namespace) -> int:
         sweeps.append(read_sweep_csv(path))
         sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
     device = args.device or recorded_device(args.sweeps)
-    cal = fit(sweeps, args.method, sources, rig=load_rig_config(args.rig_config), device=device)
+    rig_prior = load_rig_calibration(Path(args.rig_prior)) if args.rig_prior else None
+    rig = load_rig_config(args.rig_config)
+    cal = fit(sweeps, args.method, sources, rig=rig, device=device, rig_prior=rig_prior)
+    if args.rig_out and (cal.report is None or cal.report.rig is None):
+        raise CalibrationError(
+            f"the {args.method} method does not calibrate the rig (use --method full) "
+            "or this rig's config takes its nominal chain as exact (fit.rig_model = false); "
+            f"nothing written to {args.rig_out}"
+        )
     out = Path(args.out)
     write_atomically(out, cal.to_json())
     report = cal.report or FitReport()
@@ -60,7 +71,28 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for note in report.notes:
         log.warning("%s", note)
     log.info("calibration written to %s", out)
+    if args.rig_out and cal.report is not None and cal.report.rig is not None:
+        rig_out = Path(args.rig_out)
+        write_atomically(rig_out, cal.report.rig.model_dump_json(indent=2) + "\n")
+        for words in cal.report.rig.words:
+            log.info("rig: %s", words)
+        log.info("the rig's calibration written to %s", rig_out)
     return 0
+
+
+def load_rig_calibration(path: Path) -> RigCalibration:
+    """A rig calibration JSON (from `imulab fit --rig-out` or GET /api/rig/calibration's
+    latest.calibration); a CalibrationError naming the file and the problem otherwise."""
+    try:
+        return RigCalibration.model_validate_json(path.read_bytes())
+    except OSError as exc:
+        raise CalibrationError(f"cannot read the rig calibration {path}: {exc.strerror}") from exc
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "the file"
+        raise CalibrationError(
+            f"{path} is not an imulab rig calibration: {where}: {first['msg']}"
+        ) from exc
 
 
 def _or_nan(value: float | None) -> float:
