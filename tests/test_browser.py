@@ -118,6 +118,9 @@ def test_rig_page_connects_reads_servo_health_jogs_and_frees_the_arm(
     page.select_option("#mount-select", "0")
     page.click("#mount-declare")
     expect(page.locator("#mount-status")).to_contain_text("mount 0 (flat)")
+    # no sweep on this rig yet: nothing calibrated it
+    expect(page.locator("#rig-health-status")).to_contain_text("Not calibrated yet")
+    expect(page.locator("#rig-health-params tbody tr")).to_have_count(0)
     # a simulated rig offers its faults for rehearsal
     expect(page.locator("#panel-faults")).to_be_visible()
     expect(page.locator("#fault-status")).to_have_text("no fault injected")
@@ -297,6 +300,27 @@ def test_training_page_trains_and_plots_predicted_against_true(server: str, page
         page.click("#train-model")
     assert json.loads(Path(info.value.path()).read_text())["format"] == "imulab-model"
     shot(page, "page-training", full_page=True)
+
+
+def test_rig_health_shows_the_rigs_calibration_from_the_full_fit(server: str, page: Page) -> None:
+    health = get_json(f"{server}/api/rig/calibration")
+    latest = health["latest"]
+    assert latest is not None and len(health["history"]) == 1  # the Results page's full fit
+    open_page(page, server, "rig")
+    expect(page.locator("#rig-health-status")).to_contain_text(
+        f"calibrated by the full fit of sweep {latest['run_id']}"
+    )
+    rows = page.locator("#rig-health-params tbody tr")
+    expect(rows).to_have_count(8)
+    geometry, std = latest["calibration"]["geometry"], latest["calibration"]["std"]
+    square = rows.filter(has_text="servo 2 off square")
+    expect(square.locator("td").nth(1)).to_have_text(f"{geometry['servo2_axis_deg'][0]:.3f}°")
+    expect(square.locator("td").nth(2)).to_have_text(f"{std['servo2_axis_deg'][0]:.3f}°")
+    expect(square.locator("td").nth(3)).to_have_text("—")  # no calibration before this one
+    expect(page.locator("#rig-health-words li")).to_have_count(len(latest["calibration"]["words"]))
+    expect(page.locator("#rig-health-history tbody tr")).to_have_count(1)
+    expect(page.locator("#rig-health-drift")).to_be_hidden()
+    page.locator("#panel-rig-health").screenshot(path=str(ARTIFACTS / "panel-rig-health.png"))
 
 
 def test_history_page_shows_the_devices_calibrations_over_time(server: str, page: Page) -> None:

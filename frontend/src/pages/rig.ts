@@ -2,6 +2,7 @@
 import { api, type RigInfo } from "../api";
 import { $, errorText, fillSelect, fillTable, setStatus } from "../dom";
 import { shared } from "../state";
+import { initRigHealth } from "./rig-health";
 
 const HEALTH_EVERY_MS = 2000;
 const HOT_C = 65; // the AX-12A shuts down near 70 °C
@@ -161,6 +162,7 @@ export function initRigPage(kinds: Record<string, string>): void {
     if (real) void refreshPorts().catch((err) => setStatus("rig-info", errorText(err), "error"));
   });
   setUpJog();
+  initRigHealth();
   fillSelect($<HTMLSelectElement>("mount-select"), shared.config.mounts.map((m, i): [string, string] => [String(i), `mount ${i} — ${m.name}`]));
   $("mount-declare").addEventListener("click", () => void declareMount());
   $("fault-inject").addEventListener("click", () => void faultCall(() => api.injectFault($<HTMLSelectElement>("fault-select").value)));
