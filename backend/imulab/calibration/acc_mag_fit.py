@@ -243,7 +243,7 @@ def fit_acc_mag(
     def jacobian(p: Arr, W: Arr) -> Arr:
         """all_residuals' Jacobian by forward differences, as scipy's "2-point" would take
         it but cheaper: the IMU's columns reuse the rig's frames, and the pots' gain and
-        harmonics (most of the rig's block) follow from one step of each true joint angle."""
+        harmonics follow from one step of each true joint angle (the chain rule)."""
         frames = model.frames(p[lay.imu_size :])
         e0 = data_residuals(p, W, frames)
         J = np.zeros((e0.size, size))
