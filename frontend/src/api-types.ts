@@ -2077,6 +2077,16 @@ export interface components {
          */
         SimulatorConfig: {
             /**
+             * Acc Bias Instability G
+             * @default 0
+             */
+            acc_bias_instability_g: number;
+            /**
+             * Acc Random Walk G
+             * @default 0
+             */
+            acc_random_walk_g: number;
+            /**
              * Acc Step G
              * @default 0
              */
@@ -2087,12 +2097,27 @@ export interface components {
              * @enum {string}
              */
             backlash: "motion" | "load" | "random";
+            /**
+             * Bias Correlation S
+             * @default 100
+             */
+            bias_correlation_s: number;
             build?: components["schemas"]["RigGeometry"];
             /**
              * Gear Play Deg
              * @default 0.15
              */
             gear_play_deg: number;
+            /**
+             * Gyro Bias Instability Dps
+             * @default 0
+             */
+            gyro_bias_instability_dps: number;
+            /**
+             * Gyro Random Walk Dps
+             * @default 0
+             */
+            gyro_random_walk_dps: number;
             /** Load Com M */
             load_com_m?: number[];
             /**

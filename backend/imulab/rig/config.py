@@ -135,6 +135,14 @@ class SimulatorConfig(_Strict):
     # the ±2 g range's 0.06 mg (±16 g: 0.49 mg), g.
     noise_scale: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
     acc_step_g: Annotated[float, Field(ge=0.0, le=0.01)] = 0.0
+    # The biases wandering at rest (devices/sim/bias_drift.py), per axis. Off by default: the
+    # full fit takes the biases as constant over a sweep. An MPU-9250 is of the order of
+    # 2e-5 g/√s and 1e-3 °/s/√s of random walk, 5e-5 g and 3e-3 °/s of bias instability.
+    acc_random_walk_g: Annotated[float, Field(ge=0.0, le=0.01)] = 0.0  # g/√s
+    gyro_random_walk_dps: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0  # °/s/√s
+    acc_bias_instability_g: Annotated[float, Field(ge=0.0, le=0.1)] = 0.0
+    gyro_bias_instability_dps: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0
+    bias_correlation_s: Annotated[float, Field(gt=0.0, le=1e5)] = 100.0
 
 
 class RigPriors(_Strict):

@@ -20,6 +20,7 @@ from imulab.devices.imu_format import (
 )
 from imulab.devices.imu_protocol import STALL_S, CountsLine, stall_message
 from imulab.devices.interfaces import Clock, DeviceError, ImuSample
+from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.error_model import ImuErrorModel
 
 Arr = NDArray[np.float64]
@@ -64,6 +65,7 @@ class SimImu:
         rng: np.random.Generator,
         temp_c: float = 30.0,
         acc_step_g: float = 0.0,
+        drift: BiasDrift | None = None,
     ) -> None:
         self.clock = clock
         self._pose_at = pose_at
@@ -74,6 +76,7 @@ class SimImu:
         self._rng = rng
         self._temp_c = temp_c
         self._acc_step_g = acc_step_g  # a coarser range's step (0: the ±2 g range's)
+        self._drift = drift if drift is not None and drift.active else None
         self._next_index = int(np.ceil(clock.now() * sample_rate_hz))
         self.dropped_lines = 0
         self.faults = StreamFaults()  # what an operator rehearses (the Rig page's faults)
@@ -154,10 +157,14 @@ class SimImu:
         omega_true = self.mean_rate(t)
         model, rng = self.error_model, self._rng
         acc_g = model.raw_acc(acc_true, rng)
+        gyro_dps = model.raw_gyro(omega_true, acc_true, rng)
+        if self._drift is not None:
+            acc_offset, gyro_offset = self._drift.step()
+            acc_g, gyro_dps = acc_g + acc_offset, gyro_dps + gyro_offset
         if self._acc_step_g > 0:
             acc_g = np.round(acc_g / self._acc_step_g) * self._acc_step_g
         acc = acc_g * ACC_LSB_PER_G
-        gyro = model.raw_gyro(omega_true, acc_true, rng) * GYRO_LSB_PER_DPS
+        gyro = gyro_dps * GYRO_LSB_PER_DPS
         mag = np.array(ak8963_from_accel_axes(tuple(model.raw_mag(field_true, rng)))) / (
             MAG_UT_PER_LSB
         )

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab.devices import faults
+from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.clock import SimClock
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.imu import SimImu
@@ -69,6 +70,7 @@ class SimRig:
             config.imu.sample_rate_hz,
             np.random.default_rng([run, 2]),
             acc_step_g=sim.acc_step_g,
+            drift=BiasDrift(sim, config.imu.sample_rate_hz, np.random.default_rng([run, 3])),
         )
 
     @staticmethod
