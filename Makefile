@@ -63,6 +63,8 @@ bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_emulated.py
 	$(BIN)/python bench/bench_fusion.py
 	$(BIN)/python bench/bench_live.py
+	$(BIN)/python bench/bench_rig.py
+	$(BIN)/python bench/bench_noise.py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

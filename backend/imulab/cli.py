@@ -1,5 +1,5 @@
-"""The `imulab` command: sweep, plan check, fit, import, apply, export, train, predict,
-orientation, ports and serve (each one's work is in `imulab.commands`)."""
+"""The `imulab` command: sweep, plan check, fit, noise, import, apply, export, train,
+predict, orientation, ports and serve (each one's work is in `imulab.commands`)."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from imulab.commands.acquisition import cmd_plan_check, cmd_ports, cmd_sweep
 from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_import
 from imulab.commands.fusion import cmd_orientation
 from imulab.commands.learning import cmd_predict, cmd_train
+from imulab.commands.noise import cmd_noise
 from imulab.commands.serve import cmd_serve
 from imulab.devices.faults import FAULTS, NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
@@ -29,6 +30,7 @@ from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
 from imulab.interop.imu_tk import CountsToUnits
 from imulab.interop.units import UNIT_CHOICES
 from imulab.learning.model_file import ModelError
+from imulab.noise.capture import NoiseError
 from imulab.rig.config import RigConfigError
 from imulab.server.settings import SettingsError
 from imulab.storage import StorageError
@@ -48,6 +50,7 @@ USER_ERRORS = (
     StorageError,
     UnknownFault,
     NotInjectable,
+    NoiseError,
 )
 
 
@@ -59,7 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", help="run a sweep and write the sweep CSV")
     sweep.add_argument("--rig", default="sim", help=f"rig back-end: {', '.join(rig_kinds())}")
     sweep.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
-    sweep.add_argument("--plan", default="quick", help="preset (quick, seed) or PLAN.toml")
+    sweep.add_argument(
+        "--plan",
+        default="quick",
+        help="preset (quick, seed), PLAN.toml, or static: one pose held for --duration (noise)",
+    )
+    sweep.add_argument("--duration", help="static: how long to hold, e.g. 3h, 90m, 600s")
+    sweep.add_argument(
+        "--pose", help="static: the pose to hold, Q1,Q2 in degrees (default: mid-range)"
+    )
     sweep.add_argument("--mounts", type=int, help="number of mounts (overrides the plan)")
     sweep.add_argument("--seed", type=int, default=0, help="simulator seed: which IMU part")
     sweep.add_argument(
@@ -130,6 +141,15 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--rig-config", help="rig config TOML (a network header wraps angles)")
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=cmd_export)
+
+    noise = sub.add_parser("noise", help="the IMU's noise from a static capture (Allan)")
+    noise.add_argument("capture", help="a static capture (imulab sweep --plan static)")
+    noise.add_argument("--out", help="write Kalibr's imu.yaml here")
+    noise.add_argument(
+        "--json", help="write the whole report (per axis, the curves) here; - prints it"
+    )
+    noise.add_argument("--rostopic", default="/imu0", help="the imu.yaml's rostopic")
+    noise.set_defaults(func=cmd_noise)
 
     tr = sub.add_parser("train", help="train a network from sweeps to joint angles")
     tr.add_argument("sweeps", nargs="+", help="sweep CSV file(s)")

@@ -7,6 +7,7 @@ import json
 import logging
 import math
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,12 +15,18 @@ from imulab import __version__
 from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import PlanError, resolve_plan
-from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
+from imulab.acquisition.static_capture import (
+    CHUNK_S,
+    StaticProgress,
+    capture_static,
+    parse_duration,
+)
+from imulab.acquisition.sweep_csv import COLUMNS, Row, read_sweep_csv, sweep_meta_path, write_rows
 from imulab.calibration.plan_check import check_plan
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig
-from imulab.rig.config import load_rig_config
+from imulab.rig.config import RigConfig, load_rig_config
 
 log = logging.getLogger("imulab")
 
@@ -66,6 +73,10 @@ class _CsvWriter:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     config = load_rig_config(args.rig_config)
+    if args.plan == "static":
+        return _static(args, config)
+    if args.duration or args.pose:
+        raise PlanError("--duration and --pose are for --plan static")
     plan = resolve_plan(args.plan, args.mounts)
     plan.check_against(config)
     speed = math.inf if args.speed == 0 else args.speed
@@ -171,3 +182,73 @@ def cmd_ports(args: argparse.Namespace) -> int:
     for p in ports:
         sys.stdout.write(f"{p.device:24s} {p.stable_name:40s} {p.description}\n")
     return 0
+
+
+def _static(args: argparse.Namespace, config: RigConfig) -> int:
+    """`imulab sweep --plan static --duration 3h`: one pose held, streamed to the CSV."""
+    if not args.duration:
+        raise PlanError("--plan static needs --duration (e.g. 3h: the random walk needs hours)")
+    duration = parse_duration(args.duration)
+    joints = config.joints
+    if args.pose:
+        try:
+            q1, q2 = (float(v) for v in args.pose.split(","))
+        except ValueError:
+            raise PlanError(f"--pose {args.pose!r}: give Q1,Q2 in degrees, e.g. 135,150") from None
+    else:
+        q1, q2 = ((j.min_deg + j.max_deg) / 2 for j in joints)
+    for joint, q in zip(joints, (q1, q2), strict=True):
+        if not joint.min_deg <= q <= joint.max_deg:
+            raise PlanError(
+                f"--pose: {joint.name} = {q:g}° is outside its limits "
+                f"{joint.min_deg:g}–{joint.max_deg:g}°"
+            )
+    speed = math.inf if args.speed == 0 else args.speed
+    rig = open_rig(args.rig, config, seed=args.seed, speed=speed, run_seed=args.run_seed)
+    rig.remounted(args.installed_mount)
+    out = Path(args.out)
+    partial = out.with_name(out.name + ".partial")
+    started = time.monotonic()
+    log.info(
+        "static capture on rig %s at q1 = %g°, q2 = %g° for %s", args.rig, q1, q2, args.duration
+    )
+
+    def report(p: StaticProgress) -> None:
+        step = max(CHUNK_S, p.duration_s / 20)
+        if p.recorded_s // step != (p.recorded_s - CHUNK_S) // step:
+            left = (
+                (p.duration_s - p.recorded_s)
+                / max(p.recorded_s, 1e-9)
+                * (time.monotonic() - started)
+            )
+            log.info(
+                "static: %.0f of %.0f min recorded (%d samples), about %.0f min left",
+                p.recorded_s / 60,
+                p.duration_s / 60,
+                p.samples,
+                left / 60,
+            )
+
+    with partial.open("w", newline="") as file:
+        file.write(",".join(COLUMNS) + "\n")
+
+        def write(rows: list[Row]) -> None:
+            write_rows(file, rows, header=False)
+            file.flush()
+
+        try:
+            done = capture_static(
+                rig, config, (q1, q2), duration, write, report, mount=args.installed_mount
+            )
+            status = "success"
+        except KeyboardInterrupt:
+            done, status = None, "aborted"
+        finally:
+            rig.close()
+    partial.replace(out)
+    recorded = read_sweep_csv(out)
+    minutes = (recorded.t[-1] / 60) if len(recorded) else 0.0
+    if done is None:
+        log.warning("stopped early: %.1f min kept in %s (still analysable)", minutes, out)
+    log.info("%s: %.1f min of static samples written to %s", status, minutes, out)
+    return 0 if status == "success" else 1

@@ -1,0 +1,105 @@
+"""Kalibr's imu.yaml (and the same figures for VINS, OpenVINS, ORB-SLAM3) from a noise report.
+
+Kalibr wants one continuous-time figure per sensor, in SI units:
+    accelerometer_noise_density  m/s²/√Hz     accelerometer_random_walk  m/s³/√Hz
+    gyroscope_noise_density      rad/s/√Hz    gyroscope_random_walk      rad/s²/√Hz
+The noise density is the Allan deviation's white-noise line at τ = 1 s (N), the random walk
+its rising line's K. Each scalar is the largest of the three axes (Kalibr takes the sensor as
+isotropic; the largest keeps its weighting honest for the worst axis); the per-axis figures
+are in the JSON report.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from imulab.noise.capture import NoiseReport, SensorNoise
+
+G_MPS2 = 9.80665
+TO_SI = {"accelerometer": G_MPS2, "gyroscope": math.pi / 180.0, "magnetometer": 1.0}
+SI_UNIT = {
+    "accelerometer": ("m/s^2/sqrt(Hz)", "m/s^3/sqrt(Hz)"),
+    "gyroscope": ("rad/s/sqrt(Hz)", "rad/s^2/sqrt(Hz)"),
+    "magnetometer": ("uT/sqrt(Hz)", "uT/s/sqrt(Hz)"),
+}
+
+
+def imu_yaml(report: NoiseReport, rostopic: str = "/imu0") -> str:
+    """Kalibr's imu.yaml; NoiseError-free: a sensor the capture lacks is left out, a random
+    walk the capture did not determine is written as measured and flagged in a comment."""
+    lines = [
+        f"# imulab noise model of {report.source}: {report.duration_s / 3600:.2f} h static, "
+        f"{report.samples} samples",
+        "# continuous-time densities (Allan deviation fit); each the largest of its three axes",
+        f"rostopic: {rostopic}",
+        f"update_rate: {report.rate_hz:.3f}  # Hz, from the capture's timestamps",
+    ]
+    for sensor, key in (("accelerometer", "accelerometer"), ("gyroscope", "gyroscope")):
+        noise = report.sensors.get(sensor)
+        if noise is None:
+            lines.append(f"# no {sensor} in the capture")
+            continue
+        density_unit, walk_unit = SI_UNIT[sensor]
+        white, walk = _largest(noise)
+        determined = all(t.random_walk_determined for t in noise.terms)
+        lines.append(f"{key}_noise_density: {white:.6e}  # {density_unit}")
+        note = "" if determined else " (not determined by this capture: record longer)"
+        lines.append(f"{key}_random_walk: {walk:.6e}  # {walk_unit}{note}")
+    return "\n".join(lines) + "\n"
+
+
+def _largest(noise: SensorNoise) -> tuple[float, float]:
+    scale = TO_SI[noise.sensor]
+    return (
+        max(t.white for t in noise.terms) * scale,
+        max(t.random_walk for t in noise.terms) * scale,
+    )
+
+
+def report_json(report: NoiseReport) -> dict[str, Any]:
+    """The whole report: per axis N, B (with its τ), K and R with σ, in the CSV's units and in
+    SI; the Allan deviation curves for plotting."""
+    sensors: dict[str, Any] = {}
+    for name, noise in report.sensors.items():
+        scale = TO_SI[name]
+        sensors[name] = {
+            "unit": noise.unit,
+            "axes": {
+                axis: {
+                    "white_noise_density": term.white,
+                    "white_noise_density_std": term.white_std,
+                    "bias_instability": term.bias_instability,
+                    "bias_instability_tau_s": term.bias_instability_tau_s,
+                    "random_walk": term.random_walk,
+                    "random_walk_std": term.random_walk_std,
+                    "random_walk_determined": term.random_walk_determined,
+                    "rate_ramp_per_s": term.ramp,
+                    "si": {
+                        "white_noise_density": term.white * scale,
+                        "random_walk": term.random_walk * scale,
+                        "units": list(SI_UNIT[name]),
+                    },
+                }
+                for axis, term in zip("xyz", noise.terms, strict=True)
+            },
+            "allan": [
+                {
+                    "tau_s": curve.tau_s.tolist(),
+                    "adev": curve.adev.tolist(),
+                    "lower": curve.lower.tolist(),
+                    "upper": curve.upper.tolist(),
+                }
+                for curve in noise.curves
+            ],
+        }
+    return {
+        "format": "imulab-noise",
+        "version": 1,
+        "source": report.source,
+        "rate_hz": report.rate_hz,
+        "duration_s": report.duration_s,
+        "samples": report.samples,
+        "sensors": sensors,
+        "warnings": report.warnings,
+    }

@@ -1,0 +1,1 @@
+"""The IMU's noise from a static capture: Allan deviation and the standard noise terms."""

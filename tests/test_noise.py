@@ -1,0 +1,240 @@
+"""The IMU's noise from a static capture (issue 15): the simulator's bias random walk and
+white noise recovered by the Allan deviation fit within the reported σ, Kalibr's imu.yaml in
+Kalibr's units, and captures that cannot give a noise model refused with the reason."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from imulab.acquisition.executor import SweepControl
+from imulab.acquisition.static_capture import capture_static, parse_duration
+from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, read_sweep_csv, write_rows
+from imulab.cli import main
+from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
+from imulab.devices.sim.rig import SimRig
+from imulab.noise.allan import allan_deviation, fit_noise_terms
+from imulab.noise.capture import NoiseError, analyse_capture
+from imulab.rig.config import RigConfig
+
+ACC_WALK_G = 2e-5  # g/√s: the walk overtakes the white noise near τ = 20 s
+GYRO_WALK_DPS = 1e-3  # °/s/√s
+
+
+def drifting(config: RigConfig, **simulator: Any) -> RigConfig:
+    sim = config.simulator.model_copy(
+        update={"acc_random_walk_g": ACC_WALK_G, "gyro_random_walk_dps": GYRO_WALK_DPS, **simulator}
+    )
+    return config.model_copy(update={"simulator": sim})
+
+
+def record_static(
+    config: RigConfig, path: Path, minutes: float, seed: int = 3, abort_after: int | None = None
+) -> SweepData:
+    """A static capture of the simulated rig written to `path` chunk by chunk, as the CLI does."""
+    control = SweepControl()
+    chunks = 0
+    with path.open("w", newline="") as file:
+        file.write(",".join(COLUMNS) + "\n")
+
+        def write(rows: list[Row]) -> None:
+            nonlocal chunks
+            write_rows(file, rows, header=False)
+            chunks += 1
+            if abort_after is not None and chunks == abort_after:
+                control.abort()
+
+        rig = SimRig(config, seed=seed)
+        capture_static(rig, config, (135.0, 150.0), minutes * 60, write, control=control)
+    return read_sweep_csv(path)
+
+
+@pytest.fixture(scope="module")
+def capture(rig_config: RigConfig, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("noise") / "static.csv"
+    record_static(drifting(rig_config), path, minutes=20)
+    return path
+
+
+def test_the_simulated_noise_and_random_walk_are_recovered_within_three_sigma(
+    capture: Path, rig_config: RigConfig
+) -> None:
+    report = analyse_capture(read_sweep_csv(capture))
+    rate = rig_config.imu.sample_rate_hz
+    assert report.rate_hz == pytest.approx(rate, rel=1e-3)
+    assert report.duration_s == pytest.approx(1200, abs=1)
+    truth = {  # per-line noise is independent: its density is σ/√rate
+        "accelerometer": (ACC_NOISE_G / np.sqrt(rate), ACC_WALK_G),
+        "gyroscope": (GYRO_NOISE_DPS / np.sqrt(rate), GYRO_WALK_DPS),
+    }
+    z_walk = []
+    for sensor, (white, walk) in truth.items():
+        for term in report.sensors[sensor].terms:
+            assert abs(term.white - white) < 3 * term.white_std, (sensor, term, white)
+            assert term.random_walk_determined, (sensor, term)
+            assert term.random_walk_std < 0.3 * walk  # 20 minutes see it this well
+            z_walk.append((term.random_walk - walk) / term.random_walk_std)
+    # six axes' random walks, each from the few long-τ clusters of a 20 min record
+    assert max(np.abs(z_walk)) < 3.5 and np.sqrt(np.mean(np.square(z_walk))) < 2.0, z_walk
+    mag = report.sensors["magnetometer"].terms
+    assert all(abs(t.white - MAG_NOISE_UT / np.sqrt(rate)) < 3 * t.white_std for t in mag)
+    assert not any("random walk" in w for w in report.warnings)
+
+
+def test_kalibrs_imu_yaml_is_in_kalibrs_units(capture: Path, tmp_path: Path) -> None:
+    yaml_path, json_path = tmp_path / "imu.yaml", tmp_path / "noise.json"
+    assert main(["noise", str(capture), "--out", str(yaml_path), "--json", str(json_path)]) == 0
+    kalibr = yaml.safe_load(yaml_path.read_text())
+    report = analyse_capture(read_sweep_csv(capture))
+    acc, gyro = report.sensors["accelerometer"].terms, report.sensors["gyroscope"].terms
+    assert kalibr["rostopic"] == "/imu0"
+    assert kalibr["update_rate"] == pytest.approx(report.rate_hz, rel=1e-4)
+    assert kalibr["accelerometer_noise_density"] == pytest.approx(
+        max(t.white for t in acc) * 9.80665, rel=1e-5
+    )
+    assert kalibr["accelerometer_random_walk"] == pytest.approx(
+        max(t.random_walk for t in acc) * 9.80665, rel=1e-5
+    )
+    assert kalibr["gyroscope_noise_density"] == pytest.approx(
+        np.radians(max(t.white for t in gyro)), rel=1e-5
+    )
+    assert kalibr["gyroscope_random_walk"] == pytest.approx(
+        np.radians(max(t.random_walk for t in gyro)), rel=1e-5
+    )
+    # an MPU-9250's figures as Kalibr users report them: ~2e-3 m/s²/√Hz, ~1e-4 rad/s/√Hz
+    assert 1e-3 < kalibr["accelerometer_noise_density"] < 5e-3
+    assert 5e-5 < kalibr["gyroscope_noise_density"] < 5e-4
+    full = __import__("json").loads(json_path.read_text())
+    curve = full["sensors"]["gyroscope"]["allan"][0]
+    assert len(curve["tau_s"]) == len(curve["adev"]) > 10
+    assert all(
+        lo < a < hi for lo, a, hi in zip(curve["lower"], curve["adev"], curve["upper"], strict=True)
+    )
+
+
+def test_a_short_capture_says_its_random_walk_needs_longer(
+    rig_config: RigConfig, tmp_path: Path
+) -> None:
+    data = record_static(rig_config, tmp_path / "short.csv", minutes=3)  # no walk simulated
+    report = analyse_capture(data)
+    assert any(
+        "random walk is not determined" in w and "record at least" in w for w in report.warnings
+    )
+    # the white noise is measured all the same
+    rate = rig_config.imu.sample_rate_hz
+    gyro = report.sensors["gyroscope"].terms
+    assert all(abs(t.white - GYRO_NOISE_DPS / np.sqrt(rate)) < 3 * t.white_std for t in gyro)
+
+
+def test_a_capture_stopped_early_keeps_what_it_recorded(
+    rig_config: RigConfig, tmp_path: Path
+) -> None:
+    data = record_static(rig_config, tmp_path / "stopped.csv", minutes=30, abort_after=7)
+    assert 60 < data.t[-1] < 90  # seven 10 s chunks, not the 30 minutes asked for
+    assert set(np.unique(data.pose)) == {0}
+    assert analyse_capture(data).sensors["gyroscope"].terms[0].white > 0
+
+
+def _static(minutes: float = 3.0, rate: float = 50.0, seed: int = 0) -> SweepData:
+    rng = np.random.default_rng(seed)
+    n = int(minutes * 60 * rate)
+    t = np.arange(n) / rate
+    acc = rng.normal(0, 1e-3, (n, 3)) + np.array([0.0, 0.0, 1.0])
+    gyro = rng.normal(0, 0.05, (n, 3))
+    mag = rng.normal(0, 0.3, (n, 3)) + np.array([20.0, 0.0, -10.0])
+    zeros = np.zeros((n, 2))
+    return SweepData(
+        t,
+        np.zeros(n, np.int64),
+        np.zeros(n, np.int64),
+        zeros,
+        zeros,
+        acc,
+        gyro,
+        mag,
+        np.full(n, 30.0),
+        "capture.csv",
+    )
+
+
+def test_captures_that_cannot_give_a_noise_model_are_refused_with_the_reason() -> None:
+    good = _static()
+    analyse_capture(good)  # the baseline passes
+    tilted = good.acc_g.copy()
+    tilted[3000:3600] += [0.05, 0.0, 0.0]  # picked up at t = 60–72 s
+    with pytest.raises(NoiseError, match=r"not static: the accelerometer.*t = 60 s and 72 s"):
+        analyse_capture(replace(good, acc_g=tilted))
+    with pytest.raises(NoiseError, match="lasts 30 s; a noise analysis needs at least 60 s"):
+        analyse_capture(_static(minutes=0.5))
+    stuck = good.t.copy()
+    stuck[100] = stuck[99]
+    with pytest.raises(NoiseError, match="repeat or go back at row 100"):
+        analyse_capture(replace(good, t=stuck))
+    slower = np.concatenate([good.t[:4500], good.t[4500] + (good.t[4500:] - good.t[4500]) * 2])
+    with pytest.raises(NoiseError, match=r"rate changes from 50.00 Hz .* to 25.00 Hz"):
+        analyse_capture(replace(good, t=slower))
+    gapped = good.t.copy()
+    gapped[5000:] += 5.0  # 5 s lost of 180: too much
+    with pytest.raises(NoiseError, match=r"gap\(s\) in the timestamps lose 5.0 s"):
+        analyse_capture(replace(good, t=gapped))
+    small_gap = good.t.copy()
+    small_gap[5000:] += 0.5
+    assert any("gap(s)" in w for w in analyse_capture(replace(good, t=small_gap)).warnings)
+    no_gyro = replace(good, gyro_dps=np.full_like(good.gyro_dps, np.nan))
+    report = analyse_capture(no_gyro)  # an e-compass: its noise without a gyroscope
+    assert "gyroscope" not in report.sensors and any("no gyroscope" in w for w in report.warnings)
+
+
+def test_a_sweep_is_not_a_static_capture(
+    seed_sweep: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, data = seed_sweep
+    path = tmp_path / "sweep.csv"
+    with path.open("w", newline="") as file:
+        write_rows(file, data.rows())
+    assert main(["noise", str(path)]) == 2
+    assert "is not static" in capsys.readouterr().err
+
+
+def test_bad_durations_and_poses_are_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    assert parse_duration("3h") == 10800 and parse_duration("90m") == 5400
+    assert parse_duration("600") == parse_duration("600s") == 600
+    out = str(tmp_path / "x.csv")
+    for argv, words in (
+        (["sweep", "--plan", "static", "--out", out], "needs --duration"),
+        (["sweep", "--plan", "static", "--duration", "forever", "--out", out], "give a length"),
+        (["sweep", "--plan", "static", "--duration", "100h", "--out", out], "up to 48 h"),
+        (
+            ["sweep", "--plan", "static", "--duration", "1m", "--pose", "400,0", "--out", out],
+            "outside its limits",
+        ),
+        (["sweep", "--plan", "quick", "--duration", "1m", "--out", out], "for --plan static"),
+    ):
+        assert main(argv) == 2
+        assert words in capsys.readouterr().err
+    assert not Path(out).exists()
+
+
+def test_the_allan_fit_is_honest_about_its_sigma_over_simulated_parts() -> None:
+    """White noise and random walk drawn directly, 20 parts: the errors in reported σ."""
+    rate, n = 100.0, 100 * 1200
+    z_white, z_walk = [], []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        white, walk = 0.01, 0.002
+        x = rng.normal(0, white * np.sqrt(rate), n) + np.cumsum(
+            rng.normal(0, walk / np.sqrt(rate), n)
+        )
+        terms = fit_noise_terms(allan_deviation(x, rate))
+        z_white.append((terms.white - white) / terms.white_std)
+        z_walk.append((terms.random_walk - walk) / terms.random_walk_std)
+    rms = [float(np.sqrt(np.mean(np.square(z)))) for z in (z_white, z_walk)]
+    assert all(0.4 < r < 1.6 for r in rms), rms
+    assert max(np.abs(z_white).max(), np.abs(z_walk).max()) < 4
