@@ -19,11 +19,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import sys
-import time
-from collections.abc import Callable
 
 import numpy as np
 
+from bench_fit import best_of  # bench/ is on the path: these run as scripts
 from imulab.acquisition.memory import record
 from imulab.acquisition.plans import resolve_plan
 from imulab.calibration.contract import Calibration
@@ -31,15 +30,6 @@ from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg
 from imulab.rig.config import RigConfig, load_rig_config
-
-
-def best_of(fn: Callable[[], object], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def nominal(config: RigConfig) -> RigConfig:
