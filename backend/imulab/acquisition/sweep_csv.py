@@ -251,6 +251,12 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
     for name in ("mount", "pose"):
         if not np.all(col[name] == np.round(col[name])):
             raise SweepCsvError(f"{source}: column {name} must hold whole numbers")
+    return sweep_from_columns(col, source, has_torque="torque" in index)
+
+
+def sweep_from_columns(col: dict[str, Arr], source: str, has_torque: bool = True) -> SweepData:
+    """A sweep from its contract columns by name; `has_torque` False: the table had no
+    torque column (servo 2 held throughout)."""
     return SweepData(
         t=col["t"],
         mount=col["mount"].astype(np.int64),
@@ -262,7 +268,7 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
         mag_uT=np.column_stack([col["mx"], col["my"], col["mz"]]),
         temp_c=col["temp"],
         source=source,
-        torque=col["torque"] if "torque" in index else None,
+        torque=col["torque"] if has_torque else None,
     )
 
 

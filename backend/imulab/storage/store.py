@@ -23,7 +23,7 @@ import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
 from imulab.acquisition.documents import Document, PoseDone, RunStart, RunStop, summary
-from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData
+from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
 from imulab.rig.config import RigConfig
 from imulab.storage import migrate
 from imulab.storage.engine import StorageError, database_url, hide_password, make_engine, reason
@@ -333,19 +333,7 @@ class Storage:
             [[np.nan if v is None else v for v in r] for r in rows], dtype=float
         ).reshape(len(rows), len(COLUMNS))
         col = {name: table[:, i] for i, name in enumerate(COLUMNS)}
-        return SweepData(
-            t=col["t"],
-            mount=col["mount"].astype(np.int64),
-            pose=col["pose"].astype(np.int64),
-            q_cmd_deg=np.column_stack([col["q1_cmd"], col["q2_cmd"]]),
-            q_deg=np.column_stack([col["q1"], col["q2"]]),
-            acc_g=np.column_stack([col["ax"], col["ay"], col["az"]]),
-            gyro_dps=np.column_stack([col["gx"], col["gy"], col["gz"]]),
-            mag_uT=np.column_stack([col["mx"], col["my"], col["mz"]]),
-            temp_c=col["temp"],
-            source=f"run {run_id}",
-            torque=col["torque"],
-        )
+        return sweep_from_columns(col, f"run {run_id}")
 
     # --- calibrations ---------------------------------------------------------------------
     def add_calibration(self, run_id: str, method: str, calibration_json: str) -> str:
