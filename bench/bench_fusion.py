@@ -1,5 +1,7 @@
-"""The orientation filter's cost per sample (pure Python Mahony, one core), and its error on a
-simulated two-mount seed-plan sweep against the rig's own orientation."""
+"""The orientation filters' cost per sample (one core: the error-state Kalman filter, numpy on
+6×6 matrices; Mahony's, pure Python), and their error against the rig's own orientation on a
+simulated two-mount seed-plan sweep and on the quick plan's (issue 15's targets there: ≤ 0.2°
+RMS static, ≤ 1.0° moving)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from imulab.acquisition.plans import resolve_plan
 from imulab.calibration.contract import identity_calibration
 from imulab.calibration.fit import fit
 from imulab.devices.sim.rig import SimRig
+from imulab.fusion.filters import FILTERS
 from imulab.fusion.scoring import fuse, score
 from imulab.rig.config import load_rig_config
 
@@ -20,20 +23,31 @@ def main() -> None:
     full = fit([data], "full", rig=config)
     seed = fit([data], "seed", rig=config)
     _, field = full.rig_frame("the benchmark")
-    t0 = time.perf_counter()
-    fuse(full, data, field)
-    per_sample = (time.perf_counter() - t0) / len(data)
-    print(
-        f"Mahony filter: {per_sample * 1e6:.1f} µs per sample ({len(data)} samples); "
-        f"the 67 Hz stream needs {67 * per_sample * 100:.2f} % of a core"
-    )
-    report = score({"raw": identity_calibration(), "seed": seed, "full": full}, full, data, config)
-    for name, parts in report.items():
+    for kind in FILTERS:
+        t0 = time.perf_counter()
+        fuse(full, data, field, kind=kind)
+        per_sample = (time.perf_counter() - t0) / len(data)
         print(
-            f"{name:5s} static RMS {parts['static']['rms_deg']:.3f}° max "
-            f"{parts['static']['max_deg']:.2f}° | moving RMS {parts['moving']['rms_deg']:.3f}°"
-            f" max {parts['moving']['max_deg']:.2f}°"
+            f"{kind} filter: {per_sample * 1e6:.1f} µs per sample ({len(data)} samples); "
+            f"the 67 Hz stream needs {67 * per_sample * 100:.2f} % of a core"
         )
+    calibrations = {"raw": identity_calibration(), "seed": seed, "full": full}
+    for kind in FILTERS:
+        report = score(calibrations, full, data, config, kind=kind)
+        for name, parts in report.items():
+            print(f"seed plan, {kind:6s} {name:5s} " + figures(parts))
+    _, quick = record(SimRig(config, seed=0), config, resolve_plan("quick", mounts=2), "bench")
+    quick_full = fit([quick], "full", rig=config)
+    for kind in FILTERS:
+        parts = score({"full": quick_full}, quick_full, quick, config, kind=kind)["full"]
+        print(f"quick plan, {kind:6s} full  " + figures(parts))
+
+
+def figures(parts: dict[str, dict[str, float]]) -> str:
+    return (
+        f"static RMS {parts['static']['rms_deg']:.3f}° max {parts['static']['max_deg']:.2f}° | "
+        f"moving RMS {parts['moving']['rms_deg']:.3f}° max {parts['moving']['max_deg']:.2f}°"
+    )
 
 
 if __name__ == "__main__":

@@ -177,6 +177,15 @@ def build_parser() -> argparse.ArgumentParser:
     ori.add_argument("--compare", nargs="*", help="other calibrations to score beside it")
     ori.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     ori.add_argument("--json", action="store_true")
+    ori.add_argument(
+        "--filter",
+        default="both",
+        choices=["both", "eskf", "mahony"],
+        help="which filter to score (default both: the Kalman filter, then Mahony's)",
+    )
+    ori.add_argument(
+        "--out", help="write every sample's fused orientation (Kalman filter) and its 1σ as CSV"
+    )
     ori.set_defaults(func=cmd_orientation)
 
     plan = sub.add_parser("plan", help="plans: check one before anything moves")

@@ -1218,7 +1218,8 @@ export interface components {
         };
         /**
          * FusionConfig
-         * @description The live orientation filter's gains (Mahony) and its disturbance tolerances.
+         * @description The live orientation filter: which (an error-state Kalman filter driven by the
+         *     calibration's noise, or Mahony's with fixed gains), Mahony's gains, and the tolerances.
          */
         FusionConfig: {
             /**
@@ -1226,6 +1227,17 @@ export interface components {
              * @default 0.1
              */
             acc_norm_tolerance: number;
+            /**
+             * Filter
+             * @default eskf
+             * @enum {string}
+             */
+            filter: "eskf" | "mahony";
+            /**
+             * Gyro Bias Walk Dps
+             * @default 0.001
+             */
+            gyro_bias_walk_dps: number;
             /**
              * Ki
              * @default 0.02

@@ -1,40 +1,90 @@
-"""`imulab orientation`: sensor fusion scored against the rig."""
+"""`imulab orientation`: sensor fusion scored against the rig, and the fused track written."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
-from imulab.acquisition.sweep_csv import read_sweep_csv
-from imulab.calibration.contract import identity_calibration, load_calibration
-from imulab.fusion.scoring import score
-from imulab.rig.config import load_rig_config
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv
+from imulab.calibration.contract import Calibration, identity_calibration, load_calibration
+from imulab.commands.calibration import write_atomically
+from imulab.fusion.filters import FILTERS, FilterKind
+from imulab.fusion.scoring import fuse_track, score, servo_field_imu
+from imulab.rig.config import RigConfig, load_rig_config
+from imulab.rig.kinematics import RigKinematics
+
+log = logging.getLogger("imulab")
 
 
 def cmd_orientation(args: argparse.Namespace) -> int:
-    """Fused orientation against the rig's, for raw readings and each calibration."""
+    """Fused orientation against the rig's, for raw readings and each calibration, through
+    each filter asked for; `--out` writes the calibration's fused track."""
     rig = load_rig_config(args.rig_config)
     data = read_sweep_csv(args.sweep)
     reference = load_calibration(args.calibration)
+    if args.out:
+        write_track(Path(args.out), reference, data, rig)
+    if not data.has_joint_angles and args.out:
+        return 0  # a capture without a rig: the track is all there is to give
     calibrations = {"raw": identity_calibration()}
     for path in args.compare or []:
         calibrations[Path(path).stem] = load_calibration(path)
     calibrations[Path(args.calibration).stem] = reference
-    report = score(calibrations, reference, data, rig)
-    if args.json:
-        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+    kinds: tuple[FilterKind, ...] = FILTERS if args.filter == "both" else (args.filter,)
+    report = {kind: score(calibrations, reference, data, rig, kind=kind) for kind in kinds}
+    if args.json:  # each name's figures through the first filter, and per filter beside them
+        first = report[kinds[0]]
+        out = {
+            name: {**parts, "filters": {kind: report[kind][name] for kind in kinds}}
+            for name, parts in first.items()
+        }
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
         return 0
     sys.stdout.write(
-        f"{'sensors':24s} {'static RMS°':>12s} {'static max°':>12s} "
+        f"{'sensors (filter)':28s} {'static RMS°':>12s} {'static max°':>12s} "
         f"{'moving RMS°':>12s} {'moving max°':>12s}\n"
     )
-    for name, parts in report.items():
-        cells = [parts[p][k] for p in ("static", "moving") for k in ("rms_deg", "max_deg")]
-        sys.stdout.write(
-            f"{name:24s} "
-            + " ".join(f"{c:12.3f}" if c is not None else f"{'-':>12s}" for c in cells)
-            + "\n"
-        )
+    for kind, by_name in report.items():
+        for name, parts in by_name.items():
+            cells = [parts[p][k] for p in ("static", "moving") for k in ("rms_deg", "max_deg")]
+            sys.stdout.write(
+                f"{f'{name} ({kind})':28s} "
+                + " ".join(f"{c:12.3f}" if c is not None else f"{'-':>12s}" for c in cells)
+                + "\n"
+            )
     return 0
+
+
+def write_track(path: Path, cal: Calibration, data: SweepData, rig: RigConfig) -> None:
+    """Every sample's fused orientation through the Kalman filter: t, qw, qx, qy, qz
+    (world ← sensor: the rig's world frame when the calibration has mounts, else a
+    magnetic-north frame, x north, z up) and sigma_deg, the orientation's 1σ."""
+    if cal.mounts and cal.earth_field is not None:
+        mounts, field = cal.rig_frame("the fused track")
+        kinematics = RigKinematics(rig, cal.rig_geometry())
+        rig_field = servo_field_imu(data, mounts, kinematics) if data.has_joint_angles else None
+    else:
+        field, rig_field = _north_frame_field(cal, data), None
+    R, sigma = fuse_track(cal, data, field, rig_field_imu=rig_field, kind="eskf", fusion=rig.fusion)
+    x, y, z, w = Rotation.from_matrix(R).as_quat().T
+    table = np.column_stack([data.t, w, x, y, z, sigma])
+    lines = ["t,qw,qx,qy,qz,sigma_deg"] + [
+        f"{r[0]:.6f},{r[1]:.8f},{r[2]:.8f},{r[3]:.8f},{r[4]:.8f},{r[5]:.4f}" for r in table
+    ]
+    write_atomically(path, "\n".join(lines) + "\n")
+    log.info("fused orientation of %d samples written to %s", len(table), path)
+
+
+def _north_frame_field(cal: Calibration, data: SweepData) -> np.ndarray:
+    """The field in a frame with x magnetic north and z up, from the first still seconds."""
+    acc, _, mag = cal.apply(data.acc_g[:100], data.gyro_dps[:100], data.mag_uT[:100])
+    up = acc.mean(axis=0) / np.linalg.norm(acc.mean(axis=0))
+    m = mag.mean(axis=0)
+    vertical = float(m @ up)
+    return np.array([float(np.linalg.norm(m - vertical * up)), 0.0, vertical])

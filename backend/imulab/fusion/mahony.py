@@ -35,7 +35,7 @@ class MahonyGains:
 
     @classmethod
     def from_config(cls, config: FusionConfig) -> MahonyGains:
-        return cls(**config.model_dump())
+        return cls(**config.model_dump(exclude={"filter", "gyro_bias_walk_dps"}))
 
 
 @dataclass

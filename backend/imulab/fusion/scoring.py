@@ -12,8 +12,9 @@ from scipy.spatial.transform import Rotation
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
-from imulab.fusion.mahony import MahonyFilter, MahonyGains
-from imulab.rig.config import RigConfig
+from imulab.fusion.filters import FilterKind, OrientationFilter, make_filter, sigma_deg
+from imulab.fusion.mahony import MahonyGains
+from imulab.rig.config import FusionConfig, RigConfig
 from imulab.rig.kinematics import RigKinematics
 
 Arr = NDArray[np.float64]
@@ -58,23 +59,46 @@ def fuse(
     field_world: Arr,
     gains: MahonyGains = DEFAULT_GAINS,
     rig_field_imu: Arr | None = None,
+    kind: FilterKind = "mahony",
+    fusion: FusionConfig | None = None,
 ) -> Arr:
-    """(n, 3, 3) fused R_world_imu for every row, with `sensors` applied to the readings and
-    the rig's own field (`rig_field_imu`, µT per row) taken off the magnetometer's."""
+    """(n, 3, 3) fused R_world_imu for every row (fuse_track's orientation)."""
+    return fuse_track(sensors, data, field_world, gains, rig_field_imu, kind, fusion)[0]
+
+
+def fuse_track(
+    sensors: Calibration,
+    data: SweepData,
+    field_world: Arr,
+    gains: MahonyGains = DEFAULT_GAINS,
+    rig_field_imu: Arr | None = None,
+    kind: FilterKind = "mahony",
+    fusion: FusionConfig | None = None,
+) -> tuple[Arr, Arr]:
+    """((n, 3, 3) fused R_world_imu, (n,) its 1σ in degrees, NaN for Mahony) for every row,
+    with `sensors` applied to the readings and the rig's own field (`rig_field_imu`, µT per
+    row) taken off the magnetometer's; the filter starts again at each remount."""
     if not (data.has_magnetometer and data.has_gyroscope):
         missing = "magnetometer" if not data.has_magnetometer else "gyroscope"
         raise FitError(f"{data.source} has no {missing}: fusion needs all three sensors")
     acc, gyro, mag = sensors.apply(data.acc_g, data.gyro_dps, data.mag_uT)
     if rig_field_imu is not None:
         mag = mag - rig_field_imu
-    filt = MahonyFilter(field_world, gains)
+    fusion = fusion or FusionConfig()
+
+    def fresh() -> OrientationFilter:
+        return make_filter(kind, field_world, fusion, sensors.noise, gains)
+
+    filt = fresh()
     quats = np.empty((len(data), 4))
+    sigmas = np.empty(len(data))
     dt = np.diff(data.t, prepend=data.t[0])
     for i in range(len(data)):
         if i > 0 and data.mount[i] != data.mount[i - 1]:
-            filt = MahonyFilter(field_world, gains)  # remounted: start again
+            filt = fresh()  # remounted: start again
         quats[i] = filt.update(gyro[i], acc[i], mag[i], float(dt[i]))
-    return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix()
+        sigmas[i] = sigma_deg(filt)
+    return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix(), sigmas
 
 
 def orientation_errors(
@@ -97,8 +121,10 @@ def score(
     data: SweepData,
     rig: RigConfig,
     gains: MahonyGains | None = None,
+    kind: FilterKind | None = None,
 ) -> dict[str, Any]:
-    """RMS and max error, static and moving, for each named calibration of the sensors."""
+    """RMS and max error, static and moving, for each named calibration of the sensors,
+    through the filter `kind` (default: the rig config's)."""
     if not data.has_joint_angles:
         raise FitError(f"{data.source} has no joint angles to score against")
     mounts, field = reference.rig_frame("scoring against the rig")
@@ -111,7 +137,7 @@ def score(
     scored = data.t >= np.array([starts[int(m)] for m in data.mount]) + SETTLING_S
     out: dict[str, Any] = {}
     for name, cal in calibrations.items():
-        fused = fuse(cal, data, field, gains, rig_field)
+        fused = fuse(cal, data, field, gains, rig_field, kind or rig.fusion.filter, rig.fusion)
         err = orientation_errors(fused, data, mounts, kinematics)
         parts = {"static": scored & (data.pose >= 0), "moving": scored & (data.pose < 0)}
         out[name] = {

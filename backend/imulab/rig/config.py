@@ -191,8 +191,11 @@ class QualityGates(_Strict):
 
 
 class FusionConfig(_Strict):
-    """The live orientation filter's gains (Mahony) and its disturbance tolerances."""
+    """The live orientation filter: which (an error-state Kalman filter driven by the
+    calibration's noise, or Mahony's with fixed gains), Mahony's gains, and the tolerances."""
 
+    filter: Literal["eskf", "mahony"] = "eskf"
+    gyro_bias_walk_dps: Annotated[float, Field(gt=0.0)] = 1e-3  # °/s/√s (eskf; imulab noise)
     kp: Annotated[float, Field(ge=0.0)] = 1.0  # 1/s
     ki: Annotated[float, Field(ge=0.0)] = 0.02  # 1/s²
     mag_norm_tolerance: Annotated[float, Field(gt=0.0)] = 0.1

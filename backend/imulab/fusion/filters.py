@@ -1,0 +1,61 @@
+"""Which orientation filter runs: one place that builds it from the rig config's [fusion]
+table and the calibration's noise figures."""
+
+from __future__ import annotations
+
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imulab.calibration.contract import NoiseFigures
+from imulab.fusion.eskf import EskfFilter, EskfNoise
+from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.rig.config import FusionConfig
+
+Arr = NDArray[np.float64]
+FilterKind = Literal["eskf", "mahony"]
+FILTERS: tuple[FilterKind, ...] = ("eskf", "mahony")
+
+
+class OrientationFilter(Protocol):
+    """Calibrated samples in, R_world_imu out (q: w, x, y, z)."""
+
+    initialised: bool
+    mag_rejected: int
+
+    def update(self, gyro_dps: Arr, acc_g: Arr, mag_uT: Arr, dt_s: float) -> Arr: ...
+
+
+def eskf_noise(noise: NoiseFigures | None, fusion: FusionConfig) -> EskfNoise:
+    """The filter's noise from the calibration's per-sample figures (the defaults, a
+    datasheet MPU-9250's, where the calibration has none) and the config's tolerances."""
+    default = EskfNoise()
+    figures = noise or NoiseFigures()
+    return EskfNoise(
+        acc_g=figures.acc_g or default.acc_g,
+        gyro_dps=figures.gyro_dps or default.gyro_dps,
+        mag_uT=figures.mag_uT or default.mag_uT,
+        bias_walk_dps=fusion.gyro_bias_walk_dps,
+        acc_norm_tolerance=fusion.acc_norm_tolerance,
+        mag_norm_tolerance=fusion.mag_norm_tolerance,
+    )
+
+
+def make_filter(
+    kind: FilterKind,
+    field_world: Arr,
+    fusion: FusionConfig,
+    noise: NoiseFigures | None = None,
+    gains: MahonyGains | None = None,
+) -> OrientationFilter:
+    """A fresh filter of `kind` in the world frame of `field_world` (µT); `gains` overrides
+    the config's Mahony gains."""
+    if kind == "eskf":
+        return EskfFilter(field_world, eskf_noise(noise, fusion))
+    return MahonyFilter(field_world, gains or MahonyGains.from_config(fusion))
+
+
+def sigma_deg(filt: OrientationFilter) -> float:
+    """The filter's 1σ orientation uncertainty (deg); NaN for a filter that keeps none."""
+    return filt.sigma_deg if isinstance(filt, EskfFilter) else float("nan")
