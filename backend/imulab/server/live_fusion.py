@@ -1,5 +1,6 @@
-"""Fusion on the live stream: the active calibration applied to each sample, the Mahony
-filter's orientation, and its angle to the rig's DH orientation when there is a rig.
+"""Fusion on the live stream: the active calibration applied to each sample, the filter's
+orientation (the rig config's: the Kalman filter, with its 1σ, or Mahony's), and its angle to
+the rig's DH orientation when there is a rig.
 
 On a calibrated rig (its geometry: the tilt, servo 2's axis, the pots, servo 2's magnets)
 the rig's orientation is the one the rig calibration gives, in the level frame, and servo
@@ -16,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
-from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.fusion.filters import OrientationFilter, make_filter, sigma_deg
 from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import RigKinematics
@@ -40,8 +41,8 @@ class LiveFusion:
         self.field_world: Arr | None = (
             None if field is None else np.asarray(field.world_uT, dtype=float)
         )
-        self.gains = MahonyGains.from_config(rig.fusion)
-        self.filter: MahonyFilter | None = None
+        self.fusion = rig.fusion
+        self.filter: OrientationFilter | None = None
         self._gravity: list[float] = []
         self.note: str | None = (
             None
@@ -53,14 +54,14 @@ class LiveFusion:
         )
         self._last_t: float | None = None
 
-    def _start(self, acc: Arr, mag: Arr) -> MahonyFilter:
+    def _start(self, acc: Arr, mag: Arr) -> OrientationFilter:
         if self.field_world is None:
             # no rig frame: a magnetic-north frame from the first sample (x north, z up)
             up = acc / np.linalg.norm(acc)
             vertical = float(mag @ up)
             horizontal = float(np.linalg.norm(mag - vertical * up))
             self.field_world = np.array([horizontal, 0.0, vertical])
-        return MahonyFilter(self.field_world, self.gains)
+        return make_filter(self.fusion.filter, self.field_world, self.fusion, self.cal.noise)
 
     def update(
         self, sample: ImuSample, q_deg: tuple[float, float] | None, mount: int
@@ -86,10 +87,13 @@ class LiveFusion:
         dt = 0.0 if self._last_t is None else max(0.0, sample.t_s - self._last_t)
         self._last_t = sample.t_s
         w, x, y, z = self.filter.update(gyro, acc, mag, dt)
+        sigma = sigma_deg(self.filter)
         out: dict[str, Any] = {
             "wxyz": [float(w), float(x), float(y), float(z)],
             "calibration": self.cal_id,
             "note": self.note,
+            "filter": self.fusion.filter,
+            "sigma_deg": None if np.isnan(sigma) else sigma,
         }
         R_fused = Rotation.from_quat([x, y, z, w]).as_matrix()
         if q_deg is not None and mount in self.mounts:

@@ -65,7 +65,7 @@ class LiveView:
         if goal is not None and scene.commanded != (*goal, mount):
             scene.update_commanded(*goal, mount)
         if fused is not None and "R_world_imu" in fused:
-            scene.update_fused(fused["R_world_imu"], fused.get("error_deg"))
+            scene.update_fused(fused["R_world_imu"], fused.get("error_deg"), fused.get("sigma_deg"))
 
     def document(self, doc: Document) -> None:
         self.documents.publish(summary(doc))

@@ -172,8 +172,11 @@ class RigScene:
                 None if handle is None else (np.asarray(handle.wxyz), np.asarray(handle.position))
             )
 
-    def update_fused(self, R_world_imu: np.ndarray, error_deg: float | None) -> None:
-        """The IMU box at the fused orientation, beside the rig, and its angle to the rig's."""
+    def update_fused(
+        self, R_world_imu: np.ndarray, error_deg: float | None, sigma_deg: float | None = None
+    ) -> None:
+        """The IMU box at the fused orientation, beside the rig, its angle to the rig's and the
+        filter's 1σ (a cone of that half-angle would be sub-pixel: it is written instead)."""
         now = time.monotonic()
         if now - self._last_fused < MIN_UPDATE_INTERVAL_S:
             return
@@ -194,9 +197,10 @@ class RigScene:
                     position=(FUSED_POSITION[0], FUSED_POSITION[1], FUSED_POSITION[2] + 0.1),
                 )
             self._handles["fused"].wxyz = wxyz_from_matrix(R_world_imu)
-            self._handles["fused_label"].text = (
-                "fused" if error_deg is None else f"fused: {error_deg:.2f}° from the rig"
-            )
+            text = "fused" if error_deg is None else f"fused: {error_deg:.2f}° from the rig"
+            if sigma_deg is not None:
+                text += f" (1σ {sigma_deg:.2f}°)"
+            self._handles["fused_label"].text = text
 
     def _level(self, T_base: np.ndarray) -> np.ndarray:
         """A base-frame pose in the scene's level root frame."""

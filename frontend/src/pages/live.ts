@@ -8,7 +8,7 @@ interface LiveBatch {
   skipped: number;
   calibration?: string;
   calibrated?: number[][];
-  fused?: { wxyz?: number[]; error_deg?: number; note?: string | null };
+  fused?: { wxyz?: number[]; error_deg?: number; sigma_deg?: number | null; filter?: string; note?: string | null };
 }
 
 let plots: Record<"acc" | "gyro" | "mag", LivePlot>;
@@ -34,11 +34,12 @@ export function onLive(batch: LiveBatch): void {
   $("q-readout").textContent = q;
   $("view-caption").textContent = q;
   const fused = batch.fused;
+  const sigma = fused?.sigma_deg != null ? ` (${fused.filter} 1σ ${fused.sigma_deg.toFixed(2)}°)` : "";
   $("fused-readout").textContent = !fused
     ? ""
     : fused.error_deg !== undefined
-      ? `· fused orientation ${fused.error_deg.toFixed(2)}° from the rig's`
-      : `· ${fused.note ?? "fused orientation shown"}`;
+      ? `· fused orientation ${fused.error_deg.toFixed(2)}° from the rig's${sigma}`
+      : `· ${fused.note ?? "fused orientation shown"}${sigma}`;
   if (!drawPending && document.body.dataset.page === "live") {
     drawPending = true;
     requestAnimationFrame(() => {
