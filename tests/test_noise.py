@@ -4,6 +4,7 @@ Kalibr's units, and captures that cannot give a noise model refused with the rea
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -15,12 +16,14 @@ import yaml
 from imulab.acquisition.executor import SweepControl
 from imulab.acquisition.static_capture import capture_static, parse_duration
 from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, read_sweep_csv, write_rows
+from imulab.calibration.contract import load_calibration
 from imulab.cli import main
 from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
 from imulab.devices.sim.rig import SimRig
+from imulab.fusion.filters import eskf_noise
 from imulab.noise.allan import allan_deviation, fit_noise_terms
 from imulab.noise.capture import NoiseError, analyse_capture
-from imulab.rig.config import RigConfig
+from imulab.rig.config import RigConfig, load_rig_config
 
 ACC_WALK_G = 2e-5  # g/√s: the walk overtakes the white noise near τ = 20 s
 GYRO_WALK_DPS = 1e-3  # °/s/√s
@@ -109,7 +112,7 @@ def test_kalibrs_imu_yaml_is_in_kalibrs_units(capture: Path, tmp_path: Path) -> 
     # an MPU-9250's figures as Kalibr users report them: ~2e-3 m/s²/√Hz, ~1e-4 rad/s/√Hz
     assert 1e-3 < kalibr["accelerometer_noise_density"] < 5e-3
     assert 5e-5 < kalibr["gyroscope_noise_density"] < 5e-4
-    full = __import__("json").loads(json_path.read_text())
+    full = json.loads(json_path.read_text())
     curve = full["sensors"]["gyroscope"]["allan"][0]
     assert len(curve["tau_s"]) == len(curve["adev"]) > 10
     assert all(
@@ -238,3 +241,75 @@ def test_the_allan_fit_is_honest_about_its_sigma_over_simulated_parts() -> None:
     rms = [float(np.sqrt(np.mean(np.square(z)))) for z in (z_white, z_walk)]
     assert all(0.4 < r < 1.6 for r in rms), rms
     assert max(np.abs(z_white).max(), np.abs(z_walk).max()) < 4
+
+
+def test_the_measured_noise_weights_the_fit_drives_the_planner_and_the_filter(
+    capture: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    noise_json = tmp_path / "noise.json"
+    assert main(["noise", str(capture), "--json", str(noise_json)]) == 0
+    sweep, cal_path = tmp_path / "run.csv", tmp_path / "cal.json"
+    assert (
+        main(["sweep", "--plan", "quick", "--mounts", "2", "--seed", "9", "--out", str(sweep)]) == 0
+    )
+    capsys.readouterr()
+    assert main(["fit", str(sweep), "--noise", str(noise_json), "--out", str(cal_path)]) == 0
+    cal = load_calibration(cal_path)
+    model = cal.noise_model
+    assert model is not None and "allan" not in json.dumps(model.model_dump())
+    rate = 1.0 / float(np.median(np.diff(read_sweep_csv(sweep).t)))
+    assert cal.noise is not None and cal.noise.acc_g == pytest.approx(
+        model.sensors["accelerometer"].white_noise_density * np.sqrt(rate)
+    )
+    notes = cal.report.notes if cal.report is not None else []
+    assert any("weights from the measured noise model" in n for n in notes), notes
+    assert not any("noisier than the IMU at rest" in n for n in notes)  # the same part's noise
+
+    # a model that says the IMU is quieter than the sweep's poses are: said
+    quiet = json.loads(noise_json.read_text())
+    for axis in quiet["sensors"]["accelerometer"]["axes"].values():
+        axis["white_noise_density"] /= 2
+    quiet_json = tmp_path / "quiet.json"
+    quiet_json.write_text(json.dumps(quiet))
+    assert (
+        main(["fit", str(sweep), "--noise", str(quiet_json), "--out", str(tmp_path / "q.json")])
+        == 0
+    )
+    assert "noisier than the IMU at rest" in capsys.readouterr().err
+
+    # the planner's bound follows the measured noise (twice the noise: about twice the σ)
+    loud = json.loads(noise_json.read_text())
+    for sensor in loud["sensors"].values():
+        for axis in sensor["axes"].values():
+            axis["white_noise_density"] *= 2
+    loud_json = tmp_path / "loud.json"
+    loud_json.write_text(json.dumps(loud))
+    check = ["plan", "check", "seed", "--mounts", "2", "--json"]
+    assert main(check) == 0
+    datasheet = json.loads(capsys.readouterr().out)
+    assert main([*check, "--noise", str(loud_json)]) == 0
+    measured = json.loads(capsys.readouterr().out)
+    assert measured["noise_source"].startswith("measured")
+    assert datasheet["noise_source"].startswith("datasheet")
+    noise_ratio = measured["noise_assumed"]["acc_g"] / datasheet["noise_assumed"]["acc_g"]
+    assert 1.8 < noise_ratio < 2.2  # the simulated part is at the datasheet's noise
+    ratio = measured["std"]["acc bias x"] / datasheet["std"]["acc bias x"]
+    assert 0.8 * noise_ratio < ratio < 1.1 * noise_ratio, (ratio, noise_ratio)
+
+    # the Kalman filter takes the gyro bias's random walk the capture determined
+    noise = eskf_noise(cal.noise, load_rig_config().fusion, model)
+    assert (
+        noise.bias_walk_dps
+        == model.sensors["gyroscope"].random_walk
+        == pytest.approx(GYRO_WALK_DPS, rel=0.5)
+    )
+
+    # a file that is not a noise model: exit 2, the calibration already written kept
+    before = cal_path.read_text()
+    (tmp_path / "bad.json").write_text('{"rate_hz": "fast"}')
+    assert (
+        main(["fit", str(sweep), "--noise", str(tmp_path / "bad.json"), "--out", str(cal_path)])
+        == 2
+    )
+    assert "is not an imulab noise model" in capsys.readouterr().err
+    assert cal_path.read_text() == before

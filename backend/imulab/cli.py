@@ -110,6 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="the rig's last calibration JSON (from --rig-out): the prior for its parameters",
     )
     fitp.add_argument("--rig-out", help="write the rig's own calibration (full method) here")
+    fitp.add_argument(
+        "--noise",
+        help="the IMU's noise model (imulab noise --json): the fit's weights, kept in the "
+        "calibration for the planner and the Kalman filter",
+    )
     fitp.set_defaults(func=cmd_fit)
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
@@ -195,6 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--mounts", type=int, help="number of mounts (overrides the plan)")
     check.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     check.add_argument("--json", action="store_true", help="print the whole report as JSON")
+    check.add_argument(
+        "--noise", help="the IMU's measured noise model (imulab noise --json), else the datasheet"
+    )
     check.set_defaults(func=cmd_plan_check)
 
     ports = sub.add_parser("ports", help="list serial ports and their stable names")

@@ -903,6 +903,34 @@ export interface components {
             id: string | null;
         };
         /**
+         * AxisNoise
+         * @description One axis's noise terms from a static capture's Allan deviation (imulab noise).
+         */
+        AxisNoise: {
+            /** Bias Instability */
+            bias_instability?: number | null;
+            /** Bias Instability Tau S */
+            bias_instability_tau_s?: number | null;
+            /**
+             * Random Walk
+             * @default 0
+             */
+            random_walk: number;
+            /**
+             * Random Walk Determined
+             * @default false
+             */
+            random_walk_determined: boolean;
+            /** Random Walk Std */
+            random_walk_std?: number | null;
+            /** White Noise Density */
+            white_noise_density: number;
+            /** White Noise Density Std */
+            white_noise_density_std?: number | null;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
          * Calibration
          * @description The whole calibration file.
          */
@@ -928,6 +956,7 @@ export interface components {
             /** Mounts */
             mounts?: components["schemas"]["MountFit"][] | null;
             noise?: components["schemas"]["NoiseFigures"] | null;
+            noise_model?: components["schemas"]["NoiseModel"] | null;
             report?: components["schemas"]["FitReport"] | null;
             /** Software */
             software?: string | null;
@@ -1540,6 +1569,37 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
+        /**
+         * NoiseModel
+         * @description The IMU's measured noise model (`imulab noise` of a static capture), carried by a
+         *     calibration (`imulab fit --noise`) for the fit's weights, the planner and the filter.
+         */
+        NoiseModel: {
+            /** Duration S */
+            duration_s?: number | null;
+            /**
+             * Format
+             * @default imulab-noise
+             * @constant
+             */
+            format: "imulab-noise";
+            /** Rate Hz */
+            rate_hz: number;
+            /** Sensors */
+            sensors: {
+                [key: string]: components["schemas"]["SensorNoiseModel"];
+            };
+            /** Source */
+            source?: string | null;
+            /**
+             * Version
+             * @default 1
+             * @constant
+             */
+            version: 1;
+        } & {
+            [key: string]: unknown;
+        };
         /** ParameterPoint */
         ParameterPoint: {
             /**
@@ -1565,6 +1625,11 @@ export interface components {
             noise_assumed: {
                 [key: string]: number;
             };
+            /**
+             * Noise Source
+             * @description datasheet, or the measured noise model's source
+             */
+            noise_source: string;
             /** Notes */
             notes: string[];
             /** Observability */
@@ -2060,6 +2125,17 @@ export interface components {
             matrix: number[][];
             /** Matrix Std */
             matrix_std?: number[][] | null;
+            /** Unit */
+            unit: string;
+        } & {
+            [key: string]: unknown;
+        };
+        /** SensorNoiseModel */
+        SensorNoiseModel: {
+            /** Axes */
+            axes: {
+                [key: string]: components["schemas"]["AxisNoise"];
+            };
             /** Unit */
             unit: string;
         } & {

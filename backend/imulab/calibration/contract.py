@@ -115,6 +115,51 @@ class NoiseFigures(_Open):
     _finite_or_none = field_validator("acc_g", "gyro_dps", "mag_uT", "joint_deg")(_none_if_nan)
 
 
+class AxisNoise(_Open):
+    """One axis's noise terms from a static capture's Allan deviation (imulab noise)."""
+
+    white_noise_density: float  # units/√Hz
+    white_noise_density_std: float | None = None
+    random_walk: float = 0.0  # units/√s
+    random_walk_std: float | None = None
+    random_walk_determined: bool = False
+    bias_instability: float | None = None
+    bias_instability_tau_s: float | None = None
+
+
+class SensorNoiseModel(_Open):
+    unit: str
+    axes: dict[str, AxisNoise]
+
+    @property
+    def white_noise_density(self) -> float:
+        """The largest axis's (units/√Hz)."""
+        return max(a.white_noise_density for a in self.axes.values())
+
+    @property
+    def random_walk(self) -> float | None:
+        """The largest determined axis's (units/√s); None where no axis determined it."""
+        walks = [a.random_walk for a in self.axes.values() if a.random_walk_determined]
+        return max(walks) if walks else None
+
+
+class NoiseModel(_Open):
+    """The IMU's measured noise model (`imulab noise` of a static capture), carried by a
+    calibration (`imulab fit --noise`) for the fit's weights, the planner and the filter."""
+
+    format: Literal["imulab-noise"] = "imulab-noise"
+    version: Literal[1] = 1
+    source: str | None = None
+    rate_hz: float
+    duration_s: float | None = None
+    sensors: dict[str, SensorNoiseModel]
+
+    def per_sample_sigma(self, sensor: str, rate_hz: float) -> float | None:
+        """The white noise's 1σ per sample of a stream at `rate_hz` (σ = N √rate)."""
+        model = self.sensors.get(sensor)
+        return None if model is None else model.white_noise_density * float(np.sqrt(rate_hz))
+
+
 class GateCheck(_Open):
     value: float
     limit: float
@@ -175,6 +220,7 @@ class Calibration(BaseModel):
     mounts: list[MountFit] | None = None  # the rig fit's mounts (full method)
     earth_field: EarthField | None = None
     noise: NoiseFigures | None = None
+    noise_model: NoiseModel | None = None  # measured at rest (imulab noise), where given
     report: FitReport | None = None
 
     def mount_rotations(self) -> dict[int, Arr]:
@@ -252,3 +298,26 @@ def load_calibration(path: str | Path) -> Calibration:
     except OSError as exc:
         raise CalibrationError(f"cannot read calibration {path}: {exc.strerror}") from exc
     return parse_calibration(text, str(path))
+
+
+def load_noise_model(path: str | Path) -> NoiseModel:
+    """A noise report (`imulab noise --json`) as a NoiseModel; CalibrationError naming the
+    file and the problem otherwise. The Allan curves it carries are dropped."""
+    try:
+        raw = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise CalibrationError(f"cannot read the noise model {path}: {exc.strerror}") from exc
+    except json.JSONDecodeError as exc:
+        raise CalibrationError(f"{path} is not JSON: {exc}") from exc
+    if isinstance(raw, dict):
+        for sensor in (raw.get("sensors") or {}).values():
+            if isinstance(sensor, dict):
+                sensor.pop("allan", None)
+    try:
+        return NoiseModel.model_validate(raw)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "the file"
+        raise CalibrationError(
+            f"{path} is not an imulab noise model: {where}: {first['msg']}"
+        ) from exc

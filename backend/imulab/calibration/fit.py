@@ -13,7 +13,7 @@ import numpy as np
 
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
-from imulab.calibration.contract import Calibration
+from imulab.calibration.contract import Calibration, NoiseModel
 from imulab.calibration.methods.ellipsoid import fit_ellipsoid
 from imulab.calibration.methods.full import fit_full
 from imulab.calibration.methods.seed import fit_seed
@@ -42,16 +42,18 @@ def fit(
     rig: RigConfig | None = None,
     device: str | None = None,
     rig_prior: RigCalibration | None = None,
+    noise_model: NoiseModel | None = None,
 ) -> Calibration:
     """Fit `method` on one or more sweeps (fitted jointly) and stamp the result; `device`
     names the IMU (its history of calibrations is kept by that name); `rig_prior` is the
-    rig's last calibration (the full method's prior for the rig's parameters)."""
+    rig's last calibration (the full method's prior for the rig's parameters); `noise_model`
+    the IMU's measured noise (the full method's weights; carried by the calibration)."""
     try:
         fitter = METHODS[method]
     except KeyError:
         raise FitError(f"unknown method {method!r}; available: {', '.join(METHODS)}") from None
-    if method == "full" and rig_prior is not None:
-        fitter = partial(fit_full, rig_prior=rig_prior)
+    if method == "full" and (rig_prior is not None or noise_model is not None):
+        fitter = partial(fit_full, rig_prior=rig_prior, noise_model=noise_model)
     data = concat(sweeps)
     if method in NEEDS_MAGNETOMETER and not data.has_magnetometer:
         raise FitError(
@@ -78,6 +80,7 @@ def fit(
         "software": f"imulab {__version__}",
         "sources": list(sources),
         "report": report,
+        **({"noise_model": noise_model.model_dump()} if noise_model is not None else {}),
     }
     return Calibration.model_validate({**cal.model_dump(), **extra})
 

@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from imulab.acquisition.plans import SweepPlan, expand
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import fit_acc_mag
+from imulab.calibration.contract import NoiseModel
 from imulab.calibration.gyro_fit import MAX_OTHER_JOINT_DEG, MIN_MOVE_DEG
 from imulab.calibration.observability import (
     MAG_ADVICE,
@@ -46,7 +47,9 @@ def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
     return moves + per_pose * len(poses)
 
 
-def _nominal_stats(plan: SweepPlan, rig: RigConfig, field_world: Arr) -> PoseStats:
+def _nominal_stats(
+    plan: SweepPlan, rig: RigConfig, field_world: Arr, noise_model: NoiseModel | None = None
+) -> PoseStats:
     kin = RigKinematics(rig)
     poses = expand(plan)
     acc, mag = [], []
@@ -64,10 +67,16 @@ def _nominal_stats(plan: SweepPlan, rig: RigConfig, field_world: Arr) -> PoseSta
         mag_uT=np.array(mag),
         n_samples=np.full(k, plan.samples_per_pose),
         torque=np.array([1.0 if p.torque else 0.0 for p in poses]),
-        acc_noise_g=priors.DATASHEET_ACC_NOISE_G,
-        gyro_noise_dps=priors.DATASHEET_GYRO_NOISE_DPS,
-        mag_noise_uT=priors.DATASHEET_MAG_NOISE_UT,
+        acc_noise_g=_sigma(noise_model, "accelerometer", rig, priors.DATASHEET_ACC_NOISE_G),
+        gyro_noise_dps=_sigma(noise_model, "gyroscope", rig, priors.DATASHEET_GYRO_NOISE_DPS),
+        mag_noise_uT=_sigma(noise_model, "magnetometer", rig, priors.DATASHEET_MAG_NOISE_UT),
     )
+
+
+def _sigma(model: NoiseModel | None, sensor: str, rig: RigConfig, datasheet: float) -> float:
+    """Per-sample σ at the rig's line rate: the measured model's where it has the sensor."""
+    measured = model.per_sample_sigma(sensor, rig.imu.sample_rate_hz) if model else None
+    return datasheet if measured is None else measured
 
 
 def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
@@ -97,13 +106,16 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
     return np.sqrt(std**2 + floor**2)
 
 
-def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
-    """Predicted σ per parameter, observability in words, and the sweep's duration."""
+def check_plan(
+    plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None = None
+) -> dict[str, Any]:
+    """Predicted σ per parameter, observability in words, and the sweep's duration; the
+    noise is the measured model's where given, else the datasheet's (the report says which)."""
     plan.check_against(rig)
     field = rig.fit.earth_field_uT or 50.0
     dip = np.radians(rig.fit.earth_field_dip_deg)
     field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
-    stats = _nominal_stats(plan, rig, field_world)
+    stats = _nominal_stats(plan, rig, field_world, noise_model)
     sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
     std = sol.std()
     R_world_imu = sol.R_base_imu
@@ -136,9 +148,7 @@ def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
             "the rig: this rig's fit takes its nominal chain as exact (fit.rig_model = false): "
             "a bent bracket or a tilted table will show as IMU error"
         )
-    gyro_bias_std = priors.DATASHEET_GYRO_NOISE_DPS / np.sqrt(
-        len(stats) * plan.samples_per_pose * 0.94
-    )
+    gyro_bias_std = stats.gyro_noise_dps / np.sqrt(len(stats) * plan.samples_per_pose * 0.94)
     return {
         "plan": plan.name,
         "poses": len(stats),
@@ -149,6 +159,11 @@ def check_plan(plan: SweepPlan, rig: RigConfig) -> dict[str, Any]:
             "gyro_dps": stats.gyro_noise_dps,
             "joint_deg": rig.fit.joint_noise_deg,
         },
+        "noise_source": (
+            "datasheet (MPU-9250)"
+            if noise_model is None
+            else f"measured ({noise_model.source or 'a static capture'})"
+        ),
         "std": {name: float(s) for name, s in zip(sol.names, std, strict=True)},
         "gyroscope": {
             "bias_std_dps": float(gyro_bias_std),

@@ -22,6 +22,7 @@ from imulab.acquisition.static_capture import (
     parse_duration,
 )
 from imulab.acquisition.sweep_csv import COLUMNS, Row, read_sweep_csv, sweep_meta_path, write_rows
+from imulab.calibration.contract import load_noise_model
 from imulab.calibration.plan_check import check_plan
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
@@ -148,7 +149,8 @@ def _fault(spec: str, rig: RigBackend) -> tuple[int, Callable[[], None]]:
 
 def cmd_plan_check(args: argparse.Namespace) -> int:
     config = load_rig_config(args.rig_config)
-    report = check_plan(resolve_plan(args.plan, args.mounts), config)
+    noise_model = load_noise_model(args.noise) if args.noise else None
+    report = check_plan(resolve_plan(args.plan, args.mounts), config, noise_model)
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2) + "\n")
         return 0
@@ -156,7 +158,7 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
     lines = [
         f"plan {report['plan']}: {report['poses']} poses, {minutes:.1f} min at least "
         "(moves + settling + samples at the line rate; remounts not counted)",
-        "predicted 1σ (Cramér–Rao bound of the full method):",
+        f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report['noise_source']}):",
     ]
     lines += [
         f"  {name:24s} {std:.3g}"

@@ -22,6 +22,7 @@ from imulab.calibration.contract import (
     CalibrationError,
     FitReport,
     load_calibration,
+    load_noise_model,
     parse_calibration,
 )
 from imulab.calibration.fit import fit, source_entry
@@ -47,7 +48,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
     device = args.device or recorded_device(args.sweeps)
     rig_prior = load_rig_calibration(Path(args.rig_prior)) if args.rig_prior else None
     rig = load_rig_config(args.rig_config)
-    cal = fit(sweeps, args.method, sources, rig=rig, device=device, rig_prior=rig_prior)
+    noise_model = load_noise_model(args.noise) if args.noise else None
+    cal = fit(
+        sweeps,
+        args.method,
+        sources,
+        rig=rig,
+        device=device,
+        rig_prior=rig_prior,
+        noise_model=noise_model,
+    )
     if args.rig_out and (cal.report is None or cal.report.rig is None):
         raise CalibrationError(
             f"the {args.method} method does not calibrate the rig (use --method full) "

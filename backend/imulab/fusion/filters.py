@@ -8,7 +8,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.contract import NoiseFigures
+from imulab.calibration.contract import NoiseFigures, NoiseModel
 from imulab.fusion.eskf import EskfFilter, EskfNoise
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
 from imulab.rig.config import FusionConfig
@@ -27,16 +27,22 @@ class OrientationFilter(Protocol):
     def update(self, gyro_dps: Arr, acc_g: Arr, mag_uT: Arr, dt_s: float) -> Arr: ...
 
 
-def eskf_noise(noise: NoiseFigures | None, fusion: FusionConfig) -> EskfNoise:
+def eskf_noise(
+    noise: NoiseFigures | None, fusion: FusionConfig, model: NoiseModel | None = None
+) -> EskfNoise:
     """The filter's noise from the calibration's per-sample figures (the defaults, a
-    datasheet MPU-9250's, where the calibration has none) and the config's tolerances."""
+    datasheet MPU-9250's, where the calibration has none), the gyro bias's random walk from
+    the measured noise model where it determined one (else the config's), and the config's
+    tolerances."""
     default = EskfNoise()
     figures = noise or NoiseFigures()
+    gyro_model = model.sensors.get("gyroscope") if model is not None else None
+    walk = gyro_model.random_walk if gyro_model is not None else None
     return EskfNoise(
         acc_g=figures.acc_g or default.acc_g,
         gyro_dps=figures.gyro_dps or default.gyro_dps,
         mag_uT=figures.mag_uT or default.mag_uT,
-        bias_walk_dps=fusion.gyro_bias_walk_dps,
+        bias_walk_dps=walk or fusion.gyro_bias_walk_dps,
         acc_norm_tolerance=fusion.acc_norm_tolerance,
         mag_norm_tolerance=fusion.mag_norm_tolerance,
     )
@@ -48,11 +54,12 @@ def make_filter(
     fusion: FusionConfig,
     noise: NoiseFigures | None = None,
     gains: MahonyGains | None = None,
+    noise_model: NoiseModel | None = None,
 ) -> OrientationFilter:
     """A fresh filter of `kind` in the world frame of `field_world` (µT); `gains` overrides
     the config's Mahony gains."""
     if kind == "eskf":
-        return EskfFilter(field_world, eskf_noise(noise, fusion))
+        return EskfFilter(field_world, eskf_noise(noise, fusion, noise_model))
     return MahonyFilter(field_world, gains or MahonyGains.from_config(fusion))
 
 

@@ -87,7 +87,7 @@ def fuse_track(
     fusion = fusion or FusionConfig()
 
     def fresh() -> OrientationFilter:
-        return make_filter(kind, field_world, fusion, sensors.noise, gains)
+        return make_filter(kind, field_world, fusion, sensors.noise, gains, sensors.noise_model)
 
     filt = fresh()
     quats = np.empty((len(data), 4))

@@ -61,7 +61,13 @@ class LiveFusion:
             vertical = float(mag @ up)
             horizontal = float(np.linalg.norm(mag - vertical * up))
             self.field_world = np.array([horizontal, 0.0, vertical])
-        return make_filter(self.fusion.filter, self.field_world, self.fusion, self.cal.noise)
+        return make_filter(
+            self.fusion.filter,
+            self.field_world,
+            self.fusion,
+            self.cal.noise,
+            noise_model=self.cal.noise_model,
+        )
 
     def update(
         self, sample: ImuSample, q_deg: tuple[float, float] | None, mount: int

@@ -58,6 +58,7 @@ class PlanCheck(Open):
     poses: int
     duration_s: float
     noise_assumed: dict[str, float]
+    noise_source: str = Field(description="datasheet, or the measured noise model's source")
     std: dict[str, float]
     gyroscope: GyroPrediction
     observability: dict[str, SensorObservability]

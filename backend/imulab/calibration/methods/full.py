@@ -15,6 +15,7 @@ from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
     GyroCalibration,
+    NoiseModel,
     SensorCalibration,
     uncalibrated_gyroscope,
 )
@@ -57,6 +58,30 @@ def _axial_field_note(sol: AccMagSolution, rig: RigConfig, prior: RigCalibration
     )
 
 
+POSES_NOISIER = 1.3  # the poses scatter this much more than the IMU at rest: say so
+
+
+def _measured_noise(
+    model: NoiseModel, data: SweepData, acc_scatter: float, mag_scatter: float
+) -> tuple[float, float, list[str]]:
+    """The per-sample σ (g, µT) a measured noise model gives at this sweep's line rate, and
+    the notes that say so and compare it with the poses' own scatter."""
+    rate = 1.0 / float(np.median(np.diff(data.t)))
+    acc = model.per_sample_sigma("accelerometer", rate) or acc_scatter
+    mag = model.per_sample_sigma("magnetometer", rate) or mag_scatter
+    notes = [
+        f"weights from the measured noise model ({model.source or 'a static capture'}): "
+        f"{acc * 1000:.2f} mg and {mag:.3f} µT per sample at {rate:.1f} Hz; the sweep's poses "
+        f"scatter by {acc_scatter * 1000:.2f} mg and {mag_scatter:.3f} µT"
+    ]
+    if acc_scatter > POSES_NOISIER * acc or mag_scatter > POSES_NOISIER * mag:
+        notes.append(
+            "the sweep's poses are noisier than the IMU at rest: the arm may still ring when "
+            "the samples start (raise settle_s) or the table vibrates"
+        )
+    return acc, mag, notes
+
+
 def _or(value: float, fallback: float) -> float:
     return value if np.isfinite(value) and value > 0 else fallback
 
@@ -66,10 +91,16 @@ def fit_full(
     stats: PoseStats,
     rig: RigConfig,
     rig_prior: RigCalibration | None = None,
+    noise_model: NoiseModel | None = None,
 ) -> tuple[Calibration, dict[str, Any]]:
-    """`rig_prior`: the rig's last calibration, its parameters' prior (else the config's)."""
+    """`rig_prior`: the rig's last calibration, its parameters' prior (else the config's);
+    `noise_model`: the IMU's measured noise, the readings' weights (else the sweep's own
+    within-pose scatter)."""
     acc_noise = _or(stats.acc_noise_g, priors.DATASHEET_ACC_NOISE_G)
     mag_noise = _or(stats.mag_noise_uT, priors.DATASHEET_MAG_NOISE_UT)
+    noise_notes: list[str] = []
+    if noise_model is not None:
+        acc_noise, mag_noise, noise_notes = _measured_noise(noise_model, data, acc_noise, mag_noise)
     previous = rig_prior
     sol = fit_acc_mag(stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV)
     if rig_prior is not None and prior_conflict(sol) > DRIFT_SIGMAS:
@@ -142,7 +173,7 @@ def fit_full(
         if not sol.rig.axial_fitted:
             notes.append(_axial_field_note(sol, rig, rig_prior))
         notes += rig_cal.drift
-    notes += rig_notes
+    notes += rig_notes + noise_notes
 
     def block(sl: slice) -> Arr:
         return std[sl]
