@@ -1,7 +1,7 @@
 """The IMU's noise (issue 15): what a long static capture costs in memory and what its
 analysis costs in time.
 
-1. A static capture of the simulated rig streamed to a CSV in chunks: the process's peak
+1. A static hold of the simulated rig streamed to a CSV in chunks: the process's peak
    RSS before and after (flat: the rows are not kept), and the simulator's speed.
 2. `imulab noise`'s analysis (checks, overlapping Allan deviation of nine axes, the noise
    terms' fit) of a 1-hour capture at 100 Hz. Target: seconds.
@@ -24,8 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.static_capture import capture_static
-from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, write_rows
+from imulab.acquisition.documents import Document, PoseDone
+from imulab.acquisition.executor import SweepExecutor
+from imulab.acquisition.plans import PRESETS
+from imulab.acquisition.sweep_csv import COLUMNS, SweepData, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.noise.capture import analyse_capture
 from imulab.rig.config import load_rig_config
@@ -37,21 +39,26 @@ def peak_rss_mb() -> float:
 
 def capture_memory(minutes: float) -> None:
     config = load_rig_config()
+    plan = PRESETS["static"].model_copy(update={"hold_s": minutes * 60})
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "static.csv"
         before = peak_rss_mb()
         t0 = time.perf_counter()
+        samples = 0
         with path.open("w", newline="") as file:
             file.write(",".join(COLUMNS) + "\n")
 
-            def write(rows: list[Row]) -> None:
-                write_rows(file, rows, header=False)
+            def write(doc: Document) -> None:
+                nonlocal samples
+                if isinstance(doc, PoseDone):
+                    write_rows(file, doc.rows, header=False)
+                    samples += len(doc.rows)
 
-            done = capture_static(SimRig(config, seed=1), config, (135, 150), minutes * 60, write)
+            SweepExecutor(SimRig(config, seed=1), config, plan, "bench", write).run()
         wall = time.perf_counter() - t0
         size = path.stat().st_size / 1e6
     print(
-        f"static capture, {minutes:.0f} min simulated ({done.samples} samples, {size:.0f} MB CSV)"
+        f"static hold, {minutes:.0f} min simulated ({samples} samples, {size:.0f} MB CSV)"
         f" in {wall:.0f} s ({minutes * 60 / wall:.0f}× real time): peak RSS "
         f"{before:.0f} → {peak_rss_mb():.0f} MB"
     )

@@ -338,3 +338,29 @@ def test_a_bad_connect_shows_the_servers_message(server: str, page: Page) -> Non
                              s.add(new Option('robot', 'robot')); s.value = 'robot'; }""")
     page.click("#connect")
     expect(page.locator("#rig-info")).to_contain_text("404: unknown rig 'robot'")
+
+
+def test_a_static_hold_from_the_sweep_page_and_its_noise_on_the_results_page(
+    server: str, page: Page
+) -> None:
+    open_page(page, server, "sweep")
+    page.select_option("#plan", "static")
+    expect(page.locator("#hold-row")).to_be_visible()
+    expect(page.locator("#plan-info")).to_contain_text("a static hold")
+    page.fill("#hold-min", "2")
+    page.click("#start")
+    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=60_000)
+    open_page(page, server, "results")
+    held = page.locator("#runs tbody tr").first  # the newest run
+    held.click()
+    page.click("#noise-analyse")
+    expect(page.locator("#noise-status")).to_contain_text("h at 67.76 Hz", timeout=30_000)
+    expect(page.locator("#noise-table tbody tr")).to_have_count(9)  # three sensors × x, y, z
+    for sensor in ("gyroscope", "accelerometer"):
+        expect(page.locator(f"#plot-allan-{sensor} canvas")).to_have_count(1)
+    expect(page.locator("#download-imu-yaml")).to_be_visible()
+    page.locator("#panel-noise").screenshot(path=str(ARTIFACTS / "panel-noise.png"))
+    # a sweep is not a static capture: the server's reason, on the page
+    page.locator("#runs tbody tr").filter(has_text="completed").last.click()
+    page.click("#noise-analyse")
+    expect(page.locator("#noise-status")).to_contain_text("is not static")

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import yaml
 
-from imulab.acquisition.executor import SweepControl
-from imulab.acquisition.static_capture import capture_static, parse_duration
-from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, read_sweep_csv, write_rows
+from imulab.acquisition.documents import Document, PoseDone
+from imulab.acquisition.executor import SweepControl, SweepExecutor
+from imulab.acquisition.plans import PRESETS, parse_duration
+from imulab.acquisition.sweep_csv import COLUMNS, SweepData, read_sweep_csv, write_rows
 from imulab.calibration.contract import load_calibration
 from imulab.cli import main
 from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
@@ -24,6 +25,11 @@ from imulab.fusion.filters import eskf_noise
 from imulab.noise.allan import allan_deviation, fit_noise_terms
 from imulab.noise.capture import NoiseError, analyse_capture
 from imulab.rig.config import RigConfig, load_rig_config
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings
+
+from .conftest import local_client
+from .test_operator_flow import sweep_through_remounts
 
 ACC_WALK_G = 2e-5  # g/√s: the walk overtakes the white noise near τ = 20 s
 GYRO_WALK_DPS = 1e-3  # °/s/√s
@@ -39,21 +45,20 @@ def drifting(config: RigConfig, **simulator: Any) -> RigConfig:
 def record_static(
     config: RigConfig, path: Path, minutes: float, seed: int = 3, abort_after: int | None = None
 ) -> SweepData:
-    """A static capture of the simulated rig written to `path` chunk by chunk, as the CLI does."""
+    """A static hold on the simulated rig written to `path` chunk by chunk, as the CLI does;
+    `abort_after`: the operator stops it after that many chunks."""
     control = SweepControl()
-    chunks = 0
+    plan = PRESETS["static"].model_copy(update={"hold_s": minutes * 60})
     with path.open("w", newline="") as file:
         file.write(",".join(COLUMNS) + "\n")
 
-        def write(rows: list[Row]) -> None:
-            nonlocal chunks
-            write_rows(file, rows, header=False)
-            chunks += 1
-            if abort_after is not None and chunks == abort_after:
-                control.abort()
+        def write(doc: Document) -> None:
+            if isinstance(doc, PoseDone):
+                write_rows(file, doc.rows, header=False)
+                if abort_after is not None and doc.poses_done == abort_after:
+                    control.abort()
 
-        rig = SimRig(config, seed=seed)
-        capture_static(rig, config, (135.0, 150.0), minutes * 60, write, control=control)
+        SweepExecutor(SimRig(config, seed=seed), config, plan, "static", write, control).run()
     return read_sweep_csv(path)
 
 
@@ -70,7 +75,7 @@ def test_the_simulated_noise_and_random_walk_are_recovered_within_three_sigma(
     report = analyse_capture(read_sweep_csv(capture))
     rate = rig_config.imu.sample_rate_hz
     assert report.rate_hz == pytest.approx(rate, rel=1e-3)
-    assert report.duration_s == pytest.approx(1200, abs=1)
+    assert 1200 <= report.duration_s < 1215  # the hold, its settling and its last chunk
     truth = {  # per-line noise is independent: its density is σ/√rate
         "accelerometer": (ACC_NOISE_G / np.sqrt(rate), ACC_WALK_G),
         "gyroscope": (GYRO_NOISE_DPS / np.sqrt(rate), GYRO_WALK_DPS),
@@ -139,7 +144,7 @@ def test_a_capture_stopped_early_keeps_what_it_recorded(
 ) -> None:
     data = record_static(rig_config, tmp_path / "stopped.csv", minutes=30, abort_after=7)
     assert 60 < data.t[-1] < 90  # seven 10 s chunks, not the 30 minutes asked for
-    assert set(np.unique(data.pose)) == {0}
+    assert set(np.unique(data.pose[data.pose >= 0])) == set(range(7))  # one pose, in chunks
     assert analyse_capture(data).sensors["gyroscope"].terms[0].white > 0
 
 
@@ -211,14 +216,15 @@ def test_bad_durations_and_poses_are_refused(
     assert parse_duration("600") == parse_duration("600s") == 600
     out = str(tmp_path / "x.csv")
     for argv, words in (
-        (["sweep", "--plan", "static", "--out", out], "needs --duration"),
+        (["sweep", "--plan", "static", "--pose", "100", "--out", out], "give Q1,Q2"),
         (["sweep", "--plan", "static", "--duration", "forever", "--out", out], "give a length"),
         (["sweep", "--plan", "static", "--duration", "100h", "--out", out], "up to 48 h"),
         (
             ["sweep", "--plan", "static", "--duration", "1m", "--pose", "400,0", "--out", out],
-            "outside its limits",
+            "outside the joint's limits",
         ),
-        (["sweep", "--plan", "quick", "--duration", "1m", "--out", out], "for --plan static"),
+        (["sweep", "--plan", "quick", "--duration", "1m", "--out", out], "for a static hold"),
+        (["sweep", "--plan", "static", "--mounts", "2", "--out", out], "holds one pose on one"),
     ):
         assert main(argv) == 2
         assert words in capsys.readouterr().err
@@ -313,3 +319,32 @@ def test_the_measured_noise_weights_the_fit_drives_the_planner_and_the_filter(
     )
     assert "is not an imulab noise model" in capsys.readouterr().err
     assert cal_path.read_text() == before
+
+
+def test_the_server_holds_a_pose_and_analyses_its_noise(tmp_path: Path) -> None:
+    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=None)
+    with local_client(create_app(settings)) as client:
+        client.post("/api/rig/connect", json={"kind": "sim", "seed": 2, "speed": 1000})
+        hold = PRESETS["static"].model_copy(update={"hold_s": 300.0}).model_dump()
+        check = client.post("/api/plans/check", json={"plan": hold}).json()
+        assert "static hold" in check["notes"][0] and check["duration_s"] > 300
+        run_id, _ = sweep_through_remounts(client, {"plan": hold})
+        answer = client.get(f"/api/runs/{run_id}/noise")
+        assert answer.status_code == 200, answer.text
+        report = answer.json()
+        assert 300 <= report["duration_s"] < 315
+        rate = load_rig_config().imu.sample_rate_hz
+        for axis in report["sensors"]["gyroscope"]["axes"].values():
+            white = GYRO_NOISE_DPS / np.sqrt(rate)
+            assert abs(axis["white_noise_density"] - white) < 3 * axis["white_noise_density_std"]
+        assert report["datasheet"]["gyroscope"] == 0.01
+        assert len(report["sensors"]["accelerometer"]["allan"][2]["tau_s"]) > 5
+        kalibr = yaml.safe_load(client.get(f"/api/runs/{run_id}/noise/imu.yaml").text)
+        assert kalibr["update_rate"] == pytest.approx(rate, rel=1e-3)
+        # a sweep is not a static capture: a 422 that says so
+        sweep_id, _ = sweep_through_remounts(client, {"plan": "quick"})
+        refused = client.get(f"/api/runs/{sweep_id}/noise")
+        assert refused.status_code == 422 and "is not static" in refused.json()["detail"]
+        # a hold is one pose on one mount
+        bad = {**hold, "mounts": 2}
+        assert client.post("/api/sweeps", json={"plan": bad}).status_code == 422

@@ -621,6 +621,48 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/runs/{run_id}/noise": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Run Noise
+         * @description A static hold's noise (imulab noise): per axis the fitted white noise, bias
+         *     instability and random walk with σ, the Allan curves, and the datasheet's densities; a
+         *     run that is not a static capture is a 422 saying why.
+         */
+        get: operations["run_noise_api_runs__run_id__noise_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/runs/{run_id}/noise/imu.yaml": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Run Noise Yaml
+         * @description Kalibr's imu.yaml of a static hold.
+         */
+        get: operations["run_noise_yaml_api_runs__run_id__noise_imu_yaml_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/runs/{run_id}/train": {
         parameters: {
             query?: never;
@@ -901,6 +943,17 @@ export interface components {
         ActiveCalibration: {
             /** Id */
             id: string | null;
+        };
+        /** AllanCurveView */
+        AllanCurveView: {
+            /** Adev */
+            adev: number[];
+            /** Lower */
+            lower: number[];
+            /** Tau S */
+            tau_s: number[];
+            /** Upper */
+            upper: number[];
         };
         /**
          * AxisNoise
@@ -1600,6 +1653,39 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
+        /**
+         * NoiseReportView
+         * @description A static capture's noise: per axis the fitted terms, the Allan curves, the warnings.
+         */
+        NoiseReportView: {
+            /**
+             * Datasheet
+             * @description the MPU-9250 datasheet's white noise density per sensor (units/√Hz)
+             */
+            datasheet: {
+                [key: string]: number;
+            };
+            /** Duration S */
+            duration_s: number;
+            /** Format */
+            format: string;
+            /** Rate Hz */
+            rate_hz: number;
+            /** Samples */
+            samples: number;
+            /** Sensors */
+            sensors: {
+                [key: string]: components["schemas"]["SensorNoiseView"];
+            };
+            /** Source */
+            source: string;
+            /** Version */
+            version: number;
+            /** Warnings */
+            warnings: string[];
+        } & {
+            [key: string]: unknown;
+        };
         /** ParameterPoint */
         ParameterPoint: {
             /**
@@ -1704,6 +1790,8 @@ export interface components {
          * @description A preset plan, and how many poses it has over all its mounts.
          */
         PresetPlan: {
+            /** Hold S */
+            hold_s?: number | null;
             /**
              * Mounts
              * @default 1
@@ -2141,6 +2229,20 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
+        /** SensorNoiseView */
+        SensorNoiseView: {
+            /**
+             * Allan
+             * @description x, y, z: the overlapping Allan deviation
+             */
+            allan: components["schemas"]["AllanCurveView"][];
+            /** Axes */
+            axes: {
+                [key: string]: components["schemas"]["AxisNoise"];
+            };
+            /** Unit */
+            unit: string;
+        };
         /** SensorObservability */
         SensorObservability: {
             /** Condition */
@@ -2279,6 +2381,8 @@ export interface components {
          * @description A static-pose sweep: the grid, samples per pose, settling, speed and mounts.
          */
         SweepPlan: {
+            /** Hold S */
+            hold_s?: number | null;
             /**
              * Mounts
              * @default 1
@@ -3476,6 +3580,68 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["JobView"];
                 };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    run_noise_api_runs__run_id__noise_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                run_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NoiseReportView"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    run_noise_yaml_api_runs__run_id__noise_imu_yaml_get: {
+        parameters: {
+            query?: {
+                rostopic?: string | null;
+            };
+            header?: never;
+            path: {
+                run_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
             /** @description Validation Error */
             422: {

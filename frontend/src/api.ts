@@ -29,6 +29,7 @@ export type Rigs = Schemas["Rigs"];
 export type InstalledMount = Schemas["InstalledMount"];
 export type Faults = Schemas["Faults"];
 export type RigHealth = Schemas["RigHealth"];
+export type NoiseReport = Schemas["NoiseReportView"];
 export type RigGeometry = Schemas["RigGeometry"];
 export type TrainingAdvice = Schemas["TrainingAdviceView"];
 export type ConnectRequest = Schemas["ConnectRequest"];
@@ -85,6 +86,7 @@ export const api = {
     return call<Run[]>("GET", query ? `/api/runs?${query}` : "/api/runs");
   },
   truth: (runId: string) => call<Truth>("GET", `/api/runs/${runId}/truth`),
+  noise: (runId: string) => call<NoiseReport>("GET", `/api/runs/${runId}/noise`),
   calibrations: (runId?: string) =>
     call<CalibrationRow[]>("GET", runId ? `/api/calibrations?run_id=${encodeURIComponent(runId)}` : "/api/calibrations"),
   calibration: (id: string) => call<Calibration>("GET", `/api/calibrations/${id}`),

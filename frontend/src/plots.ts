@@ -76,6 +76,13 @@ export interface LineSeries {
   points?: boolean;
 }
 
+function logLabel(v: number): string {
+  const exponent = Math.log10(Math.abs(v));
+  const decade = Math.abs(exponent - Math.round(exponent)) < 1e-6;
+  if (!decade) return v >= 0.01 ? String(v) : "";
+  return exponent < -2 || exponent > 3 ? `1e${Math.round(exponent)}` : String(v);
+}
+
 /** A line chart over a shared x (pose index, epoch, time); replaced wholesale by `show`. */
 export class LineChart {
   private plot: uPlot | null = null;
@@ -85,14 +92,14 @@ export class LineChart {
     private readonly title: string,
     private readonly xLabel: string,
     private readonly yLabel: string,
-    private readonly options: { logY?: boolean; timeX?: boolean; height?: number } = {},
+    private readonly options: { logY?: boolean; logX?: boolean; timeX?: boolean; height?: number } = {},
   ) {}
 
   /** `xRange` fixes the x axis (a single calibration's date would otherwise span years). */
   show(x: number[], series: LineSeries[], xRange?: [number, number]): void {
     this.plot?.destroy();
     const height = this.options.height ?? 200;
-    const xScale: uPlot.Scale = { time: this.options.timeX ?? false };
+    const xScale: uPlot.Scale = { time: this.options.timeX ?? false, ...(this.options.logX ? { distr: 3 } : {}) };
     if (xRange) Object.assign(xScale, { auto: false, range: xRange as uPlot.Range.MinMax });
     this.plot = new uPlot(
       {
@@ -100,7 +107,11 @@ export class LineChart {
         width: widthOf(this.container, 600),
         height,
         scales: { x: xScale, y: this.options.logY ? { distr: 3 } : {} },
-        axes: [{ label: this.xLabel }, { label: this.yLabel, size: 70 }],
+        axes: [
+          { label: this.xLabel },
+          // uPlot's own labels round small decades (1e-4 g) to 0 on a log axis
+          { label: this.yLabel, size: 70, ...(this.options.logY ? { values: (_u: uPlot, ticks: number[]) => ticks.map(logLabel) } : {}) },
+        ],
         series: [
           { label: this.xLabel },
           ...series.map((s, i) => ({

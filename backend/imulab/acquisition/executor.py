@@ -128,7 +128,7 @@ class SweepExecutor:
         self.truth = truth
         self.pause_on_fault = pause_on_fault
         self.installed_mount = installed_mount
-        self.poses = expand(plan)
+        self.poses = expand(plan, config.imu.sample_rate_hz)
         self._progress = _Progress()
         self._clock = ClockMap()  # the servos' reads (host clock) onto the IMU's clock
         self._torque = 1.0  # servo 2 holds (0 while the torque check releases it)
@@ -312,6 +312,9 @@ class SweepExecutor:
         self.control.pose, self.control.phase = pose.index, "moving"
         self.rig.servos.set_goals(goals)
         self.control.commanded_deg = (pose.q1_deg, pose.q2_deg)
+        # a hold's later chunks are the same pose, still: no settling between them
+        held = self.plan.hold_s is not None and pose.index > 0
+        settle_s = 0.0 if held else self.plan.settle_s
         rows: list[Row] = []
         reads: list[tuple[float, tuple[float, float]]] = []  # (host time, q) of every poll
         t_command: float | None = None
@@ -354,7 +357,7 @@ class SweepExecutor:
                     continue
                 stopped_at = s.t_s
                 self.control.phase = "settling"
-            if s.t_s - stopped_at >= self.plan.settle_s:
+            if s.t_s - stopped_at >= settle_s:
                 break
         rows = self._at_sample_times(rows, reads)
         self.control.phase = "measuring"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +15,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from imulab.rig.config import RigConfig
 
 MAX_POSES = 20000
+MAX_HOLD_S = 48 * 3600.0
+NOMINAL_RATE_HZ = 57600 / 10 / 85  # the seed rig's IMU lines per second
+_DURATION_UNITS = {"": 1.0, "s": 1.0, "m": 60.0, "min": 60.0, "h": 3600.0}
 MAX_ANGLE_DEG = 3600.0  # no joint turns ten times round: beyond is a typo, not a plan
 Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
 
@@ -67,6 +72,9 @@ class SweepPlan(BaseModel):
     # At each mount's last pose, record it again with servo 2's torque released: the field
     # its holding current makes at the IMU is the difference (the rig's calibration).
     torque_check: bool = False
+    # A static hold (the IMU's noise: imulab noise): the plan's one pose held this long,
+    # recorded in chunks of samples_per_pose samples, each stored as it completes.
+    hold_s: Annotated[float, Field(gt=0.0, le=MAX_HOLD_S)] | None = None
 
     def grid(self) -> list[tuple[float, float]]:
         """(q1, q2) of one mount's poses, in the order they are visited.
@@ -83,6 +91,22 @@ class SweepPlan(BaseModel):
         return poses
 
     @model_validator(mode="after")
+    def _one_pose_held(self) -> SweepPlan:
+        if self.hold_s is not None and (
+            self.q1.count != 1 or self.q2.count != 1 or self.mounts != 1 or self.torque_check
+        ):
+            raise ValueError(
+                "a static hold (hold_s) holds one pose on one mount: give q1 and q2 a single "
+                "angle (start = stop), one mount and no torque check"
+            )
+        return self
+
+    def hold_chunks(self, rate_hz: float = NOMINAL_RATE_HZ) -> int:
+        """How many chunks of samples_per_pose a hold records at the IMU's `rate_hz`."""
+        assert self.hold_s is not None
+        return max(1, math.ceil(self.hold_s * rate_hz / self.samples_per_pose))
+
+    @model_validator(mode="after")
     def _not_too_many(self) -> SweepPlan:
         total = self.poses_per_mount() * self.mounts
         if total > MAX_POSES:
@@ -90,6 +114,8 @@ class SweepPlan(BaseModel):
         return self
 
     def poses_per_mount(self) -> int:
+        if self.hold_s is not None:
+            return self.hold_chunks()
         return self.q1.count * self.q2.count + (1 if self.torque_check else 0)
 
     def check_against(self, rig: RigConfig) -> None:
@@ -120,6 +146,16 @@ PRESETS: dict[str, SweepPlan] = {
         samples_per_pose=20,
         settle_s=0.5,
     ),
+    # The IMU's noise: one pose held (an hour unless --duration says otherwise), in 10 s
+    # chunks at the seed rig's line rate.
+    "static": SweepPlan(
+        name="static",
+        q1=GridAxis(start_deg=135, stop_deg=135, step_deg=1),
+        q2=GridAxis(start_deg=150, stop_deg=150, step_deg=1),
+        samples_per_pose=678,
+        settle_s=2.0,
+        hold_s=3600.0,
+    ),
     # Small enough for tests and demos; still spreads gravity and the field for a fit.
     "quick": SweepPlan(
         name="quick",
@@ -143,9 +179,13 @@ class PlannedPose:
     torque: bool = True
 
 
-def expand(plan: SweepPlan) -> list[PlannedPose]:
-    """Every pose of the run in order, mount by mount (each mount's torque check last)."""
+def expand(plan: SweepPlan, rate_hz: float = NOMINAL_RATE_HZ) -> list[PlannedPose]:
+    """Every pose of the run in order, mount by mount (each mount's torque check last); a
+    hold's chunks at the IMU's `rate_hz`, all at its one pose."""
     grid = plan.grid()
+    if plan.hold_s is not None:
+        q1, q2 = grid[0]
+        return [PlannedPose(i, 0, q1, q2) for i in range(plan.hold_chunks(rate_hz))]
     per_mount = plan.poses_per_mount()
     poses = []
     for mount in range(plan.mounts):
@@ -155,6 +195,18 @@ def expand(plan: SweepPlan) -> list[PlannedPose]:
             q1, q2 = grid[-1]
             poses.append(PlannedPose(first + len(grid), mount, q1, q2, torque=False))
     return poses
+
+
+def parse_duration(text: str) -> float:
+    """'3h', '90m', '600s' or '600' into seconds; PlanError naming the text otherwise."""
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*(s|m|min|h|)\s*", text)
+    seconds = float(match.group(1)) * _DURATION_UNITS[match.group(2)] if match else math.nan
+    if not 0 < seconds <= MAX_HOLD_S:
+        raise PlanError(
+            f"--duration {text!r}: give a length like 3h, 90m or 600s, up to "
+            f"{MAX_HOLD_S / 3600:.0f} h"
+        )
+    return seconds
 
 
 def resolve_plan(spec: str, mounts: int | None = None) -> SweepPlan:

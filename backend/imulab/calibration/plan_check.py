@@ -37,6 +37,9 @@ Arr = NDArray[np.float64]
 def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
     """Moves at the plan's speed + settling + the samples' transfer at the line rate."""
     speed_dps = plan.speed_rpm * 6.0
+    if plan.hold_s is not None:  # one move (from wherever the arm is: not counted) and a hold
+        chunks = plan.hold_chunks(rig.imu.sample_rate_hz)
+        return plan.settle_s + chunks * plan.samples_per_pose / rig.imu.sample_rate_hz
     per_pose = plan.settle_s + plan.samples_per_pose / rig.imu.sample_rate_hz
     poses = expand(plan)
     moves = 0.0
@@ -112,6 +115,8 @@ def check_plan(
     """Predicted σ per parameter, observability in words, and the sweep's duration; the
     noise is the measured model's where given, else the datasheet's (the report says which)."""
     plan.check_against(rig)
+    if plan.hold_s is not None:
+        return _hold_check(plan, rig, noise_model)
     field = rig.fit.earth_field_uT or 50.0
     dip = np.radians(rig.fit.earth_field_dip_deg)
     field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
@@ -171,4 +176,39 @@ def check_plan(
         },
         "observability": observability,
         "notes": [n for n in notes if n is not None],
+    }
+
+
+def _hold_check(plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None) -> dict[str, Any]:
+    """A static hold calibrates nothing: its check is its duration, the gyro bias it pins
+    down, and what to do with it."""
+    rate = rig.imu.sample_rate_hz
+    hold_h = (plan.hold_s or 0.0) / 3600
+    samples = plan.hold_chunks(rate) * plan.samples_per_pose
+    gyro = _sigma(noise_model, "gyroscope", rig, priors.DATASHEET_GYRO_NOISE_DPS)
+    return {
+        "plan": plan.name,
+        "poses": 1,
+        "duration_s": plan_duration_s(plan, rig),
+        "noise_assumed": {
+            "acc_g": _sigma(noise_model, "accelerometer", rig, priors.DATASHEET_ACC_NOISE_G),
+            "mag_uT": _sigma(noise_model, "magnetometer", rig, priors.DATASHEET_MAG_NOISE_UT),
+            "gyro_dps": gyro,
+            "joint_deg": rig.fit.joint_noise_deg,
+        },
+        "noise_source": "datasheet (MPU-9250)" if noise_model is None else "measured",
+        "std": {},
+        "gyroscope": {
+            "bias_std_dps": gyro / float(np.sqrt(samples)),
+            "matrix_std": np.where(
+                np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA
+            ).tolist(),
+        },
+        "observability": {},
+        "notes": [
+            f"a static hold of {hold_h:.2f} h at one pose: it measures the IMU's "
+            "noise (imulab noise: Allan deviation, Kalibr's imu.yaml), not a calibration. "
+            "The bias random walk shows at τ beyond a tenth of the hold: an MPU-9250's needs "
+            "two hours or more"
+        ],
     }

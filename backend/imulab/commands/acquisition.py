@@ -7,21 +7,15 @@ import json
 import logging
 import math
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from imulab import __version__
 from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import PlanError, resolve_plan
-from imulab.acquisition.static_capture import (
-    CHUNK_S,
-    StaticProgress,
-    capture_static,
-    parse_duration,
-)
-from imulab.acquisition.sweep_csv import COLUMNS, Row, read_sweep_csv, sweep_meta_path, write_rows
+from imulab.acquisition.plans import GridAxis, PlanError, SweepPlan, parse_duration, resolve_plan
+from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
 from imulab.calibration.contract import load_noise_model
 from imulab.calibration.plan_check import check_plan
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
@@ -41,10 +35,12 @@ class _CsvWriter:
         out: Path,
         control: SweepControl | None = None,
         fault_at: tuple[int, Callable[[], None]] | None = None,
+        hold_s: float | None = None,
     ) -> None:
         self.out = out
         self.control = control  # set: remounts are confirmed by the operator at the terminal
         self.fault_at = fault_at  # (pose, inject): a rehearsed fault from that pose on
+        self.hold_s = hold_s  # a static hold: progress in minutes, not poses
         self.partial = out.with_name(out.name + ".partial")
         self.file = self.partial.open("w", newline="")
         self.file.write(",".join(COLUMNS) + "\n")
@@ -55,10 +51,14 @@ class _CsvWriter:
             self.file.flush()
             if self.fault_at is not None and doc.poses_done == self.fault_at[0]:
                 self.fault_at[1]()
-            if doc.poses_done % max(1, doc.poses_total // 20) == 0 or (
+            if doc.poses_done % max(1, doc.poses_total // 20, 6 if self.hold_s else 1) == 0 or (
                 doc.poses_done == doc.poses_total
             ):
-                log.info("pose %d/%d", doc.poses_done, doc.poses_total)
+                if self.hold_s is not None:
+                    recorded = float(doc.rows[-1][0] or 0.0)
+                    log.info("static: %.1f of %.0f min", recorded / 60, self.hold_s / 60)
+                else:
+                    log.info("pose %d/%d", doc.poses_done, doc.poses_total)
         elif isinstance(doc, RemountNeeded):
             log.info("remount: %s", doc.instruction)
             if self.control is not None:
@@ -74,11 +74,11 @@ class _CsvWriter:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     config = load_rig_config(args.rig_config)
-    if args.plan == "static":
-        return _static(args, config)
-    if args.duration or args.pose:
-        raise PlanError("--duration and --pose are for --plan static")
     plan = resolve_plan(args.plan, args.mounts)
+    if plan.hold_s is not None:
+        plan = _held(plan, args, config)
+    elif args.duration or args.pose:
+        raise PlanError("--duration and --pose are for a static hold (--plan static)")
     plan.check_against(config)
     speed = math.inf if args.speed == 0 else args.speed
     if not 0 <= args.installed_mount < len(config.mounts):
@@ -96,15 +96,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     fault_at = _fault(args.fault, rig) if args.fault else None
     if fault_at is not None and fault_at[0] == 0:
         fault_at[1]()
-    writer = _CsvWriter(out, None if self_remounting else control, fault_at)
-    log.info(
-        "sweep %r on rig %s: %d poses × %d mount(s)",
-        plan.name,
-        args.rig,
-        plan.poses_per_mount(),
-        plan.mounts,
-    )
-    stop = SweepExecutor(
+    writer = _CsvWriter(out, None if self_remounting else control, fault_at, plan.hold_s)
+    if plan.hold_s is not None:
+        q1, q2 = plan.grid()[0]
+        log.info(
+            "static hold on rig %s at q1 = %g°, q2 = %g° for %.0f min, stored every %d samples",
+            args.rig,
+            q1,
+            q2,
+            plan.hold_s / 60,
+            plan.samples_per_pose,
+        )
+    else:
+        log.info(
+            "sweep %r on rig %s: %d poses × %d mount(s)",
+            plan.name,
+            args.rig,
+            plan.poses_per_mount(),
+            plan.mounts,
+        )
+    executor = SweepExecutor(
         rig,
         config,
         plan,
@@ -114,7 +125,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         auto_remount=self_remounting,
         truth=truth,
         installed_mount=args.installed_mount,
-    ).run()
+    )
+    try:
+        stop = executor.run()
+    except KeyboardInterrupt:  # Ctrl-C: what is recorded is kept, under its own name
+        writer.finish()
+        rig.close()
+        log.warning("interrupted: every finished pose (or hold chunk) is in %s", out)
+        return 130
     writer.finish()
     rig.close()
     meta = {
@@ -186,71 +204,18 @@ def cmd_ports(args: argparse.Namespace) -> int:
     return 0
 
 
-def _static(args: argparse.Namespace, config: RigConfig) -> int:
-    """`imulab sweep --plan static --duration 3h`: one pose held, streamed to the CSV."""
-    if not args.duration:
-        raise PlanError("--plan static needs --duration (e.g. 3h: the random walk needs hours)")
-    duration = parse_duration(args.duration)
-    joints = config.joints
+def _held(plan: SweepPlan, args: argparse.Namespace, config: RigConfig) -> SweepPlan:
+    """A static hold with the command line's --duration and --pose (Q1,Q2 in degrees)."""
+    update: dict[str, Any] = {}
+    if args.duration:
+        update["hold_s"] = parse_duration(args.duration)
     if args.pose:
         try:
             q1, q2 = (float(v) for v in args.pose.split(","))
         except ValueError:
             raise PlanError(f"--pose {args.pose!r}: give Q1,Q2 in degrees, e.g. 135,150") from None
-    else:
-        q1, q2 = ((j.min_deg + j.max_deg) / 2 for j in joints)
-    for joint, q in zip(joints, (q1, q2), strict=True):
-        if not joint.min_deg <= q <= joint.max_deg:
-            raise PlanError(
-                f"--pose: {joint.name} = {q:g}° is outside its limits "
-                f"{joint.min_deg:g}–{joint.max_deg:g}°"
-            )
-    speed = math.inf if args.speed == 0 else args.speed
-    rig = open_rig(args.rig, config, seed=args.seed, speed=speed, run_seed=args.run_seed)
-    rig.remounted(args.installed_mount)
-    out = Path(args.out)
-    partial = out.with_name(out.name + ".partial")
-    started = time.monotonic()
-    log.info(
-        "static capture on rig %s at q1 = %g°, q2 = %g° for %s", args.rig, q1, q2, args.duration
-    )
-
-    def report(p: StaticProgress) -> None:
-        step = max(CHUNK_S, p.duration_s / 20)
-        if p.recorded_s // step != (p.recorded_s - CHUNK_S) // step:
-            left = (
-                (p.duration_s - p.recorded_s)
-                / max(p.recorded_s, 1e-9)
-                * (time.monotonic() - started)
-            )
-            log.info(
-                "static: %.0f of %.0f min recorded (%d samples), about %.0f min left",
-                p.recorded_s / 60,
-                p.duration_s / 60,
-                p.samples,
-                left / 60,
-            )
-
-    with partial.open("w", newline="") as file:
-        file.write(",".join(COLUMNS) + "\n")
-
-        def write(rows: list[Row]) -> None:
-            write_rows(file, rows, header=False)
-            file.flush()
-
-        try:
-            done = capture_static(
-                rig, config, (q1, q2), duration, write, report, mount=args.installed_mount
-            )
-            status = "success"
-        except KeyboardInterrupt:
-            done, status = None, "aborted"
-        finally:
-            rig.close()
-    partial.replace(out)
-    recorded = read_sweep_csv(out)
-    minutes = (recorded.t[-1] / 60) if len(recorded) else 0.0
-    if done is None:
-        log.warning("stopped early: %.1f min kept in %s (still analysable)", minutes, out)
-    log.info("%s: %.1f min of static samples written to %s", status, minutes, out)
-    return 0 if status == "success" else 1
+        update["q1"] = GridAxis(start_deg=q1, stop_deg=q1, step_deg=1.0)
+        update["q2"] = GridAxis(start_deg=q2, stop_deg=q2, step_deg=1.0)
+    held = SweepPlan.model_validate({**plan.model_dump(), **update})
+    held.check_against(config)
+    return held

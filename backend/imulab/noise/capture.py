@@ -20,6 +20,8 @@ GAP_FACTOR = 1.5  # an interval this many times the median one is a gap
 MAX_GAP_SHARE = 0.01  # more of the capture lost than this: refused
 RATE_TOLERANCE = 0.02
 AXES = "xyz"
+# The MPU-9250 datasheet's noise densities (units/√Hz), for comparison on the plots.
+DATASHEET_DENSITY = {"accelerometer": 300e-6, "gyroscope": 0.01}
 
 
 class NoiseError(ValueError):
@@ -51,20 +53,20 @@ def analyse_capture(data: SweepData) -> NoiseReport:
     t = data.t
     if len(t) < 2 or not np.isfinite(t).all():
         raise NoiseError(f"{data.source}: the capture needs finite timestamps on every row")
+    _check_still(t, data.acc_g, data.gyro_dps, data.source)  # a moving sweep: say that first
+    rate, warnings = _rate_of(t, data.source)
     duration = float(t[-1] - t[0])
     if duration < MIN_DURATION_S:
         raise NoiseError(
             f"{data.source} lasts {duration:.0f} s; a noise analysis needs at least "
             f"{MIN_DURATION_S:.0f} s (its random walk, an hour or more)"
         )
-    rate, warnings = _rate_of(t, data.source)
     sensors: dict[str, SensorNoise] = {}
     columns = (
         ("accelerometer", "g", data.acc_g),
         ("gyroscope", "°/s", data.gyro_dps),
         ("magnetometer", "µT", data.mag_uT),
     )
-    _check_still(t, data.acc_g, data.gyro_dps, data.source)
     for sensor, unit, values in columns:
         if np.isnan(values).all():
             warnings.append(f"no {sensor} in {data.source}: its noise is not measured")

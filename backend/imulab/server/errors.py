@@ -19,6 +19,7 @@ from imulab.devices.interfaces import DeviceError
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
 from imulab.jobs import JobEnded, JobNotHere
+from imulab.noise.capture import NoiseError
 from imulab.server.state import NotConnectedError
 from imulab.storage import NotFound
 
@@ -38,6 +39,7 @@ STATUS: dict[type[Exception], int] = {
     PlanError: 422,
     SweepCsvError: 422,
     FitError: 422,
+    NoiseError: 422,
     CalibrationError: 422,
     BadUpload: 422,
     PortNotOffered: 422,

@@ -12,7 +12,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.plans import SweepPlan
-from imulab.calibration.contract import Calibration, SensorObservability
+from imulab.calibration.contract import AxisNoise, Calibration, SensorObservability
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 
@@ -275,3 +275,32 @@ class TrainingAdviceView(Out):
     recommended: int
     needs_calibration: bool
     warning: str | None
+
+
+class AllanCurveView(Out):
+    tau_s: list[float]
+    adev: list[float]
+    lower: list[float]
+    upper: list[float]
+
+
+class SensorNoiseView(Out):
+    unit: str
+    axes: dict[str, AxisNoise]
+    allan: list[AllanCurveView] = Field(description="x, y, z: the overlapping Allan deviation")
+
+
+class NoiseReportView(Open):
+    """A static capture's noise: per axis the fitted terms, the Allan curves, the warnings."""
+
+    format: str
+    version: int
+    source: str
+    rate_hz: float
+    duration_s: float
+    samples: int
+    sensors: dict[str, SensorNoiseView]
+    warnings: list[str]
+    datasheet: dict[str, float] = Field(
+        description="the MPU-9250 datasheet's white noise density per sensor (units/√Hz)"
+    )

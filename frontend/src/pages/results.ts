@@ -1,6 +1,7 @@
 // Results page: runs, fits (seed vs full side by side, truth where simulated), per-pose plots,
 // downloads.
 import { api, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
+import { initNoisePanel, noiseRun } from "./noise";
 import { $, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
 import { LineChart, ScatterChart } from "../plots";
 import { shared } from "../state";
@@ -163,6 +164,7 @@ async function showDiagnostics(id: string): Promise<void> {
 
 async function selectRun(id: string, selectCal?: string, compare?: string): Promise<void> {
   selectedRun = id;
+  noiseRun(id);
   $("runs").querySelectorAll("tr[data-key]").forEach((tr) => tr.classList.toggle("selected", (tr as HTMLElement).dataset.key === id));
   setLink("download-csv", `/api/runs/${id}/csv`, `${id}.csv`);
   $<HTMLButtonElement>("fit").disabled = false;
@@ -228,6 +230,7 @@ async function fitRun(methods: string[]): Promise<void> {
 }
 
 export function initResultsPage(methods: string[]): void {
+  initNoisePanel();
   charts = {
     magXY: new ScatterChart($("plot-mag-xy"), "Magnetometer x–y (µT)", "x", "y"),
     magXZ: new ScatterChart($("plot-mag-xz"), "x–z", "x", "z"),

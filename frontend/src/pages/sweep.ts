@@ -1,5 +1,5 @@
 // Sweep page: start a plan, steer it, answer remount prompts, watch the pose grid fill.
-import { api, type Job } from "../api";
+import { api, type Job, type SweepPlan } from "../api";
 import { $, errorText, fillSelect, setStatus } from "../dom";
 import { shared } from "../state";
 
@@ -22,7 +22,28 @@ function planOptions(): void {
 function describePlan(): void {
   const name = $<HTMLSelectElement>("plan").value;
   const p = name === "custom" ? shared.customPlan : shared.plans[name];
+  const hold = p?.hold_s != null;
+  $("hold-row").hidden = !hold;
+  $<HTMLInputElement>("mounts").disabled = hold;
+  if (hold && p) {
+    $<HTMLInputElement>("hold-min").value = String(Math.round((p.hold_s ?? 0) / 60));
+    $<HTMLInputElement>("mounts").value = "1";
+    $("plan-info").textContent =
+      `a static hold at q1 = ${p.q1.start_deg}°, q2 = ${p.q2.start_deg}°, stored every ${p.samples_per_pose} samples: ` +
+      "the IMU's noise (analyse it on the Results page); the random walk needs two hours or more";
+    return;
+  }
   $("plan-info").textContent = p ? `${p.samples_per_pose} samples per pose, settle ${p.settle_s} s, ${p.speed_rpm} rpm` : "";
+}
+
+/** The plan to start: a preset by name, the editor's, or a hold for the minutes asked. */
+function chosenPlan(): string | SweepPlan {
+  const name = $<HTMLSelectElement>("plan").value;
+  if (name === "custom" && shared.customPlan) return shared.customPlan;
+  const preset = shared.plans[name];
+  if (preset?.hold_s == null) return name;
+  const { poses: _poses, ...plan } = preset;
+  return { ...plan, hold_s: 60 * Number($<HTMLInputElement>("hold-min").value) };
 }
 
 function updateButtons(): void {
@@ -121,9 +142,7 @@ export async function refreshJob(): Promise<void> {
 
 async function startSweep(): Promise<void> {
   try {
-    const name = $<HTMLSelectElement>("plan").value;
-    const plan = name === "custom" && shared.customPlan ? shared.customPlan : name;
-    showJob(await api.startSweep(plan, Number($<HTMLInputElement>("mounts").value)));
+    showJob(await api.startSweep(chosenPlan(), Number($<HTMLInputElement>("mounts").value)));
   } catch (err) {
     setStatus("sweep-status", errorText(err), "error");
   }

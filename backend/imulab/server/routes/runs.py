@@ -14,8 +14,16 @@ from pydantic import Field
 from imulab.acquisition.sweep_csv import write_rows
 from imulab.calibration.contract import parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD
+from imulab.interop.kalibr import imu_yaml, report_json
 from imulab.jobs import JobView
-from imulab.server.responses import CalibrationRow, FitResult, RunDetail, RunView
+from imulab.noise.capture import DATASHEET_DENSITY, NoiseReport, analyse_capture
+from imulab.server.responses import (
+    CalibrationRow,
+    FitResult,
+    NoiseReportView,
+    RunDetail,
+    RunView,
+)
 from imulab.server.routes.common import Body, app_state, attachment
 from imulab.storage import NotFound
 
@@ -88,3 +96,24 @@ async def fit_run(run_id: str, body: FitRequest, request: Request) -> FitResult:
     cal_id = await asyncio.wrap_future(future)  # a FitError here is the route's 422
     cal = parse_calibration(state.storage.calibration_json(cal_id), cal_id)
     return FitResult(id=cal_id, job_id=job.id, run_id=run_id, method=body.method, calibration=cal)
+
+
+def _noise_of(run_id: str, request: Request) -> NoiseReport:
+    """The run's noise report (a sync route: FastAPI runs it off the event loop)."""
+    return analyse_capture(app_state(request).storage.sweep_data(run_id))
+
+
+@router.get("/runs/{run_id}/noise")
+def run_noise(run_id: str, request: Request) -> NoiseReportView:
+    """A static hold's noise (imulab noise): per axis the fitted white noise, bias
+    instability and random walk with σ, the Allan curves, and the datasheet's densities; a
+    run that is not a static capture is a 422 saying why."""
+    report = report_json(_noise_of(run_id, request))
+    return NoiseReportView.model_validate({**report, "datasheet": DATASHEET_DENSITY})
+
+
+@router.get("/runs/{run_id}/noise/imu.yaml", response_class=Response)
+def run_noise_yaml(run_id: str, request: Request, rostopic: Filter = None) -> Response:
+    """Kalibr's imu.yaml of a static hold."""
+    text = imu_yaml(_noise_of(run_id, request), rostopic or "/imu0")
+    return attachment(text, "application/yaml", f"{run_id}-imu.yaml")
