@@ -19,12 +19,13 @@ from imulab.acquisition.plans import PRESETS, parse_duration
 from imulab.acquisition.sweep_csv import COLUMNS, SweepData, read_sweep_csv, write_rows
 from imulab.calibration.contract import load_calibration
 from imulab.cli import main
+from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
 from imulab.devices.sim.rig import SimRig
 from imulab.fusion.filters import eskf_noise
 from imulab.noise.allan import allan_deviation, fit_noise_terms
 from imulab.noise.capture import NoiseError, analyse_capture
-from imulab.rig.config import RigConfig, load_rig_config
+from imulab.rig.config import RigConfig, SimulatorConfig, load_rig_config
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
@@ -348,3 +349,17 @@ def test_the_server_holds_a_pose_and_analyses_its_noise(tmp_path: Path) -> None:
         # a hold is one pose on one mount
         bad = {**hold, "mounts": 2}
         assert client.post("/api/sweeps", json={"plan": bad}).status_code == 422
+
+
+def test_a_gauss_markov_bias_instability_is_reported_at_its_size() -> None:
+    """The simulator's bias instability (a Gauss–Markov bias of σ 0.003–0.01 °/s, τc 60 s)
+    under the gyroscope's white noise: the fitted curve's floor reads it within a factor 2."""
+    rate, n = 100.0, 100 * 2400
+    for sigma_b in (0.003, 0.01):
+        sim = SimulatorConfig(gyro_bias_instability_dps=sigma_b, bias_correlation_s=60.0)
+        drift = BiasDrift(sim, rate, np.random.default_rng(0))
+        offsets = np.array([drift.step()[1][0] for _ in range(n)])
+        x = offsets + np.random.default_rng(1).normal(0, 0.0078 * np.sqrt(rate), n)
+        terms = fit_noise_terms(allan_deviation(x, rate))
+        assert 0.5 * sigma_b < terms.bias_instability < 2 * sigma_b, (sigma_b, terms)
+        assert 1 < terms.bias_instability_tau_s < 200

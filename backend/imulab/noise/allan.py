@@ -9,11 +9,13 @@ and the noise terms add to it as
 
     σ²(τ) = N²/τ  +  (2 ln 2/π) B²  +  K² τ/3  +  R² τ²/2
 
-with N the white noise density (units/√Hz: the angle or velocity random walk), B the bias
-instability (units), K the bias random walk (units·√Hz = units/s/√Hz) and R a rate ramp
-(units/s, a slow drift such as a warm-up). The terms are fitted to the whole curve (a
-non-negative least-squares fit weighted by each point's confidence), not read off single
-points.
+with N the white noise density (units/√Hz: the angle or velocity random walk), B a flicker
+floor (units), K the bias random walk (units·√Hz = units/s/√Hz) and R a rate ramp (units/s,
+a slow drift such as a warm-up). The terms are fitted to the whole curve (a non-negative
+least-squares fit weighted by each point's confidence), not read off single points; the bias
+instability reported is the fitted curve's minimum over √(2 ln 2/π), at the τ where it lies
+(a real part's floor is rarely pure flicker: a Gauss–Markov bias, or white noise meeting the
+random walk, makes it too).
 """
 
 from __future__ import annotations
@@ -59,8 +61,8 @@ class NoiseTerms:
 
     white: float  # N, units/√Hz
     white_std: float
-    bias_instability: float  # B, units
-    bias_instability_tau_s: float  # where the deviation is lowest
+    bias_instability: float  # units: the fitted curve's minimum / 0.664 (IEEE 952's B)
+    bias_instability_tau_s: float  # where the fitted curve is lowest
     random_walk: float  # K, units·√Hz
     random_walk_std: float
     ramp: float  # R, units/s
@@ -126,12 +128,20 @@ def fit_noise_terms(curve: AllanCurve) -> NoiseTerms:
         chi2 = max(1.0, float(residual @ residual) / max(1, len(b) - int(kept.sum())))
         cov = np.linalg.pinv(A[:, kept].T @ A[:, kept]) * chi2 * SHARED_SAMPLES**2
         std[kept] = np.sqrt(np.diag(cov))
-    white, bias, walk, ramp = np.sqrt(coef)
+    white, _, walk, ramp = np.sqrt(coef)
+    # B as the tools report it, the floor of the deviation, but read off the fitted curve
+    # (whatever term makes the floor: a flicker floor, or white noise meeting a random walk)
+    dense = np.logspace(np.log10(tau[0]), np.log10(tau[-1]), 200)
+    dense_basis = np.column_stack(
+        [1.0 / dense, np.full_like(dense, BIAS_FACTOR), dense / 3.0, dense**2 / 2.0]
+    )
+    fitted = np.sqrt(dense_basis @ coef)
+    lowest = float(fitted.min())
     return NoiseTerms(
         white=float(white),
         white_std=float(std[0] / (2 * white)) if white > 0 else 0.0,
-        bias_instability=float(bias),
-        bias_instability_tau_s=float(tau[np.argmin(curve.adev)]),
+        bias_instability=float(lowest / np.sqrt(BIAS_FACTOR)),
+        bias_instability_tau_s=float(dense[np.argmin(fitted)]),
         random_walk=float(walk),
         random_walk_std=float(std[2] / (2 * walk)) if walk > 0 else 0.0,
         ramp=float(ramp),
