@@ -350,6 +350,7 @@ def test_a_static_hold_from_the_sweep_page_and_its_noise_on_the_results_page(
     page.fill("#hold-min", "2")
     page.click("#start")
     expect(page.locator("#sweep-status")).to_contain_text("success", timeout=60_000)
+    expect(page.locator("#sweep-status")).to_contain_text("2.0 of 2 min held")
     open_page(page, server, "results")
     held = page.locator("#runs tbody tr").first  # the newest run
     held.click()

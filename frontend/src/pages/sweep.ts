@@ -106,14 +106,27 @@ const PHASES: Record<string, string> = {
   measuring: "recording samples",
 };
 
+/** A static hold's progress in minutes held and left (rig time), or null for a sweep. */
+function holdProgress(job: Job): string | null {
+  const plan = job.plan as { hold_s?: number | null; samples_per_pose?: number } | undefined;
+  if (!plan?.hold_s || !plan.samples_per_pose) return null;
+  const rate = Number(shared.connected?.sample_rate_hz) || 67.76;
+  const held = Math.min(plan.hold_s, (job.poses_done * plan.samples_per_pose) / rate) / 60;
+  const total = plan.hold_s / 60;
+  const speed = Number(shared.connected?.clock_speed) || 1;
+  return `${held.toFixed(1)} of ${total.toFixed(0)} min held, about ${((total - held) / speed).toFixed(1)} min left`;
+}
+
 export function showJob(job: Job): void {
   shared.job = job;
   const bar = $<HTMLProgressElement>("progress");
   bar.max = Math.max(1, job.poses_total);
   bar.value = job.poses_done;
   let text = `${job.state.replaceAll("_", " ")} · pose ${job.poses_done} / ${job.poses_total}`;
+  const held = holdProgress(job);
+  if (held) text = `${job.state.replaceAll("_", " ")} · ${held}`;
   if (job.state === "fault" && job.fault) text = `paused by a fault: ${job.fault} (fix it, then Resume)`;
-  if (job.exit_status) text = `${job.exit_status}: ${job.reason} (${job.poses_done} / ${job.poses_total} poses)`;
+  if (job.exit_status) text = `${job.exit_status}: ${job.reason} (${held ?? `${job.poses_done} / ${job.poses_total} poses`})`;
   const kind = job.exit_status === "failed" || job.state === "fault" ? "error" : job.exit_status ? "ok" : "";
   setStatus("sweep-status", text, kind);
   $("sweep-phase").textContent = job.pose !== null && job.phase && !job.exit_status ? `pose ${job.pose}: ${PHASES[job.phase] ?? job.phase}` : "";
