@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from pydantic import ValidationError
+
 
 def parse_versioned(
     text: str,
@@ -30,3 +32,10 @@ def parse_versioned(
             f"version {version}{when_old}"
         )
     return raw
+
+
+def first_problem(exc: ValidationError) -> str:
+    """A validation error's first problem in words: where in the document, and what."""
+    first = exc.errors()[0]
+    where = ".".join(str(p) for p in first["loc"]) or "the file"
+    return f"{where}: {first['msg']}"

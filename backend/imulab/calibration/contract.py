@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigGeometry
-from imulab.versioned_json import parse_versioned
+from imulab.versioned_json import first_problem, parse_versioned
 
 Arr = NDArray[np.float64]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -316,8 +316,6 @@ def load_noise_model(path: str | Path) -> NoiseModel:
     try:
         return NoiseModel.model_validate(raw)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "the file"
         raise CalibrationError(
-            f"{path} is not an imulab noise model: {where}: {first['msg']}"
+            f"{path} is not an imulab noise model: {first_problem(exc)}"
         ) from exc

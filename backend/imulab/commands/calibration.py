@@ -36,6 +36,7 @@ from imulab.learning.network_exports import c_header as net_c_header
 from imulab.learning.network_exports import weights_json
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import load_rig_config
+from imulab.versioned_json import first_problem
 
 log = logging.getLogger("imulab")
 
@@ -98,10 +99,8 @@ def load_rig_calibration(path: Path) -> RigCalibration:
     except OSError as exc:
         raise CalibrationError(f"cannot read the rig calibration {path}: {exc.strerror}") from exc
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "the file"
         raise CalibrationError(
-            f"{path} is not an imulab rig calibration: {where}: {first['msg']}"
+            f"{path} is not an imulab rig calibration: {first_problem(exc)}"
         ) from exc
 
 
