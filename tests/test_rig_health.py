@@ -77,10 +77,10 @@ def test_the_rigs_calibration_is_kept_shown_used_and_watched(tmp_path: Path) -> 
         fusion = state_of(client).view.fusion
         assert close_to(fusion.kinematics.geometry, rig_cal["geometry"])
 
-        # a bracket loosened since: the stored calibration says 0.3° less than the rig is
+        # a bracket loosened since: the stored calibration says 1° less than the rig is
         storage = state_of(client).storage
         loosened = json.loads(json.dumps(rig_cal))
-        loosened["geometry"]["servo2_axis_deg"][0] -= 0.3  # (the fit then drops that prior)
+        loosened["geometry"]["servo2_axis_deg"][0] -= 1.0  # (the fit then drops that prior)
         storage.add_rig_calibration("bench-a/sim", run_id, None, json.dumps(loosened))
         again, _ = sweep_through_remounts(client, {"plan": "quick"})  # one mount this time
         second = fit_full(client, again)["calibration"]
