@@ -16,6 +16,7 @@ from imulab.calibration.contract import Calibration, identity_calibration, load_
 from imulab.commands.calibration import write_atomically
 from imulab.fusion.filters import FILTERS, FilterKind
 from imulab.fusion.scoring import fuse_track, score, servo_field_imu
+from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig, load_rig_config
 from imulab.rig.kinematics import RigKinematics
 
@@ -84,7 +85,4 @@ def write_track(path: Path, cal: Calibration, data: SweepData, rig: RigConfig) -
 def _north_frame_field(cal: Calibration, data: SweepData) -> np.ndarray:
     """The field in a frame with x magnetic north and z up, from the first still seconds."""
     acc, _, mag = cal.apply(data.acc_g[:100], data.gyro_dps[:100], data.mag_uT[:100])
-    up = acc.mean(axis=0) / np.linalg.norm(acc.mean(axis=0))
-    m = mag.mean(axis=0)
-    vertical = float(m @ up)
-    return np.array([float(np.linalg.norm(m - vertical * up)), 0.0, vertical])
+    return north_frame_field(acc.mean(axis=0), mag.mean(axis=0))

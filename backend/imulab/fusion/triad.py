@@ -23,3 +23,11 @@ def triad(v1_body: Arr, v2_body: Arr, v1_world: Arr, v2_world: Arr) -> Arr:
     v1w = np.broadcast_to(v1_world, np.shape(v1_body))
     v2w = np.broadcast_to(v2_world, np.shape(v2_body))
     return _basis(v1w, v2w) @ np.swapaxes(_basis(v1_body, v2_body), -1, -2)
+
+
+def north_frame_field(acc: Arr, mag: Arr) -> Arr:
+    """The field (µT) in a frame with x magnetic north and z up, from one reading of
+    gravity `acc` and the field `mag` in the sensor frame: the world frame without a rig."""
+    up = acc / np.linalg.norm(acc)
+    vertical = float(mag @ up)
+    return np.array([float(np.linalg.norm(mag - vertical * up)), 0.0, vertical])

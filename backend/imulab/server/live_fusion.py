@@ -19,6 +19,7 @@ from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
 from imulab.fusion.filters import OrientationFilter, make_filter, sigma_deg
 from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
+from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import RigKinematics
 
@@ -56,11 +57,7 @@ class LiveFusion:
 
     def _start(self, acc: Arr, mag: Arr) -> OrientationFilter:
         if self.field_world is None:
-            # no rig frame: a magnetic-north frame from the first sample (x north, z up)
-            up = acc / np.linalg.norm(acc)
-            vertical = float(mag @ up)
-            horizontal = float(np.linalg.norm(mag - vertical * up))
-            self.field_world = np.array([horizontal, 0.0, vertical])
+            self.field_world = north_frame_field(acc, mag)  # no rig frame: the first sample's
         return make_filter(
             self.fusion.filter,
             self.field_world,
