@@ -31,6 +31,7 @@ from scipy.spatial.transform import Rotation
 from imulab.calibration import priors
 from imulab.calibration.poses import FitError, PoseStats
 from imulab.calibration.rig_model import RigModel
+from imulab.calibration.thermal import ACC_LINEAR_SIGMA_G_PER_C, ThermalDesign
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import level_from_base
@@ -64,9 +65,18 @@ class AccMagSolution:
     R_base_tool: Arr  # (k, 3, 3) of each pose, with the fitted rig
     up_tool: Arr  # (k, 3) gravity in the tool frame
     servo_field_tool: Arr  # (k, 3) servo 2's field in the tool frame, µT
+    thermal: ThermalDesign | None  # how the bias's temperature was modelled (None: not)
+    acc_thermal: Arr  # (order, 3) the accelerometer bias's temperature coefficients, g/°C^k
+    acc_thermal_slice: slice  # their place in `params`, row-major
 
     def std(self) -> Arr:
         return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+    def acc_bias_at(self, temp_c: Arr) -> Arr:
+        """(n, 3) the accelerometer's bias at each temperature (°C), g."""
+        if self.thermal is None:
+            return np.broadcast_to(self.acc_bias, (len(temp_c), 3))
+        return self.acc_bias + self.thermal.powers(temp_c) @ self.acc_thermal
 
     @property
     def rig_block(self) -> slice:
@@ -111,19 +121,24 @@ class AccMagSolution:
 class _Layout:
     """Slices of the parameter vector (the rig's block at its end)."""
 
-    def __init__(self, n_mounts: int) -> None:
+    def __init__(self, n_mounts: int, thermal_order: int = 0) -> None:
         self.acc_bias = slice(0, 3)
         self.acc_T = slice(3, 9)
         self.mag_bias = slice(9, 12)
         self.mag_M = slice(12, 21)
         self.field = slice(21, 24)
         self.mounts = slice(24, 24 + 3 * n_mounts)
-        self.imu_size = 24 + 3 * n_mounts
+        self.acc_thermal = slice(self.mounts.stop, self.mounts.stop + 3 * thermal_order)
+        self.imu_size = self.acc_thermal.stop
         self.n_mounts = n_mounts
+        self.thermal_order = thermal_order
 
     def names(self, mount_ids: NDArray[np.int64]) -> list[str]:
         tri = [f"acc M[{priors.AXES[i]},{priors.AXES[j]}]" for i, j in zip(*TRIU, strict=True)]
         mounts = [f"mount {m} rotation {a}" for m in mount_ids for a in priors.AXES]
+        thermal = [
+            f"acc thermal c{k + 1} {a}" for k in range(self.thermal_order) for a in priors.AXES
+        ]
         return [
             *priors.vector_names("acc bias"),
             *tri,
@@ -131,6 +146,7 @@ class _Layout:
             *priors.matrix_names("mag"),
             *priors.vector_names("field"),
             *mounts,
+            *thermal,
         ]
 
 
@@ -141,13 +157,16 @@ def fit_acc_mag(
     mag_noise: float,
     rig_prior: RigCalibration | None = None,
     max_nfev: int | None = None,
+    thermal: ThermalDesign | None = None,
 ) -> AccMagSolution:
     """Joint least-squares fit; acc_noise/mag_noise are per-sample 1σ (g, µT); `rig_prior`
     takes the rig's parameters from its last calibration (with a drift allowance); `max_nfev` caps
-    each solver pass (for trying hypotheses quickly)."""
+    each solver pass (for trying hypotheses quickly); `thermal` models the accelerometer's
+    bias as a polynomial in the poses' temperatures."""
     config = rig.fit
     n_mounts = len(np.unique(stats.mount))
-    lay = _Layout(n_mounts)
+    lay = _Layout(n_mounts, thermal.order if thermal is not None else 0)
+    powers = thermal.powers(stats.temp_c) if thermal is not None else np.zeros((len(stats), 0))
     model = RigModel(stats, rig, fitted=config.rig_model, previous=rig_prior)
     size = lay.imu_size + model.size
     a, m = stats.acc_g, stats.mag_uT
@@ -165,6 +184,8 @@ def fit_acc_mag(
     prior_sigma[lay.mag_M] = priors.MAG_MATRIX_SIGMA
     prior_sigma[lay.field] = priors.FIELD_SIGMA_UT
     prior_sigma[lay.mounts] = np.radians(config.mount_uncertainty_deg)
+    if thermal is not None:
+        prior_sigma[lay.acc_thermal] = np.repeat(thermal.prior_sigma(ACC_LINEAR_SIGMA_G_PER_C), 3)
     rig_mean, rig_sigma = model.prior()
     prior_mean[lay.imu_size :], prior_sigma[lay.imu_size :] = rig_mean, rig_sigma
 
@@ -201,7 +222,8 @@ def fit_acc_mag(
         """
         b_a, T, b_m, M, _, _ = unpack(p)
         up, field = in_sensor(p, model.frames(p[lay.imu_size :]) if frames is None else frames)
-        return np.linalg.solve(T, up.T).T + b_a, np.linalg.solve(M, field.T).T + b_m
+        b_a_poses = b_a + powers @ p[lay.acc_thermal].reshape(lay.thermal_order, 3)
+        return np.linalg.solve(T, up.T).T + b_a_poses, np.linalg.solve(M, field.T).T + b_m
 
     def whitening(p: Arr) -> Arr:
         """Per-pose 6×6 inverse Cholesky factor of the raw residuals' covariance."""
@@ -326,6 +348,9 @@ def fit_acc_mag(
         R_base_tool=R_base_tool,
         up_tool=up_tool,
         servo_field_tool=servo_tool,
+        thermal=thermal,
+        acc_thermal=p[lay.acc_thermal].reshape(lay.thermal_order, 3),
+        acc_thermal_slice=lay.acc_thermal,
     )
 
 

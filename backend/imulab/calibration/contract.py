@@ -43,8 +43,50 @@ def _none_if_nan(value: float | None) -> float | None:
     return None if value is None or not np.isfinite(value) else float(value)
 
 
+MAX_THERMAL_ORDER = 3  # as PX4's thermal calibration
+
+
+class ThermalModel(BaseModel):
+    """A bias's temperature polynomial: bias(T) = bias + Σₖ coeffs[k−1] (T − t_ref_c)^k, per
+    axis, T the sample's `temp` (°C). imulab adds the span it was fitted over: outside
+    [t_min_c, t_max_c] the bias holds at the nearer end (as PX4 clamps), since a polynomial
+    extrapolates badly."""
+
+    model_config = ConfigDict(extra="allow")
+
+    t_ref_c: float
+    coeffs: Annotated[list[Vec3], Field(min_length=1, max_length=MAX_THERMAL_ORDER)]
+    coeffs_std: list[Vec3] | None = None
+    t_min_c: float | None = None
+    t_max_c: float | None = None
+
+    _check_coeffs = field_validator("coeffs")(_finite)
+
+    @field_validator("t_ref_c", "t_min_c", "t_max_c")
+    @classmethod
+    def _plausible(cls, value: float | None) -> float | None:
+        if value is not None and not -100.0 <= value <= 200.0:
+            raise ValueError(f"{value} °C is not a die temperature")
+        return value
+
+    @property
+    def order(self) -> int:
+        return len(self.coeffs)
+
+    def clamped(self, temp_c: Arr) -> Arr:
+        lo = -np.inf if self.t_min_c is None else self.t_min_c
+        hi = np.inf if self.t_max_c is None else self.t_max_c
+        return np.clip(np.asarray(temp_c, dtype=float), lo, hi)
+
+    def offset(self, temp_c: Arr) -> Arr:
+        """The bias's change (..., 3) at each temperature (..., ); 0 where it is NaN."""
+        d = np.nan_to_num(self.clamped(temp_c) - self.t_ref_c, nan=0.0)[..., None]
+        c = np.asarray(self.coeffs, dtype=float)
+        return np.asarray(sum(c[k] * d ** (k + 1) for k in range(len(c))), dtype=float)
+
+
 class SensorCalibration(BaseModel):
-    """Affine model of one sensor: calibrated = matrix @ (raw − bias)."""
+    """Affine model of one sensor: calibrated = matrix @ (raw − bias(T))."""
 
     model_config = ConfigDict(extra="allow")
 
@@ -54,13 +96,23 @@ class SensorCalibration(BaseModel):
     bias_std: Vec3 | None = None  # 1σ of each parameter, where the method knows it
     matrix_std: Mat3 | None = None
     fitted: bool | None = None  # False: the identity, for a sensor the data did not have
+    thermal: ThermalModel | None = None  # the bias's temperature dependence, where fitted
 
     _check_bias = field_validator("bias")(_finite)
     _check_matrix = field_validator("matrix")(_finite)
 
-    def apply(self, raw: Arr) -> Arr:
-        """Calibrate raw vectors, shape (..., 3)."""
-        return (np.asarray(raw, dtype=float) - np.asarray(self.bias)) @ np.asarray(self.matrix).T
+    def bias_at(self, temp_c: Arr | None = None) -> Arr:
+        """The bias (..., 3) at each temperature (°C, shape (...,)); without a temperature,
+        or without a thermal model, the bias at t_ref_c."""
+        bias = np.asarray(self.bias, dtype=float)
+        if self.thermal is None or temp_c is None:
+            return bias
+        return bias + self.thermal.offset(np.asarray(temp_c, dtype=float))
+
+    def apply(self, raw: Arr, temp_c: Arr | None = None) -> Arr:
+        """Calibrate raw vectors, shape (..., 3), at the samples' temperatures (°C, (...,))."""
+        raw = np.asarray(raw, dtype=float)
+        return (raw - self.bias_at(temp_c)) @ np.asarray(self.matrix).T
 
 
 class GyroCalibration(SensorCalibration):
@@ -69,9 +121,9 @@ class GyroCalibration(SensorCalibration):
     g_sensitivity: Mat3 | None = None
     g_sensitivity_std: Mat3 | None = None
 
-    def apply_with_acc(self, raw: Arr, acc_g: Arr) -> Arr:
+    def apply_with_acc(self, raw: Arr, acc_g: Arr, temp_c: Arr | None = None) -> Arr:
         """Calibrated rate (deg/s) from raw rate and calibrated acceleration (g)."""
-        out = self.apply(raw)
+        out = self.apply(raw, temp_c)
         if self.g_sensitivity is not None:
             out = out - np.asarray(acc_g, dtype=float) @ np.asarray(self.g_sensitivity).T
         return out
@@ -182,6 +234,26 @@ class SensorObservability(_Open):
     undetermined: list[str] = Field(default_factory=list)
 
 
+class ThermalPoints(_Open):
+    """One sensor's apparent bias per temperature bin (the poses' readings less what the
+    fit explains otherwise), beside the order of its fitted polynomial (0: none)."""
+
+    order: int
+    temp_c: list[float]
+    bias: list[Vec3]
+
+
+class ThermalReport(_Open):
+    """The temperatures a fit saw and how it modelled the biases in them."""
+
+    t_ref_c: float
+    span_c: Annotated[list[float], Field(min_length=2, max_length=2)]
+    determined: bool  # the span determines the order fitted (else the priors hold it)
+    modelled: bool = True  # False: the die held its temperature, the biases are constants
+    accelerometer: ThermalPoints | None = None
+    gyroscope: ThermalPoints | None = None
+
+
 class FitReport(_Open):
     """What a fit says about itself: residuals, gates, what it left undetermined, notes."""
 
@@ -194,6 +266,7 @@ class FitReport(_Open):
     magnetometer_norm_residual_uT_rms: float | None = None
     field_magnitude_uT: float | None = None
     rig: RigCalibration | None = None  # the rig's calibration from the same fit (full method)
+    thermal: ThermalReport | None = None  # the temperatures seen (full method, with `temp`)
 
 
 class SourceSweep(_Open):
@@ -244,10 +317,45 @@ class Calibration(BaseModel):
             )
         return mounts, np.asarray(self.earth_field.world_uT, dtype=float)
 
-    def apply(self, acc: Arr, gyro: Arr, mag: Arr) -> tuple[Arr, Arr, Arr]:
-        """Calibrated (acc_g, gyro_dps, mag_uT) from raw arrays of shape (..., 3)."""
-        acc_g = self.accelerometer.apply(acc)
-        return acc_g, self.gyroscope.apply_with_acc(gyro, acc_g), self.magnetometer.apply(mag)
+    def apply(
+        self, acc: Arr, gyro: Arr, mag: Arr, temp_c: Arr | None = None
+    ) -> tuple[Arr, Arr, Arr]:
+        """Calibrated (acc_g, gyro_dps, mag_uT) from raw arrays of shape (..., 3) and, where
+        the calibration models the biases' temperature, the samples' temperatures (°C, (...,);
+        None or NaN: the biases at their reference temperature, see thermal_note)."""
+        acc_g = self.accelerometer.apply(acc, temp_c)
+        return (
+            acc_g,
+            self.gyroscope.apply_with_acc(gyro, acc_g, temp_c),
+            self.magnetometer.apply(mag, temp_c),
+        )
+
+    @property
+    def thermal_sensors(self) -> list[str]:
+        """The sensors whose biases this calibration models in temperature."""
+        sections = {
+            "accelerometer": self.accelerometer,
+            "gyroscope": self.gyroscope,
+            "magnetometer": self.magnetometer,
+        }
+        return [name for name, s in sections.items() if s.thermal is not None]
+
+    def thermal_note(self, temp_c: Arr | None) -> str | None:
+        """What a reader without (some) temperatures should be told, or None."""
+        sensors = self.thermal_sensors
+        if not sensors:
+            return None
+        missing = temp_c is None or not np.isfinite(np.asarray(temp_c, dtype=float)).all()
+        if not missing:
+            return None
+        refs = ", ".join(
+            f"{name} at {getattr(self, name).thermal.t_ref_c:.1f} °C" for name in sensors
+        )
+        return (
+            f"the calibration models the biases' temperature, but the data have no temperature "
+            f"(a `temp` column) for some or all samples: their biases are taken at the "
+            f"calibration's reference ({refs})"
+        )
 
     def to_json(self) -> str:
         """The file's text, pretty-printed."""

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
 from imulab.calibration.poses import PoseStats
+from imulab.calibration.thermal import GYRO_LINEAR_SIGMA_DPS_PER_C, SIGNIFICANT, ThermalDesign
 
 Arr = NDArray[np.float64]
 MIN_MOVE_DEG = 2.0
@@ -37,6 +38,15 @@ class GyroSolution:
     moves_used: int
     move_residual_deg: float | None
     notes: list[str]
+    thermal: ThermalDesign | None = None
+    thermal_coeffs: Arr | None = None  # (order, 3) °/s/°C^k
+    thermal_std: Arr | None = None
+
+    def bias_at(self, temp_c: Arr) -> Arr:
+        """(n, 3) the bias at each temperature (°C), °/s."""
+        if self.thermal is None or self.thermal_coeffs is None:
+            return np.broadcast_to(self.bias, (len(temp_c), 3))
+        return self.bias + self.thermal.powers(temp_c) @ self.thermal_coeffs
 
 
 def _bayes_linear(
@@ -50,20 +60,58 @@ def _bayes_linear(
     return np.asarray(mean, dtype=float), np.asarray(cov, dtype=float)
 
 
-def fit_gyro_static(stats: PoseStats, acc_cal: Arr) -> tuple[Arr, Arr, Arr, Arr]:
-    """(bias, bias_std, K, K_std) from per-pose mean rates and calibrated acceleration (g)."""
-    X = np.column_stack([np.ones(len(stats)), acc_cal])
+@dataclass(frozen=True)
+class GyroStatic:
+    """The static poses' part of the model: bias (+ its temperature polynomial) and K."""
+
+    bias: Arr
+    bias_std: Arr
+    K: Arr
+    K_std: Arr
+    thermal: ThermalDesign | None
+    thermal_coeffs: Arr  # (order, 3)
+    thermal_std: Arr
+
+    def bias_at(self, temp_c: Arr) -> Arr:
+        if self.thermal is None:
+            return np.broadcast_to(self.bias, (len(temp_c), 3))
+        return self.bias + self.thermal.powers(temp_c) @ self.thermal_coeffs
+
+
+def fit_gyro_static(
+    stats: PoseStats, acc_cal: Arr, thermal: ThermalDesign | None = None, lower: bool = True
+) -> GyroStatic:
+    """Bias, its temperature polynomial (where `thermal` says) and K from per-pose mean rates
+    and calibrated acceleration (g). With `lower`, an order whose highest coefficients the
+    data do not show (all within SIGNIFICANT σ of 0) is lowered, down to 1."""
+    order = thermal.order if thermal is not None else 0
+    powers = thermal.powers(stats.temp_c) if thermal is not None else np.zeros((len(stats), 0))
+    X = np.column_stack([np.ones(len(stats)), acc_cal, powers])
     sigma = stats.mean_sigma(stats.gyro_noise_dps)
-    prior_mean = np.zeros(4)
-    prior_sigma = np.array([priors.GYRO_BIAS_SIGMA_DPS, *[priors.GYRO_G_SENSITIVITY_SIGMA] * 3])
-    bias, bias_std = np.zeros(3), np.zeros(3)
-    K, K_std = np.zeros((3, 3)), np.zeros((3, 3))
+    prior_mean = np.zeros(4 + order)
+    thermal_sigma = (
+        thermal.prior_sigma(GYRO_LINEAR_SIGMA_DPS_PER_C) if thermal is not None else np.zeros(0)
+    )
+    prior_sigma = np.array(
+        [priors.GYRO_BIAS_SIGMA_DPS, *[priors.GYRO_G_SENSITIVITY_SIGMA] * 3, *thermal_sigma]
+    )
+    coef, coef_std = np.zeros((3, 4 + order)), np.zeros((3, 4 + order))
     for axis in range(3):
         mean, cov = _bayes_linear(X, stats.gyro_dps[:, axis], sigma, prior_mean, prior_sigma)
-        std = np.sqrt(np.diag(cov))
-        bias[axis], bias_std[axis] = mean[0], std[0]
-        K[axis], K_std[axis] = mean[1:], std[1:]
-    return bias, bias_std, K, K_std
+        coef[axis], coef_std[axis] = mean, np.sqrt(np.diag(cov))
+    if thermal is not None and order > 1 and lower:
+        top = np.abs(coef[:, -1] / coef_std[:, -1])
+        if top.max() < SIGNIFICANT:
+            return fit_gyro_static(stats, acc_cal, thermal.lower())
+    return GyroStatic(
+        bias=coef[:, 0],
+        bias_std=coef_std[:, 0],
+        K=coef[:, 1:4],
+        K_std=coef_std[:, 1:4],
+        thermal=thermal,
+        thermal_coeffs=coef[:, 4:].T,
+        thermal_std=coef_std[:, 4:].T,
+    )
 
 
 def moves(data: SweepData) -> list[tuple[int, int, slice]]:
@@ -89,13 +137,18 @@ def fit_gyro(
     acc_cal_rows: Arr,
     R_world_imu: dict[int, Arr],
     joint_noise_deg: float,
+    thermal: ThermalDesign | None = None,
+    lower_unseen_orders: bool = True,
 ) -> GyroSolution:
     """The whole gyroscope model.
 
     acc_cal_of: calibrated acceleration per static pose (stats order); acc_cal_rows: the
-    same for every row of `data`; R_world_imu: the rig's IMU orientation per pose index.
+    same for every row of `data`; R_world_imu: the rig's IMU orientation per pose index;
+    thermal: the bias's temperature polynomial to fit (its order may come down).
     """
-    bias, bias_std, K, K_std = fit_gyro_static(stats, acc_cal_of)
+    static = fit_gyro_static(stats, acc_cal_of, thermal, lower_unseen_orders)
+    bias, bias_std, K, K_std = static.bias, static.bias_std, static.K, static.K_std
+    bias_rows = static.bias_at(data.temp_c)
     notes: list[str] = []
     index = {int(p): i for i, p in enumerate(stats.pose)}
     W, dR = [], []
@@ -106,7 +159,7 @@ def fit_gyro(
         # Each line carries the mean rate since the previous one (the firmware averages),
         # so the rotation is the sum of rate × interval over the lines after the last
         # static sample of the first pose.
-        rate = data.gyro_dps[rows] - bias - acc_cal_rows[rows] @ K.T
+        rate = data.gyro_dps[rows] - bias_rows[rows] - acc_cal_rows[rows] @ K.T
         W.append(np.sum(rate[1:] * np.diff(data.t[rows])[:, None], axis=0))
         dR.append(R_world_imu[p_a].T @ R_world_imu[p_b])
     theta = np.degrees(Rotation.from_matrix(np.array(dR)).as_rotvec()) if dR else np.zeros((0, 3))
@@ -137,5 +190,16 @@ def fit_gyro(
             "datasheet values (±3 %, ±2 %): record the moves (pose = -1 rows) to fit them"
         )
     return GyroSolution(
-        bias, bias_std, M, M_std, M @ K, np.abs(M) @ K_std, len(W), residual_deg, notes
+        bias,
+        bias_std,
+        M,
+        M_std,
+        M @ K,
+        np.abs(M) @ K_std,
+        len(W),
+        residual_deg,
+        notes,
+        static.thermal,
+        static.thermal_coeffs,
+        static.thermal_std,
     )

@@ -70,6 +70,7 @@ def _nominal_stats(
         mag_uT=np.array(mag),
         n_samples=np.full(k, plan.samples_per_pose),
         torque=np.array([1.0 if p.torque else 0.0 for p in poses]),
+        temp_c=np.full(k, np.nan),
         acc_noise_g=_sigma(noise_model, "accelerometer", rig, priors.DATASHEET_ACC_NOISE_G),
         gyro_noise_dps=_sigma(noise_model, "gyroscope", rig, priors.DATASHEET_GYRO_NOISE_DPS),
         mag_noise_uT=_sigma(noise_model, "magnetometer", rig, priors.DATASHEET_MAG_NOISE_UT),

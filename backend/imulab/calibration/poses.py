@@ -49,6 +49,7 @@ class PoseStats:
     mag_uT: Arr
     n_samples: NDArray[np.int64]
     torque: Arr  # (k,) servo 2's torque during the pose: 1 on, 0 released (torque check)
+    temp_c: Arr  # (k,) the die's temperature, °C (NaN without a `temp` column)
     # per-sample noise (1σ, robust, pooled over poses and axes), measured within the poses
     acc_noise_g: float
     gyro_noise_dps: float
@@ -105,6 +106,7 @@ def pose_stats(data: SweepData) -> PoseStats:
         mag_uT=mean_by_pose(data.mag_uT),
         n_samples=counts,
         torque=mean_by_pose(data.torque_on[:, None])[:, 0],
+        temp_c=mean_by_pose(data.temp_c[:, None])[:, 0],
         acc_noise_g=within_pose_noise(data.acc_g),
         gyro_noise_dps=within_pose_noise(data.gyro_dps),
         mag_noise_uT=within_pose_noise(data.mag_uT),

@@ -119,8 +119,11 @@ def _subset(stats: PoseStats, n: int) -> PoseStats:
     idx = np.linspace(0, len(stats) - 1, n).round().astype(int)
     fields = {
         name: getattr(stats, name)[idx]
-        for name in ("pose", "mount", "q_deg", "acc_g", "gyro_dps", "mag_uT", "n_samples", "torque")
-    }
+        for name in (
+            "pose", "mount", "q_deg", "acc_g", "gyro_dps", "mag_uT", "n_samples", "torque",
+            "temp_c",
+        )
+    }  # fmt: skip
     return replace(stats, **fields)
 
 
@@ -158,7 +161,9 @@ def diagnose(
     for h in hypotheses(rig, sol.rig.mount_ids):
         s, r = h.apply(subset, rig)
         try:
-            trial = fit_acc_mag(s, r, acc_noise, mag_noise, max_nfev=HYPOTHESIS_NFEV)
+            trial = fit_acc_mag(
+                s, r, acc_noise, mag_noise, max_nfev=HYPOTHESIS_NFEV, thermal=sol.thermal
+            )
         except (FitError, ValueError, ArithmeticError, np.linalg.LinAlgError):
             continue
         if implausibility(trial) is None:

@@ -143,6 +143,23 @@ class SimulatorConfig(_Strict):
     acc_bias_instability_g: Annotated[float, Field(ge=0.0, le=0.1)] = 0.0
     gyro_bias_instability_dps: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0
     bias_correlation_s: Annotated[float, Field(gt=0.0, le=1e5)] = 100.0
+    # The die's temperature (devices/sim/thermal.py): from `die_start_c` at power-on it
+    # rises by `self_heating_c` (the chip's own, time constant `self_heating_tau_s`) and
+    # by `servo_heating_c` (the servos a few centimetres away, `servo_heating_tau_s`). No
+    # warm-up by default: the die holds at its start.
+    die_start_c: Annotated[float, Field(ge=-40.0, le=85.0)] = 30.0
+    self_heating_c: Annotated[float, Field(ge=0.0, le=40.0)] = 0.0
+    self_heating_tau_s: Annotated[float, Field(gt=0.0, le=1e5)] = 240.0
+    servo_heating_c: Annotated[float, Field(ge=0.0, le=40.0)] = 0.0
+    servo_heating_tau_s: Annotated[float, Field(gt=0.0, le=1e5)] = 900.0
+    # Each bias's temperature coefficients, drawn per part and axis within ±these (the
+    # MPU-9250's zero-g level moves up to ~1.5 mg/°C, its zero-rate output by hundredths
+    # of a °/s per °C), with a curvature up to ±`thermal_curvature_per_c` of the linear
+    # term per °C. The part's biases are its values at `thermal_ref_c`.
+    acc_thermal_g_per_c: Annotated[float, Field(ge=0.0, le=0.01)] = 1.5e-3
+    gyro_thermal_dps_per_c: Annotated[float, Field(ge=0.0, le=1.0)] = 0.03
+    thermal_curvature_per_c: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02
+    thermal_ref_c: Annotated[float, Field(ge=-40.0, le=85.0)] = 30.0
 
 
 class RigPriors(_Strict):
@@ -177,6 +194,9 @@ class FitConfig(_Strict):
     # exact, as before rigs were calibrated).
     rig_model: bool = True
     rig_priors: RigPriors = Field(default_factory=RigPriors)
+    # The biases' polynomial order in the die's temperature (the sweep CSV's `temp`):
+    # "auto" lets the span and the data choose (up to 3); 0 ignores the temperature.
+    thermal_order: Literal["auto", 0, 1, 2, 3] = "auto"
 
 
 class QualityGates(_Strict):

@@ -19,7 +19,7 @@ from imulab.calibration.contract import (
     SensorCalibration,
     uncalibrated_gyroscope,
 )
-from imulab.calibration.gyro_fit import fit_gyro
+from imulab.calibration.gyro_fit import GyroSolution, fit_gyro
 from imulab.calibration.observability import (
     MAG_ADVICE,
     describe,
@@ -37,6 +37,13 @@ from imulab.calibration.rig_report import (
     rig_calibration,
     rig_words,
     summary,
+)
+from imulab.calibration.thermal import (
+    SIGNIFICANT,
+    ThermalDesign,
+    binned,
+    check_temperature,
+    plan_thermal,
 )
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
@@ -82,6 +89,79 @@ def _measured_noise(
     return acc, mag, notes
 
 
+def _top_order_insignificant(sol: AccMagSolution) -> bool:
+    """The accelerometer's highest temperature order is not seen (every axis within
+    SIGNIFICANT σ of 0)."""
+    if sol.thermal is None or sol.thermal.order <= 1:
+        return False
+    top = slice(sol.acc_thermal_slice.stop - 3, sol.acc_thermal_slice.stop)
+    return bool(np.max(np.abs(sol.params[top] / sol.std()[top])) < SIGNIFICANT)
+
+
+def _thermal_report(
+    sol: AccMagSolution, gyro: GyroSolution | None, stats: PoseStats
+) -> dict[str, Any] | None:
+    """The span, the orders, and each bias's apparent value per temperature bin (what the
+    Results page plots against the fitted curve)."""
+    design = sol.thermal or (gyro.thermal if gyro is not None else None)
+    if design is None:
+        temps = stats.temp_c
+        if not np.isfinite(temps).all():
+            return None
+        lo, hi = float(temps.min()), float(temps.max())
+        return {  # the die held its temperature: the biases are the span's
+            "t_ref_c": round((lo + hi) / 2, 2),
+            "span_c": [lo, hi],
+            "determined": False,
+            "modelled": False,
+        }
+    # each pose's accelerometer reading less what gravity explains: its bias at that temperature
+    acc_apparent = stats.acc_g - np.linalg.solve(sol.acc_matrix, sol.up_imu.T).T
+    out: dict[str, Any] = {
+        "t_ref_c": design.t_ref_c,
+        "span_c": [design.t_min_c, design.t_max_c],
+        "determined": design.determined,
+        "modelled": True,
+    }
+    sensors: list[tuple[str, ThermalDesign | None, Arr]] = [
+        ("accelerometer", sol.thermal, acc_apparent)
+    ]
+    if gyro is not None:
+        K = np.linalg.solve(gyro.matrix, gyro.g_sensitivity)
+        acc_cal = (stats.acc_g - sol.acc_bias_at(stats.temp_c)) @ sol.acc_matrix.T
+        sensors.append(("gyroscope", gyro.thermal, stats.gyro_dps - acc_cal @ K.T))
+    for name, thermal, apparent in sensors:
+        t, v = binned(stats.temp_c, apparent)
+        out[name] = {
+            "order": thermal.order if thermal is not None else 0,
+            "temp_c": t.tolist(),
+            "bias": v.tolist(),
+        }
+    return out
+
+
+def _thermal_words(sol: AccMagSolution, gyro: GyroSolution | None) -> str | None:
+    design = sol.thermal
+    if design is None:
+        return None
+    parts = [
+        f"accelerometer order {design.order} "
+        f"(c1 = {', '.join(f'{c * 1000:+.2f}' for c in sol.acc_thermal[0])} mg/°C)"
+    ]
+    if gyro is not None and gyro.thermal is not None and gyro.thermal_coeffs is not None:
+        parts.append(
+            f"gyroscope order {gyro.thermal.order} "
+            f"(c1 = {', '.join(f'{c:+.4f}' for c in gyro.thermal_coeffs[0])} °/s/°C)"
+        )
+    return (
+        f"temperature: the poses span {design.t_min_c:.1f}–{design.t_max_c:.1f} °C; the biases "
+        f"are polynomials in the die's temperature about {design.t_ref_c:.1f} °C: "
+        + "; ".join(parts)
+        + " (each coefficient's σ in the calibration's `thermal`); the magnetometer's bias is "
+        "taken as constant"
+    )
+
+
 def _or(value: float, fallback: float) -> float:
     return value if np.isfinite(value) and value > 0 else fallback
 
@@ -102,28 +182,48 @@ def fit_full(
     if noise_model is not None:
         acc_noise, mag_noise, noise_notes = _measured_noise(noise_model, data, acc_noise, mag_noise)
     previous = rig_prior
-    sol = fit_acc_mag(stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV)
+    asked = rig.fit.thermal_order
+    temp_notes = check_temperature(data) if asked != 0 else []
+    thermal, thermal_notes = (None, []) if temp_notes else plan_thermal(stats, asked)
+    sol = fit_acc_mag(
+        stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV, thermal=thermal
+    )
     if rig_prior is not None and prior_conflict(sol) > DRIFT_SIGMAS:
         # the rig moved since its last calibration (a loosened bracket): that prior is
         # stale, and would drag this fit towards the rig that was
         rig_prior = forgetting_sigma(rig_prior)
-        sol = fit_acc_mag(stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV)
+        sol = fit_acc_mag(
+            stats, rig, acc_noise, mag_noise, rig_prior, max_nfev=MAIN_NFEV, thermal=thermal
+        )
+    while asked == "auto" and sol.thermal is not None and _top_order_insignificant(sol):
+        sol = fit_acc_mag(
+            stats,
+            rig,
+            acc_noise,
+            mag_noise,
+            rig_prior,
+            max_nfev=MAIN_NFEV,
+            thermal=sol.thermal.lower(),
+        )
     rig_notes = diagnose(sol, stats, rig, acc_noise, mag_noise)
     std = sol.std()
-    acc_cal = (stats.acc_g - sol.acc_bias) @ sol.acc_matrix.T
+    acc_cal = (stats.acc_g - sol.acc_bias_at(stats.temp_c)) @ sol.acc_matrix.T
     # the gates judge the Earth's field: servo 2's (which turns with link 1) is the rig's
     mag_cal = (stats.mag_uT - sol.mag_bias) @ sol.mag_matrix.T - sol.servo_field_imu
     R_wi = sol.R_base_imu
     up_expected = sol.up_imu
     field_expected = np.einsum("kji,j->ki", R_wi, sol.field_base)
+    acc_cal_rows = (data.acc_g - sol.acc_bias_at(data.temp_c)) @ sol.acc_matrix.T
     gyro = (
         fit_gyro(
             data,
             stats,
             acc_cal,
-            (data.acc_g - sol.acc_bias) @ sol.acc_matrix.T,
+            acc_cal_rows,
             {int(p): R_wi[i] for i, p in enumerate(stats.pose)},
             rig.fit.joint_noise_deg,
+            thermal,
+            lower_unseen_orders=asked == "auto",
         )
         if data.has_gyroscope
         else None
@@ -132,7 +232,7 @@ def fit_full(
     field = float(np.linalg.norm(sol.field_base))
     figures = residual_figures(acc_cal, mag_cal, field, up_expected, field_expected)
     static = data.pose >= 0
-    per_sample = np.linalg.norm((data.acc_g[static] - sol.acc_bias) @ sol.acc_matrix.T, axis=1)
+    per_sample = np.linalg.norm(acc_cal_rows[static], axis=1)
     figures["acc_norm_residual_mg_rms_per_sample"] = float(
         1000 * np.sqrt(np.mean((per_sample - 1.0) ** 2))
     )
@@ -173,7 +273,8 @@ def fit_full(
         if not sol.rig.axial_fitted:
             notes.append(_axial_field_note(sol, rig, rig_prior))
         notes += rig_cal.drift
-    notes += rig_notes + noise_notes
+    words = _thermal_words(sol, gyro)
+    notes += rig_notes + noise_notes + temp_notes + thermal_notes + ([words] if words else [])
 
     def block(sl: slice) -> Arr:
         return std[sl]
@@ -202,6 +303,11 @@ def fit_full(
             matrix=sol.acc_matrix.tolist(),
             bias_std=block(slice(0, 3)).tolist(),
             matrix_std=acc_matrix_std.tolist(),
+            thermal=sol.thermal.model(
+                sol.acc_thermal, std[sol.acc_thermal_slice].reshape(sol.thermal.order, 3)
+            )
+            if sol.thermal is not None
+            else None,
         ),
         gyroscope=GyroCalibration(
             unit="deg/s",
@@ -211,6 +317,11 @@ def fit_full(
             bias_std=gyro.bias_std.tolist(),
             matrix_std=gyro.matrix_std.tolist(),
             g_sensitivity_std=gyro.g_sensitivity_std.tolist(),
+            thermal=gyro.thermal.model(gyro.thermal_coeffs, gyro.thermal_std)
+            if gyro.thermal is not None
+            and gyro.thermal_coeffs is not None
+            and gyro.thermal_std is not None
+            else None,
         )
         if gyro is not None
         else uncalibrated_gyroscope(),
@@ -256,4 +367,7 @@ def fit_full(
     }
     if rig_cal is not None:
         report["rig"] = summary(rig_cal)
+    thermal_report = _thermal_report(sol, gyro, stats)
+    if thermal_report is not None:
+        report["thermal"] = thermal_report
     return cal, report

@@ -22,6 +22,7 @@ from imulab.devices.imu_protocol import STALL_S, CountsLine, stall_message
 from imulab.devices.interfaces import Clock, DeviceError, ImuSample
 from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.error_model import ImuErrorModel
+from imulab.devices.sim.thermal import TEMP_READ_NOISE_C, DieTemperature
 
 Arr = NDArray[np.float64]
 G_MPS2 = 9.80665
@@ -63,10 +64,11 @@ class SimImu:
         field_at: FieldAt,
         sample_rate_hz: float,
         rng: np.random.Generator,
-        temp_c: float = 30.0,
+        die: DieTemperature | None = None,
         acc_step_g: float = 0.0,
         drift: BiasDrift | None = None,
     ) -> None:
+        """`die`: the die's temperature over time (None: 30 °C, biases at their reference)."""
         self.clock = clock
         self._pose_at = pose_at
         self._is_still_at = is_still_at
@@ -74,7 +76,7 @@ class SimImu:
         self._field_at = field_at
         self._rate = sample_rate_hz
         self._rng = rng
-        self._temp_c = temp_c
+        self._die = die
         self._acc_step_g = acc_step_g  # a coarser range's step (0: the ±2 g range's)
         self._drift = drift if drift is not None and drift.active else None
         self._next_index = int(np.ceil(clock.now() * sample_rate_hz))
@@ -156,8 +158,9 @@ class SimImu:
         acc_true, _, field_true = self.truth_at(t)
         omega_true = self.mean_rate(t)
         model, rng = self.error_model, self._rng
-        acc_g = model.raw_acc(acc_true, rng)
-        gyro_dps = model.raw_gyro(omega_true, acc_true, rng)
+        die_c = self._die.at(t) if self._die is not None else None
+        acc_g = model.raw_acc(acc_true, rng, die_c)
+        gyro_dps = model.raw_gyro(omega_true, acc_true, rng, die_c)
         if self._drift is not None:
             acc_offset, gyro_offset = self._drift.step()
             acc_g, gyro_dps = acc_g + acc_offset, gyro_dps + gyro_offset
@@ -168,7 +171,8 @@ class SimImu:
         mag = np.array(ak8963_from_accel_axes(tuple(model.raw_mag(field_true, rng)))) / (
             MAG_UT_PER_LSB
         )
-        temp = (self._temp_c + rng.normal(0, 0.05) - TEMP_OFFSET_C) * TEMP_LSB_PER_C
+        reading_c = (30.0 if die_c is None else die_c) + rng.normal(0, TEMP_READ_NOISE_C)
+        temp = (reading_c - TEMP_OFFSET_C) * TEMP_LSB_PER_C
 
         def counts(v: Arr) -> tuple[int, int, int]:
             return (clip_int16(v[0]), clip_int16(v[1]), clip_int16(v[2]))

@@ -15,6 +15,7 @@ from imulab.devices.sim.clock import SimClock
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.imu import SimImu
 from imulab.devices.sim.servo import SimServoBus
+from imulab.devices.sim.thermal import DieTemperature, draw_thermal_coefficients
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 
@@ -46,7 +47,14 @@ class SimRig:
         self.kinematics = RigKinematics(config, self.build)
         rng = np.random.default_rng(seed)
         sim = config.simulator
-        self.error_model = ImuErrorModel.draw(rng).with_noise_scaled(sim.noise_scale)
+        # the thermal coefficients from a stream of their own: the part's other draws stay
+        acc_c, gyro_c = draw_thermal_coefficients(sim, np.random.default_rng([seed, 4]))
+        self.error_model = (
+            ImuErrorModel.draw(rng)
+            .with_noise_scaled(sim.noise_scale)
+            .with_thermal(acc_c, gyro_c, sim.thermal_ref_c)
+        )
+        self.die = DieTemperature(sim)
         self.true_T_tool_imu = [self._perturbed(mount_transform(m), rng) for m in config.mounts]
         self.field_world_uT = np.array(MEDELLIN_FIELD_WORLD_UT)
         self.mount = 0
@@ -61,6 +69,7 @@ class SimRig:
         if sim.backlash == "load":
             self.servos.backlash_side = self._load_side
         self.servos.random_play = sim.backlash == "random"
+        self.servos.heat_at = self.die.servo_rise_c
         self.imu = SimImu(
             self.clock,
             self.T_level_imu_at,
@@ -69,6 +78,7 @@ class SimRig:
             self.field_at,
             config.imu.sample_rate_hz,
             np.random.default_rng([run, 2]),
+            die=self.die,
             acc_step_g=sim.acc_step_g,
             drift=BiasDrift(sim, config.imu.sample_rate_hz, np.random.default_rng([run, 3])),
         )

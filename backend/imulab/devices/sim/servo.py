@@ -27,6 +27,7 @@ RING_FREQUENCY_HZ = 6.0
 RING_DEG_PER_DPS = 0.002
 SIM_TEMPERATURE_C = 34.0
 SIM_SUPPLY_V = 12.0
+SERVO_TO_DIE_HEAT = 4.0  # a servo warms this many times more than the IMU it heats
 
 
 def speed_units_per_s(speed_unit: int) -> float:
@@ -112,6 +113,7 @@ class SimServoBus:
         self.backlash_side: Callable[[int, float], float | None] = lambda servo_id, t: None
         self.gear_play_deg = GEAR_PLAY_DEG
         self.random_play = False  # each stop leaves the play anywhere (drawn per move)
+        self.heat_at: Callable[[float], float] = lambda t: 0.0  # the IMU's rise from the servos, °C
 
     def _servo(self, servo_id: int) -> _SimServo:
         """The servo a bus transaction reaches, or the fault a real bus would report."""
@@ -167,7 +169,9 @@ class SimServoBus:
         moving = self.is_moving(servo_id)
         load = (0.12 if moving else 0.03) * servo.direction if servo.torque else 0.0
         return {
-            "temperature_c": SIM_TEMPERATURE_C + (2.0 if servo.torque else 0.0),
+            "temperature_c": SIM_TEMPERATURE_C
+            + SERVO_TO_DIE_HEAT * self.heat_at(self.clock.now())
+            + (2.0 if servo.torque else 0.0),
             "voltage_v": SIM_SUPPLY_V,
             "load": round(load, 3),
         }

@@ -55,21 +55,33 @@ def truth_in_fit_frame(rig: SimRig) -> TruthInFitFrame:
 
 
 def held_out_orientation_errors_deg(
-    rig: SimRig, cal: Calibration, n: int = 500, seed: int = 0
+    rig: SimRig,
+    cal: Calibration,
+    n: int = 500,
+    seed: int = 0,
+    temp_range_c: tuple[float, float] | None = None,
 ) -> Arr:
     """What the IMU's calibration alone gives: for n random orientations over the sphere, the
     angle (deg) between the orientation TRIAD finds from the calibrated readings (noise-free,
     through the true error model, the Earth's field only) and the true one. No rig enters,
-    so it scores the IMU's calibration, whatever rig it was fitted on."""
+    so it scores the IMU's calibration, whatever rig it was fitted on.
+
+    `temp_range_c`: each orientation at a die temperature drawn uniformly in this range (°C),
+    which the calibration is told (its thermal model applies); None: the part's reference
+    temperature, where its biases are what they are at rest."""
     truth = truth_in_fit_frame(rig)
     model = rig.error_model
-    R_held_out = Rotation.random(n, random_state=np.random.default_rng(seed)).as_matrix()
+    rng = np.random.default_rng(seed)
+    R_held_out = Rotation.random(n, random_state=rng).as_matrix()
+    lo, hi = temp_range_c or (model.thermal_ref_c, model.thermal_ref_c)
+    temp = rng.uniform(lo, hi, n)
     a_frame = np.einsum("kji,j->ki", R_held_out, UP_WORLD)
     m_frame = np.einsum("kji,j->ki", R_held_out, rig.field_world_uT)
     a_box, m_box = a_frame @ truth.Q_box_frame.T, m_frame @ truth.Q_box_frame.T
-    raw_a = np.linalg.solve(model.acc_matrix, a_box.T).T + model.acc_bias_g
+    acc_bias = np.array([model.acc_bias_at(float(t)) for t in temp])
+    raw_a = np.linalg.solve(model.acc_matrix, a_box.T).T + acc_bias
     raw_m = np.linalg.solve(model.mag_matrix, m_box.T).T + model.mag_bias_uT
-    acc, _, mag = cal.apply(raw_a, np.zeros_like(raw_a), raw_m)
+    acc, _, mag = cal.apply(raw_a, np.zeros_like(raw_a), raw_m, temp)
     R_est, R_true = triad_frames(acc, mag), triad_frames(a_frame, m_frame)
     relative = np.einsum("kji,kjl->kil", R_est, R_true)
     return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1))
