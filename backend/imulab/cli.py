@@ -65,9 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--plan",
         default="quick",
-        help="preset (quick, seed), PLAN.toml, or static: one pose held for --duration (noise)",
+        help="preset (quick, seed, warmup: cycled while the IMU warms, for --duration a mount), "
+        "PLAN.toml, or static: one pose held for --duration (noise)",
     )
-    sweep.add_argument("--duration", help="static: how long to hold, e.g. 3h, 90m, 600s")
+    sweep.add_argument(
+        "--duration",
+        help="static: how long to hold, e.g. 3h, 90m, 600s; warmup: how long to cycle a mount",
+    )
     sweep.add_argument(
         "--pose", help="static: the pose to hold, Q1,Q2 in degrees (default: mid-range)"
     )
@@ -115,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the IMU's noise model (imulab noise --json): the fit's weights, kept in the "
         "calibration for the planner and the Kalman filter",
     )
+    fitp.add_argument(
+        "--thermal-order",
+        choices=["auto", "0", "1", "2", "3"],
+        help="the biases' polynomial order in temperature (default: the rig config's, auto: "
+        "from the sweep's span; 0 ignores the temp column)",
+    )
     fitp.set_defaults(func=cmd_fit)
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
@@ -142,7 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     exp = sub.add_parser("export", help="a calibration or network for firmware or another tool")
     exp.add_argument("calibration", help="calibration JSON or trained model")
-    exp.add_argument("--format", required=True, choices=["c-header", "imucal", "weights-json"])
+    exp.add_argument(
+        "--format", required=True, choices=["c-header", "imucal", "px4-params", "weights-json"]
+    )
+    exp.add_argument("--px4-accel-id", type=int, default=0, help="px4-params: TC_A0_ID")
+    exp.add_argument("--px4-gyro-id", type=int, default=0, help="px4-params: TC_G0_ID")
     exp.add_argument("--rig-config", help="rig config TOML (a network header wraps angles)")
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=cmd_export)

@@ -272,7 +272,7 @@ class SweepExecutor:
             *s.acc_g,
             *s.gyro_dps,
             *s.mag_uT,
-            s.temp_c,
+            s.temp_c if np.isfinite(s.temp_c) else None,  # old firmware: no temperature
             self._torque,
         )
 

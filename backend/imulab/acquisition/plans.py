@@ -75,6 +75,21 @@ class SweepPlan(BaseModel):
     # A static hold (the IMU's noise: imulab noise): the plan's one pose held this long,
     # recorded in chunks of samples_per_pose samples, each stored as it completes.
     hold_s: Annotated[float, Field(gt=0.0, le=MAX_HOLD_S)] | None = None
+    # A warm-up (the biases' temperature): each mount's grid visited this many times, every
+    # other time backwards, so every orientation is seen at many temperatures while the
+    # IMU warms and temperature is not aliased with orientation.
+    cycles: Annotated[int, Field(ge=1, le=1000)] = 1
+
+    def cycled_grid(self) -> list[tuple[float, float]]:
+        """One mount's poses over all its cycles: the grid, then back, then again…; a move
+        between cycles is the one between neighbours, a single joint's."""
+        grid = self.grid()
+        if len(grid) <= 1:
+            return grid * self.cycles
+        out = list(grid)
+        for cycle in range(1, self.cycles):
+            out += (grid[::-1] if cycle % 2 == 1 else grid)[1:]
+        return out
 
     def grid(self) -> list[tuple[float, float]]:
         """(q1, q2) of one mount's poses, in the order they are visited.
@@ -93,11 +108,15 @@ class SweepPlan(BaseModel):
     @model_validator(mode="after")
     def _one_pose_held(self) -> SweepPlan:
         if self.hold_s is not None and (
-            self.q1.count != 1 or self.q2.count != 1 or self.mounts != 1 or self.torque_check
+            self.q1.count != 1
+            or self.q2.count != 1
+            or self.mounts != 1
+            or self.torque_check
+            or self.cycles != 1
         ):
             raise ValueError(
                 "a static hold (hold_s) holds one pose on one mount: give q1 and q2 a single "
-                "angle (start = stop), one mount and no torque check"
+                "angle (start = stop), one mount, one cycle and no torque check"
             )
         return self
 
@@ -116,7 +135,10 @@ class SweepPlan(BaseModel):
     def poses_per_mount(self) -> int:
         if self.hold_s is not None:
             return self.hold_chunks()
-        return self.q1.count * self.q2.count + (1 if self.torque_check else 0)
+        grid = self.q1.count * self.q2.count
+        # every cycle after the first skips the pose it starts at (where the last one ended)
+        cycled = grid + (self.cycles - 1) * (grid - 1) if grid > 1 else grid * self.cycles
+        return cycled + (1 if self.torque_check else 0)
 
     def check_against(self, rig: RigConfig) -> None:
         """Raise PlanError if any pose is outside a joint's limits or mounts are undefined."""
@@ -156,6 +178,16 @@ PRESETS: dict[str, SweepPlan] = {
         settle_s=2.0,
         hold_s=3600.0,
     ),
+    # The biases' temperature: from a cold start, a coarse grid cycled while the IMU warms
+    # (about 20 min a mount on the seed rig); the last mount's cycles at the warm end.
+    "warmup": SweepPlan(
+        name="warmup",
+        q1=GridAxis(start_deg=0, stop_deg=270, step_deg=90),
+        q2=GridAxis(start_deg=0, stop_deg=300, step_deg=60),
+        samples_per_pose=20,
+        settle_s=0.5,
+        cycles=40,
+    ),
     # Small enough for tests and demos; still spreads gravity and the field for a fit.
     "quick": SweepPlan(
         name="quick",
@@ -182,7 +214,7 @@ class PlannedPose:
 def expand(plan: SweepPlan, rate_hz: float = NOMINAL_RATE_HZ) -> list[PlannedPose]:
     """Every pose of the run in order, mount by mount (each mount's torque check last); a
     hold's chunks at the IMU's `rate_hz`, all at its one pose."""
-    grid = plan.grid()
+    grid = plan.cycled_grid()
     if plan.hold_s is not None:
         q1, q2 = grid[0]
         return [PlannedPose(i, 0, q1, q2) for i in range(plan.hold_chunks(rate_hz))]

@@ -15,11 +15,13 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Protocol, TypeVar
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.documents import Document, Remounted
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import PlanError, SweepPlan
+from imulab.acquisition.sweep_csv import COLUMNS, Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
@@ -59,6 +61,9 @@ class SessionListener(Protocol):
     def mount_changed(self, mount: int) -> None: ...
 
 
+TEMP_COLUMN = COLUMNS.index("temp")
+
+
 class RemountPrompt(BaseModel):
     mount: int
     instruction: str
@@ -85,6 +90,9 @@ class SweepDetail(BaseModel):
     pose: int | None = None
     phase: str = ""
     failed_poses: list[int] = Field(default_factory=list)
+    # the IMU die's temperature: the last pose's, and the span the sweep has seen (°C)
+    temp_c: float | None = None
+    temp_span_c: list[float] | None = None
 
 
 class SweepJob(Job):
@@ -103,12 +111,23 @@ class SweepJob(Job):
         self.fault: str | None = None
         self.exit_status: str | None = None
         self.reason = ""
+        self.temp_c: float | None = None
+        self.temp_span_c: list[float] | None = None
+
+    def _saw_temperature(self, rows: list[Row]) -> None:
+        temps = [float(t) for r in rows if (t := r[TEMP_COLUMN]) is not None]
+        if not temps:
+            return
+        self.temp_c = float(np.mean(temps))
+        lo, hi = self.temp_span_c or [self.temp_c, self.temp_c]
+        self.temp_span_c = [min(lo, self.temp_c), max(hi, self.temp_c)]
 
     def observe(self, doc: Document) -> None:
         if doc.kind == "start":
             self.poses_total = doc.poses_total
         elif doc.kind == "pose":
             self.poses_done = doc.poses_done
+            self._saw_temperature(doc.rows)
             self.remount = None
             self.fault = None
         elif doc.kind == "remount":
@@ -144,6 +163,8 @@ class SweepJob(Job):
             pose=self.control.pose,
             phase=self.control.phase,
             failed_poses=sorted(self.control.failed_poses),
+            temp_c=self.temp_c,
+            temp_span_c=self.temp_span_c,
         ).model_dump(mode="json")
 
     def cancel(self) -> None:

@@ -39,7 +39,7 @@ def _rounded(a: Arr, digits: int = 5) -> list[list[float]]:
 def diagnostics(data: SweepData, cal: Calibration) -> dict[str, Any]:
     """Per-pose series and summary figures for plots (JSON-ready)."""
     stats = pose_stats(data)
-    acc_cal, gyro_cal, mag_cal = cal.apply(stats.acc_g, stats.gyro_dps, stats.mag_uT)
+    acc_cal, gyro_cal, mag_cal = cal.apply(stats.acc_g, stats.gyro_dps, stats.mag_uT, stats.temp_c)
     mag_norm = np.linalg.norm(mag_cal, axis=1)
     fitted_field = cal.report.field_magnitude_uT if cal.report is not None else None
     # Without a fitted field (seed, ellipsoid), the cloud's own median radius.

@@ -91,8 +91,8 @@ def _gates_of(
     """Residual figures and quality gates over the static poses, for the methods that do
     not compute their own (the gates are the same for every method)."""
     stats = pose_stats(data)
-    acc = cal.accelerometer.apply(stats.acc_g)
-    mag = cal.magnetometer.apply(stats.mag_uT) if data.has_magnetometer else None
+    acc = cal.accelerometer.apply(stats.acc_g, stats.temp_c)
+    mag = cal.magnetometer.apply(stats.mag_uT, stats.temp_c) if data.has_magnetometer else None
     field = report.get("field_magnitude_uT")
     if mag is not None and field is None:
         field = float(np.median(np.linalg.norm(mag, axis=1)))

@@ -17,7 +17,7 @@ from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import GridAxis, PlanError, SweepPlan, parse_duration, resolve_plan
 from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
 from imulab.calibration.contract import load_noise_model
-from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_check import check_plan, plan_duration_s
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig
@@ -77,8 +77,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     plan = resolve_plan(args.plan, args.mounts)
     if plan.hold_s is not None:
         plan = _held(plan, args, config)
+    elif plan.cycles > 1 and args.duration and not args.pose:
+        plan = _warm_for(plan, parse_duration(args.duration), config)
     elif args.duration or args.pose:
-        raise PlanError("--duration and --pose are for a static hold (--plan static)")
+        raise PlanError(
+            "--duration is for a static hold (--plan static) or a warm-up (--plan warmup); "
+            "--pose for a static hold"
+        )
     plan.check_against(config)
     speed = math.inf if args.speed == 0 else args.speed
     if not 0 <= args.installed_mount < len(config.mounts):
@@ -202,6 +207,16 @@ def cmd_ports(args: argparse.Namespace) -> int:
     for p in ports:
         sys.stdout.write(f"{p.device:24s} {p.stable_name:40s} {p.description}\n")
     return 0
+
+
+def _warm_for(plan: SweepPlan, duration_s: float, config: RigConfig) -> SweepPlan:
+    """A warm-up whose cycles fill about `duration_s` of rig time per mount."""
+    one = plan.model_copy(update={"cycles": 2, "mounts": 1})
+    per_cycle = plan_duration_s(one, config) - plan_duration_s(
+        plan.model_copy(update={"cycles": 1, "mounts": 1}), config
+    )
+    cycles = max(1, min(1000, round(duration_s / max(per_cycle, 1e-3))))
+    return SweepPlan.model_validate({**plan.model_dump(), "cycles": cycles})
 
 
 def _held(plan: SweepPlan, args: argparse.Namespace, config: RigConfig) -> SweepPlan:

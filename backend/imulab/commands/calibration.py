@@ -27,7 +27,7 @@ from imulab.calibration.contract import (
 )
 from imulab.calibration.fit import fit, source_entry
 from imulab.calibration.quality import describe_gates
-from imulab.interop.calibration_exports import c_header, imucal_json
+from imulab.interop.calibration_exports import c_header, imucal_json, px4_thermal_params
 from imulab.interop.imu_tk import CountsToUnits, read_imu_tk
 from imulab.interop.imucal import import_imucal
 from imulab.interop.units import parse_units
@@ -49,6 +49,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
     device = args.device or recorded_device(args.sweeps)
     rig_prior = load_rig_calibration(Path(args.rig_prior)) if args.rig_prior else None
     rig = load_rig_config(args.rig_config)
+    if args.thermal_order is not None:
+        order = args.thermal_order if args.thermal_order == "auto" else int(args.thermal_order)
+        rig = rig.model_copy(update={"fit": rig.fit.model_copy(update={"thermal_order": order})})
     noise_model = load_noise_model(args.noise) if args.noise else None
     cal = fit(
         sweeps,
@@ -158,7 +161,10 @@ def cmd_import(args: argparse.Namespace) -> int:
 def cmd_apply(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration)
     data = read_sweep_csv(args.sweep)
-    acc, gyro, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    acc, gyro, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT, data.temp_c)
+    note = cal.thermal_note(data.temp_c)
+    if note is not None:
+        log.warning("%s", note)
     rows = replace(data, acc_g=acc, gyro_dps=gyro, mag_uT=mag).rows()
     n = write_sweep_csv(args.out, rows)
     log.info("%d calibrated rows written to %s", n, args.out)
@@ -174,6 +180,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         text = net_c_header(source, rig) if args.format == "c-header" else weights_json(source)
     elif args.format == "weights-json":
         raise CalibrationError("weights-json is for trained networks; this is a calibration")
+    elif args.format == "px4-params":
+        text = px4_thermal_params(source, args.px4_accel_id, args.px4_gyro_id)
     else:
         text = c_header(source) if args.format == "c-header" else imucal_json(source)
     write_atomically(args.out, text)

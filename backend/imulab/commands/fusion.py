@@ -84,5 +84,7 @@ def write_track(path: Path, cal: Calibration, data: SweepData, rig: RigConfig) -
 
 def _north_frame_field(cal: Calibration, data: SweepData) -> np.ndarray:
     """The field in a frame with x magnetic north and z up, from the first still seconds."""
-    acc, _, mag = cal.apply(data.acc_g[:100], data.gyro_dps[:100], data.mag_uT[:100])
+    acc, _, mag = cal.apply(
+        data.acc_g[:100], data.gyro_dps[:100], data.mag_uT[:100], data.temp_c[:100]
+    )
     return north_frame_field(acc.mean(axis=0), mag.mean(axis=0))

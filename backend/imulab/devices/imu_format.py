@@ -35,7 +35,7 @@ def accel_axes_from_ak8963(v: tuple[float, float, float]) -> tuple[float, float,
 
 
 def sample_from_counts(
-    t_s: float, acc: Counts3, gyro: Counts3, mag_ak8963: Counts3, temp: int
+    t_s: float, acc: Counts3, gyro: Counts3, mag_ak8963: Counts3, temp: int | None
 ) -> ImuSample:
     """Convert one line's counts into an ImuSample (mag remapped to accel axes)."""
     mag_chip = (
@@ -52,5 +52,5 @@ def sample_from_counts(
             gyro[2] / GYRO_LSB_PER_DPS,
         ),
         mag_uT=accel_axes_from_ak8963(mag_chip),
-        temp_c=temp / TEMP_LSB_PER_C + TEMP_OFFSET_C,
+        temp_c=float("nan") if temp is None else temp / TEMP_LSB_PER_C + TEMP_OFFSET_C,
     )

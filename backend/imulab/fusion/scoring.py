@@ -30,7 +30,7 @@ def check_same_device(cal: Calibration, data: SweepData) -> None:
     still = data.pose >= 0
     if not still.any():
         return
-    acc = cal.accelerometer.apply(data.acc_g[still])
+    acc = cal.accelerometer.apply(data.acc_g[still], data.temp_c[still])
     norm = float(np.median(np.linalg.norm(acc, axis=1)))
     if abs(norm - 1.0) > PLAUSIBLE_GRAVITY:
         raise FitError(
@@ -81,7 +81,7 @@ def fuse_track(
     if not (data.has_magnetometer and data.has_gyroscope):
         missing = "magnetometer" if not data.has_magnetometer else "gyroscope"
         raise FitError(f"{data.source} has no {missing}: fusion needs all three sensors")
-    acc, gyro, mag = sensors.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    acc, gyro, mag = sensors.apply(data.acc_g, data.gyro_dps, data.mag_uT, data.temp_c)
     if rig_field_imu is not None:
         mag = mag - rig_field_imu
     fusion = fusion or FusionConfig()

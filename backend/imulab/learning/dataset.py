@@ -44,7 +44,7 @@ def features(data: SweepData, inputs: Inputs, cal: Calibration | None) -> Arr:
         return np.hstack([data.acc_g, data.gyro_dps, data.mag_uT])
     if cal is None:
         raise FitError("calibrated inputs need a calibration (--calibration cal.json)")
-    return np.hstack(cal.apply(data.acc_g, data.gyro_dps, data.mag_uT))
+    return np.hstack(cal.apply(data.acc_g, data.gyro_dps, data.mag_uT, data.temp_c))
 
 
 def split_by_pose(

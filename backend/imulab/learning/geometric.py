@@ -52,7 +52,7 @@ def geometric_angles(cal: Calibration, data: SweepData, rig: RigConfig) -> Arr:
     missing = sorted(set(np.unique(data.mount).tolist()) - set(mounts))
     if missing:
         raise FitError(f"{data.source} has mount(s) {missing} the calibration never saw")
-    acc, _, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT)
+    acc, _, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT, data.temp_c)
     R_world_imu = R_world_imu_triad(acc, mag, field)
     R_imu_tool = np.array([mounts[int(m)].T for m in data.mount])
     return inverse_kinematics(R_world_imu @ R_imu_tool, rig)

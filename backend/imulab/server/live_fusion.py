@@ -72,7 +72,8 @@ class LiveFusion:
         raw = np.array([[*sample.acc_g, *sample.gyro_dps, *sample.mag_uT]])
         if not np.isfinite(raw).all():
             return {"note": "the stream lacks a gyroscope or a magnetometer: no fused orientation"}
-        acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:]))
+        temp = np.array([sample.temp_c], dtype=float)
+        acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], temp))
         R_tool_imu = self.mounts.get(mount)
         if q_deg is not None and R_tool_imu is not None:
             mag = mag - R_tool_imu.T @ self.kinematics.servo_field_tool(*q_deg)

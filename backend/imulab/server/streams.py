@@ -88,7 +88,8 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
             raw = np.array(
                 [[*i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT] for i in picked]
             )
-            acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:])
+            temp = np.array([i.sample.temp_c for i in picked], dtype=float)
+            acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], temp)
             message["calibration"] = active[0]
             message["calibrated"] = np.hstack([acc, gyro, mag]).tolist()
         # Each sample's row is encoded once (in the hub), not once per client.

@@ -12,7 +12,7 @@ from imulab.calibration.contract import parse_calibration
 from imulab.calibration.diagnostics import diagnostics
 from imulab.calibration.fit import METHODS
 from imulab.calibration.history import device_history
-from imulab.interop.calibration_exports import c_header, imucal_json
+from imulab.interop.calibration_exports import c_header, imucal_json, px4_thermal_params
 from imulab.server.responses import ActiveCalibration, CalibrationRow, Diagnostics, History
 from imulab.server.routes.common import app_state, attachment
 
@@ -54,12 +54,15 @@ def activate_calibration(cal_id: str, request: Request) -> ActiveCalibration:
 
 @router.get("/calibrations/{cal_id}/export", response_class=Response)
 def export_calibration(
-    cal_id: str, request: Request, format: Literal["c-header", "imucal"]
+    cal_id: str, request: Request, format: Literal["c-header", "imucal", "px4-params"]
 ) -> Response:
-    """The calibration as a C header for firmware, or as imucal's JSON."""
+    """The calibration as a C header for firmware, as imucal's JSON, or as PX4's thermal
+    compensation parameters (422 where it has no temperature model)."""
     cal = parse_calibration(app_state(request).storage.calibration_json(cal_id), cal_id)
     if format == "c-header":
         return attachment(c_header(cal), "text/x-c", f"{cal_id}.h")
+    if format == "px4-params":
+        return attachment(px4_thermal_params(cal), "text/plain", f"{cal_id}.params")
     return attachment(imucal_json(cal), "application/json", f"{cal_id}.imucal.json")
 
 
