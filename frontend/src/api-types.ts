@@ -108,7 +108,8 @@ export interface paths {
         };
         /**
          * Export Calibration
-         * @description The calibration as a C header for firmware, or as imucal's JSON.
+         * @description The calibration as a C header for firmware, as imucal's JSON, or as PX4's thermal
+         *     compensation parameters (422 where it has no temperature model).
          */
         get: operations["export_calibration_api_calibrations__cal_id__export_get"];
         put?: never;
@@ -1237,6 +1238,12 @@ export interface components {
              */
             rig_model: boolean;
             rig_priors?: components["schemas"]["RigPriors"];
+            /**
+             * Thermal Order
+             * @default auto
+             * @enum {unknown}
+             */
+            thermal_order: "auto" | 0 | 1 | 2 | 3;
         };
         /**
          * FitReport
@@ -1266,6 +1273,7 @@ export interface components {
                 [key: string]: number;
             } | null;
             rig?: components["schemas"]["RigCalibration"] | null;
+            thermal?: components["schemas"]["ThermalReport"] | null;
         } & {
             [key: string]: unknown;
         };
@@ -1394,6 +1402,7 @@ export interface components {
             matrix: number[][];
             /** Matrix Std */
             matrix_std?: number[][] | null;
+            thermal?: components["schemas"]["ThermalModel"] | null;
             /** Unit */
             unit: string;
         } & {
@@ -1790,6 +1799,11 @@ export interface components {
          * @description A preset plan, and how many poses it has over all its mounts.
          */
         PresetPlan: {
+            /**
+             * Cycles
+             * @default 1
+             */
+            cycles: number;
             /** Hold S */
             hold_s?: number | null;
             /**
@@ -2200,7 +2214,7 @@ export interface components {
         };
         /**
          * SensorCalibration
-         * @description Affine model of one sensor: calibrated = matrix @ (raw − bias).
+         * @description Affine model of one sensor: calibrated = matrix @ (raw − bias(T)).
          */
         SensorCalibration: {
             /** Bias */
@@ -2213,6 +2227,7 @@ export interface components {
             matrix: number[][];
             /** Matrix Std */
             matrix_std?: number[][] | null;
+            thermal?: components["schemas"]["ThermalModel"] | null;
             /** Unit */
             unit: string;
         } & {
@@ -2282,6 +2297,11 @@ export interface components {
              */
             acc_step_g: number;
             /**
+             * Acc Thermal G Per C
+             * @default 0.0015
+             */
+            acc_thermal_g_per_c: number;
+            /**
              * Backlash
              * @default motion
              * @enum {string}
@@ -2293,6 +2313,11 @@ export interface components {
              */
             bias_correlation_s: number;
             build?: components["schemas"]["RigGeometry"];
+            /**
+             * Die Start C
+             * @default 30
+             */
+            die_start_c: number;
             /**
              * Gear Play Deg
              * @default 0.15
@@ -2308,6 +2333,11 @@ export interface components {
              * @default 0
              */
             gyro_random_walk_dps: number;
+            /**
+             * Gyro Thermal Dps Per C
+             * @default 0.03
+             */
+            gyro_thermal_dps_per_c: number;
             /** Load Com M */
             load_com_m?: number[];
             /**
@@ -2315,6 +2345,36 @@ export interface components {
              * @default 1
              */
             noise_scale: number;
+            /**
+             * Self Heating C
+             * @default 0
+             */
+            self_heating_c: number;
+            /**
+             * Self Heating Tau S
+             * @default 240
+             */
+            self_heating_tau_s: number;
+            /**
+             * Servo Heating C
+             * @default 0
+             */
+            servo_heating_c: number;
+            /**
+             * Servo Heating Tau S
+             * @default 900
+             */
+            servo_heating_tau_s: number;
+            /**
+             * Thermal Curvature Per C
+             * @default 0.02
+             */
+            thermal_curvature_per_c: number;
+            /**
+             * Thermal Ref C
+             * @default 30
+             */
+            thermal_ref_c: number;
         };
         /** SourceSweep */
         SourceSweep: {
@@ -2375,12 +2435,21 @@ export interface components {
              */
             state: string;
             status: components["schemas"]["JobStatus"];
+            /** Temp C */
+            temp_c: number | null;
+            /** Temp Span C */
+            temp_span_c: number[] | null;
         };
         /**
          * SweepPlan
          * @description A static-pose sweep: the grid, samples per pose, settling, speed and mounts.
          */
         SweepPlan: {
+            /**
+             * Cycles
+             * @default 1
+             */
+            cycles: number;
             /** Hold S */
             hold_s?: number | null;
             /**
@@ -2417,6 +2486,63 @@ export interface components {
              * @default false
              */
             torque_check: boolean;
+        };
+        /**
+         * ThermalModel
+         * @description A bias's temperature polynomial: bias(T) = bias + Σₖ coeffs[k−1] (T − t_ref_c)^k, per
+         *     axis, T the sample's `temp` (°C). imulab adds the span it was fitted over: outside
+         *     [t_min_c, t_max_c] the bias holds at the nearer end (as PX4 clamps), since a polynomial
+         *     extrapolates badly.
+         */
+        ThermalModel: {
+            /** Coeffs */
+            coeffs: number[][];
+            /** Coeffs Std */
+            coeffs_std?: number[][] | null;
+            /** T Max C */
+            t_max_c?: number | null;
+            /** T Min C */
+            t_min_c?: number | null;
+            /** T Ref C */
+            t_ref_c: number;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
+         * ThermalPoints
+         * @description One sensor's apparent bias per temperature bin (the poses' readings less what the
+         *     fit explains otherwise), beside the order of its fitted polynomial (0: none).
+         */
+        ThermalPoints: {
+            /** Bias */
+            bias: number[][];
+            /** Order */
+            order: number;
+            /** Temp C */
+            temp_c: number[];
+        } & {
+            [key: string]: unknown;
+        };
+        /**
+         * ThermalReport
+         * @description The temperatures a fit saw and how it modelled the biases in them.
+         */
+        ThermalReport: {
+            accelerometer?: components["schemas"]["ThermalPoints"] | null;
+            /** Determined */
+            determined: boolean;
+            gyroscope?: components["schemas"]["ThermalPoints"] | null;
+            /**
+             * Modelled
+             * @default true
+             */
+            modelled: boolean;
+            /** Span C */
+            span_c: number[];
+            /** T Ref C */
+            t_ref_c: number;
+        } & {
+            [key: string]: unknown;
         };
         /** Torque */
         Torque: {
@@ -2730,7 +2856,7 @@ export interface operations {
     export_calibration_api_calibrations__cal_id__export_get: {
         parameters: {
             query: {
-                format: "c-header" | "imucal";
+                format: "c-header" | "imucal" | "px4-params";
             };
             header?: never;
             path: {
