@@ -15,7 +15,12 @@ import pytest
 from imulab.acquisition.plans import PRESETS, GridAxis, SweepPlan, expand
 from imulab.acquisition.session import SweepJob
 from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv, write_rows
-from imulab.calibration.contract import Calibration, ThermalModel, parse_calibration
+from imulab.calibration.contract import (
+    Calibration,
+    SensorCalibration,
+    ThermalModel,
+    parse_calibration,
+)
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
@@ -416,3 +421,56 @@ def test_the_sweep_status_says_the_temperature_span(
     detail = job.detail()
     assert detail["temp_span_c"][0] < 25.5 and detail["temp_span_c"][1] > 28.5
     assert detail["temp_c"] == pytest.approx(detail["temp_span_c"][1])
+
+
+def _moved_reference(cal: Calibration, shift_c: float) -> Calibration:
+    """The same physical calibration written about another reference temperature."""
+
+    def section(s: SensorCalibration) -> SensorCalibration:
+        if s.thermal is None:
+            return s
+        t_ref = s.thermal.t_ref_c + shift_c
+        c = np.asarray(s.thermal.coeffs)
+        # re-expand Σ cₖ (T − T₀)^k about T₁ = T₀ + shift: linear and quadratic terms
+        c1 = c[0] + (2 * c[1] * shift_c if len(c) > 1 else 0.0)
+        coeffs = [c1.tolist(), *c[1:].tolist()]
+        thermal = s.thermal.model_copy(update={"t_ref_c": t_ref, "coeffs": coeffs})
+        return s.model_copy(
+            update={"bias": s.bias_at(np.array(t_ref)).tolist(), "thermal": thermal}
+        )
+
+    return cal.model_copy(
+        update={"accelerometer": section(cal.accelerometer), "gyroscope": section(cal.gyroscope)}
+    )
+
+
+def test_history_compares_biases_at_one_temperature(warm_fit: Calibration) -> None:
+    from imulab.calibration.history import device_history
+
+    first = warm_fit.model_copy(update={"device": "imu-7"})
+    second = _moved_reference(first, 1.5)
+    assert abs(second.accelerometer.bias[2] - first.accelerometer.bias[2]) > 1e-4  # as written
+    rows = [
+        {"id": "cal-1", "run_id": "r1", "created": 1.0, "method": "full"},
+        {"id": "cal-2", "run_id": "r2", "created": 2.0, "method": "full"},
+    ]
+    history = device_history(zip(rows, [first, second], strict=True))
+    group = history["devices"][0]
+    assert group["compared_at_c"] == pytest.approx(first.accelerometer.thermal.t_ref_c)  # type: ignore[union-attr]
+    for axis in "xyz":
+        assert abs(group["drift"][f"acc_bias_{axis}"]["change"]) < 1e-6
+        assert abs(group["drift"][f"gyro_bias_{axis}"]["change"]) < 1e-6
+    assert group["notes"] == []
+    # a calibration without a model, fitted warmer, is said to be compared at its own temperature
+    plain = second.model_copy(
+        update={
+            "accelerometer": second.accelerometer.model_copy(update={"thermal": None}),
+            "gyroscope": second.gyroscope.model_copy(update={"thermal": None}),
+        }
+    )
+    report = plain.report.model_copy(  # type: ignore[union-attr]
+        update={"thermal": plain.report.thermal.model_copy(update={"t_ref_c": 31.0})}  # type: ignore[union-attr]
+    )
+    plain = plain.model_copy(update={"report": report})
+    group = device_history(zip(rows, [first, plain], strict=True))["devices"][0]
+    assert "cal-2 was fitted at 31.0 °C without a temperature model" in group["notes"][0]

@@ -1098,6 +1098,11 @@ export interface components {
         DeviceHistory: {
             /** Calibrations */
             calibrations: components["schemas"]["HistoryEntry"][];
+            /**
+             * Compared At C
+             * @description the temperature (°C) the biases are compared at: the first's
+             */
+            compared_at_c: number | null;
             /** Device */
             device: string;
             /** Drift */
@@ -1106,6 +1111,8 @@ export interface components {
             };
             /** Method */
             method: string;
+            /** Notes */
+            notes: string[];
             /**
              * Rigs
              * @description the rigs it was calibrated on
@@ -1446,6 +1453,17 @@ export interface components {
             rig: string | null;
             /** Run Id */
             run_id: string;
+            /**
+             * Temp C
+             * @description the temperature its biases hold at, °C
+             */
+            temp_c: number | null;
+            /**
+             * Thermal
+             * @description it models the biases' temperature
+             * @default false
+             */
+            thermal: boolean;
         };
         /**
          * ImuLinkConfig

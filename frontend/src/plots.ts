@@ -74,6 +74,7 @@ export interface LineSeries {
   color?: string;
   dash?: number[];
   points?: boolean;
+  line?: boolean; // false: points only (measurements beside a fitted curve)
 }
 
 function logLabel(v: number): string {
@@ -117,9 +118,9 @@ export class LineChart {
           ...series.map((s, i) => ({
             label: s.label,
             stroke: s.color ?? COLORS[i % COLORS.length],
-            width: 1.25,
+            width: s.line === false ? 0 : 1.25,
             dash: s.dash,
-            points: { show: s.points ?? x.length < 60 },
+            points: s.line === false ? { show: true, size: 6, fill: s.color } : { show: s.points ?? x.length < 60 },
           })),
         ],
       },

@@ -169,6 +169,8 @@ class HistoryEntry(Out):
     run_id: str
     created: float
     rig: str | None = None
+    temp_c: float | None = Field(None, description="the temperature its biases hold at, °C")
+    thermal: bool = Field(False, description="it models the biases' temperature")
     parameters: dict[str, ParameterPoint]
 
 
@@ -178,6 +180,10 @@ class DeviceHistory(Out):
     rigs: list[str] = Field(default_factory=list, description="the rigs it was calibrated on")
     calibrations: list[HistoryEntry]
     drift: dict[str, Drift]
+    compared_at_c: float | None = Field(
+        None, description="the temperature (°C) the biases are compared at: the first's"
+    )
+    notes: list[str] = Field(default_factory=list)
 
 
 class History(Out):

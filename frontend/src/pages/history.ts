@@ -31,14 +31,16 @@ function show(): void {
       ? `One calibration of ${group.device} (${group.method})${rigs}; drift shows from the second on.`
       : `${cals.length} calibrations of ${group.device} (${group.method})${rigs} from ${timeOf(cals[0].created)} to ${timeOf(cals[cals.length - 1].created)}.` +
         (worst ? ` Largest change since the first: ${worst[0].replaceAll("_", " ")}, ${(worst[1].sigmas ?? 0).toFixed(1)}σ${(worst[1].sigmas ?? 0) > 3 ? " — more than the fits' uncertainty explains: recalibrate, or check the part" : " — within the fits' uncertainty"}.` : "") +
-        (undetermined.length ? ` Not compared (one of the two sweeps did not determine them): ${undetermined.join(", ")}.` : "");
+        (undetermined.length ? ` Not compared (one of the two sweeps did not determine them): ${undetermined.join(", ")}.` : "") +
+        (group.compared_at_c != null ? ` Biases compared at ${group.compared_at_c.toFixed(1)} °C (the first calibration's), through each calibration's temperature model where it has one.` : "") +
+        (group.notes.length ? ` ${group.notes.join("; ")}.` : "");
   const table = $<HTMLTableElement>("history-table");
-  tableHead(table, ["calibration", "run", "rig", "created", "acc bias x (mg)", "gyro bias x (°/s)", "mag bias x (µT)"]);
+  tableHead(table, ["calibration", "run", "rig", "created", "fitted at", "acc bias x (mg)", "gyro bias x (°/s)", "mag bias x (µT)"]);
   fillTable(
     table,
     cals.map((c) => ({
       key: c.id,
-      cells: [c.id, c.run_id, c.rig ?? "—", timeOf(c.created), (1000 * c.parameters.acc_bias_x.value).toFixed(2), c.parameters.gyro_bias_x.value.toFixed(3), c.parameters.mag_bias_x.value.toFixed(2)],
+      cells: [c.id, c.run_id, c.rig ?? "—", timeOf(c.created), c.temp_c != null ? `${c.temp_c.toFixed(1)} °C${c.thermal ? " (model)" : ""}` : "—", (1000 * c.parameters.acc_bias_x.value).toFixed(2), c.parameters.gyro_bias_x.value.toFixed(3), c.parameters.mag_bias_x.value.toFixed(2)],
     })),
   );
   const x = cals.map((c) => c.created);

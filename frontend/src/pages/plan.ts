@@ -20,6 +20,7 @@ function load(plan: SweepPlan): void {
   setNum("plan-settle", plan.settle_s);
   setNum("plan-speed", plan.speed_rpm);
   setNum("plan-mounts", plan.mounts);
+  setNum("plan-cycles", plan.cycles ?? 1);
   $<HTMLInputElement>("plan-serpentine").checked = plan.serpentine;
   $<HTMLInputElement>("plan-torque-check").checked = plan.torque_check;
 }
@@ -35,6 +36,7 @@ function edited(): SweepPlan {
     speed_rpm: num("plan-speed"),
     serpentine: $<HTMLInputElement>("plan-serpentine").checked,
     mounts: num("plan-mounts"),
+    cycles: num("plan-cycles"),
     torque_check: $<HTMLInputElement>("plan-torque-check").checked,
   };
 }

@@ -2,6 +2,7 @@
 // downloads.
 import { api, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
 import { initNoisePanel, noiseRun } from "./noise";
+import { biasAt, initThermalPanel, showThermal } from "./thermal";
 import { $, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
 import { LineChart, ScatterChart } from "../plots";
 import { shared } from "../state";
@@ -30,14 +31,16 @@ function valueWithStd(v: number, s: number | undefined): string {
 }
 
 function sensorTable(name: string, cal: SensorCal, truth?: SensorCal): string {
+  // the truth's bias where the fit put its own: at the fit's reference temperature
+  const trueBias = truth && cal.thermal ? biasAt(truth, cal.thermal.t_ref_c) : truth?.bias;
   const rows = ["x", "y", "z"]
     .map((axis, i) => {
       let truthCell = "";
-      if (truth) {
-        const err = cal.bias[i] - truth.bias[i];
+      if (truth && trueBias) {
+        const err = cal.bias[i] - trueBias[i];
         const sigma = cal.bias_std?.[i];
         const z = sigma ? Math.abs(err) / sigma : null;
-        truthCell = `<td class="${z !== null && z > 3 ? "fail-text" : ""}">${fmt(truth.bias[i])}${z !== null ? ` <span class="std">(${z.toFixed(1)}σ)</span>` : ""}</td>`;
+        truthCell = `<td class="${z !== null && z > 3 ? "fail-text" : ""}">${fmt(trueBias[i])}${z !== null ? ` <span class="std">(${z.toFixed(1)}σ)</span>` : ""}</td>`;
       }
       return (
         `<tr><th>${axis}</th><td>${valueWithStd(cal.bias[i], cal.bias_std?.[i])}</td>${truthCell}` +
@@ -46,7 +49,8 @@ function sensorTable(name: string, cal: SensorCal, truth?: SensorCal): string {
       );
     })
     .join("");
-  return `<table class="params"><caption>${name} (${cal.unit})</caption>
+  const at = cal.thermal ? ` at ${cal.thermal.t_ref_c.toFixed(1)} °C` : "";
+  return `<table class="params"><caption>${name} (${cal.unit}${at})</caption>
     <thead><tr><th></th><th>b</th>${truth ? "<th>true b</th>" : ""}<th>M[·,x]</th><th>M[·,y]</th><th>M[·,z]</th></tr></thead><tbody>${rows}</tbody></table>`;
 }
 
@@ -98,9 +102,11 @@ async function showCalibration(): Promise<void> {
   setLink("download-json", `/api/calibrations/${id}`, `${id}.json`);
   setLink("download-header", `/api/calibrations/${id}/export?format=c-header`, `${id}.h`);
   setLink("download-imucal", `/api/calibrations/${id}/export?format=imucal`, `${id}.imucal.json`);
+  setLink("download-px4", `/api/calibrations/${id}/export?format=px4-params`, `${id}.params`);
   try {
     const truth = await truthOf(selectedRun);
     const cal = await api.calibration(id);
+    $("download-px4").hidden = cal.accelerometer.thermal == null && cal.gyroscope.thermal == null;
     let html = calibrationColumn(`${cal.method ?? ""} · ${id}`, cal, truth);
     if (compareId) {
       const other = await api.calibration(compareId);
@@ -109,6 +115,7 @@ async function showCalibration(): Promise<void> {
     if (truth) html += `<p class="hint cal-note">“true b”: the simulator's bias, with the fitted bias's error in its own σ (red past 3σ). The matrices are in each method's own frame, so only the biases compare directly.</p>`;
     $("fit-result").innerHTML = html;
     $("fit-result").classList.toggle("two", Boolean(compareId));
+    showThermal(cal);
     await showDiagnostics(id);
   } catch (err) {
     setStatus("fit-status", errorText(err), "error");
@@ -231,6 +238,7 @@ async function fitRun(methods: string[]): Promise<void> {
 
 export function initResultsPage(methods: string[]): void {
   initNoisePanel();
+  initThermalPanel();
   charts = {
     magXY: new ScatterChart($("plot-mag-xy"), "Magnetometer x–y (µT)", "x", "y"),
     magXZ: new ScatterChart($("plot-mag-xz"), "x–z", "x", "z"),

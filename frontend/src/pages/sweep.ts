@@ -66,6 +66,14 @@ async function buildGrid(job: Job): Promise<void> {
     const mine = poses.filter((p) => p[1] === mount);
     const q1s = [...new Set(mine.map((p) => p[2]))].sort((a, b) => a - b);
     const q2s = [...new Set(mine.map((p) => p[3]))].sort((a, b) => a - b);
+    // a warm-up visits the grid several times: one band of rows per visit
+    const visits = new Map<string, number>();
+    const cycleOf = mine.map((p) => {
+      const key = `${p[2]},${p[3]}`;
+      const n = visits.get(key) ?? 0;
+      visits.set(key, n + 1);
+      return n;
+    });
     const block = document.createElement("div");
     block.className = "pose-block";
     const title = document.createElement("p");
@@ -74,16 +82,16 @@ async function buildGrid(job: Job): Promise<void> {
     const grid = document.createElement("div");
     grid.className = "pose-cells";
     grid.style.gridTemplateColumns = `repeat(${q2s.length}, minmax(5px, 22px))`;
-    for (const [index, , q1, q2] of mine) {
+    mine.forEach(([index, , q1, q2], k) => {
       const cell = document.createElement("span");
       cell.className = "cell pending";
-      cell.title = `pose ${index}: q1 = ${q1}°, q2 = ${q2}°`;
-      cell.style.gridRow = String(q1s.indexOf(q1) + 1);
+      cell.title = `pose ${index}: q1 = ${q1}°, q2 = ${q2}°` + (cycleOf[k] ? ` (cycle ${cycleOf[k] + 1})` : "");
+      cell.style.gridRow = String(cycleOf[k] * q1s.length + q1s.indexOf(q1) + 1);
       cell.style.gridColumn = String(q2s.indexOf(q2) + 1);
       cell.dataset.pose = String(index);
       grid.append(cell);
       cells.set(index, cell);
-    }
+    });
     block.append(title, grid);
     container.append(block);
   }
@@ -125,6 +133,10 @@ export function showJob(job: Job): void {
   let text = `${job.state.replaceAll("_", " ")} · pose ${job.poses_done} / ${job.poses_total}`;
   const held = holdProgress(job);
   if (held) text = `${job.state.replaceAll("_", " ")} · ${held}`;
+  if (job.temp_c != null && job.temp_span_c) {
+    const [lo, hi] = job.temp_span_c;
+    text += ` · IMU ${job.temp_c.toFixed(1)} °C, span so far ${(hi - lo).toFixed(1)} °C (${lo.toFixed(1)}–${hi.toFixed(1)})`;
+  }
   if (job.state === "fault" && job.fault) text = `paused by a fault: ${job.fault} (fix it, then Resume)`;
   if (job.exit_status) text = `${job.exit_status}: ${job.reason} (${held ?? `${job.poses_done} / ${job.poses_total} poses`})`;
   const kind = job.exit_status === "failed" || job.state === "fault" ? "error" : job.exit_status ? "ok" : "";
