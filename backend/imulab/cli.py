@@ -217,6 +217,15 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument(
         "--noise", help="the IMU's measured noise model (imulab noise --json), else the datasheet"
     )
+    check.add_argument(
+        "--warmup",
+        type=float,
+        help="°C the IMU is expected to warm over the sweep: the biases' temperature "
+        "coefficients join the prediction",
+    )
+    check.add_argument(
+        "--warmup-tau", type=float, default=300.0, help="the warm-up's time constant, s"
+    )
     check.set_defaults(func=cmd_plan_check)
 
     ports = sub.add_parser("ports", help="list serial ports and their stable names")

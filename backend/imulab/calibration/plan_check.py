@@ -8,6 +8,7 @@ the plan's speed, the settle time, and each pose's samples at the serial line's 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -28,10 +29,14 @@ from imulab.calibration.observability import (
     sensor_observability,
 )
 from imulab.calibration.poses import PoseStats
+from imulab.calibration.thermal import GYRO_LINEAR_SIGMA_DPS_PER_C, ThermalDesign, plan_thermal
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 
 Arr = NDArray[np.float64]
+DEFAULT_WARMUP_TAU_S = 300.0  # an IMU board's self-heating, about five minutes
+WARMUP_START_C = 25.0  # where the planner's die starts (only the rise matters)
+ALIASED = 1.5  # the biases' σ grow this much with the temperature model: say why
 
 
 def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
@@ -110,11 +115,50 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
     return np.sqrt(std**2 + floor**2)
 
 
+def pose_times_s(plan: SweepPlan, rig: RigConfig) -> Arr:
+    """When each pose's samples are taken (s from the start, at mid-sampling): moves at the
+    plan's speed, settling, samples at the line rate; remounts not counted."""
+    speed_dps = plan.speed_rpm * 6.0
+    sampling = plan.samples_per_pose / rig.imu.sample_rate_hz
+    times, t = [], 0.0
+    previous: tuple[float, float] | None = None
+    for p in expand(plan):
+        if previous is not None:
+            t += max(abs(p.q1_deg - previous[0]), abs(p.q2_deg - previous[1])) / speed_dps
+        t += plan.settle_s
+        times.append(t + sampling / 2)
+        t += sampling
+        previous = (p.q1_deg, p.q2_deg)
+    return np.array(times)
+
+
+def _gyro_thermal_std(stats: PoseStats, design: ThermalDesign) -> list[float]:
+    """σ of the gyroscope bias's temperature coefficients (per axis alike): the static poses'
+    linear model in (b, K, cₖ) with their priors."""
+    X = np.column_stack([np.ones(len(stats)), stats.acc_g, design.powers(stats.temp_c)])
+    w = 1.0 / stats.mean_sigma(stats.gyro_noise_dps) ** 2
+    prior = np.array(
+        [
+            priors.GYRO_BIAS_SIGMA_DPS,
+            *[priors.GYRO_G_SENSITIVITY_SIGMA] * 3,
+            *design.prior_sigma(GYRO_LINEAR_SIGMA_DPS_PER_C),
+        ]
+    )
+    cov = np.linalg.inv((X.T * w) @ X + np.diag(1.0 / prior**2))
+    return [float(v) for v in np.sqrt(np.diag(cov))[4:]]
+
+
 def check_plan(
-    plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None = None
+    plan: SweepPlan,
+    rig: RigConfig,
+    noise_model: NoiseModel | None = None,
+    warmup_c: float | None = None,
+    warmup_tau_s: float = DEFAULT_WARMUP_TAU_S,
 ) -> dict[str, Any]:
     """Predicted σ per parameter, observability in words, and the sweep's duration; the
-    noise is the measured model's where given, else the datasheet's (the report says which)."""
+    noise is the measured model's where given, else the datasheet's (the report says which).
+    `warmup_c`: the die is expected to warm this much from the sweep's start (first order,
+    time constant `warmup_tau_s`): the biases' temperature coefficients join the bound."""
     plan.check_against(rig)
     if plan.hold_s is not None:
         return _hold_check(plan, rig, noise_model)
@@ -122,7 +166,28 @@ def check_plan(
     dip = np.radians(rig.fit.earth_field_dip_deg)
     field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
     stats = _nominal_stats(plan, rig, field_world, noise_model)
-    sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
+    thermal: ThermalDesign | None = None
+    thermal_notes: list[str] = []
+    if warmup_c:
+        times = pose_times_s(plan, rig)
+        temps = WARMUP_START_C + warmup_c * (1.0 - np.exp(-times / warmup_tau_s))
+        stats = replace(stats, temp_c=temps)
+        thermal, thermal_notes = plan_thermal(stats, "auto")
+    sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT, thermal=thermal)
+    if thermal is not None:
+        # Temperature aliased with orientation (a grid whose temperature follows its pose
+        # order) would make the accelerometer's matrix and the mounts less certain once the
+        # biases may drift; the biases' own σ at T₀ grow anyway (they are interpolated).
+        watched = np.r_[3:9, 24 : 24 + 3 * len(sol.rig.mount_ids)]
+        constant = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT).std()
+        inflation = float(np.max(sol.std()[watched] / constant[watched]))
+        if inflation > ALIASED:
+            thermal_notes.append(
+                f"temperature: with the biases drifting in temperature this plan leaves the "
+                f"accelerometer's matrix or the mounts {inflation:.1f}× less certain: the die "
+                "warms along the pose order, so temperature is aliased with orientation; "
+                "cycle the grid (the warmup plan) to see every orientation at many temperatures"
+            )
     std = sol.std()
     R_world_imu = sol.R_base_imu
     observability = {
@@ -155,6 +220,17 @@ def check_plan(
             "a bent bracket or a tilted table will show as IMU error"
         )
     gyro_bias_std = stats.gyro_noise_dps / np.sqrt(len(stats) * plan.samples_per_pose * 0.94)
+    thermal_report = None
+    if warmup_c:
+        thermal_report = {
+            "warmup_c": warmup_c,
+            "warmup_tau_s": warmup_tau_s,
+            "span_c": float(np.ptp(stats.temp_c)),
+            "order": thermal.order if thermal is not None else 0,
+            "determined": bool(thermal is not None and thermal.determined),
+            "gyro_thermal_std_dps": _gyro_thermal_std(stats, thermal) if thermal else [],
+        }
+    notes += thermal_notes
     return {
         "plan": plan.name,
         "poses": len(stats),
@@ -177,6 +253,7 @@ def check_plan(
         },
         "observability": observability,
         "notes": [n for n in notes if n is not None],
+        "thermal": thermal_report,
     }
 
 

@@ -173,7 +173,13 @@ def _fault(spec: str, rig: RigBackend) -> tuple[int, Callable[[], None]]:
 def cmd_plan_check(args: argparse.Namespace) -> int:
     config = load_rig_config(args.rig_config)
     noise_model = load_noise_model(args.noise) if args.noise else None
-    report = check_plan(resolve_plan(args.plan, args.mounts), config, noise_model)
+    report = check_plan(
+        resolve_plan(args.plan, args.mounts),
+        config,
+        noise_model,
+        warmup_c=args.warmup,
+        warmup_tau_s=args.warmup_tau,
+    )
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2) + "\n")
         return 0
@@ -189,6 +195,12 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
         if not name.startswith(("mount", "field"))
     ]
     lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
+    thermal = report.get("thermal")
+    if thermal:
+        lines += [
+            f"  gyro thermal c{k + 1}         {std:.3g}"
+            for k, std in enumerate(thermal["gyro_thermal_std_dps"])
+        ]
     lines += [f"note: {n}" for n in report["notes"]]
     sys.stdout.write("\n".join(lines) + "\n")
     return 0

@@ -50,6 +50,15 @@ class GyroPrediction(Out):
     matrix_std: list[list[float]]
 
 
+class ThermalPrediction(Out):
+    warmup_c: float
+    warmup_tau_s: float
+    span_c: float = Field(description="the poses' predicted temperature span, °C")
+    order: int
+    determined: bool
+    gyro_thermal_std_dps: list[float] = Field(description="σ of each order's coefficient")
+
+
 class PlanCheck(Open):
     """A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
     leaves undetermined, and its duration."""
@@ -63,6 +72,9 @@ class PlanCheck(Open):
     gyroscope: GyroPrediction
     observability: dict[str, SensorObservability]
     notes: list[str]
+    thermal: ThermalPrediction | None = Field(
+        None, description="with an expected warm-up: the temperature model the plan allows"
+    )
 
 
 class PlanPreview(Out):
