@@ -365,3 +365,57 @@ def test_a_static_hold_from_the_sweep_page_and_its_noise_on_the_results_page(
     page.locator("#runs tbody tr").filter(has_text="completed").last.click()
     page.click("#noise-analyse")
     expect(page.locator("#noise-status")).to_contain_text("is not static")
+
+
+def test_a_warming_imus_biases_against_temperature_on_the_results_page(
+    page: Page, tmp_path: Path
+) -> None:
+    """A cold IMU on the warming rig (its own server): a cycled sweep, then the full fit's
+    Temperature panel plots each bias against the die's temperature with the fitted curve."""
+    dist = REPO / "frontend" / "dist"
+    plan = {
+        "name": "warm-browser",
+        "q1": {"start_deg": 0, "stop_deg": 270, "step_deg": 90},
+        "q2": {"start_deg": 0, "stop_deg": 300, "step_deg": 60},
+        "samples_per_pose": 20,
+        "settle_s": 0.3,
+        "cycles": 5,
+    }
+    args = ["--no-3d", "--rig", "sim", "--rig-config", "warming-rig", "--sim-speed", "1000"]
+    log = ARTIFACTS / "browser-warming-server.log"
+    db = str(tmp_path / "warm.sqlite")
+    with served_imulab(*args, "--db", db, "--frontend", str(dist), log=log) as (url, _):
+        open_page(page, url, "sweep")
+        job = page.evaluate(
+            """async (plan) => {
+                const post = (path, body) => fetch(path, {method: "POST",
+                    headers: {"Content-Type": "application/json"}, body: JSON.stringify(body)});
+                let job = await (await post("/api/sweeps", {plan, mounts: 2})).json();
+                for (;;) {
+                    await new Promise((r) => setTimeout(r, 200));
+                    job = await (await fetch(`/api/sweeps/${job.id}`)).json();
+                    if (job.remount) await post(`/api/sweeps/${job.id}/remounted`, {});
+                    if (job.exit_status) return job;
+                }
+            }""",
+            plan,
+        )
+        assert job["exit_status"] == "success", job
+        assert job["temp_span_c"][1] - job["temp_span_c"][0] > 2.0
+        open_page(page, url, "results")
+        page.locator("#runs tbody tr").first.click()
+        page.select_option("#method", "full")
+        page.click("#fit")
+        expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=60_000)
+        panel = page.locator("#panel-thermal")
+        expect(panel).to_be_visible()
+        expect(page.locator("#thermal-summary")).to_contain_text("polynomials about")
+        expect(page.locator("#thermal-summary")).to_contain_text("mg/°C")
+        for sensor in ("accelerometer", "gyroscope"):
+            expect(page.locator(f"#plot-thermal-{sensor} canvas")).to_have_count(1)
+        expect(page.locator("#fit-result caption").first).to_contain_text("°C)")
+        expect(page.locator("#download-px4")).to_be_visible()
+        with page.expect_download() as px4:
+            page.click("#download-px4")
+        assert "TC_A0_X1_0" in Path(px4.value.path()).read_text()
+        panel.screenshot(path=str(ARTIFACTS / "panel-thermal.png"))

@@ -247,12 +247,12 @@ class RigConfig(_Strict):
     simulator: SimulatorConfig = Field(default_factory=SimulatorConfig)
 
 
-BUILT_IN = ("seed", "bracket-rig")  # rig configs shipped with imulab, by name
+BUILT_IN = ("seed", "bracket-rig", "warming-rig")  # rig configs shipped with imulab, by name
 
 
 def load_rig_config(path: str | Path | None = None) -> RigConfig:
     """Read a rig config TOML; None reads the seed rig shipped with imulab, and a built-in's
-    name (seed, bracket-rig) that one."""
+    name (seed, bracket-rig, warming-rig) that one."""
     try:
         if path is None or str(path) in BUILT_IN:
             name = "seed" if path is None else str(path)
