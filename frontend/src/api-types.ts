@@ -1757,6 +1757,8 @@ export interface components {
             std: {
                 [key: string]: number;
             };
+            /** @description with an expected warm-up: the temperature model the plan allows */
+            thermal: components["schemas"]["ThermalPrediction"] | null;
         } & {
             [key: string]: unknown;
         };
@@ -2540,6 +2542,27 @@ export interface components {
             temp_c: number[];
         } & {
             [key: string]: unknown;
+        };
+        /** ThermalPrediction */
+        ThermalPrediction: {
+            /** Determined */
+            determined: boolean;
+            /**
+             * Gyro Thermal Std Dps
+             * @description σ of each order's coefficient
+             */
+            gyro_thermal_std_dps: number[];
+            /** Order */
+            order: number;
+            /**
+             * Span C
+             * @description the poses' predicted temperature span, °C
+             */
+            span_c: number;
+            /** Warmup C */
+            warmup_c: number;
+            /** Warmup Tau S */
+            warmup_tau_s: number;
         };
         /**
          * ThermalReport
