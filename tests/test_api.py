@@ -246,3 +246,26 @@ def test_live_fused_orientation_follows_the_rig_and_says_why_when_it_cannot(
     with client.websocket_connect("/ws/live") as live:
         fused = live.receive_json()["fused"]
     assert "error_deg" not in fused and "no mount rotations" in fused["note"]
+
+
+def test_an_adaptive_sweep_through_the_api(client: TestClient) -> None:
+    connect(client, seed=12)
+    bad = client.post("/api/sweeps", json={"adaptive": {"budget_s": 0}, "mounts": 1})
+    assert bad.status_code == 422
+    started = client.post(
+        "/api/sweeps", json={"adaptive": {"budget_s": 30, "target_deg": None}, "mounts": 1}
+    )
+    assert started.status_code == 201, started.text
+    job = wait_for_sweep(client, started.json()["id"], timeout=120)
+    adaptive = job["adaptive"]
+    assert adaptive["steps"] and adaptive["stopped"].startswith("budget spent")
+    poses = client.get(f"/api/sweeps/{job['id']}/poses").json()
+    assert len(poses) == job["poses_total"] == job["poses_done"]
+    kinds = [d["kind"] for d in client.get(f"/api/runs/{job['run_id']}/documents").json()]
+    assert kinds.count("replan") == len(adaptive["steps"])
+    optimized = client.post("/api/plans/optimize", json={"budget_s": 60})
+    assert optimized.status_code == 200, optimized.text
+    body = optimized.json()
+    assert body["check"]["duration_s"] <= 60 and body["seed_grid"]["poses"] == 1736
+    too_short = client.post("/api/plans/optimize", json={"budget_s": 3})
+    assert too_short.status_code == 422 and "shortest budget" in too_short.text

@@ -18,7 +18,7 @@ from imulab.calibration.contract import (
 )
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS
 from imulab.calibration.poses import FitError
-from imulab.commands.acquisition import cmd_plan_check, cmd_ports, cmd_sweep
+from imulab.commands.acquisition import cmd_plan_check, cmd_plan_optimize, cmd_ports, cmd_sweep
 from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_import
 from imulab.commands.fusion import cmd_orientation
 from imulab.commands.learning import cmd_predict, cmd_train
@@ -74,6 +74,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument(
         "--pose", help="static: the pose to hold, Q1,Q2 in degrees (default: mid-range)"
+    )
+    sweep.add_argument(
+        "--adaptive",
+        action="store_true",
+        help="refit as poses arrive, re-plan the rest, stop at --target-deg or --budget-s",
+    )
+    sweep.add_argument("--budget-s", help="--adaptive: the rig time it may spend (150, 5m)")
+    sweep.add_argument(
+        "--target-deg", type=float, help="--adaptive: stop at this predicted orientation error"
     )
     sweep.add_argument("--mounts", type=int, help="number of mounts (overrides the plan)")
     sweep.add_argument("--seed", type=int, default=0, help="simulator seed: which IMU part")
@@ -227,6 +236,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--warmup-tau", type=float, default=300.0, help="the warm-up's time constant, s"
     )
     check.set_defaults(func=cmd_plan_check)
+
+    opt = plan_sub.add_parser(
+        "optimize", help="the best plan for a rig time, or the shortest for an accuracy"
+    )
+    opt.add_argument("--budget-s", help="rig time to spend: 150, 150s, 5m")
+    opt.add_argument(
+        "--target-deg", type=float, help="the predicted held-out orientation error to reach"
+    )
+    opt.add_argument("--mounts", type=int, default=2, help="mounts to plan for (default 2)")
+    opt.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
+    opt.add_argument("--noise", help="the IMU's measured noise model, else the datasheet's")
+    opt.add_argument("--out", help="write the plan as TOML here")
+    opt.add_argument("--json", action="store_true", help="print plan and checks as JSON")
+    opt.set_defaults(func=cmd_plan_optimize)
 
     ports = sub.add_parser("ports", help="list serial ports and their stable names")
     ports.add_argument("--json", action="store_true")

@@ -294,6 +294,29 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/plans/optimize": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Plan Optimize
+         * @description The poses, order and samples per pose with the lowest predicted held-out orientation
+         *     error within `budget_s` of rig time (or the shortest plan reaching `target_deg`), checked,
+         *     beside the seed grid's figures; its poses shown in the 3D preview. 422 naming the problem
+         *     (a budget too short names the shortest that would do).
+         */
+        post: operations["plan_optimize_api_plans_optimize_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/plans/preview": {
         parameters: {
             query?: never;
@@ -944,6 +967,64 @@ export interface components {
         ActiveCalibration: {
             /** Id */
             id: string | null;
+        };
+        /**
+         * Adaptive
+         * @description An adaptive sweep: refit as poses arrive, re-plan the rest on what was learnt, stop at
+         *     the target (the predicted held-out orientation error, degrees) or when the budget of rig
+         *     time (s) is spent.
+         */
+        Adaptive: {
+            /** Budget S */
+            budget_s: number;
+            /**
+             * Replan Every
+             * @default 8
+             */
+            replan_every: number;
+            /** Target Deg */
+            target_deg?: number | null;
+        };
+        /** AdaptiveProgress */
+        AdaptiveProgress: {
+            /** Budget S */
+            budget_s: number;
+            /**
+             * Planned
+             * @description [index, mount, q1, q2] visited and queued
+             */
+            planned: [
+                number,
+                number,
+                number,
+                number
+            ][];
+            /** Steps */
+            steps: components["schemas"]["AdaptiveStep"][];
+            /** Stopped */
+            stopped: string | null;
+            /** Target Deg */
+            target_deg: number | null;
+        };
+        /** AdaptiveStep */
+        AdaptiveStep: {
+            /** Poses Done */
+            poses_done: number;
+            /** Predicted Deg */
+            predicted_deg: number;
+            /** Reason */
+            reason: string;
+            /**
+             * Refit S
+             * @default 0
+             */
+            refit_s: number;
+            /** Spent S */
+            spent_s: number;
+            /** Std */
+            std: {
+                [key: string]: number;
+            };
         };
         /** AllanCurveView */
         AllanCurveView: {
@@ -1713,6 +1794,37 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
+        /**
+         * OptimizeRequest
+         * @description Either the rig time to spend or the accuracy to reach.
+         */
+        OptimizeRequest: {
+            /** Budget S */
+            budget_s?: number | null;
+            /**
+             * Mounts
+             * @default 2
+             */
+            mounts: number;
+            /** Target Deg */
+            target_deg?: number | null;
+        };
+        /** OptimizedPlan */
+        OptimizedPlan: {
+            check: components["schemas"]["PlanCheck"];
+            plan: components["schemas"]["SweepPlan"];
+            /**
+             * Poses
+             * @description [mount, q1_deg, q2_deg]
+             */
+            poses: [
+                number,
+                number,
+                number
+            ][];
+            /** @description the seed grid's check on as many mounts */
+            seed_grid: components["schemas"]["PlanCheck"];
+        };
         /** ParameterPoint */
         ParameterPoint: {
             /**
@@ -1749,6 +1861,11 @@ export interface components {
             observability: {
                 [key: string]: components["schemas"]["SensorObservability"];
             };
+            /**
+             * Orientation Error Deg
+             * @description predicted held-out orientation error (RMS, TRIAD), degrees
+             */
+            orientation_error_deg: number | null;
             /** Plan */
             plan: string;
             /** Poses */
@@ -1757,8 +1874,28 @@ export interface components {
             std: {
                 [key: string]: number;
             };
+            /** @description with an expected warm-up: the temperature model the plan allows */
+            thermal: components["schemas"]["ThermalPrediction"] | null;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * PlanPose
+         * @description One pose of an explicit plan: the mount, the joints' angles (DH, degrees) and, where it
+         *     says, its own sample count.
+         */
+        PlanPose: {
+            /**
+             * Mount
+             * @default 0
+             */
+            mount: number;
+            /** Q1 Deg */
+            q1_deg: number;
+            /** Q2 Deg */
+            q2_deg: number;
+            /** Samples */
+            samples?: number | null;
         };
         /** PlanPreview */
         PlanPreview: {
@@ -1814,7 +1951,8 @@ export interface components {
         };
         /**
          * PresetPlan
-         * @description A preset plan, and how many poses it has over all its mounts.
+         * @description A preset plan (a grid: SweepPlan's fields), and how many poses it has over all its
+         *     mounts.
          */
         PresetPlan: {
             /**
@@ -1823,16 +1961,10 @@ export interface components {
              */
             cycles: number;
             /** Hold S */
-            hold_s?: number | null;
-            /**
-             * Mounts
-             * @default 1
-             */
+            hold_s: number | null;
+            /** Mounts */
             mounts: number;
-            /**
-             * Name
-             * @default custom
-             */
+            /** Name */
             name: string;
             /** Poses */
             poses: number;
@@ -1840,25 +1972,13 @@ export interface components {
             q2: components["schemas"]["GridAxis"];
             /** Samples Per Pose */
             samples_per_pose: number;
-            /**
-             * Serpentine
-             * @default true
-             */
+            /** Serpentine */
             serpentine: boolean;
-            /**
-             * Settle S
-             * @default 0.5
-             */
+            /** Settle S */
             settle_s: number;
-            /**
-             * Speed Rpm
-             * @default 30
-             */
+            /** Speed Rpm */
             speed_rpm: number;
-            /**
-             * Torque Check
-             * @default false
-             */
+            /** Torque Check */
             torque_check: boolean;
         };
         /** PreviewCleared */
@@ -2405,6 +2525,7 @@ export interface components {
         };
         /** SweepDetail */
         SweepDetail: {
+            adaptive: components["schemas"]["AdaptiveProgress"] | null;
             /** Exit Status */
             exit_status: string | null;
             /** Failed Poses */
@@ -2460,9 +2581,11 @@ export interface components {
         };
         /**
          * SweepPlan
-         * @description A static-pose sweep: the grid, samples per pose, settling, speed and mounts.
+         * @description A static-pose sweep: a grid (q1 × q2, per mount) or an explicit pose list, samples per
+         *     pose, settling, speed and mounts.
          */
         SweepPlan: {
+            adaptive?: components["schemas"]["Adaptive"] | null;
             /**
              * Cycles
              * @default 1
@@ -2480,8 +2603,10 @@ export interface components {
              * @default custom
              */
             name: string;
-            q1: components["schemas"]["GridAxis"];
-            q2: components["schemas"]["GridAxis"];
+            /** Poses */
+            poses?: components["schemas"]["PlanPose"][] | null;
+            q1?: components["schemas"]["GridAxis"] | null;
+            q2?: components["schemas"]["GridAxis"] | null;
             /** Samples Per Pose */
             samples_per_pose: number;
             /**
@@ -2504,6 +2629,21 @@ export interface components {
              * @default false
              */
             torque_check: boolean;
+        };
+        /**
+         * SweepRequest
+         * @description A plan to run; or, with `adaptive`, an adaptive sweep (its first spread planned here)
+         *     on `mounts` mounts (default 2).
+         */
+        SweepRequest: {
+            adaptive?: components["schemas"]["Adaptive"] | null;
+            /** Mounts */
+            mounts?: number | null;
+            /**
+             * Plan
+             * @default quick
+             */
+            plan: string | components["schemas"]["SweepPlan"];
         };
         /**
          * ThermalModel
@@ -2540,6 +2680,27 @@ export interface components {
             temp_c: number[];
         } & {
             [key: string]: unknown;
+        };
+        /** ThermalPrediction */
+        ThermalPrediction: {
+            /** Determined */
+            determined: boolean;
+            /**
+             * Gyro Thermal Std Dps
+             * @description σ of each order's coefficient
+             */
+            gyro_thermal_std_dps: number[];
+            /** Order */
+            order: number;
+            /**
+             * Span C
+             * @description the poses' predicted temperature span, °C
+             */
+            span_c: number;
+            /** Warmup C */
+            warmup_c: number;
+            /** Warmup Tau S */
+            warmup_tau_s: number;
         };
         /**
          * ThermalReport
@@ -3164,6 +3325,39 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["PlanCheck"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    plan_optimize_api_plans_optimize_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["OptimizeRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["OptimizedPlan"];
                 };
             };
             /** @description Validation Error */
@@ -3929,7 +4123,7 @@ export interface operations {
         };
         requestBody: {
             content: {
-                "application/json": components["schemas"]["PlanRequest"];
+                "application/json": components["schemas"]["SweepRequest"];
             };
         };
         responses: {

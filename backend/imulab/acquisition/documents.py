@@ -79,7 +79,28 @@ class RunStop:
     time: float = field(default_factory=time.time)
 
 
-Document = RunStart | PoseDone | RemountNeeded | Remounted | Fault | RunStop
+@dataclass(frozen=True)
+class Replan:
+    """An adaptive sweep re-planned after `poses_done` poses: what its refit predicts (the
+    held-out orientation error, some parameters' σ), the poses it will visit next
+    ([index, mount, q1, q2, samples]), the rig time spent and left, and — where it stops —
+    why."""
+
+    run_id: str
+    poses_done: int
+    predicted_deg: float
+    std: dict[str, float]
+    poses: list[tuple[int, int, float, float, int]]
+    spent_s: float
+    budget_left_s: float
+    reason: str
+    stop: bool = False
+    refit_s: float = 0.0
+    kind: Literal["replan"] = "replan"
+    time: float = field(default_factory=time.time)
+
+
+Document = RunStart | PoseDone | RemountNeeded | Remounted | Fault | RunStop | Replan
 
 
 def summary(doc: Document) -> dict[str, Any]:

@@ -116,6 +116,7 @@ class SweepExecutor:
         truth: dict[str, Any] | None = None,
         pause_on_fault: bool = False,
         installed_mount: int = 0,
+        noise_model: Any = None,
     ) -> None:
         """`installed_mount`: where the IMU sits now; a plan that starts on another mount
         asks for the remount before its first pose."""
@@ -129,6 +130,11 @@ class SweepExecutor:
         self.pause_on_fault = pause_on_fault
         self.installed_mount = installed_mount
         self.poses = expand(plan, config.imu.sample_rate_hz)
+        self.planner = None
+        if plan.adaptive is not None:  # it refits: the calibration's, imported only here
+            from imulab.calibration.adaptive import AdaptivePlanner
+
+            self.planner = AdaptivePlanner(config, plan, noise_model)
         self._progress = _Progress()
         self._clock = ClockMap()  # the servos' reads (host clock) onto the IMU's clock
         self._torque = 1.0  # servo 2 holds (0 while the torque check releases it)
@@ -152,11 +158,24 @@ class SweepExecutor:
         reason = "all poses done"
         try:
             self._prepare_servos()
-            for pose in self.poses:
+            queue = list(self.poses)
+            while queue:
+                pose = queue.pop(0)
                 if pose.mount != self.installed_mount:
                     self._wait_for_remount(pose.mount)
                 self._checkpoint()
-                self.emit(self._measure_pose_or_pause(pose))
+                done = self._measure_pose_or_pause(pose)
+                self.emit(done)
+                if self.planner is not None:
+                    replan = self.planner.after(done, queue, self._progress.done)
+                    if replan is not None:
+                        queue = [PlannedPose(i, m, q1, q2, samples=n)
+                                 for i, m, q1, q2, n in replan.poses]  # fmt: skip
+                        self.poses = self.poses[: self._progress.done] + queue
+                        self.emit(replan)
+                        if replan.stop:
+                            reason = replan.reason
+                            break
         except SweepAborted:
             status, reason = "aborted", "aborted by the operator"
         except DeviceError as exc:
@@ -362,7 +381,7 @@ class SweepExecutor:
         rows = self._at_sample_times(rows, reads)
         self.control.phase = "measuring"
         q = self._measured_q()
-        for k in range(self.plan.samples_per_pose):
+        for k in range(pose.samples):
             if k % 20 == 0 and self.control.aborted:
                 raise SweepAborted
             rows.append(self._row(self._read(q), pose, pose.index, q))

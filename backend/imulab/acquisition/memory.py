@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 
 import numpy as np
 
@@ -20,11 +21,15 @@ def record(
     plan: SweepPlan,
     run_id: str = "memory",
     auto_remount: bool = True,
+    on_document: Callable[[Document], None] | None = None,
 ) -> tuple[RunStop, SweepData]:
-    """Execute `plan` and return its stop document and the sweep, as the CSV would hold it."""
+    """Execute `plan` and return its stop document and the sweep, as the CSV would hold it;
+    `on_document` sees every document as it is emitted."""
     rows: list[Row] = []
 
     def collect(doc: Document) -> None:
+        if on_document is not None:
+            on_document(doc)
         if isinstance(doc, PoseDone):
             rows.extend(doc.rows)
 

@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.acquisition.documents import Document, Remounted
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import PlanError, SweepPlan
+from imulab.acquisition.plans import PlanError, SweepPlan, expand
 from imulab.acquisition.sweep_csv import COLUMNS, Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
@@ -69,6 +69,31 @@ class RemountPrompt(BaseModel):
     instruction: str
 
 
+class AdaptiveStep(BaseModel):
+    """One refit of an adaptive sweep: when, what it predicted, why it went on or stopped."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    poses_done: int
+    spent_s: float
+    predicted_deg: float
+    std: dict[str, float]
+    reason: str
+    refit_s: float = 0.0
+
+
+class AdaptiveProgress(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    budget_s: float
+    target_deg: float | None = None
+    steps: list[AdaptiveStep] = Field(default_factory=list)
+    stopped: str | None = None  # why it stopped, once it has
+    planned: list[tuple[int, int, float, float]] = Field(
+        default_factory=list, description="[index, mount, q1, q2] visited and queued"
+    )
+
+
 class SweepDetail(BaseModel):
     model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
@@ -93,6 +118,7 @@ class SweepDetail(BaseModel):
     # the IMU die's temperature: the last pose's, and the span the sweep has seen (°C)
     temp_c: float | None = None
     temp_span_c: list[float] | None = None
+    adaptive: AdaptiveProgress | None = None  # an adaptive sweep's refits
 
 
 class SweepJob(Job):
@@ -106,13 +132,20 @@ class SweepJob(Job):
         self.plan = plan
         self.control = SweepControl()
         self.poses_done = 0
-        self.poses_total = plan.poses_per_mount() * plan.mounts
+        self.poses_total = plan.total_poses()
         self.remount: dict[str, Any] | None = None
         self.fault: str | None = None
         self.exit_status: str | None = None
         self.reason = ""
         self.temp_c: float | None = None
         self.temp_span_c: list[float] | None = None
+        self.adaptive: AdaptiveProgress | None = None
+        if plan.adaptive is not None:
+            self.adaptive = AdaptiveProgress(
+                budget_s=plan.adaptive.budget_s,
+                target_deg=plan.adaptive.target_deg,
+                planned=[(p.index, p.mount, p.q1_deg, p.q2_deg) for p in expand(plan)],
+            )
 
     def _saw_temperature(self, rows: list[Row]) -> None:
         temps = [float(t) for r in rows if (t := r[TEMP_COLUMN]) is not None]
@@ -136,6 +169,23 @@ class SweepJob(Job):
             self.remount = None
         elif doc.kind == "fault":
             self.fault = doc.message
+        elif doc.kind == "replan" and self.adaptive is not None:
+            a = self.adaptive
+            a.steps.append(
+                AdaptiveStep(
+                    poses_done=doc.poses_done,
+                    spent_s=doc.spent_s,
+                    predicted_deg=doc.predicted_deg,
+                    std=doc.std,
+                    reason=doc.reason,
+                    refit_s=doc.refit_s,
+                )
+            )
+            visited = a.planned[: doc.poses_done]
+            a.planned = visited + [(i, m, q1, q2) for i, m, q1, q2, _ in doc.poses]
+            self.poses_total = len(a.planned)
+            if doc.stop:
+                a.stopped = doc.reason
         elif doc.kind == "stop":
             self.exit_status, self.reason = doc.exit_status, doc.reason
 
@@ -165,6 +215,7 @@ class SweepJob(Job):
             failed_poses=sorted(self.control.failed_poses),
             temp_c=self.temp_c,
             temp_span_c=self.temp_span_c,
+            adaptive=self.adaptive,
         ).model_dump(mode="json")
 
     def cancel(self) -> None:

@@ -53,6 +53,8 @@ class AccMagSolution:
     params: Arr
     cov: Arr  # parameter covariance (priors included)
     fisher_data: Arr  # information from the data alone, for observability
+    data_jacobian: Arr  # (6 per pose, params) the whitened data rows' Jacobian (the planner's)
+    prior_information: Arr  # the priors' and the gauge's information (params × params)
     names: list[str]
     prior_mean: Arr
     prior_sigma: Arr
@@ -158,11 +160,15 @@ def fit_acc_mag(
     rig_prior: RigCalibration | None = None,
     max_nfev: int | None = None,
     thermal: ThermalDesign | None = None,
+    start: Arr | None = None,
+    passes: int = 2,
 ) -> AccMagSolution:
     """Joint least-squares fit; acc_noise/mag_noise are per-sample 1σ (g, µT); `rig_prior`
     takes the rig's parameters from its last calibration (with a drift allowance); `max_nfev` caps
     each solver pass (for trying hypotheses quickly); `thermal` models the accelerometer's
-    bias as a polynomial in the poses' temperatures."""
+    bias as a polynomial in the poses' temperatures; `start` warm-starts the solver from a
+    previous fit's parameters (of the same layout; an adaptive sweep's refits), which then
+    need fewer `passes` (each re-whitens the poses at the last solution)."""
     config = rig.fit
     n_mounts = len(np.unique(stats.mount))
     lay = _Layout(n_mounts, thermal.order if thermal is not None else 0)
@@ -299,9 +305,12 @@ def fit_acc_mag(
             J_gauge[0, i] = (gauge_residual(p1)[0] - g0[0]) / (p1[i] - p[i])
         return np.vstack([J, np.diag(1.0 / prior_sigma), J_gauge])
 
-    p = _initial_guess(stats, model, lay, prior_mean, config.earth_field_uT)
+    if start is not None and start.shape == prior_mean.shape and np.isfinite(start).all():
+        p = start.copy()
+    else:
+        p = _initial_guess(stats, model, lay, prior_mean, config.earth_field_uT)
     nfev = 0
-    for _ in range(2):  # the whitening depends (weakly) on the mounts and the field
+    for _ in range(passes):  # the whitening depends (weakly) on the mounts and the field
         W = whitening(p)
         result = least_squares(
             all_residuals,
@@ -336,6 +345,8 @@ def fit_acc_mag(
         params=p,
         cov=cov,
         fisher_data=J_data.T @ J_data,
+        data_jacobian=J_data,
+        prior_information=J[n_data:].T @ J[n_data:],
         names=lay.names(model.mount_ids) + model.layout.names(),
         prior_mean=prior_mean,
         prior_sigma=prior_sigma,

@@ -9,13 +9,14 @@ the plan's speed, the settle time, and each pose's samples at the serial line's 
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.plans import SweepPlan, expand
+from imulab.acquisition.plans import PlannedPose, SweepPlan, expand
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
@@ -28,6 +29,10 @@ from imulab.calibration.observability import (
     remount_advice,
     sensor_observability,
 )
+from imulab.calibration.orientation_error import (
+    orientation_sensitivity,
+    predicted_orientation_error_deg,
+)
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.thermal import GYRO_LINEAR_SIGMA_DPS_PER_C, ThermalDesign, plan_thermal
 from imulab.rig.config import RigConfig
@@ -39,20 +44,50 @@ WARMUP_START_C = 25.0  # where the planner's die starts (only the rise matters)
 ALIASED = 1.5  # the biases' σ grow this much with the temperature model: say why
 
 
-def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
-    """Moves at the plan's speed + settling + the samples' transfer at the line rate."""
-    speed_dps = plan.speed_rpm * 6.0
-    if plan.hold_s is not None:  # one move (from wherever the arm is: not counted) and a hold
-        chunks = plan.hold_chunks(rig.imu.sample_rate_hz)
-        return plan.settle_s + chunks * plan.samples_per_pose / rig.imu.sample_rate_hz
-    per_pose = plan.settle_s + plan.samples_per_pose / rig.imu.sample_rate_hz
-    poses = expand(plan)
-    moves = 0.0
+def planner_field(rig: RigConfig) -> Arr:
+    """The Earth's field the planner assumes, world frame (µT): the config's magnitude (else
+    50 µT) at its dip, north along x."""
+    field = rig.fit.earth_field_uT or 50.0
+    dip = np.radians(rig.fit.earth_field_dip_deg)
+    return field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
+
+
+@lru_cache(maxsize=8)
+def _sensitivity(field: tuple[float, float, float]) -> Arr:
+    return orientation_sensitivity(np.array(field))
+
+
+def predicted_error_deg(cov: Arr, rig: RigConfig) -> float:
+    """The held-out orientation error (RMS, deg) a fit's covariance predicts."""
+    f = planner_field(rig)
+    return predicted_orientation_error_deg(cov, _sensitivity((f[0], f[1], f[2])))
+
+
+def pose_end_times_s(
+    poses: list[PlannedPose], speed_rpm: float, settle_s: float, rate_hz: float
+) -> Arr:
+    """When each pose's last sample is taken, s from the first pose's move: every move at
+    the plan's speed (the slower joint's), the settle, each pose's samples at the line rate.
+    The move to the first pose (from wherever the arm is) and remounts are not counted."""
+    speed_dps = speed_rpm * 6.0
+    ends, t = [], 0.0
     previous = (poses[0].q1_deg, poses[0].q2_deg) if poses else (0.0, 0.0)
     for p in poses:
-        moves += max(abs(p.q1_deg - previous[0]), abs(p.q2_deg - previous[1])) / speed_dps
+        t += max(abs(p.q1_deg - previous[0]), abs(p.q2_deg - previous[1])) / speed_dps
+        t += settle_s + p.samples / rate_hz
+        ends.append(t)
         previous = (p.q1_deg, p.q2_deg)
-    return moves + per_pose * len(poses)
+    return np.array(ends)
+
+
+def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
+    """Moves at the plan's speed + settling + the samples' transfer at the line rate."""
+    rate = rig.imu.sample_rate_hz
+    if plan.hold_s is not None:  # one move (from wherever the arm is: not counted) and a hold
+        chunks = plan.hold_chunks(rate)
+        return plan.settle_s + chunks * plan.samples_per_pose / rate
+    ends = pose_end_times_s(expand(plan), plan.speed_rpm, plan.settle_s, rate)
+    return float(ends[-1]) if len(ends) else 0.0
 
 
 def _nominal_stats(
@@ -73,7 +108,7 @@ def _nominal_stats(
         acc_g=np.array(acc),
         gyro_dps=np.zeros((k, 3)),
         mag_uT=np.array(mag),
-        n_samples=np.full(k, plan.samples_per_pose),
+        n_samples=np.array([p.samples for p in poses]),
         torque=np.array([1.0 if p.torque else 0.0 for p in poses]),
         temp_c=np.full(k, np.nan),
         acc_noise_g=_sigma(noise_model, "accelerometer", rig, priors.DATASHEET_ACC_NOISE_G),
@@ -118,18 +153,10 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
 def pose_times_s(plan: SweepPlan, rig: RigConfig) -> Arr:
     """When each pose's samples are taken (s from the start, at mid-sampling): moves at the
     plan's speed, settling, samples at the line rate; remounts not counted."""
-    speed_dps = plan.speed_rpm * 6.0
-    sampling = plan.samples_per_pose / rig.imu.sample_rate_hz
-    times, t = [], 0.0
-    previous: tuple[float, float] | None = None
-    for p in expand(plan):
-        if previous is not None:
-            t += max(abs(p.q1_deg - previous[0]), abs(p.q2_deg - previous[1])) / speed_dps
-        t += plan.settle_s
-        times.append(t + sampling / 2)
-        t += sampling
-        previous = (p.q1_deg, p.q2_deg)
-    return np.array(times)
+    rate = rig.imu.sample_rate_hz
+    poses = expand(plan)
+    ends = pose_end_times_s(poses, plan.speed_rpm, plan.settle_s, rate)
+    return ends - np.array([p.samples for p in poses]) / rate / 2
 
 
 def _gyro_thermal_std(stats: PoseStats, design: ThermalDesign) -> list[float]:
@@ -162,9 +189,7 @@ def check_plan(
     plan.check_against(rig)
     if plan.hold_s is not None:
         return _hold_check(plan, rig, noise_model)
-    field = rig.fit.earth_field_uT or 50.0
-    dip = np.radians(rig.fit.earth_field_dip_deg)
-    field_world = field * np.array([np.cos(dip), 0.0, -np.sin(dip)])
+    field_world = planner_field(rig)
     stats = _nominal_stats(plan, rig, field_world, noise_model)
     thermal: ThermalDesign | None = None
     thermal_notes: list[str] = []
@@ -219,7 +244,7 @@ def check_plan(
             "the rig: this rig's fit takes its nominal chain as exact (fit.rig_model = false): "
             "a bent bracket or a tilted table will show as IMU error"
         )
-    gyro_bias_std = stats.gyro_noise_dps / np.sqrt(len(stats) * plan.samples_per_pose * 0.94)
+    gyro_bias_std = stats.gyro_noise_dps / np.sqrt(float(stats.n_samples.sum()) * 0.94)
     thermal_report = None
     if warmup_c:
         thermal_report = {
@@ -247,6 +272,7 @@ def check_plan(
             else f"measured ({noise_model.source or 'a static capture'})"
         ),
         "std": {name: float(s) for name, s in zip(sol.names, std, strict=True)},
+        "orientation_error_deg": predicted_error_deg(sol.cov, rig),
         "gyroscope": {
             "bias_std_dps": float(gyro_bias_std),
             "matrix_std": _gyro_matrix_std(stats, rig, R_world_imu).tolist(),

@@ -12,12 +12,21 @@ from pathlib import Path
 from typing import Any
 
 from imulab import __version__
-from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded
+from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded, Replan
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import GridAxis, PlanError, SweepPlan, parse_duration, resolve_plan
+from imulab.acquisition.plans import (
+    GridAxis,
+    PlanError,
+    SweepPlan,
+    parse_duration,
+    plan_toml,
+    resolve_plan,
+)
 from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
+from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import load_noise_model
 from imulab.calibration.plan_check import check_plan, plan_duration_s
+from imulab.calibration.plan_optimizer import optimize
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig
@@ -59,6 +68,14 @@ class _CsvWriter:
                     log.info("static: %.1f of %.0f min", recorded / 60, self.hold_s / 60)
                 else:
                     log.info("pose %d/%d", doc.poses_done, doc.poses_total)
+        elif isinstance(doc, Replan):
+            log.info(
+                "after %d poses (%.0f s): predicted %.4f°; %s",
+                doc.poses_done,
+                doc.spent_s,
+                doc.predicted_deg,
+                doc.reason,
+            )
         elif isinstance(doc, RemountNeeded):
             log.info("remount: %s", doc.instruction)
             if self.control is not None:
@@ -74,7 +91,16 @@ class _CsvWriter:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     config = load_rig_config(args.rig_config)
-    plan = resolve_plan(args.plan, args.mounts)
+    if args.adaptive:
+        if args.budget_s is None:
+            raise PlanError("--adaptive needs --budget-s (the rig time it may spend)")
+        plan = adaptive_plan(
+            config, parse_duration(args.budget_s), args.target_deg, args.mounts or 2
+        )
+    elif args.budget_s or args.target_deg:
+        raise PlanError("--budget-s and --target-deg are for --adaptive (or plan optimize)")
+    else:
+        plan = resolve_plan(args.plan, args.mounts)
     if plan.hold_s is not None:
         plan = _held(plan, args, config)
     elif plan.cycles > 1 and args.duration and not args.pose:
@@ -114,10 +140,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         )
     else:
         log.info(
-            "sweep %r on rig %s: %d poses × %d mount(s)",
+            "sweep %r on rig %s: %d poses on %d mount(s)",
             plan.name,
             args.rig,
-            plan.poses_per_mount(),
+            plan.total_poses(),
             plan.mounts,
         )
     executor = SweepExecutor(
@@ -246,3 +272,49 @@ def _held(plan: SweepPlan, args: argparse.Namespace, config: RigConfig) -> Sweep
     held = SweepPlan.model_validate({**plan.model_dump(), **update})
     held.check_against(config)
     return held
+
+
+def cmd_plan_optimize(args: argparse.Namespace) -> int:
+    """The best plan within a rig-time budget, or the shortest that meets a target."""
+    config = load_rig_config(args.rig_config)
+    noise_model = load_noise_model(args.noise) if args.noise else None
+    budget = parse_duration(args.budget_s) if args.budget_s else None
+    result = optimize(
+        config, budget_s=budget, target_deg=args.target_deg, mounts=args.mounts,
+        noise_model=noise_model,
+    )  # fmt: skip
+    report = check_plan(result.plan, config, noise_model)
+    grid = check_plan(resolve_plan("seed", args.mounts), config, noise_model)
+    if args.out:
+        Path(args.out).write_text(plan_toml(result.plan))
+    if args.json:
+        out = {"plan": result.plan.model_dump(exclude_none=True), "check": report, "seed": grid}
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        return 0
+    lines = [
+        f"optimized plan: {result.plan.total_poses()} poses on {result.plan.mounts} mount(s), "
+        f"{report['duration_s']:.0f} s of rig time; predicted held-out orientation error "
+        f"{report['orientation_error_deg']:.4f}° (noise: {report['noise_source']})",
+        f"seed grid:      {grid['poses']} poses, {grid['duration_s']:.0f} s; predicted "
+        f"{grid['orientation_error_deg']:.4f}° "
+        f"(the optimized plan: {result.predicted_deg / grid['orientation_error_deg']:.2f}× the "
+        f"error in {report['duration_s'] / grid['duration_s']:.1%} of the time)",
+        f"{'parameter':26s} {'optimized σ':>12s} {'seed grid σ':>12s}",
+    ]
+    for name, std in report["std"].items():
+        if not name.startswith(("mount", "field")):
+            lines.append(f"  {name:24s} {std:12.3g} {grid['std'].get(name, float('nan')):12.3g}")
+    gyro, gyro_grid = report["gyroscope"], grid["gyroscope"]
+    lines.append(
+        f"  {'gyro bias':24s} {gyro['bias_std_dps']:12.3g} {gyro_grid['bias_std_dps']:12.3g}"
+    )
+    for i, axis in enumerate("xyz"):
+        lines.append(
+            f"  {'gyro M[' + axis + ',' + axis + ']':24s} {gyro['matrix_std'][i][i]:12.3g} "
+            f"{gyro_grid['matrix_std'][i][i]:12.3g}"
+        )
+    lines += [f"note: {n}" for n in report["notes"] if n]
+    if args.out:
+        lines.append(f"written to {args.out} (imulab sweep --plan {args.out})")
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0

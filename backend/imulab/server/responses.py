@@ -11,7 +11,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from imulab.acquisition.plans import SweepPlan
+from imulab.acquisition.plans import GridAxis, SweepPlan
 from imulab.calibration.contract import AxisNoise, Calibration, SensorObservability
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
@@ -39,9 +39,21 @@ class Viz(Out):
     path: str | None
 
 
-class PresetPlan(SweepPlan):
-    """A preset plan, and how many poses it has over all its mounts."""
+class PresetPlan(Out):
+    """A preset plan (a grid: SweepPlan's fields), and how many poses it has over all its
+    mounts."""
 
+    name: str
+    q1: GridAxis
+    q2: GridAxis
+    samples_per_pose: int
+    settle_s: float
+    speed_rpm: float
+    serpentine: bool
+    mounts: int
+    torque_check: bool
+    hold_s: float | None = None
+    cycles: int = 1
     poses: int
 
 
@@ -72,6 +84,9 @@ class PlanCheck(Open):
     gyroscope: GyroPrediction
     observability: dict[str, SensorObservability]
     notes: list[str]
+    orientation_error_deg: float | None = Field(
+        None, description="predicted held-out orientation error (RMS, TRIAD), degrees"
+    )
     thermal: ThermalPrediction | None = Field(
         None, description="with an expected warm-up: the temperature model the plan allows"
     )
@@ -81,6 +96,10 @@ class PlanPreview(Out):
     plan: SweepPlan
     poses: list[tuple[int, float, float]] = Field(description="[mount, q1_deg, q2_deg]")
     check: PlanCheck
+
+
+class OptimizedPlan(PlanPreview):
+    seed_grid: PlanCheck = Field(description="the seed grid's check on as many mounts")
 
 
 class PreviewCleared(Out):

@@ -1,5 +1,5 @@
 // Plan page: edit the pose grid, check what it determines, preview it in 3D, use it.
-import { api, type PlanPreview, type SweepPlan } from "../api";
+import { api, type PlanCheck, type PlanPreview, type SweepPlan } from "../api";
 import { $, errorText, fillSelect, setStatus, tableHead } from "../dom";
 import { ScatterChart } from "../plots";
 import { shared } from "../state";
@@ -12,9 +12,10 @@ const setNum = (id: string, v: number): void => void ($<HTMLInputElement>(id).va
 
 function load(plan: SweepPlan): void {
   for (const axis of ["q1", "q2"] as const) {
-    setNum(`${axis}-start`, plan[axis].start_deg);
-    setNum(`${axis}-stop`, plan[axis].stop_deg);
-    setNum(`${axis}-step`, plan[axis].step_deg);
+    if (!plan[axis]) continue;
+    setNum(`${axis}-start`, plan[axis]?.start_deg ?? 0);
+    setNum(`${axis}-stop`, plan[axis]?.stop_deg ?? 0);
+    setNum(`${axis}-step`, plan[axis]?.step_deg ?? 1);
   }
   setNum("plan-samples", plan.samples_per_pose);
   setNum("plan-settle", plan.settle_s);
@@ -45,13 +46,18 @@ function minutes(s: number): string {
   return s < 120 ? `${s.toFixed(0)} s` : `${(s / 60).toFixed(1)} min`;
 }
 
-function show(preview: PlanPreview): void {
+function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
   const { check } = preview;
   $("panel-plan-result").hidden = false;
   const mounts = preview.plan.mounts;
+  const error = check.orientation_error_deg;
   $("plan-summary").textContent =
     `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, about ${minutes(check.duration_s)} at the servos' speed` +
-    ` (moves, settling and samples; the remount itself not counted).`;
+    ` (moves, settling and samples; the remount itself not counted)` +
+    (error != null ? `; predicted held-out orientation error ${error.toFixed(4)}°` : "") +
+    (seedGrid?.orientation_error_deg != null && error != null
+      ? ` — the seed grid: ${seedGrid.poses} poses, ${minutes(seedGrid.duration_s)}, ${seedGrid.orientation_error_deg.toFixed(4)}° (this plan ${(error / seedGrid.orientation_error_deg).toFixed(2)}× its error in ${((100 * check.duration_s) / seedGrid.duration_s).toFixed(0)} % of its time).`
+      : ".");
   const imuNotes = check.notes.filter((n) => !n.startsWith("the rig"));
   const notes = imuNotes.length ? check.notes : ["Every parameter of the IMU's calibration is determined by this plan.", ...check.notes];
   $("plan-notes").replaceChildren(
@@ -64,7 +70,7 @@ function show(preview: PlanPreview): void {
   const first = preview.poses.filter((p) => p[0] === 0);
   grid.show([{ label: "poses (mount 0)", x: first.map((p) => p[1]), y: first.map((p) => p[2]) }]);
   const table = $<HTMLTableElement>("plan-std");
-  tableHead(table, ["parameter", "predicted σ", "determined"]);
+  tableHead(table, ["parameter", "predicted σ", "determined", ...(seedGrid ? ["seed grid σ"] : [])]);
   const undetermined = new Set(Object.values(check.observability).flatMap((o) => o.undetermined));
   const body = table.tBodies[0] ?? table.createTBody();
   body.replaceChildren(
@@ -73,7 +79,8 @@ function show(preview: PlanPreview): void {
       const bad = undetermined.has(name);
       // the rig's own parameters (its geometry and magnets) are estimated with the IMU's
       tr.className = [bad ? "warn" : "", name.startsWith("rig ") ? "rig" : ""].join(" ").trim();
-      for (const text of [name, sigma.toPrecision(2), bad ? "no — prior only" : "yes"]) {
+      const grid = seedGrid?.std[name];
+      for (const text of [name, sigma.toPrecision(2), bad ? "no — prior only" : "yes", ...(seedGrid ? [grid !== undefined ? grid.toPrecision(2) : "—"] : [])]) {
         const td = document.createElement("td");
         td.textContent = text;
         tr.append(td);
@@ -81,6 +88,21 @@ function show(preview: PlanPreview): void {
       return tr;
     }),
   );
+}
+
+async function optimizePlan(request: { budget_s?: number; target_deg?: number }): Promise<void> {
+  setStatus("plan-status", "optimizing… (a few seconds)");
+  try {
+    const result = await api.optimize({ ...request, mounts: num("plan-mounts") || 2 });
+    checked = result.plan;
+    show(result, result.seed_grid);
+    setStatus("plan-status", `optimized: ${result.plan.poses?.length ?? 0} poses chosen by imulab; shown in the 3D view`, "ok");
+    $<HTMLButtonElement>("plan-use").disabled = false;
+  } catch (err) {
+    checked = null;
+    $<HTMLButtonElement>("plan-use").disabled = true;
+    setStatus("plan-status", errorText(err), "error");
+  }
 }
 
 async function checkPlan(): Promise<void> {
@@ -103,11 +125,16 @@ export function initPlanPage(): void {
   grid = new ScatterChart($("plan-grid-plot"), "Pose grid", "q1 (°)", "q2 (°)", false);
   const presets = Object.keys(shared.plans);
   fillSelect($<HTMLSelectElement>("plan-preset"), presets.map((p) => [p, p]), "seed");
-  const fromPreset = () => load(shared.plans[$<HTMLSelectElement>("plan-preset").value]);
+  const fromPreset = () => {
+    const { poses: _count, ...preset } = shared.plans[$<HTMLSelectElement>("plan-preset").value];
+    load(preset);
+  };
   $("plan-preset").addEventListener("change", fromPreset);
   fromPreset();
   $("panel-plan").addEventListener("input", () => void ($<HTMLButtonElement>("plan-use").disabled = true));
   $("plan-check").addEventListener("click", () => void checkPlan());
+  $("opt-budget").addEventListener("click", () => void optimizePlan({ budget_s: 60 * num("opt-minutes") }));
+  $("opt-target-go").addEventListener("click", () => void optimizePlan({ target_deg: num("opt-target") }));
   $("plan-use").addEventListener("click", () => {
     if (!checked) return;
     shared.customPlan = checked;

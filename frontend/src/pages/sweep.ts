@@ -1,6 +1,7 @@
 // Sweep page: start a plan, steer it, answer remount prompts, watch the pose grid fill.
 import { api, type Job, type SweepPlan } from "../api";
-import { $, errorText, fillSelect, setStatus } from "../dom";
+import { $, errorText, fillSelect, fillTable, setStatus, tableHead } from "../dom";
+import { LineChart, type LineSeries } from "../plots";
 import { shared } from "../state";
 
 let gridFor: string | null = null;
@@ -12,24 +13,36 @@ function planOptions(): void {
   const options: [string, string][] = Object.entries(shared.plans).map(([name, p]) => [name, `${name} (${p.poses} poses per mount)`]);
   if (shared.customPlan) {
     const c = shared.customPlan;
-    options.unshift(["custom", `custom from the editor (q1 ${c.q1.start_deg}–${c.q1.stop_deg}° step ${c.q1.step_deg}, q2 ${c.q2.start_deg}–${c.q2.stop_deg}° step ${c.q2.step_deg})`]);
+    const what = c.poses
+      ? `${c.poses.length} chosen poses`
+      : `q1 ${c.q1?.start_deg}–${c.q1?.stop_deg}° step ${c.q1?.step_deg}, q2 ${c.q2?.start_deg}–${c.q2?.stop_deg}° step ${c.q2?.step_deg}`;
+    options.unshift(["custom", `${c.name === "custom" ? "custom from the editor" : c.name} (${what})`]);
   }
+  options.push(["adaptive", "adaptive (refit and re-plan as poses arrive)"]);
   fillSelect(select, options, shared.customPlan ? "custom" : previous);
   if (shared.customPlan) $<HTMLInputElement>("mounts").value = String(shared.customPlan.mounts);
+  // an explicit plan's mounts are its poses' (the field is set, and locked, by describePlan)
   describePlan();
 }
 
 function describePlan(): void {
   const name = $<HTMLSelectElement>("plan").value;
+  $("adaptive-row").hidden = name !== "adaptive";
+  if (name === "adaptive") {
+    $("hold-row").hidden = true;
+    $<HTMLInputElement>("mounts").disabled = false;
+    $("plan-info").textContent = "imulab plans the first poses, refits as they arrive, re-plans the rest on what it learnt, and stops at the target or when the rig time is spent";
+    return;
+  }
   const p = name === "custom" ? shared.customPlan : shared.plans[name];
   const hold = p?.hold_s != null;
   $("hold-row").hidden = !hold;
-  $<HTMLInputElement>("mounts").disabled = hold;
+  $<HTMLInputElement>("mounts").disabled = hold || Boolean(p?.poses);
   if (hold && p) {
     $<HTMLInputElement>("hold-min").value = String(Math.round((p.hold_s ?? 0) / 60));
     $<HTMLInputElement>("mounts").value = "1";
     $("plan-info").textContent =
-      `a static hold at q1 = ${p.q1.start_deg}°, q2 = ${p.q2.start_deg}°, stored every ${p.samples_per_pose} samples: ` +
+      `a static hold at q1 = ${p.q1?.start_deg}°, q2 = ${p.q2?.start_deg}°, stored every ${p.samples_per_pose} samples: ` +
       "the IMU's noise (analyse it on the Results page); the random walk needs two hours or more";
     return;
   }
@@ -108,6 +121,38 @@ function paintGrid(job: Job): void {
   }
 }
 
+let adaptiveChart: LineChart | null = null;
+let adaptiveSteps = -1;
+
+/** An adaptive sweep's refits: the predicted error against rig time, the σ, why it stopped. */
+function showAdaptive(job: Job): void {
+  const a = job.adaptive;
+  $("panel-adaptive").hidden = !a;
+  if (!a || a.steps.length === adaptiveSteps) return;
+  adaptiveSteps = a.steps.length;
+  const last = a.steps[a.steps.length - 1];
+  const target = a.target_deg != null ? `target ${a.target_deg}°, ` : "";
+  $("adaptive-summary").textContent = last
+    ? `after ${last.poses_done} poses (${last.spent_s.toFixed(0)} of ${a.budget_s.toFixed(0)} s): predicted ${last.predicted_deg.toFixed(4)}° (${target}refit ${(1000 * last.refit_s).toFixed(0)} ms) — ${a.stopped ? `stopped: ${a.stopped}` : last.reason}`
+    : "the first poses: no refit yet";
+  if (!a.steps.length) return;
+  adaptiveChart ??= new LineChart($("plot-adaptive"), "Predicted held-out orientation error as the poses arrive", "rig time (s)", "deg", { logY: true });
+  const x = a.steps.map((s) => s.spent_s);
+  const series: LineSeries[] = [{ label: "predicted error (°)", values: a.steps.map((s) => s.predicted_deg) }];
+  if (a.target_deg != null) series.push({ label: "target", values: x.map(() => a.target_deg ?? null), dash: [4, 4], points: false, color: "#868e96" });
+  adaptiveChart.show(x, series);
+  const names = Object.keys(last?.std ?? {});
+  const table = $<HTMLTableElement>("adaptive-table");
+  tableHead(table, ["poses", "rig time", "predicted", ...names.map((n) => `σ ${n}`), "then"]);
+  fillTable(
+    table,
+    a.steps.map((s) => ({
+      key: String(s.poses_done),
+      cells: [String(s.poses_done), `${s.spent_s.toFixed(0)} s`, `${s.predicted_deg.toFixed(4)}°`, ...names.map((n) => (s.std[n] ?? 0).toPrecision(2)), s.reason],
+    })),
+  );
+}
+
 const PHASES: Record<string, string> = {
   moving: "moving to the pose",
   settling: "waiting to settle",
@@ -147,7 +192,9 @@ export function showJob(job: Job): void {
   const pill = $("job-pill");
   pill.hidden = !shared.sweepActive;
   pill.textContent = `sweep ${job.state.replaceAll("_", " ")} ${job.poses_done}/${job.poses_total}`;
-  if (gridFor !== job.id) void buildGrid(job);
+  showAdaptive(job);
+  const planned = job.adaptive?.planned.length ?? 0;
+  if (gridFor !== job.id || (job.adaptive && cells.size !== planned)) void buildGrid(job);
   else paintGrid(job);
   updateButtons();
   shared.emit("job");
@@ -167,7 +214,14 @@ export async function refreshJob(): Promise<void> {
 
 async function startSweep(): Promise<void> {
   try {
-    showJob(await api.startSweep(chosenPlan(), Number($<HTMLInputElement>("mounts").value)));
+    const mounts = Number($<HTMLInputElement>("mounts").value);
+    if ($<HTMLSelectElement>("plan").value === "adaptive") {
+      const target = Number($<HTMLInputElement>("adaptive-target").value);
+      setStatus("sweep-status", "planning the first poses…");
+      showJob(await api.startAdaptive({ budget_s: 60 * Number($<HTMLInputElement>("adaptive-budget").value), target_deg: target > 0 ? target : null }, mounts));
+      return;
+    }
+    showJob(await api.startSweep(chosenPlan(), mounts));
   } catch (err) {
     setStatus("sweep-status", errorText(err), "error");
   }

@@ -9,8 +9,9 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 
-from imulab.acquisition.plans import SweepPlan, expand
+from imulab.acquisition.plans import Adaptive, SweepPlan, expand
 from imulab.acquisition.session import BusyError, SweepDetail, SweepJob
+from imulab.calibration.adaptive import adaptive_plan
 from imulab.server.routes.common import app_state
 from imulab.server.routes.plans import PlanRequest, plan_of
 from imulab.storage import NotFound
@@ -48,10 +49,23 @@ def _detail(request: Request, job_id: str) -> SweepDetail:
     )
 
 
+class SweepRequest(PlanRequest):
+    """A plan to run; or, with `adaptive`, an adaptive sweep (its first spread planned here)
+    on `mounts` mounts (default 2)."""
+
+    adaptive: Adaptive | None = None
+
+
 @router.post("/sweeps", status_code=201)
-def start_sweep(body: PlanRequest, request: Request) -> SweepDetail:
-    session = app_state(request).require_session()
-    job = session.start_sweep(plan_of(body.plan, body.mounts))
+def start_sweep(body: SweepRequest, request: Request) -> SweepDetail:
+    state = app_state(request)
+    session = state.require_session()
+    if body.adaptive is not None:
+        a = body.adaptive
+        plan = adaptive_plan(state.rig_config, a.budget_s, a.target_deg, body.mounts or 2)
+    else:
+        plan = plan_of(body.plan, body.mounts)
+    job = session.start_sweep(plan)
     return SweepDetail.model_validate(job.detail())
 
 
@@ -75,6 +89,8 @@ def sweep_poses(job_id: str, request: Request) -> list[tuple[int, int, float, fl
     detail = _detail(request, job_id)
     if not detail.plan:
         raise NotFound(f"sweep {job_id} was stored without its plan")
+    if detail.adaptive is not None:  # re-planned as it went: what it visits now
+        return [(i, m, q1, q2) for i, m, q1, q2 in detail.adaptive.planned]
     plan = SweepPlan.model_validate(detail.plan)
     return [(p.index, p.mount, p.q1_deg, p.q2_deg) for p in expand(plan)]
 

@@ -1,0 +1,359 @@
+"""Choose a sweep's poses, their order and samples per pose for the best calibration a rig time
+allows (or the shortest plan that reaches a predicted accuracy).
+
+The figure minimised is the full method's predicted held-out orientation error
+(calibration/orientation_error.py): trace(A Σ) with Σ the fit's covariance at a nominal part
+(the plan check's Cramér–Rao bound, the rig's parameters and the mounts marginalised). The
+candidates are a grid of poses per mount, each at a few sample counts; each candidate's
+information is its whitened 6-row Jacobian J (the joints' noise included, so extra samples at
+one pose buy less and less). A greedy design adds, one at a time, the candidate whose
+information lowers the figure most per second of rig time it costs (Woodbury's identity gives
+every candidate's gain from the current Σ at once), then routes the chosen poses so that every
+move turns one joint (the gyroscope's matrix is fitted from such moves): rows of equal q1,
+each entered by a q1-only move and swept in q2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imulab.acquisition.plans import PlanError, PlannedPose, PlanPose, SweepPlan
+from imulab.calibration import priors
+from imulab.calibration.acc_mag_fit import fit_acc_mag
+from imulab.calibration.contract import NoiseModel
+from imulab.calibration.orientation_error import IMU_PARAMETERS
+from imulab.calibration.plan_check import (
+    _nominal_stats,
+    _sensitivity,
+    check_plan,
+    planner_field,
+    pose_end_times_s,
+)
+from imulab.calibration.poses import PoseStats
+from imulab.rig.config import RigConfig
+
+Arr = NDArray[np.float64]
+Q1_STEP_DEG = 45.0
+Q2_STEP_DEG = 30.0
+SAMPLE_OPTIONS = (10, 20, 40, 80)
+SPEED_RPM = 30.0
+SETTLE_S = 0.3
+MIN_ROWS = 2  # rows of equal q1 per mount: q1-only moves at several q2 (the gyro's matrix)
+MAX_POSES = 400
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Every candidate pose at every sample count, with its whitened Jacobian rows."""
+
+    mount: NDArray[np.int64]
+    q_deg: Arr  # (c, 2)
+    samples: NDArray[np.int64]
+    jacobian: Arr  # (c, 6, params)
+    prior_information: Arr
+    sensitivity: Arr  # (params, params): A in the fit's first 21, 0 elsewhere
+
+
+def _grid(rig: RigConfig) -> list[tuple[float, float]]:
+    j1, j2 = rig.joints
+    q1s = np.arange(j1.min_deg, j1.max_deg + 1e-9, Q1_STEP_DEG)
+    q2s = np.arange(j2.min_deg, j2.max_deg + 1e-9, Q2_STEP_DEG)
+    return [(float(a), float(b)) for a in q1s for b in q2s]
+
+
+def candidates(
+    rig: RigConfig,
+    mounts: int,
+    noise_model: NoiseModel | None = None,
+    field_world: Arr | None = None,
+) -> Candidates:
+    """The candidate poses of `mounts` mounts and their information at a nominal part, in
+    `field_world` (the rig's base frame, µT; default the config's nominal field)."""
+    poses = [
+        PlannedPose(0, m, q1, q2, samples=n)
+        for m in range(mounts)
+        for q1, q2 in _grid(rig)
+        for n in SAMPLE_OPTIONS
+    ]
+    poses = [replace(p, index=i) for i, p in enumerate(poses)]
+    plan = SweepPlan(
+        name="candidates",
+        poses=[
+            PlanPose(mount=p.mount, q1_deg=p.q1_deg, q2_deg=p.q2_deg, samples=p.samples)
+            for p in poses
+        ],
+        samples_per_pose=SAMPLE_OPTIONS[0],
+        mounts=mounts,
+    )
+    field = planner_field(rig) if field_world is None else field_world
+    stats = _nominal_stats(plan, rig, field, noise_model)
+    sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
+    size = len(sol.params)
+    A = np.zeros((size, size))
+    f = planner_field(rig)
+    A[:IMU_PARAMETERS, :IMU_PARAMETERS] = _sensitivity((f[0], f[1], f[2]))
+    return Candidates(
+        mount=stats.mount,
+        q_deg=stats.q_deg,
+        samples=stats.n_samples,
+        jacobian=sol.data_jacobian.reshape(len(stats), 6, size),
+        prior_information=sol.prior_information,
+        sensitivity=A,
+    )
+
+
+@dataclass(frozen=True)
+class Design:
+    """The chosen candidates (indices into Candidates) and the predicted error."""
+
+    chosen: list[int]
+    predicted_deg: float
+
+
+def _figure(cov: Arr, A: Arr) -> float:
+    return float(np.sqrt(max(float(np.trace(A @ cov)), 0.0)))
+
+
+def greedy(
+    cands: Candidates,
+    rate_hz: float,
+    budget_s: float | None,
+    target_deg: float | None,
+    speed_rpm: float = SPEED_RPM,
+    settle_s: float = SETTLE_S,
+) -> Design:
+    """Add candidates by gain per second until the budget's time is spent or the target met."""
+    speed_dps = speed_rpm * 6.0
+    info = cands.prior_information.copy()
+    cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+    A = cands.sensitivity
+    J = cands.jacobian
+    taken = np.zeros(len(J), dtype=bool)
+    pose_key = cands.mount * 100000 + np.round(cands.q_deg[:, 0] * 10) * 100 + cands.q_deg[:, 1]
+    chosen: list[int] = []
+    spent = 0.0
+    while len(chosen) < MAX_POSES:
+        figure = _figure(cov, A)
+        if target_deg is not None and figure <= target_deg:
+            break
+        # Woodbury: Σ' = Σ − Σ Jᵀ (I + J Σ Jᵀ)⁻¹ J Σ for every candidate at once
+        B = J @ cov  # (c, 6, p)
+        S = np.eye(6) + B @ J.transpose(0, 2, 1)
+        BA = B @ A
+        gain = np.einsum("cij,cji->c", np.linalg.solve(S, BA), B.transpose(0, 2, 1))
+        cost = settle_s + cands.samples / rate_hz + _move_cost(cands, chosen, speed_dps)
+        score = np.where(taken, -np.inf, gain / cost)
+        best = int(np.argmax(score))
+        if not np.isfinite(score[best]) or gain[best] <= 0:
+            break
+        if budget_s is not None and spent + cost[best] > budget_s:
+            # the best does not fit: try the best that does, else stop
+            fits = (spent + cost <= budget_s) & ~taken
+            if not fits.any():
+                break
+            best = int(np.argmax(np.where(fits, score, -np.inf)))
+        chosen.append(best)
+        spent += float(cost[best])
+        taken |= pose_key == pose_key[best]  # a pose once, at one sample count
+        Jb = J[best]
+        info += Jb.T @ Jb
+        cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+    return Design(chosen, _figure(cov, A))
+
+
+def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
+    """Each candidate's move from the nearest chosen pose of its mount along one joint (s)."""
+    out = np.full(len(cands.mount), Q2_STEP_DEG / speed_dps)
+    if not chosen:
+        return out
+    picked = np.array(chosen)
+    for m in np.unique(cands.mount):
+        mine = picked[cands.mount[picked] == m]
+        rows = cands.mount == m
+        if not len(mine):
+            continue
+        dq = np.abs(cands.q_deg[rows][:, None, :] - cands.q_deg[mine][None, :, :])
+        out[rows] = np.min(np.min(dq, axis=2), axis=1) / speed_dps  # the single joint's turn
+    return out
+
+
+def route(cands: Candidates, chosen: list[int]) -> list[PlanPose]:
+    """The chosen poses visited mount by mount in rows of equal q1 (q1-only moves between
+    rows, q2-only moves within), each row entered where the last ended (a pose added there
+    where none was chosen, at the fewest samples)."""
+    out: list[PlanPose] = []
+    for m in sorted({int(cands.mount[i]) for i in chosen}):
+        mine = [i for i in chosen if cands.mount[i] == m]
+        rows: dict[float, dict[float, int]] = {}
+        for i in mine:
+            q1, q2 = (float(v) for v in cands.q_deg[i])
+            rows.setdefault(q1, {})[q2] = int(cands.samples[i])
+        if len(rows) < MIN_ROWS:  # a second row: q1 moves for the gyroscope's matrix
+            q1_existing, row = next(iter(rows.items()))
+            q1_next = q1_existing + Q1_STEP_DEG * (1 if q1_existing < 135 else -1)
+            rows[q1_next] = {min(row): SAMPLE_OPTIONS[0]}
+        q2_now: float | None = None
+        for q1 in sorted(rows):
+            row = rows[q1]
+            if q2_now is not None and q2_now not in row:
+                row[q2_now] = SAMPLE_OPTIONS[0]  # the q1-only move's end, measured too
+            q2s = sorted(row)
+            if q2_now is not None:
+                # from where the row is entered, to the nearer end, then across to the other
+                lower = [q for q in q2s if q <= q2_now][::-1]
+                upper = [q for q in q2s if q > q2_now]
+                if q2_now - q2s[0] <= q2s[-1] - q2_now:
+                    q2s = lower + upper
+                else:
+                    upper = [q for q in q2s if q >= q2_now]
+                    lower = [q for q in q2s if q < q2_now][::-1]
+                    q2s = upper + lower
+            for q2 in q2s:
+                out.append(PlanPose(mount=m, q1_deg=q1, q2_deg=q2, samples=row[q2]))
+            q2_now = q2s[-1]
+    return out
+
+
+@dataclass(frozen=True)
+class Optimized:
+    plan: SweepPlan
+    predicted_deg: float
+    duration_s: float
+
+
+def optimize(
+    rig: RigConfig,
+    budget_s: float | None = None,
+    target_deg: float | None = None,
+    mounts: int = 2,
+    noise_model: NoiseModel | None = None,
+    speed_rpm: float = SPEED_RPM,
+    settle_s: float = SETTLE_S,
+    name: str = "optimized",
+) -> Optimized:
+    """The plan within `budget_s` of rig time with the lowest predicted orientation error, or
+    (target_deg) the shortest whose predicted error is at most that."""
+    if (budget_s is None) == (target_deg is None):
+        raise PlanError("give a rig-time budget or a target orientation error (one of them)")
+    if budget_s is not None and not 0 < budget_s <= 48 * 3600:
+        raise PlanError(f"a budget of {budget_s:g} s: give a positive rig time up to 48 h")
+    if target_deg is not None and not 0 < target_deg < 90:
+        raise PlanError(f"a target of {target_deg:g}°: give a positive orientation error")
+    if not 1 <= mounts <= len(rig.mounts):
+        raise PlanError(f"rig {rig.name!r} defines {len(rig.mounts)} mount(s), not {mounts}")
+    cands = candidates(rig, mounts, noise_model)
+    rate = rig.imu.sample_rate_hz
+    design = greedy(cands, rate, budget_s, target_deg, speed_rpm, settle_s)
+
+    def as_plan(chosen: list[int]) -> SweepPlan:
+        return SweepPlan(
+            name=name,
+            poses=route(cands, chosen),
+            samples_per_pose=SAMPLE_OPTIONS[1],
+            speed_rpm=speed_rpm,
+            settle_s=settle_s,
+            mounts=mounts,
+        )
+
+    chosen = list(design.chosen)
+
+    def unvisited(chosen: list[int]) -> list[str]:
+        return [f"mount {m} (no pose)" for m in range(mounts) if m not in cands.mount[chosen]]
+
+    missing = unvisited(chosen)
+    report: dict[str, Any] = {}
+    duration = 0.0
+    if not missing:
+        plan = as_plan(chosen)
+        duration = _duration(plan, rate)
+        while budget_s is not None and duration > budget_s and not missing:
+            chosen.pop()  # the route's extra moves and row entries did not fit: drop the last
+            missing = unvisited(chosen)
+            if not missing:
+                plan = as_plan(chosen)
+                duration = _duration(plan, rate)
+    if not missing:
+        report = check_plan(plan, rig, noise_model)
+        missing = _left_undetermined(report, rig, mounts, noise_model)
+    if missing:
+        if budget_s is None:
+            raise PlanError(f"no plan of up to {MAX_POSES} poses determines {', '.join(missing)}")
+        shortest = _shortest_budget(rig, mounts, noise_model, budget_s, speed_rpm, settle_s)
+        raise PlanError(
+            f"a budget of {budget_s:g} s is too short to determine every parameter of the IMU "
+            f"the grid does ({', '.join(missing)} stay undetermined); the shortest budget that "
+            f"does is about {shortest:.0f} s"
+        )
+    return Optimized(plan, float(report["orientation_error_deg"]), duration)
+
+
+GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is determined
+
+
+def _left_undetermined(
+    report: dict[str, Any], rig: RigConfig, mounts: int, noise_model: NoiseModel | None
+) -> list[str]:
+    """What the seed grid on these mounts determines and this plan does not."""
+    grid = _grid_report(rig, mounts, noise_model)
+    # the IMU's parameters; the rig's may stay at their prior (its last calibration's)
+    missing = [
+        name
+        for sensor, obs in report["observability"].items()
+        if sensor != "rig"
+        for name in obs["undetermined"]
+        if name not in grid["observability"].get(sensor, {}).get("undetermined", [])
+    ]
+    gyro = np.diag(np.array(report["gyroscope"]["matrix_std"]))
+    if np.any(gyro > GYRO_DETERMINED * priors.GYRO_SCALE_SIGMA):
+        missing.append("the gyroscope's matrix (too few single-joint moves)")
+    return missing
+
+
+def _grid_report(rig: RigConfig, mounts: int, noise_model: NoiseModel | None) -> dict[str, Any]:
+    from imulab.acquisition.plans import resolve_plan
+
+    return check_plan(resolve_plan("seed", mounts), rig, noise_model)
+
+
+def _shortest_budget(
+    rig: RigConfig,
+    mounts: int,
+    noise_model: NoiseModel | None,
+    too_short_s: float,
+    speed_rpm: float,
+    settle_s: float,
+) -> float:
+    """The smallest budget (to ~10 %) whose optimized plan determines what the grid does."""
+    lo, hi = too_short_s, max(too_short_s * 2, 10.0)
+    while True:
+        try:
+            optimize(rig, hi, None, mounts, noise_model, speed_rpm, settle_s)
+            break
+        except PlanError:
+            lo, hi = hi, hi * 2
+            if hi > 24 * 3600:
+                return hi
+    while hi - lo > 0.1 * hi:
+        mid = (lo + hi) / 2
+        try:
+            optimize(rig, mid, None, mounts, noise_model, speed_rpm, settle_s)
+            hi = mid
+        except PlanError:
+            lo = mid
+    return hi
+
+
+def _duration(plan: SweepPlan, rate_hz: float) -> float:
+    from imulab.acquisition.plans import expand
+
+    ends = pose_end_times_s(expand(plan), plan.speed_rpm, plan.settle_s, rate_hz)
+    return float(ends[-1])
+
+
+def stats_of(plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None = None) -> PoseStats:
+    """The plan's nominal pose statistics (what its bound is computed from)."""
+    return _nominal_stats(plan, rig, planner_field(rig), noise_model)

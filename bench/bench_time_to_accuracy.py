@@ -1,0 +1,136 @@
+"""Time to accuracy (issue 12): held-out orientation error against rig time on the simulator.
+
+Plans: the seed grid (2 × 868 poses), the quick grid, plans the optimizer chose for 60, 150
+and 300 s of rig time, and adaptive sweeps with a 150 s budget (no target) and with a 0.04°
+target. Each runs on a few simulated parts (two mounts) and is fitted with the full method;
+printed per plan: rig time (the simulated run's sensor clock, moves + settling + samples,
+remounts not counted), the planner's predicted error (the datasheet's noise; for adaptive,
+the last refit's), and the measured held-out error (TRIAD over 500 orientations, RMS over
+parts). Then the adaptive refit's cost: the warm-started full fit on up to 200 poses, one
+core (target ≤ 0.1 s). Writes docs/images/time-to-accuracy.png.
+
+Figures, not pass/fail; the machine is shared (timings are the best of 3).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from imulab.acquisition.documents import Document, Replan
+from imulab.acquisition.memory import record
+from imulab.acquisition.plans import SweepPlan, resolve_plan
+from imulab.calibration.acc_mag_fit import fit_acc_mag
+from imulab.calibration.adaptive import adaptive_plan
+from imulab.calibration.fit import fit
+from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.poses import PoseStats, pose_stats
+from imulab.devices.sim.rig import SimRig
+from imulab.devices.sim.truth import held_out_orientation_errors_deg
+from imulab.rig.config import load_rig_config
+
+FIELDS = ("pose", "mount", "q_deg", "acc_g", "gyro_dps", "mag_uT", "n_samples", "torque", "temp_c")
+
+
+def first(stats: PoseStats, n: int) -> PoseStats:
+    return replace(stats, **{k: getattr(stats, k)[:n] for k in FIELDS})
+
+
+def main(parts: int = 3) -> None:
+    rig = load_rig_config()
+    plans: list[tuple[str, SweepPlan | None, float | None, float | None]] = [
+        ("seed grid", resolve_plan("seed", 2), None, None),
+        ("quick grid", resolve_plan("quick", 2), None, None),
+        *[
+            (f"optimized {b:.0f} s", optimize(rig, budget_s=b).plan, None, None)
+            for b in (60, 150, 300)
+        ],
+        ("adaptive 150 s", None, 150.0, None),
+        ("adaptive → 0.04°", None, 600.0, 0.04),
+    ]
+    rows = []
+    print(
+        f"{'plan':18s} {'poses':>6s} {'rig time':>9s} {'predicted':>10s} {'measured':>10s}"
+        "  per part"
+    )
+    for name, plan, budget, target in plans:
+        errors, times, predicted, poses = [], [], [], []
+        for seed in range(71, 71 + parts):
+            sim = SimRig(rig, seed=seed)
+            docs: list[Document] = []
+            run = plan if plan is not None else adaptive_plan(rig, budget or 0.0, target)
+            _, data = record(sim, rig, run, "bench", on_document=docs.append)
+            cal = fit([data], "full", rig=rig)
+            errors.append(float(np.sqrt(np.mean(held_out_orientation_errors_deg(sim, cal) ** 2))))
+            times.append(float(data.t[data.pose >= 0].max()))
+            replans = [d for d in docs if isinstance(d, Replan)]
+            predicted.append(
+                replans[-1].predicted_deg
+                if replans
+                else check_plan(run, rig)["orientation_error_deg"]
+            )
+            poses.append(len(np.unique(data.pose[data.pose >= 0])))
+        rms = float(np.sqrt(np.mean(np.square(errors))))
+        rows.append((name, float(np.mean(times)), rms))
+        print(
+            f"{name:18s} {np.mean(poses):6.0f} {np.mean(times):8.0f}s {np.mean(predicted):9.4f}° "
+            f"{rms:9.4f}°  " + " ".join(f"{e:.4f}" for e in errors)
+        )
+        sys.stdout.flush()
+    seed_error = rows[0][2]
+    for name, t, e in rows[1:]:
+        print(
+            f"  {name:18s} {t / rows[0][1]:6.1%} of the seed grid's time, "
+            f"{e / seed_error:.2f}× its error"
+        )
+
+    # the adaptive sweep's refit: warm-started from the previous one, up to 200 poses
+    sim = SimRig(rig, seed=5)
+    _, data = record(sim, rig, optimize(rig, budget_s=300).plan, "bench")
+    stats = pose_stats(data)
+    for n in (50, 100, 200):
+        sub = first(stats, min(n, len(stats)))
+        cold = fit_acc_mag(sub, rig, stats.acc_noise_g, stats.mag_noise_uT)
+        grown = first(stats, min(n + 8, len(stats)))  # eight more poses since the last refit
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            fit_acc_mag(
+                grown, rig, stats.acc_noise_g, stats.mag_noise_uT, start=cold.params, passes=1
+            )
+            best = min(best, time.perf_counter() - t0)
+        print(f"refit of {len(grown)} poses, warm-started: {best * 1000:.0f} ms (target 100 ms)")
+
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, t, e in rows:
+        ax.loglog(t, e, "o")
+        ax.annotate(name, (t, e), textcoords="offset points", xytext=(6, 4), fontsize=8)
+    ax.set_xlabel("rig time (s)")
+    ax.set_ylabel("held-out orientation error (°, RMS)")
+    ax.set_title("Time to accuracy on the simulator (full method, two mounts)")
+    ax.grid(True, which="both", alpha=0.3)
+    out = Path(__file__).resolve().parent.parent / "docs" / "images" / "time-to-accuracy.png"
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"plot written to {out}")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 3)
