@@ -1006,7 +1006,10 @@ export interface components {
             /** Target Deg */
             target_deg: number | null;
         };
-        /** AdaptiveStep */
+        /**
+         * AdaptiveStep
+         * @description One refit of an adaptive sweep: when, what it predicted, why it went on or stopped.
+         */
         AdaptiveStep: {
             /** Poses Done */
             poses_done: number;
