@@ -261,6 +261,8 @@ def test_an_adaptive_sweep_through_the_api(client: TestClient) -> None:
     assert adaptive["steps"] and adaptive["stopped"].startswith("budget spent")
     poses = client.get(f"/api/sweeps/{job['id']}/poses").json()
     assert len(poses) == job["poses_total"] == job["poses_done"]
+    run = client.get(f"/api/runs/{job['run_id']}").json()
+    assert run["poses_total"] == run["poses_done"] == job["poses_done"]  # as re-planned
     kinds = [d["kind"] for d in client.get(f"/api/runs/{job['run_id']}/documents").json()]
     assert kinds.count("replan") == len(adaptive["steps"])
     optimized = client.post("/api/plans/optimize", json={"budget_s": 60})

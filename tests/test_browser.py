@@ -367,6 +367,44 @@ def test_a_static_hold_from_the_sweep_page_and_its_noise_on_the_results_page(
     expect(page.locator("#noise-status")).to_contain_text("is not static")
 
 
+def test_the_plan_page_optimizes_and_the_sweep_page_runs_an_adaptive_sweep(
+    server: str, page: Page
+) -> None:
+    open_page(page, server, "plan")
+    page.fill("#plan-mounts", "2")
+    page.fill("#opt-minutes", "1")
+    page.click("#opt-budget")
+    expect(page.locator("#plan-status")).to_contain_text("poses chosen by imulab", timeout=60_000)
+    summary = page.locator("#plan-summary")
+    expect(summary).to_contain_text("predicted held-out orientation error")
+    expect(summary).to_contain_text("the seed grid: 1736 poses")
+    expect(page.locator("#plan-std thead")).to_contain_text("seed grid σ")
+    expect(page.locator("#plan-grid-plot canvas")).to_have_count(1)
+    shot(page, "page-plan-optimized", full_page=True)
+    page.fill("#opt-minutes", "0.05")  # 3 s: too short, the shortest that would do is named
+    page.click("#opt-budget")
+    expect(page.locator("#plan-status")).to_contain_text("shortest budget", timeout=60_000)
+    # the adaptive sweep on the Sweep page: its refits' predicted error and why it stopped
+    open_page(page, server, "rig")  # a fresh page load: the rig form at its defaults
+    page.select_option("#rig-kind", "sim")
+    page.fill("#rig-speed", "50")
+    page.click("#connect")
+    expect(page.locator("#rig-info")).to_contain_text("clock × 50")
+    open_page(page, server, "sweep")
+    page.select_option("#plan", "adaptive")
+    expect(page.locator("#adaptive-row")).to_be_visible()
+    page.fill("#mounts", "1")
+    page.fill("#adaptive-budget", "0.5")
+    page.fill("#adaptive-target", "0")
+    page.click("#start")
+    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=120_000)
+    expect(page.locator("#panel-adaptive")).to_be_visible()
+    expect(page.locator("#adaptive-summary")).to_contain_text("stopped: budget spent")
+    expect(page.locator("#plot-adaptive canvas")).to_have_count(1)
+    assert page.locator("#adaptive-table tbody tr").count() >= 2
+    page.locator("#panel-adaptive").screenshot(path=str(ARTIFACTS / "panel-adaptive.png"))
+
+
 def test_a_warming_imus_biases_against_temperature_on_the_results_page(
     page: Page, tmp_path: Path
 ) -> None:

@@ -37,9 +37,12 @@ from imulab.calibration.poses import PoseStats
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
-Q1_STEP_DEG = 45.0
+Q1_STEP_DEG = 45.0  # the candidate grid; FINE_* where a budget could use up every pose
 Q2_STEP_DEG = 30.0
-SAMPLE_OPTIONS = (10, 20, 40, 80)
+FINE_Q1_STEP_DEG = 30.0
+FINE_Q2_STEP_DEG = 20.0
+FINE_ABOVE_S = 200.0
+SAMPLE_OPTIONS = (5, 10, 20, 40, 80)
 SPEED_RPM = 30.0
 SETTLE_S = 0.3
 MIN_ROWS = 2  # rows of equal q1 per mount: q1-only moves at several q2 (the gyro's matrix)
@@ -58,10 +61,10 @@ class Candidates:
     sensitivity: Arr  # (params, params): A in the fit's first 21, 0 elsewhere
 
 
-def _grid(rig: RigConfig) -> list[tuple[float, float]]:
+def _grid(rig: RigConfig, fine: bool = False) -> list[tuple[float, float]]:
     j1, j2 = rig.joints
-    q1s = np.arange(j1.min_deg, j1.max_deg + 1e-9, Q1_STEP_DEG)
-    q2s = np.arange(j2.min_deg, j2.max_deg + 1e-9, Q2_STEP_DEG)
+    q1s = np.arange(j1.min_deg, j1.max_deg + 1e-9, FINE_Q1_STEP_DEG if fine else Q1_STEP_DEG)
+    q2s = np.arange(j2.min_deg, j2.max_deg + 1e-9, FINE_Q2_STEP_DEG if fine else Q2_STEP_DEG)
     return [(float(a), float(b)) for a in q1s for b in q2s]
 
 
@@ -70,13 +73,14 @@ def candidates(
     mounts: int,
     noise_model: NoiseModel | None = None,
     field_world: Arr | None = None,
+    fine: bool = False,
 ) -> Candidates:
     """The candidate poses of `mounts` mounts and their information at a nominal part, in
     `field_world` (the rig's base frame, µT; default the config's nominal field)."""
     poses = [
         PlannedPose(0, m, q1, q2, samples=n)
         for m in range(mounts)
-        for q1, q2 in _grid(rig)
+        for q1, q2 in _grid(rig, fine)
         for n in SAMPLE_OPTIONS
     ]
     poses = [replace(p, index=i) for i, p in enumerate(poses)]
@@ -245,106 +249,120 @@ def optimize(
         raise PlanError(f"a target of {target_deg:g}°: give a positive orientation error")
     if not 1 <= mounts <= len(rig.mounts):
         raise PlanError(f"rig {rig.name!r} defines {len(rig.mounts)} mount(s), not {mounts}")
-    cands = candidates(rig, mounts, noise_model)
-    rate = rig.imu.sample_rate_hz
-    design = greedy(cands, rate, budget_s, target_deg, speed_rpm, settle_s)
-
-    def as_plan(chosen: list[int]) -> SweepPlan:
-        return SweepPlan(
-            name=name,
-            poses=route(cands, chosen),
-            samples_per_pose=SAMPLE_OPTIONS[1],
-            speed_rpm=speed_rpm,
-            settle_s=settle_s,
-            mounts=mounts,
-        )
-
-    chosen = list(design.chosen)
-
-    def unvisited(chosen: list[int]) -> list[str]:
-        return [f"mount {m} (no pose)" for m in range(mounts) if m not in cands.mount[chosen]]
-
-    missing = unvisited(chosen)
-    report: dict[str, Any] = {}
-    duration = 0.0
-    if not missing:
-        plan = as_plan(chosen)
-        duration = _duration(plan, rate)
-        while budget_s is not None and duration > budget_s and not missing:
-            chosen.pop()  # the route's extra moves and row entries did not fit: drop the last
-            missing = unvisited(chosen)
-            if not missing:
-                plan = as_plan(chosen)
-                duration = _duration(plan, rate)
-    if not missing:
-        report = check_plan(plan, rig, noise_model)
-        missing = _left_undetermined(report, rig, mounts, noise_model)
-    if missing:
-        if budget_s is None:
-            raise PlanError(f"no plan of up to {MAX_POSES} poses determines {', '.join(missing)}")
-        shortest = _shortest_budget(rig, mounts, noise_model, budget_s, speed_rpm, settle_s)
-        raise PlanError(
-            f"a budget of {budget_s:g} s is too short to determine every parameter of the IMU "
-            f"the grid does ({', '.join(missing)} stay undetermined); the shortest budget that "
-            f"does is about {shortest:.0f} s"
-        )
-    return Optimized(plan, float(report["orientation_error_deg"]), duration)
+    fine = budget_s is None or budget_s > FINE_ABOVE_S  # enough time to visit every coarse pose
+    search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name)
+    result, missing = search.run(
+        candidates(rig, mounts, noise_model, fine=fine), budget_s, target_deg
+    )
+    if result is not None:
+        return result
+    if budget_s is None:
+        raise PlanError(f"no plan of up to {MAX_POSES} poses determines {', '.join(missing)}")
+    shortest = search.shortest_budget(budget_s)
+    raise PlanError(
+        f"a budget of {budget_s:g} s is too short to determine every parameter of the IMU "
+        f"the grid does (not determined: {', '.join(missing)}); the shortest budget that "
+        f"does is about {shortest:.0f} s"
+    )
 
 
 GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is determined
 
 
-def _left_undetermined(
-    report: dict[str, Any], rig: RigConfig, mounts: int, noise_model: NoiseModel | None
-) -> list[str]:
-    """What the seed grid on these mounts determines and this plan does not."""
-    grid = _grid_report(rig, mounts, noise_model)
-    # the IMU's parameters; the rig's may stay at their prior (its last calibration's)
-    missing = [
-        name
-        for sensor, obs in report["observability"].items()
-        if sensor != "rig"
-        for name in obs["undetermined"]
-        if name not in grid["observability"].get(sensor, {}).get("undetermined", [])
-    ]
-    gyro = np.diag(np.array(report["gyroscope"]["matrix_std"]))
-    if np.any(gyro > GYRO_DETERMINED * priors.GYRO_SCALE_SIGMA):
-        missing.append("the gyroscope's matrix (too few single-joint moves)")
-    return missing
+class _Search:
+    """One optimization's fixed parts: the rig, the grid's check, the coarse candidates."""
 
+    def __init__(
+        self,
+        rig: RigConfig,
+        mounts: int,
+        noise_model: NoiseModel | None,
+        speed_rpm: float,
+        settle_s: float,
+        name: str,
+    ) -> None:
+        from imulab.acquisition.plans import resolve_plan
 
-def _grid_report(rig: RigConfig, mounts: int, noise_model: NoiseModel | None) -> dict[str, Any]:
-    from imulab.acquisition.plans import resolve_plan
+        self.rig, self.mounts, self.noise_model = rig, mounts, noise_model
+        self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
+        self.grid = check_plan(resolve_plan("seed", mounts), rig, noise_model)
+        self._coarse: Candidates | None = None
 
-    return check_plan(resolve_plan("seed", mounts), rig, noise_model)
+    def run(
+        self, cands: Candidates, budget_s: float | None, target_deg: float | None
+    ) -> tuple[Optimized | None, list[str]]:
+        """The optimized plan, or None and what it leaves undetermined."""
+        rate = self.rig.imu.sample_rate_hz
+        design = greedy(cands, rate, budget_s, target_deg, self.speed_rpm, self.settle_s)
+        chosen = list(design.chosen)
+        missing = self._unvisited(cands, chosen)
+        if missing:
+            return None, missing
+        plan = self._plan(cands, chosen)
+        duration = _duration(plan, rate)
+        while budget_s is not None and duration > budget_s:
+            chosen.pop()  # the route's extra moves and row entries did not fit: drop the last
+            missing = self._unvisited(cands, chosen)
+            if missing:
+                return None, missing
+            plan = self._plan(cands, chosen)
+            duration = _duration(plan, rate)
+        report = check_plan(plan, self.rig, self.noise_model)
+        missing = self._left_undetermined(report)
+        if missing:
+            return None, missing
+        return Optimized(plan, float(report["orientation_error_deg"]), duration), []
 
+    def _unvisited(self, cands: Candidates, chosen: list[int]) -> list[str]:
+        visited = set(cands.mount[chosen].tolist())
+        return [
+            f"anything on mount {m} (no pose fits)" for m in range(self.mounts) if m not in visited
+        ]
 
-def _shortest_budget(
-    rig: RigConfig,
-    mounts: int,
-    noise_model: NoiseModel | None,
-    too_short_s: float,
-    speed_rpm: float,
-    settle_s: float,
-) -> float:
-    """The smallest budget (to ~10 %) whose optimized plan determines what the grid does."""
-    lo, hi = too_short_s, max(too_short_s * 2, 10.0)
-    while True:
-        try:
-            optimize(rig, hi, None, mounts, noise_model, speed_rpm, settle_s)
-            break
-        except PlanError:
+    def _plan(self, cands: Candidates, chosen: list[int]) -> SweepPlan:
+        return SweepPlan(
+            name=self.name,
+            poses=route(cands, chosen),
+            samples_per_pose=SAMPLE_OPTIONS[2],
+            speed_rpm=self.speed_rpm,
+            settle_s=self.settle_s,
+            mounts=self.mounts,
+        )
+
+    def _left_undetermined(self, report: dict[str, Any]) -> list[str]:
+        """What the seed grid on these mounts determines and this plan does not: the IMU's
+        parameters (the rig's may stay at their prior, its last calibration's)."""
+        grid = self.grid["observability"]
+        missing = [
+            name
+            for sensor, obs in report["observability"].items()
+            if sensor != "rig"
+            for name in obs["undetermined"]
+            if name not in grid.get(sensor, {}).get("undetermined", [])
+        ]
+        gyro = np.diag(np.array(report["gyroscope"]["matrix_std"]))
+        if np.any(gyro > GYRO_DETERMINED * priors.GYRO_SCALE_SIGMA):
+            missing.append("the gyroscope's matrix (too few single-joint moves)")
+        return missing
+
+    def shortest_budget(self, too_short_s: float) -> float:
+        """The smallest budget (to ~10 %) whose optimized plan determines what the grid does,
+        searched on the coarse candidates (computed once)."""
+        if self._coarse is None:
+            self._coarse = candidates(self.rig, self.mounts, self.noise_model)
+        cands = self._coarse
+        lo, hi = too_short_s, max(too_short_s * 2, 10.0)
+        while self.run(cands, hi, None)[0] is None:
             lo, hi = hi, hi * 2
             if hi > 24 * 3600:
                 return hi
-    while hi - lo > 0.1 * hi:
-        mid = (lo + hi) / 2
-        try:
-            optimize(rig, mid, None, mounts, noise_model, speed_rpm, settle_s)
-            hi = mid
-        except PlanError:
-            lo = mid
-    return hi
+        while hi - lo > 0.1 * hi:
+            mid = (lo + hi) / 2
+            if self.run(cands, mid, None)[0] is None:
+                lo = mid
+            else:
+                hi = mid
+        return hi
 
 
 def _duration(plan: SweepPlan, rate_hz: float) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
-from imulab.acquisition.documents import Document, PoseDone, RunStart, RunStop, summary
+from imulab.acquisition.documents import Document, PoseDone, Replan, RunStart, RunStop, summary
 from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
 from imulab.rig.config import RigConfig
 from imulab.storage import migrate
@@ -208,6 +208,12 @@ class Storage:
                     runs_table.update()
                     .where(runs_table.c.id == doc.run_id)
                     .values(poses_done=doc.poses_done)
+                )
+            elif isinstance(doc, Replan):  # an adaptive sweep's poses: done and planned now
+                conn.execute(
+                    runs_table.update()
+                    .where(runs_table.c.id == doc.run_id)
+                    .values(poses_total=doc.poses_done + len(doc.poses))
                 )
             elif isinstance(doc, RunStop):
                 status = {"success": "completed", "aborted": "aborted", "failed": "failed"}

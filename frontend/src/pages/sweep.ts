@@ -37,7 +37,7 @@ function describePlan(): void {
   const p = name === "custom" ? shared.customPlan : shared.plans[name];
   const hold = p?.hold_s != null;
   $("hold-row").hidden = !hold;
-  $<HTMLInputElement>("mounts").disabled = hold || Boolean(p?.poses);
+  $<HTMLInputElement>("mounts").disabled = hold || Array.isArray(p?.poses); // an explicit plan's mounts are its poses'
   if (hold && p) {
     $<HTMLInputElement>("hold-min").value = String(Math.round((p.hold_s ?? 0) / 60));
     $<HTMLInputElement>("mounts").value = "1";
