@@ -64,6 +64,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_fusion.py
 	$(BIN)/python bench/bench_live.py
 	$(BIN)/python bench/bench_thermal.py
+	$(BIN)/python bench/bench_time_to_accuracy.py
 	$(BIN)/python bench/bench_rig.py
 	$(BIN)/python bench/bench_noise.py
 

@@ -42,7 +42,7 @@ Q2_STEP_DEG = 30.0
 FINE_Q1_STEP_DEG = 30.0
 FINE_Q2_STEP_DEG = 20.0
 FINE_ABOVE_S = 200.0
-SAMPLE_OPTIONS = (5, 10, 20, 40, 80)
+SAMPLE_OPTIONS = (3, 5, 10, 20, 40, 80)
 SPEED_RPM = 30.0
 SETTLE_S = 0.3
 MIN_ROWS = 2  # rows of equal q1 per mount: q1-only moves at several q2 (the gyro's matrix)
@@ -323,7 +323,7 @@ class _Search:
         return SweepPlan(
             name=self.name,
             poses=route(cands, chosen),
-            samples_per_pose=SAMPLE_OPTIONS[2],
+            samples_per_pose=20,  # the default of poses that do not say (none here)
             speed_rpm=self.speed_rpm,
             settle_s=self.settle_s,
             mounts=self.mounts,
