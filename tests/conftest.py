@@ -182,3 +182,16 @@ class LocalClient(TestClient):
 def local_client(app: FastAPI) -> LocalClient:
     """A client that calls the app as a browser on this machine would."""
     return LocalClient(app, base_url=LOCAL_URL)
+
+
+def compile_and_run_c(tmp_path: Path, header: str, main_c: str) -> str:
+    """Compile `main_c` (which includes "imulab_calibration.h", written from `header`) with
+    gcc -std=c99 -Wall -Werror, run it, and return what it printed."""
+    gcc = shutil.which("gcc")
+    assert gcc is not None, "gcc is part of the lab machine's toolchain"
+    (tmp_path / "imulab_calibration.h").write_text(header)
+    (tmp_path / "main.c").write_text(main_c)
+    exe = tmp_path / "cal"
+    cmd = [gcc, "-std=c99", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c")]
+    subprocess.run(cmd, check=True)
+    return subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +14,7 @@ from imulab.calibration.fit import fit
 from imulab.cli import main
 from imulab.devices.sim.rig import SimRig
 from imulab.interop.calibration_exports import c_header, imucal_json
+from tests.conftest import compile_and_run_c
 
 RAW = np.array(
     [
@@ -31,11 +30,11 @@ def calibration(quick_sweep: tuple[SimRig, SweepData]) -> Calibration:
 
 
 def test_c_header_compiles_and_matches_python(calibration: Calibration, tmp_path: Path) -> None:
-    gcc = shutil.which("gcc")
-    assert gcc is not None, "gcc is part of the lab machine's toolchain"
-    (tmp_path / "imulab_calibration.h").write_text(c_header(calibration))
     rows = ",\n".join("{" + ", ".join(f"{v}f" for v in r) + "}" for r in RAW)
-    (tmp_path / "main.c").write_text(f"""
+    out = compile_and_run_c(
+        tmp_path,
+        c_header(calibration),
+        f"""
 #include <stdio.h>
 #include "imulab_calibration.h"
 static const float RAW[{len(RAW)}][9] = {{{rows}}};
@@ -48,21 +47,9 @@ int main(void) {{
   }}
   return 0;
 }}
-""")
-    subprocess.run(
-        [
-            gcc,
-            "-std=c99",
-            "-Wall",
-            "-Werror",
-            "-o",
-            str(tmp_path / "cal"),
-            str(tmp_path / "main.c"),
-        ],
-        check=True,
+""",
     )
-    out = subprocess.run([str(tmp_path / "cal")], capture_output=True, text=True, check=True)
-    from_c = np.array([[float(v) for v in line.split()] for line in out.stdout.splitlines()])
+    from_c = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
     acc, gyro, mag = calibration.apply(RAW[:, :3], RAW[:, 3:6], RAW[:, 6:])
     np.testing.assert_allclose(from_c, np.hstack([acc, gyro, mag]), rtol=1e-5, atol=1e-5)
 

@@ -4,8 +4,6 @@ as polynomials in temperature, the contract, the exports and the checks on a `te
 from __future__ import annotations
 
 import itertools
-import shutil
-import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -34,7 +32,7 @@ from imulab.interop.calibration_exports import (
     px4_thermal_params,
 )
 from imulab.rig.config import RigConfig, load_rig_config
-from tests.conftest import run_sim_sweep
+from tests.conftest import compile_and_run_c, run_sim_sweep
 
 # A warm-up the tests can afford: 4 °C with a 1-minute time constant over ~3 min of poses.
 WARM_PLAN = SweepPlan(
@@ -229,15 +227,15 @@ def test_the_contract_formula_without_a_span() -> None:
 
 
 def test_c_header_applies_the_polynomial(warm_fit: Calibration, tmp_path: Path) -> None:
-    gcc = shutil.which("gcc")
-    assert gcc is not None, "gcc is part of the lab machine's toolchain"
     thermal = warm_fit.accelerometer.thermal
     assert thermal is not None and thermal.t_max_c is not None
     raw = np.array([[0.02, -0.5, 0.9, 1.0, -2.0, 3.0, 20.0, -5.0, 30.0]] * 3)
     temps = [thermal.t_ref_c - 1.0, thermal.t_ref_c + 1.5, thermal.t_max_c + 20.0]
-    (tmp_path / "imulab_calibration.h").write_text(c_header(warm_fit))
     rows = ",\n".join("{" + ", ".join(f"{v}f" for v in r) + "}" for r in raw)
-    (tmp_path / "main.c").write_text(f"""
+    out = compile_and_run_c(
+        tmp_path,
+        c_header(warm_fit),
+        f"""
 #include <stdio.h>
 #include "imulab_calibration.h"
 static const float RAW[3][9] = {{{rows}}};
@@ -251,21 +249,9 @@ int main(void) {{
   }}
   return 0;
 }}
-""")
-    subprocess.run(
-        [
-            gcc,
-            "-std=c99",
-            "-Wall",
-            "-Werror",
-            "-o",
-            str(tmp_path / "cal"),
-            str(tmp_path / "main.c"),
-        ],
-        check=True,
+""",
     )
-    out = subprocess.run([str(tmp_path / "cal")], capture_output=True, text=True, check=True)
-    from_c = np.array([[float(v) for v in line.split()] for line in out.stdout.splitlines()])
+    from_c = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
     acc, gyro, mag = warm_fit.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], np.array(temps))
     np.testing.assert_allclose(from_c, np.hstack([acc, gyro, mag]), rtol=1e-5, atol=1e-5)
 
