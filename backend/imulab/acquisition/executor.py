@@ -12,7 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from imulab.acquisition.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend
 from imulab.rig.config import RigConfig
+
+if TYPE_CHECKING:
+    from imulab.calibration.contract import NoiseModel
 
 log = logging.getLogger(__name__)
 
@@ -116,10 +119,11 @@ class SweepExecutor:
         truth: dict[str, Any] | None = None,
         pause_on_fault: bool = False,
         installed_mount: int = 0,
-        noise_model: Any = None,
+        noise_model: NoiseModel | None = None,
     ) -> None:
         """`installed_mount`: where the IMU sits now; a plan that starts on another mount
-        asks for the remount before its first pose."""
+        asks for the remount before its first pose. `noise_model`: an adaptive plan's
+        planner weighs its candidates by it (else the datasheet's)."""
         plan.check_against(config)
         self.rig, self.config, self.plan, self.run_id = rig, config, plan, run_id
         self.emit = emit

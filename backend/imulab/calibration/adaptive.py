@@ -49,8 +49,8 @@ def first_spread(rig: RigConfig, plan_budget_s: float, mounts: int) -> list[Plan
     """Mount 0's first poses: the optimizer's choice for a share of its budget."""
     cands = candidates(rig, mounts)
     share = FIRST_SHARE * plan_budget_s / mounts
-    design = greedy(_only_mount(cands, 0), rig.imu.sample_rate_hz, share, None)
-    return route(_only_mount(cands, 0), design.chosen)
+    mount0 = cands.subset(cands.mount == 0)
+    return route(mount0, greedy(mount0, rig.imu.sample_rate_hz, share, None).chosen)
 
 
 def adaptive_plan(
@@ -66,18 +66,6 @@ def adaptive_plan(
             "mounts": mounts,
             "adaptive": {"budget_s": budget_s, "target_deg": target_deg},
         }
-    )
-
-
-def _only_mount(cands: Candidates, mount: int) -> Candidates:
-    keep = cands.mount == mount
-    return Candidates(
-        mount=cands.mount[keep],
-        q_deg=cands.q_deg[keep],
-        samples=cands.samples[keep],
-        jacobian=cands.jacobian[keep],
-        prior_information=cands.prior_information,
-        sensitivity=cands.sensitivity,
     )
 
 
@@ -161,7 +149,8 @@ class AdaptivePlanner:
         return sweep_from_columns(columns, "adaptive sweep")
 
     def _refit(self) -> tuple[float, dict[str, float], Arr]:
-        """The full model on the poses so far: predicted error, watched σ, field (level)."""
+        """The full model on the poses so far: predicted error, watched σ, and the field in
+        the base frame (µT)."""
         stats = pose_stats(self._data())
         acc = stats.acc_noise_g if np.isfinite(stats.acc_noise_g) else 2e-3
         mag = stats.mag_noise_uT if np.isfinite(stats.mag_noise_uT) else 0.3
@@ -193,22 +182,12 @@ class AdaptivePlanner:
         here = np.column_stack([cands.mount, cands.q_deg])
         near = np.abs(here[:, None, :] - done[None, :, :]).max(axis=2) < 1.0
         taken = near.any(axis=1)
-        # the information the poses done carry (at their sample count, the first of each)
-        seen: set[tuple[int, float, float]] = set()
-        for i in np.flatnonzero(taken):
-            key = (int(cands.mount[i]), float(cands.q_deg[i, 0]), float(cands.q_deg[i, 1]))
-            if key not in seen and cands.samples[i] == self.plan.samples_per_pose:
-                info += cands.jacobian[i].T @ cands.jacobian[i]
-                seen.add(key)
+        # the information the poses done carry (each as its candidate at the plan's default
+        # sample count: one per pose)
+        J = cands.jacobian[taken & (cands.samples == self.plan.samples_per_pose)]
+        info += np.einsum("cri,crj->ij", J, J)
         ahead = (cands.mount >= mount) & ~taken  # no going back to an earlier mount
-        sub = Candidates(
-            mount=cands.mount[ahead],
-            q_deg=cands.q_deg[ahead],
-            samples=cands.samples[ahead],
-            jacobian=cands.jacobian[ahead],
-            prior_information=info,
-            sensitivity=cands.sensitivity,
-        )
+        sub = cands.subset(ahead, info)
         # the route adds moves and row entries the greedy's estimate leaves out: keep a margin
         left = ROUTE_MARGIN * (self.spec.budget_s - st.spent_s)
         if left <= 0 or not len(sub.mount):

@@ -57,10 +57,15 @@ def _sensitivity(field: tuple[float, float, float]) -> Arr:
     return orientation_sensitivity(np.array(field))
 
 
+def planner_sensitivity(rig: RigConfig) -> Arr:
+    """A of calibration/orientation_error.py in the field the planner assumes (cached)."""
+    f = planner_field(rig)
+    return _sensitivity((float(f[0]), float(f[1]), float(f[2])))
+
+
 def predicted_error_deg(cov: Arr, rig: RigConfig) -> float:
     """The held-out orientation error (RMS, deg) a fit's covariance predicts."""
-    f = planner_field(rig)
-    return predicted_orientation_error_deg(cov, _sensitivity((f[0], f[1], f[2])))
+    return predicted_orientation_error_deg(cov, planner_sensitivity(rig))
 
 
 def pose_end_times_s(
@@ -90,7 +95,7 @@ def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
     return float(ends[-1]) if len(ends) else 0.0
 
 
-def _nominal_stats(
+def nominal_stats(
     plan: SweepPlan, rig: RigConfig, field_world: Arr, noise_model: NoiseModel | None = None
 ) -> PoseStats:
     kin = RigKinematics(rig)
@@ -190,7 +195,7 @@ def check_plan(
     if plan.hold_s is not None:
         return _hold_check(plan, rig, noise_model)
     field_world = planner_field(rig)
-    stats = _nominal_stats(plan, rig, field_world, noise_model)
+    stats = nominal_stats(plan, rig, field_world, noise_model)
     thermal: ThermalDesign | None = None
     thermal_notes: list[str] = []
     if warmup_c:

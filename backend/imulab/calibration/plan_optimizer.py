@@ -27,13 +27,12 @@ from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.orientation_error import IMU_PARAMETERS
 from imulab.calibration.plan_check import (
-    _nominal_stats,
-    _sensitivity,
     check_plan,
+    nominal_stats,
     planner_field,
+    planner_sensitivity,
     pose_end_times_s,
 )
-from imulab.calibration.poses import PoseStats
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
@@ -59,6 +58,17 @@ class Candidates:
     jacobian: Arr  # (c, 6, params)
     prior_information: Arr
     sensitivity: Arr  # (params, params): A in the fit's first 21, 0 elsewhere
+
+    def subset(self, keep: NDArray[np.bool_], information: Arr | None = None) -> Candidates:
+        """The candidates where `keep`, starting from `information` (else the priors')."""
+        return Candidates(
+            mount=self.mount[keep],
+            q_deg=self.q_deg[keep],
+            samples=self.samples[keep],
+            jacobian=self.jacobian[keep],
+            prior_information=self.prior_information if information is None else information,
+            sensitivity=self.sensitivity,
+        )
 
 
 def _grid(rig: RigConfig, fine: bool = False) -> list[tuple[float, float]]:
@@ -94,12 +104,11 @@ def candidates(
         mounts=mounts,
     )
     field = planner_field(rig) if field_world is None else field_world
-    stats = _nominal_stats(plan, rig, field, noise_model)
+    stats = nominal_stats(plan, rig, field, noise_model)
     sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
     size = len(sol.params)
     A = np.zeros((size, size))
-    f = planner_field(rig)
-    A[:IMU_PARAMETERS, :IMU_PARAMETERS] = _sensitivity((f[0], f[1], f[2]))
+    A[:IMU_PARAMETERS, :IMU_PARAMETERS] = planner_sensitivity(rig)
     return Candidates(
         mount=stats.mount,
         q_deg=stats.q_deg,
@@ -370,8 +379,3 @@ def _duration(plan: SweepPlan, rate_hz: float) -> float:
 
     ends = pose_end_times_s(expand(plan), plan.speed_rpm, plan.settle_s, rate_hz)
     return float(ends[-1])
-
-
-def stats_of(plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None = None) -> PoseStats:
-    """The plan's nominal pose statistics (what its bound is computed from)."""
-    return _nominal_stats(plan, rig, planner_field(rig), noise_model)
