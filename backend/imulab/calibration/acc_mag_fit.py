@@ -39,6 +39,7 @@ from imulab.rig.kinematics import level_from_base
 Arr = NDArray[np.float64]
 TRIU = np.triu_indices(3)
 FD_STEP = float(np.finfo(float).eps) ** 0.5  # forward differences' relative step, as scipy's
+MOUNT_ROTATIONS_AT = 24  # the parameters' index of the first mount's rotation
 ROBUST_SCALE = 3.0  # whitened residuals beyond ~3σ count less than quadratically
 
 
@@ -129,7 +130,7 @@ class _Layout:
         self.mag_bias = slice(9, 12)
         self.mag_M = slice(12, 21)
         self.field = slice(21, 24)
-        self.mounts = slice(24, 24 + 3 * n_mounts)
+        self.mounts = slice(MOUNT_ROTATIONS_AT, MOUNT_ROTATIONS_AT + 3 * n_mounts)
         self.acc_thermal = slice(self.mounts.stop, self.mounts.stop + 3 * thermal_order)
         self.imu_size = self.acc_thermal.stop
         self.n_mounts = n_mounts

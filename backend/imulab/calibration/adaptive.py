@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from imulab.acquisition.documents import PoseDone, Replan
 from imulab.acquisition.plans import PlannedPose, PlanPose, SweepPlan
 from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
-from imulab.calibration.acc_mag_fit import fit_acc_mag
+from imulab.calibration.acc_mag_fit import MOUNT_ROTATIONS_AT, fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.plan_check import predicted_error_deg
 from imulab.calibration.plan_optimizer import Candidates, candidates, greedy, route
@@ -42,7 +42,7 @@ class _State:
     spent_s: float = 0.0  # rig time: each pose's moves, settle and samples (not remounts)
     start: Arr | None = None  # the last refit's parameters (the next one's start)
     cands: Candidates | None = None  # in the fitted field, once known
-    size: int = 0  # the last refit's parameter count (a new mount changes the layout)
+    mounts: int = 0  # the last refit's mounts (a new one changes the parameters' layout)
 
 
 def first_spread(rig: RigConfig, plan_budget_s: float, mounts: int) -> list[PlanPose]:
@@ -155,9 +155,14 @@ class AdaptivePlanner:
         acc = stats.acc_noise_g if np.isfinite(stats.acc_noise_g) else 2e-3
         mag = stats.mag_noise_uT if np.isfinite(stats.mag_noise_uT) else 0.3
         start = self.state.start
-        warm = start is not None and len(start) == self.state.size
+        mounts_now = len(np.unique(stats.mount))
+        if start is not None and mounts_now == self.state.mounts + 1:
+            # a new mount: its rotation joins the layout after the others' (at its nominal)
+            at = MOUNT_ROTATIONS_AT + 3 * self.state.mounts
+            start = np.concatenate([start[:at], np.zeros(3), start[at:]])
+        warm = start is not None and mounts_now >= self.state.mounts
         sol = fit_acc_mag(stats, self.rig, acc, mag, start=start, passes=1 if warm else 2)
-        self.state.size = len(sol.params)
+        self.state.mounts = mounts_now
         self.state.start = sol.params
         std = sol.std()
         watched = {n: float(s) for n, s in zip(sol.names, std, strict=True) if n in WATCHED}
