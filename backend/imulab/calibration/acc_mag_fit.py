@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 from imulab.calibration import priors
 from imulab.calibration.poses import FitError, PoseStats
 from imulab.calibration.rig_model import RigModel
-from imulab.calibration.thermal import ACC_LINEAR_SIGMA_G_PER_C, ThermalDesign
+from imulab.calibration.thermal import ACC_LINEAR_SIGMA_G_PER_C, ThermalDesign, bias_at
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import level_from_base
@@ -77,9 +77,7 @@ class AccMagSolution:
 
     def acc_bias_at(self, temp_c: Arr) -> Arr:
         """(n, 3) the accelerometer's bias at each temperature (°C), g."""
-        if self.thermal is None:
-            return np.broadcast_to(self.acc_bias, (len(temp_c), 3))
-        return self.acc_bias + self.thermal.powers(temp_c) @ self.acc_thermal
+        return bias_at(self.acc_bias, self.thermal, self.acc_thermal, temp_c)
 
     @property
     def rig_block(self) -> slice:

@@ -46,6 +46,12 @@ def _none_if_nan(value: float | None) -> float | None:
 MAX_THERMAL_ORDER = 3  # as PX4's thermal calibration
 
 
+def thermal_polynomial(coeffs: Arr, d: Arr | float) -> Arr:
+    """Σₖ coeffs[k−1] d^k per axis: a bias's change at d = T − T₀ (coeffs (order, 3); d of
+    shape (..., 1) or a scalar)."""
+    return np.asarray(sum(c * np.power(d, k + 1) for k, c in enumerate(coeffs)), dtype=float)
+
+
 class ThermalModel(BaseModel):
     """A bias's temperature polynomial: bias(T) = bias + Σₖ coeffs[k−1] (T − t_ref_c)^k, per
     axis, T the sample's `temp` (°C). imulab adds the span it was fitted over: outside
@@ -81,8 +87,7 @@ class ThermalModel(BaseModel):
     def offset(self, temp_c: Arr) -> Arr:
         """The bias's change (..., 3) at each temperature (..., ); 0 where it is NaN."""
         d = np.nan_to_num(self.clamped(temp_c) - self.t_ref_c, nan=0.0)[..., None]
-        c = np.asarray(self.coeffs, dtype=float)
-        return np.asarray(sum(c[k] * d ** (k + 1) for k in range(len(c))), dtype=float)
+        return thermal_polynomial(np.asarray(self.coeffs, dtype=float), d)
 
 
 class SensorCalibration(BaseModel):

@@ -19,7 +19,12 @@ from scipy.spatial.transform import Rotation
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
 from imulab.calibration.poses import PoseStats
-from imulab.calibration.thermal import GYRO_LINEAR_SIGMA_DPS_PER_C, SIGNIFICANT, ThermalDesign
+from imulab.calibration.thermal import (
+    GYRO_LINEAR_SIGMA_DPS_PER_C,
+    SIGNIFICANT,
+    ThermalDesign,
+    bias_at,
+)
 
 Arr = NDArray[np.float64]
 MIN_MOVE_DEG = 2.0
@@ -44,9 +49,7 @@ class GyroSolution:
 
     def bias_at(self, temp_c: Arr) -> Arr:
         """(n, 3) the bias at each temperature (°C), °/s."""
-        if self.thermal is None or self.thermal_coeffs is None:
-            return np.broadcast_to(self.bias, (len(temp_c), 3))
-        return self.bias + self.thermal.powers(temp_c) @ self.thermal_coeffs
+        return bias_at(self.bias, self.thermal, self.thermal_coeffs, temp_c)
 
 
 def _bayes_linear(
@@ -73,9 +76,7 @@ class GyroStatic:
     thermal_std: Arr
 
     def bias_at(self, temp_c: Arr) -> Arr:
-        if self.thermal is None:
-            return np.broadcast_to(self.bias, (len(temp_c), 3))
-        return self.bias + self.thermal.powers(temp_c) @ self.thermal_coeffs
+        return bias_at(self.bias, self.thermal, self.thermal_coeffs, temp_c)
 
 
 def fit_gyro_static(

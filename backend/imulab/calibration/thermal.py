@@ -78,6 +78,14 @@ class ThermalDesign:
         )
 
 
+def bias_at(bias: Arr, design: ThermalDesign | None, coeffs: Arr | None, temp_c: Arr) -> Arr:
+    """(n, 3) a fitted bias at each temperature (°C): its polynomial where the fit has one,
+    else the constant."""
+    if design is None or coeffs is None:
+        return np.broadcast_to(bias, (len(temp_c), 3))
+    return bias + design.powers(temp_c) @ coeffs
+
+
 def check_temperature(data: SweepData) -> list[str]:
     """FitError naming the problem where a `temp` column cannot be trusted (gaps, jumps,
     impossible values); notes for one that says nothing (absent, stuck)."""

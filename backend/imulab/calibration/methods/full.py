@@ -10,7 +10,12 @@ from numpy.typing import NDArray
 
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
-from imulab.calibration.acc_mag_fit import TRIU, AccMagSolution, fit_acc_mag
+from imulab.calibration.acc_mag_fit import (
+    MOUNT_ROTATIONS_AT,
+    TRIU,
+    AccMagSolution,
+    fit_acc_mag,
+)
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
@@ -99,10 +104,11 @@ def _top_order_insignificant(sol: AccMagSolution) -> bool:
 
 
 def _thermal_report(
-    sol: AccMagSolution, gyro: GyroSolution | None, stats: PoseStats
+    sol: AccMagSolution, gyro: GyroSolution | None, stats: PoseStats, acc_cal: Arr
 ) -> dict[str, Any] | None:
     """The span, the orders, and each bias's apparent value per temperature bin (what the
-    Results page plots against the fitted curve)."""
+    Results page plots against the fitted curve); acc_cal: the poses' calibrated
+    accelerometer (g), as the fit computed it."""
     design = sol.thermal or (gyro.thermal if gyro is not None else None)
     if design is None:
         temps = stats.temp_c
@@ -128,7 +134,6 @@ def _thermal_report(
     ]
     if gyro is not None:
         K = np.linalg.solve(gyro.matrix, gyro.g_sensitivity)
-        acc_cal = (stats.acc_g - sol.acc_bias_at(stats.temp_c)) @ sol.acc_matrix.T
         sensors.append(("gyroscope", gyro.thermal, stats.gyro_dps - acc_cal @ K.T))
     for name, thermal, apparent in sensors:
         t, v = binned(stats.temp_c, apparent)
@@ -283,7 +288,7 @@ def fit_full(
     acc_matrix_std[TRIU] = block(slice(3, 9))
     mounts = []
     for j, m in enumerate(sol.rig.mount_ids):
-        sl = slice(24 + 3 * j, 27 + 3 * j)
+        sl = slice(MOUNT_ROTATIONS_AT + 3 * j, MOUNT_ROTATIONS_AT + 3 * (j + 1))
         mounts.append(
             {
                 "mount": int(m),
@@ -367,7 +372,7 @@ def fit_full(
     }
     if rig_cal is not None:
         report["rig"] = summary(rig_cal)
-    thermal_report = _thermal_report(sol, gyro, stats)
+    thermal_report = _thermal_report(sol, gyro, stats, acc_cal)
     if thermal_report is not None:
         report["thermal"] = thermal_report
     return cal, report

@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from imulab.calibration.contract import thermal_polynomial
 from imulab.rig.config import SimulatorConfig
 
 Arr = NDArray[np.float64]
@@ -54,5 +55,4 @@ def draw_thermal_coefficients(sim: SimulatorConfig, rng: np.random.Generator) ->
 
 def thermal_offset(coeffs: Arr, temp_c: float, ref_c: float) -> Arr:
     """Σₖ coeffs[k−1] (T − T₀)^k: the bias's change at temp_c, per axis."""
-    d = temp_c - ref_c
-    return np.asarray(sum(c * d ** (k + 1) for k, c in enumerate(coeffs)), dtype=float)
+    return thermal_polynomial(coeffs, temp_c - ref_c)
