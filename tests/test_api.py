@@ -15,7 +15,7 @@ from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import parse_calibration
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings, UnsafeBindError
-from tests.conftest import local_client
+from tests.conftest import HUNG_S, local_client
 
 SIM_SPEED = 100.0
 
@@ -35,7 +35,7 @@ def connect(client: TestClient, seed: int = 0) -> dict[str, Any]:
     return response.json()
 
 
-def wait_for_sweep(client: TestClient, job_id: str, timeout: float = 30.0) -> dict[str, Any]:
+def wait_for_sweep(client: TestClient, job_id: str, timeout: float = HUNG_S) -> dict[str, Any]:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         job = client.get(f"/api/sweeps/{job_id}").json()
@@ -43,6 +43,17 @@ def wait_for_sweep(client: TestClient, job_id: str, timeout: float = 30.0) -> di
             return job
         time.sleep(0.05)
     raise AssertionError(f"sweep {job_id} did not finish")
+
+
+def wait_for_job(client: TestClient, job_id: str, timeout: float = HUNG_S) -> dict[str, Any]:
+    """The job (GET /api/jobs/{id}) once it has ended."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["status"] not in ("queued", "running", "paused"):
+            return dict(job)
+        time.sleep(0.05)
+    raise AssertionError(f"job {job_id} did not end")
 
 
 def test_quick_sweep_fit_and_download(client: TestClient) -> None:
@@ -126,7 +137,7 @@ def test_pause_resume_abort_over_the_api(client: TestClient) -> None:
     job = client.post("/api/sweeps", json={"plan": "seed"}).json()
     assert client.post("/api/sweeps", json={"plan": "quick"}).status_code == 409
     client.post(f"/api/sweeps/{job['id']}/pause")
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + HUNG_S
     while client.get(f"/api/sweeps/{job['id']}").json()["state"] != "paused":
         assert time.monotonic() < deadline
         time.sleep(0.02)
@@ -140,7 +151,7 @@ def test_pause_resume_abort_over_the_api(client: TestClient) -> None:
 def test_remount_prompt_and_confirmation(client: TestClient) -> None:
     connect(client)
     job = client.post("/api/sweeps", json={"plan": "quick", "mounts": 2}).json()
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + HUNG_S
     while (state := client.get(f"/api/sweeps/{job['id']}").json())["remount"] is None:
         assert time.monotonic() < deadline
         time.sleep(0.02)
@@ -224,7 +235,7 @@ def test_live_fused_orientation_follows_the_rig_and_says_why_when_it_cannot(
 ) -> None:
     connect(client, seed=13)
     job = client.post("/api/sweeps", json={"plan": "quick", "mounts": 2}).json()
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + HUNG_S
     while (state := client.get(f"/api/sweeps/{job['id']}").json())["exit_status"] is None:
         if state["remount"] is not None:
             client.post(f"/api/sweeps/{job['id']}/remounted")
@@ -236,11 +247,14 @@ def test_live_fused_orientation_follows_the_rig_and_says_why_when_it_cannot(
     client.post(f"/api/calibrations/{full_id}/activate")
     with client.websocket_connect("/ws/live?max_hz=50") as live:
         errors = []
-        started = time.monotonic()
-        while time.monotonic() - started < 1.5:  # 1.5 s at 100× = 150 s of filtering
-            fused = live.receive_json()["fused"]
-            if "error_deg" in fused:
-                errors.append(fused["error_deg"])
+        first_t = last_t = None
+        # 150 s of the rig's own (sensor) time filtered, however fast this machine runs it
+        while first_t is None or last_t - first_t < 150.0:
+            message = live.receive_json()
+            first_t = message["samples"][0][0] if first_t is None else first_t
+            last_t = message["samples"][-1][0]
+            if "error_deg" in message["fused"]:
+                errors.append(message["fused"]["error_deg"])
     assert errors and errors[-1] < 1.0
     client.post(f"/api/calibrations/{seed_id}/activate")
     with client.websocket_connect("/ws/live") as live:
@@ -256,7 +270,7 @@ def test_an_adaptive_sweep_through_the_api(client: TestClient) -> None:
         "/api/sweeps", json={"adaptive": {"budget_s": 30, "target_deg": None}, "mounts": 1}
     )
     assert started.status_code == 201, started.text
-    job = wait_for_sweep(client, started.json()["id"], timeout=120)
+    job = wait_for_sweep(client, started.json()["id"])
     adaptive = job["adaptive"]
     assert adaptive["steps"] and adaptive["stopped"].startswith("budget spent")
     poses = client.get(f"/api/sweeps/{job['id']}/poses").json()
@@ -265,9 +279,21 @@ def test_an_adaptive_sweep_through_the_api(client: TestClient) -> None:
     assert run["poses_total"] == run["poses_done"] == job["poses_done"]  # as re-planned
     kinds = [d["kind"] for d in client.get(f"/api/runs/{job['run_id']}/documents").json()]
     assert kinds.count("replan") == len(adaptive["steps"])
-    optimized = client.post("/api/plans/optimize", json={"budget_s": 60})
-    assert optimized.status_code == 200, optimized.text
-    body = optimized.json()
+    queued = client.post("/api/plans/optimize", json={"budget_s": 60})
+    assert queued.status_code == 202, queued.text  # a job at once: no worker is held
+    assert queued.json()["status"] in ("queued", "running")
+    wait_for_job(client, queued.json()["id"])
+    optimized = client.get(f"/api/plans/optimize/{queued.json()['id']}").json()
+    assert optimized["status"] == "completed" and optimized["progress"]["done"] == 100
+    body = optimized["result"]
     assert body["check"]["duration_s"] <= 60 and body["seed_grid"]["poses"] == 1736
-    too_short = client.post("/api/plans/optimize", json={"budget_s": 3})
-    assert too_short.status_code == 422 and "shortest budget" in too_short.text
+    too_short = client.post("/api/plans/optimize", json={"budget_s": 3}).json()
+    wait_for_job(client, too_short["id"])
+    failed = client.get(f"/api/plans/optimize/{too_short['id']}").json()
+    assert failed["status"] == "failed" and "shortest budget" in failed["error"]
+    sweep_job = client.get(f"/api/plans/optimize/{job['id']}")
+    assert sweep_job.status_code == 404 and "not a plan optimization" in sweep_job.text
+    listed = client.get("/api/jobs", params={"kind": "optimize", "status": "failed"}).json()
+    assert [j["id"] for j in listed] == [too_short["id"]]
+    neither = client.post("/api/plans/optimize", json={"mounts": 2})
+    assert neither.status_code == 422 and "one of them" in neither.text

@@ -1,5 +1,6 @@
-"""Long actions as one kind of resource (labthings-fastapi's invocations): sweeps, fits and
-trainings are Jobs with a status, progress, a typed detail, documents and a cancel.
+"""Long actions as one kind of resource (labthings-fastapi's invocations): sweeps, fits,
+trainings and plan optimizations are Jobs with a status, progress, a typed detail,
+documents and a cancel.
 
 A job lives in memory while this server runs it (`JobRegistry`), where its state is
 freshest, and is stored as it goes (status, progress, detail, documents), so it outlives
@@ -19,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.storage import NotFound, Storage
 
-JobKind = Literal["sweep", "fit", "train"]
+JobKind = Literal["sweep", "fit", "train", "optimize"]
 
 
 class JobStatus(StrEnum):

@@ -305,12 +305,35 @@ export interface paths {
         put?: never;
         /**
          * Plan Optimize
-         * @description The poses, order and samples per pose with the lowest predicted held-out orientation
-         *     error within `budget_s` of rig time (or the shortest plan reaching `target_deg`), checked,
-         *     beside the seed grid's figures; its poses shown in the 3D preview. 422 naming the problem
-         *     (a budget too short names the shortest that would do).
+         * @description Start a search, as a job, for the poses, order and samples per pose with the lowest
+         *     predicted held-out orientation error within `budget_s` of rig time (or the shortest plan
+         *     reaching `target_deg`). The answer is the job, at once: GET /api/plans/optimize/{id}
+         *     gives its progress and, once completed, `result` (the plan, its poses and check beside
+         *     the seed grid's), or `error` (a budget too short names the shortest that would do);
+         *     DELETE /api/jobs/{id} cancels it. 422 for a request no search can answer, 409 while two
+         *     optimizations are already queued or running.
          */
         post: operations["plan_optimize_api_plans_optimize_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/plans/optimize/{job_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Plan Optimization
+         * @description An optimization job: its status, progress and phase, then its result or error.
+         */
+        get: operations["plan_optimization_api_plans_optimize__job_id__get"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -1599,7 +1622,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "sweep" | "fit" | "train";
+            kind: "sweep" | "fit" | "train" | "optimize";
             progress: components["schemas"]["Progress"];
             /** Rig */
             rig: string | null;
@@ -1796,6 +1819,35 @@ export interface components {
             warnings: string[];
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * OptimizeDetail
+         * @description An optimization job's own fields: its request, then its result or its error.
+         */
+        OptimizeDetail: {
+            /** Budget S */
+            budget_s: number | null;
+            /** Error */
+            error: string | null;
+            /** Id */
+            id: string;
+            /**
+             * Kind
+             * @default optimize
+             */
+            kind: string;
+            /** Mounts */
+            mounts: number;
+            /**
+             * Phase
+             * @default
+             */
+            phase: string;
+            progress: components["schemas"]["Progress"];
+            result: components["schemas"]["OptimizedPlan"] | null;
+            status: components["schemas"]["JobStatus"];
+            /** Target Deg */
+            target_deg: number | null;
         };
         /**
          * OptimizeRequest
@@ -3140,7 +3192,7 @@ export interface operations {
     list_jobs_api_jobs_get: {
         parameters: {
             query?: {
-                kind?: ("sweep" | "fit" | "train") | null;
+                kind?: ("sweep" | "fit" | "train" | "optimize") | null;
                 run_id?: string | null;
                 status?: components["schemas"]["JobStatus"] | null;
                 rig?: string | null;
@@ -3355,12 +3407,43 @@ export interface operations {
         };
         responses: {
             /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["OptimizeDetail"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    plan_optimization_api_plans_optimize__job_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["OptimizedPlan"];
+                    "application/json": components["schemas"]["OptimizeDetail"];
                 };
             };
             /** @description Validation Error */

@@ -15,6 +15,7 @@ each entered by a q1-only move and swept in q2.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -247,9 +248,11 @@ def optimize(
     speed_rpm: float = SPEED_RPM,
     settle_s: float = SETTLE_S,
     name: str = "optimized",
+    progress: Callable[[float, str], None] | None = None,
 ) -> Optimized:
     """The plan within `budget_s` of rig time with the lowest predicted orientation error, or
-    (target_deg) the shortest whose predicted error is at most that."""
+    (target_deg) the shortest whose predicted error is at most that. `progress(fraction,
+    phase)` hears of each phase (and may raise to stop the search)."""
     if (budget_s is None) == (target_deg is None):
         raise PlanError("give a rig-time budget or a target orientation error (one of them)")
     if budget_s is not None and not 0 < budget_s <= 48 * 3600:
@@ -258,16 +261,20 @@ def optimize(
         raise PlanError(f"a target of {target_deg:g}°: give a positive orientation error")
     if not 1 <= mounts <= len(rig.mounts):
         raise PlanError(f"rig {rig.name!r} defines {len(rig.mounts)} mount(s), not {mounts}")
+    report = progress if progress is not None else (lambda fraction, phase: None)
     fine = budget_s is None or budget_s > FINE_ABOVE_S  # enough time to visit every coarse pose
+    report(0.0, "the seed grid's figures")
     search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name)
-    result, missing = search.run(
-        candidates(rig, mounts, noise_model, fine=fine), budget_s, target_deg
-    )
+    report(0.3, "the candidate poses")
+    cands = candidates(rig, mounts, noise_model, fine=fine)
+    report(0.5, "choosing poses")
+    result, missing = search.run(cands, budget_s, target_deg)
     if result is not None:
         return result
     if budget_s is None:
         raise PlanError(f"no plan of up to {MAX_POSES} poses determines {', '.join(missing)}")
-    shortest = search.shortest_budget(budget_s)
+    report(0.7, "the shortest budget that would do")
+    shortest = search.shortest_budget(budget_s, report)
     raise PlanError(
         f"a budget of {budget_s:g} s is too short to determine every parameter of the IMU "
         f"the grid does (not determined: {', '.join(missing)}); the shortest budget that "
@@ -354,18 +361,30 @@ class _Search:
             missing.append("the gyroscope's matrix (too few single-joint moves)")
         return missing
 
-    def shortest_budget(self, too_short_s: float) -> float:
+    def shortest_budget(
+        self, too_short_s: float, report: Callable[[float, str], None] | None = None
+    ) -> float:
         """The smallest budget (to ~10 %) whose optimized plan determines what the grid does,
-        searched on the coarse candidates (computed once)."""
+        searched on the coarse candidates (computed once); `report` hears of each try."""
         if self._coarse is None:
             self._coarse = candidates(self.rig, self.mounts, self.noise_model)
         cands = self._coarse
+        tries = 0
+
+        def tried(budget_s: float) -> None:
+            nonlocal tries
+            tries += 1
+            if report is not None:
+                report(0.7 + 0.25 * tries / (tries + 4), f"trying a budget of {budget_s:.0f} s")
+
         lo, hi = too_short_s, max(too_short_s * 2, 10.0)
         while self.run(cands, hi, None)[0] is None:
+            tried(hi)
             lo, hi = hi, hi * 2
             if hi > 24 * 3600:
                 return hi
         while hi - lo > 0.1 * hi:
+            tried(hi)
             mid = (lo + hi) / 2
             if self.run(cands, mid, None)[0] is None:
                 lo = mid

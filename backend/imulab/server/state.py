@@ -16,6 +16,7 @@ from imulab.server.fitting import Fitter
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
 from imulab.server.live_view import LiveSample, LiveView
+from imulab.server.planning import Planner
 from imulab.server.scene import RigScene
 from imulab.server.settings import ServerSettings
 from imulab.storage import Owner, Storage
@@ -55,6 +56,7 @@ class AppState:
         self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
         self.jobs = JobRegistry(self.storage, self.documents.publish)
         self.fitter = Fitter(self.storage, self.jobs, self.rig_config, self._rig_calibrated)
+        self.planner = Planner(self.jobs)
         self.scene = (
             # viser has no access token of its own: it stays on this machine whatever the
             # API binds to (a remote 3D view needs the proxy under the token-guarded app).
@@ -151,6 +153,7 @@ class AppState:
     def close(self) -> None:
         self.disconnect()
         self.fitter.close()
+        self.planner.close()
         if self.scene is not None:
             self.scene.close()
         self.storage.close()

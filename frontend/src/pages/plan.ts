@@ -1,5 +1,5 @@
 // Plan page: edit the pose grid, check what it determines, preview it in 3D, use it.
-import { api, type PlanCheck, type PlanPreview, type SweepPlan } from "../api";
+import { api, type Optimization, type OptimizedPlan, type PlanCheck, type PlanPreview, type SweepPlan } from "../api";
 import { $, errorText, fillSelect, setStatus, tableHead } from "../dom";
 import { ScatterChart } from "../plots";
 import { shared } from "../state";
@@ -90,10 +90,24 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
   );
 }
 
+const OPTIMIZE_POLL_MS = 500;
+
+/** The optimization job until it ends, its progress shown as it goes. */
+async function optimized(job: Optimization): Promise<OptimizedPlan> {
+  while (job.status === "queued" || job.status === "running") {
+    const phase = job.status === "queued" ? "waiting for another optimization" : job.phase;
+    setStatus("plan-status", `optimizing… ${job.progress.done}% (${phase})`);
+    await new Promise((resolve) => setTimeout(resolve, OPTIMIZE_POLL_MS));
+    job = await api.optimization(job.id);
+  }
+  if (job.status !== "completed" || !job.result) throw new Error(job.error ?? `the optimization was ${job.status}`);
+  return job.result;
+}
+
 async function optimizePlan(request: { budget_s?: number; target_deg?: number }): Promise<void> {
-  setStatus("plan-status", "optimizing… (a few seconds)");
+  setStatus("plan-status", "optimizing…");
   try {
-    const result = await api.optimize({ ...request, mounts: num("plan-mounts") || 2 });
+    const result = await optimized(await api.optimize({ ...request, mounts: num("plan-mounts") || 2 }));
     checked = result.plan;
     show(result, result.seed_grid);
     setStatus("plan-status", `optimized: ${result.plan.poses?.length ?? 0} poses chosen by imulab; shown in the 3D view`, "ok");

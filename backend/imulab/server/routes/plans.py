@@ -10,7 +10,7 @@ from pydantic import Field
 
 from imulab.acquisition.plans import PRESETS, PlanError, SweepPlan, expand, resolve_plan
 from imulab.calibration.plan_check import check_plan
-from imulab.calibration.plan_optimizer import optimize
+from imulab.server.planning import OptimizeDetail
 from imulab.server.responses import (
     OptimizedPlan,
     PlanCheck,
@@ -91,24 +91,38 @@ class OptimizeRequest(Body):
     mounts: Annotated[int, Field(ge=1, le=16)] = 2
 
 
-@router.post("/plans/optimize")
-def plan_optimize(body: OptimizeRequest, request: Request) -> OptimizedPlan:
-    """The poses, order and samples per pose with the lowest predicted held-out orientation
-    error within `budget_s` of rig time (or the shortest plan reaching `target_deg`), checked,
-    beside the seed grid's figures; its poses shown in the 3D preview. 422 naming the problem
-    (a budget too short names the shortest that would do)."""
+@router.post("/plans/optimize", status_code=202, response_model_exclude_none=True)
+def plan_optimize(body: OptimizeRequest, request: Request) -> OptimizeDetail:
+    """Start a search, as a job, for the poses, order and samples per pose with the lowest
+    predicted held-out orientation error within `budget_s` of rig time (or the shortest plan
+    reaching `target_deg`). The answer is the job, at once: GET /api/plans/optimize/{id}
+    gives its progress and, once completed, `result` (the plan, its poses and check beside
+    the seed grid's), or `error` (a budget too short names the shortest that would do);
+    DELETE /api/jobs/{id} cancels it. 422 for a request no search can answer, 409 while two
+    optimizations are already queued or running."""
     state = app_state(request)
     rig = state.rig_config
-    result = optimize(rig, budget_s=body.budget_s, target_deg=body.target_deg, mounts=body.mounts)
-    poses = expand(result.plan)
-    if state.scene is not None:
-        state.scene.show_plan(rig, [(p.mount, p.q1_deg, p.q2_deg) for p in poses if p.mount == 0])
-    return OptimizedPlan(
-        plan=result.plan,
-        poses=[(p.mount, p.q1_deg, p.q2_deg) for p in poses],
-        check=PlanCheck.model_validate(check_plan(result.plan, rig)),
-        seed_grid=PlanCheck.model_validate(check_plan(resolve_plan("seed", body.mounts), rig)),
-    )
+    if (body.budget_s is None) == (body.target_deg is None):
+        raise PlanError("give a rig-time budget or a target orientation error (one of them)")
+    if body.mounts > len(rig.mounts):
+        raise PlanError(f"rig {rig.name!r} defines {len(rig.mounts)} mount(s), not {body.mounts}")
+    scene = state.scene
+
+    def show(result: OptimizedPlan) -> None:
+        if scene is not None:
+            scene.show_plan(rig, [p for p in result.poses if p[0] == 0])
+
+    job, _ = state.planner.submit(rig, body.budget_s, body.target_deg, body.mounts, show)
+    return OptimizeDetail.model_validate(job.detail())
+
+
+@router.get("/plans/optimize/{job_id}", response_model_exclude_none=True)
+def plan_optimization(job_id: str, request: Request) -> OptimizeDetail:
+    """An optimization job: its status, progress and phase, then its result or error."""
+    view = app_state(request).jobs.view(job_id)
+    if view.kind != "optimize":
+        raise NotFound(f"job {job_id} is a {view.kind}, not a plan optimization")
+    return OptimizeDetail.model_validate(view.detail)
 
 
 @router.delete("/plans/preview")
