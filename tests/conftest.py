@@ -35,6 +35,9 @@ REPO = Path(__file__).resolve().parents[1]
 LOCAL_URL = "http://127.0.0.1:8000"
 SHARED_DATA = REPO.parent / "shared" / "data"
 ARTIFACTS = REPO / "test-artifacts"
+# How long a test waits for something that should happen before it calls it hung: far past
+# what a loaded CI machine needs, so only a hang fails (a test's pace is never asserted).
+HUNG_S = 300.0
 
 
 @pytest.fixture(scope="session")
@@ -152,7 +155,7 @@ def served_imulab(
             out.close()  # type: ignore[union-attr]
 
 
-def server_answers(url: str, proc: subprocess.Popen[bytes], timeout_s: float = 30.0) -> bool:
+def server_answers(url: str, proc: subprocess.Popen[bytes], timeout_s: float = HUNG_S) -> bool:
     """Wait until the imulab server at `url` answers /api/health; False if it died or the
     time ran out."""
     deadline = time.monotonic() + timeout_s

@@ -101,7 +101,9 @@ def test_fit_prints_the_quality_gates_and_names_the_device_the_sweep_recorded(
         out = tmp_path / f"{method}.json"
         assert main(["fit", str(run), "--method", method, "--out", str(out)]) == 0
         err = capsys.readouterr().err
-        assert "quality gate, accelerometer: PASS" in err or "accelerometer: FAIL" in err, err
+        # two mounts of a simulated part: every method's accelerometer residuals are at the
+        # noise (the gate's verdict, exactly)
+        assert "quality gate, accelerometer: PASS" in err, err
         # the quick plan covers too little of the sphere for MotionCal's coverage gate
         assert "magnetometer: FAIL: coverage" in err and "sweep more poses" in err, err
         cal = json.loads(out.read_text())

@@ -26,7 +26,7 @@ from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
-from tests.conftest import local_client
+from tests.conftest import HUNG_S, local_client
 
 SPEED = 5.0
 # Three poses of one joint, 60° apart.
@@ -165,7 +165,7 @@ def emulated_client(tmp_path: Path) -> Iterator[TestClient]:
         yield client
 
 
-def _wait(client: TestClient, job_id: str, until: Any, timeout: float = 60.0) -> dict[str, Any]:
+def _wait(client: TestClient, job_id: str, until: Any, timeout: float = HUNG_S) -> dict[str, Any]:
     deadline = time.monotonic() + timeout
     while True:
         job = client.get(f"/api/sweeps/{job_id}").json()
@@ -296,7 +296,7 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
     db = tmp_path / "db.sqlite"
     args = ["--no-3d", "--db", str(db), "--rig", "emulated", "--sim-speed", "4"]
     with served_imulab(*args) as (url, proc):
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + HUNG_S
         request = urllib.request.Request(
             url + "/api/sweeps",
             method="POST",

@@ -16,6 +16,7 @@ from imulab.acquisition.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.storage import Storage
+from tests.conftest import HUNG_S
 
 TINY = SweepPlan(
     name="tiny",
@@ -70,11 +71,18 @@ def _run_in_thread(executor: SweepExecutor) -> threading.Thread:
     return thread
 
 
-def _wait_for(predicate, timeout: float = 10.0) -> None:  # type: ignore[no-untyped-def]
+def _wait_for(predicate, timeout: float = HUNG_S) -> None:  # type: ignore[no-untyped-def]
     deadline = time.monotonic() + timeout
     while not predicate():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.01)
+
+
+def _wait_for_rig_time(rig: SimRig, seconds: float) -> None:
+    """Until the rig's simulated clock has run `seconds` on: the executor's own thread has
+    read that much of the IMU stream (a wait measured in its work, not in ours)."""
+    start = rig.clock.now()
+    _wait_for(lambda: rig.clock.now() - start >= seconds)
 
 
 def test_pause_resume_and_abort_keep_completed_poses(rig_config: RigConfig, tmp_path: Path) -> None:
@@ -88,7 +96,7 @@ def test_pause_resume_and_abort_keep_completed_poses(rig_config: RigConfig, tmp_
     control.pause()
     _wait_for(lambda: control.state == "paused")
     done_at_pause = storage.run("run-1").poses_done
-    time.sleep(0.3)
+    _wait_for_rig_time(rig, 5.0)  # the paused executor keeps reading the IMU meanwhile
     assert storage.run("run-1").poses_done == done_at_pause  # nothing moves while paused
     control.resume()
     _wait_for(lambda: storage.run("run-1").poses_done > done_at_pause)
@@ -110,9 +118,11 @@ def test_remount_waits_for_the_operator(rig_config: RigConfig) -> None:
     )
     thread = _run_in_thread(executor)
     _wait_for(lambda: control.state == "waiting_remount")
-    assert docs[-1].kind == "remount" and rig.mount == 0
-    time.sleep(0.2)
-    assert control.state == "waiting_remount"
+    _wait_for(lambda: bool(docs) and docs[-1].kind == "remount")
+    assert rig.mount == 0
+    waited = len(docs)
+    _wait_for_rig_time(rig, 5.0)  # 5 s of the rig's time pass while the prompt is out
+    assert control.state == "waiting_remount" and len(docs) == waited
     control.confirm_remount(1)
     thread.join(10)
     assert docs[-1].kind == "stop" and docs[-1].exit_status == "success"  # type: ignore[union-attr]

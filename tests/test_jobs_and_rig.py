@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
-from tests.conftest import local_client
+from tests.conftest import HUNG_S, local_client
 from tests.test_api import connect, wait_for_sweep
 
 
@@ -20,7 +20,9 @@ def app_on(db: Path) -> TestClient:
     return local_client(create_app(ServerSettings(database=db, viser_port=None)))
 
 
-def wait_job(client: TestClient, job_id: str, status: str, timeout: float = 20) -> dict[str, Any]:
+def wait_job(
+    client: TestClient, job_id: str, status: str, timeout: float = HUNG_S
+) -> dict[str, Any]:
     deadline = time.monotonic() + timeout
     while (job := client.get(f"/api/jobs/{job_id}").json())["status"] != status:
         assert time.monotonic() < deadline, f"{job_id} stayed {job['status']}, not {status}"
@@ -67,7 +69,7 @@ def test_servo_health_jog_and_torque(tmp_path: Path) -> None:
         assert [j["servo_id"] for j in health] == [1, 2]
         assert all(j["voltage_v"] == pytest.approx(12.0) for j in health)
         assert client.post("/api/rig/jog", json={"q1_deg": 120, "q2_deg": 200}).status_code == 200
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + HUNG_S
         while True:
             q = [j["q_deg"] for j in client.get("/api/rig/health").json()["joints"]]
             if abs(q[0] - 120) < 0.6 and abs(q[1] - 200) < 0.6:

@@ -26,7 +26,7 @@ from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
-from .conftest import local_client, run_sim_sweep, select_rows
+from .conftest import HUNG_S, local_client, run_sim_sweep, select_rows
 from .test_full_fit import MEDIUM
 
 FAST = {"max_epochs": 400, "patience": 30}
@@ -212,7 +212,7 @@ def test_training_job_over_the_api(tmp_path: Path) -> None:
     ) as client:
         client.post("/api/rig/connect", json={"kind": "sim", "seed": 2, "speed": 200})
         job = client.post("/api/sweeps", json={"plan": "quick"}).json()
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + HUNG_S
         while client.get(f"/api/sweeps/{job['id']}").json()["exit_status"] is None:
             assert time.monotonic() < deadline
             time.sleep(0.05)
@@ -222,7 +222,7 @@ def test_training_job_over_the_api(tmp_path: Path) -> None:
         assert advice["needs_calibration"] and advice["poses"] == 24
         assert "too few even for the hybrid route" in advice["warning"]
         hybrid = client.post(f"/api/runs/{run}/train", json={"max_epochs": 50}).json()
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + HUNG_S
         while (h := client.get(f"/api/trainings/{hybrid['id']}").json())["state"] != "completed":
             assert h["state"] in ("queued", "running") and time.monotonic() < deadline, h
             time.sleep(0.05)
@@ -250,7 +250,7 @@ def test_training_job_over_the_api(tmp_path: Path) -> None:
             f"/api/runs/{run}/train", json={"arch": "seed", "inputs": "raw", "max_epochs": 100000}
         ).json()
         client.delete(f"/api/trainings/{long['id']}")
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + HUNG_S
         while client.get(f"/api/trainings/{long['id']}").json()["state"] != "cancelled":
             assert time.monotonic() < deadline
             time.sleep(0.05)

@@ -15,10 +15,10 @@ from fastapi.testclient import TestClient
 from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
-from tests.conftest import local_client
+from tests.conftest import HUNG_S, local_client
 from tests.test_api import connect
 
-TIMEOUT_S = 60.0  # a limit for a hang, not a pace
+TIMEOUT_S = HUNG_S  # a limit for a hang, not a pace
 
 
 def served(db: Path) -> TestClient:

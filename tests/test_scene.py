@@ -20,7 +20,7 @@ from imulab.server.app import create_app
 from imulab.server.scene import RigScene
 from imulab.server.settings import ServerSettings
 
-from .conftest import free_port, local_client
+from .conftest import HUNG_S, free_port, local_client
 
 SceneClient = tuple[TestClient, RigScene]
 
@@ -39,7 +39,7 @@ def test_scene_poses_the_tool_at_the_measured_angles(
     client, scene = scene_client
     client.post("/api/rig/connect", json={"kind": "sim", "speed": 50})
     job = client.post("/api/sweeps", json={"plan": "quick"}).json()
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + HUNG_S
     seen: set[tuple[float, float]] = set()
     while len(seen) < 4 and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -62,7 +62,7 @@ def test_scene_poses_the_tool_at_the_measured_angles(
     assert scene.commanded == (last.q1_deg, last.q2_deg, 0)
     cal_id = client.post(f"/api/runs/{job['id']}/fit", json={}).json()["id"]
     client.post(f"/api/calibrations/{cal_id}/activate")
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + HUNG_S
     while (
         "fused_label" not in scene._handles
         or "from the rig" not in scene._handles["fused_label"].text
@@ -125,7 +125,9 @@ def test_the_commanded_pose_is_shown_before_the_rig_gets_there(
     rig_config: RigConfig, scene_client: SceneClient
 ) -> None:
     client, scene = scene_client
-    client.post("/api/rig/connect", json={"kind": "sim", "speed": 1})
+    # the slowest simulated clock: the move takes the arm minutes of real time, so it is
+    # still on its way whenever this machine gets round to looking
+    client.post("/api/rig/connect", json={"kind": "sim", "speed": 0.01})
     assert client.post("/api/rig/jog", json={"q1_deg": 60, "q2_deg": 200}).status_code == 200
     deadline = time.monotonic() + 5
     while scene.commanded != (60.0, 200.0, 0):
@@ -139,4 +141,4 @@ def test_the_commanded_pose_is_shown_before_the_rig_gets_there(
     R_shown = Rotation.from_quat([*wxyz[1:], wxyz[0]]).as_matrix()
     np.testing.assert_allclose(R_shown, T[:3, :3], atol=1e-6)
     q_measured = scene.q_deg
-    assert q_measured is not None and abs(q_measured[0] - 60) > 5  # at 1×, still moving
+    assert q_measured is not None and abs(q_measured[0] - 60) > 5  # still moving

@@ -11,20 +11,26 @@ from __future__ import annotations
 import http.client
 import io
 import json
-import select
 import socket
+import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import anyio
 import pytest
 import websockets.exceptions
 from websockets.sync.client import connect as ws_connect
 
 from imulab.acquisition.plans import PRESETS
 from imulab.acquisition.sweep_csv import CONTRACT_COLUMNS, write_rows
+from imulab.calibration.fit import fit
+from imulab.server.app import create_app
+from imulab.server.routes import uploads
+from imulab.server.settings import ServerSettings
 
-from .conftest import run_sim_sweep, served_imulab
+from .conftest import HUNG_S, local_client, run_sim_sweep, served_imulab
 
 EVIL = "https://evil.example"
 UPLOAD_LIMIT_MB = 1
@@ -210,11 +216,7 @@ def test_an_oversized_upload_is_refused_before_it_is_read(loopback: str) -> None
     assert status == 413 and b"exceeds" in body
 
 
-def test_a_streamed_upload_stops_at_the_limit_and_memory_stays_flat(
-    served: tuple[str, int],
-) -> None:
-    loopback, pid = served
-    before = _rss_mb(pid)
+def test_a_streamed_upload_is_answered_413_at_the_limit(loopback: str) -> None:
     host, port = loopback.removeprefix("http://").split(":")
     with socket.create_connection((host, int(port)), timeout=60) as sock:
         sock.sendall(
@@ -230,7 +232,46 @@ def test_a_streamed_upload_stops_at_the_limit_and_memory_stays_flat(
             pass  # the server answered and closed: it will not read the rest
         answer = sock.recv(65536)
     assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
-    assert _rss_mb(pid) - before < 20  # not the 50 MB it was sent
+
+
+def test_a_streamed_upload_is_read_no_further_than_its_limit(tmp_path: Path) -> None:
+    """Memory stays flat: the app pulls at most the limit (and one chunk) of a 50 MB stream
+    before it answers 413, counted at the ASGI interface itself."""
+    limit = UPLOAD_LIMIT_MB * 1024 * 1024
+    chunk = b"0" * 65536
+    app = create_app(
+        ServerSettings(database=tmp_path / "db.sqlite", viser_port=None, max_upload_bytes=limit)
+    )
+    pulled = 0
+    answers: list[dict[str, Any]] = []
+
+    async def receive() -> dict[str, Any]:
+        nonlocal pulled
+        more = pulled < 50 * 1024 * 1024
+        pulled += len(chunk) if more else 0
+        return {"type": "http.request", "body": chunk if more else b"", "more_body": more}
+
+    async def send(message: dict[str, Any]) -> None:
+        answers.append(message)
+
+    scope = {
+        "type": "http",
+        "asgi": {"version": "3.0"},
+        "http_version": "1.1",
+        "method": "POST",
+        "scheme": "http",
+        "path": "/api/fits",
+        "raw_path": b"/api/fits",
+        "query_string": b"",
+        "root_path": "",
+        "headers": [(b"host", b"127.0.0.1"), (b"transfer-encoding", b"chunked")],
+        "client": ("127.0.0.1", 50000),
+        "server": ("127.0.0.1", 8000),
+    }
+    with local_client(app):  # the app's lifespan: its state exists
+        anyio.run(app, scope, receive, send)
+    assert answers[0]["type"] == "http.response.start" and answers[0]["status"] == 413
+    assert pulled <= limit + len(chunk), f"{pulled} bytes read of a {limit}-byte limit"
 
 
 def test_the_server_answers_while_an_upload_is_slow_and_while_a_big_one_is_fitted(
@@ -249,23 +290,29 @@ def test_the_server_answers_while_an_upload_is_slow_and_while_a_big_one_is_fitte
         assert _read_response(slow).startswith(b"HTTP/1.1 200")
 
 
-def test_a_big_fit_runs_off_the_event_loop(tmp_path: Path, rig_config: Any) -> None:
-    csv = _sweep_csv(rig_config, copies=60)  # ~10 MB: seconds of parsing and fitting
-    assert len(csv) > 5e6
-    with served_imulab("--db", str(tmp_path / "db.sqlite"), "--no-3d") as (url, _):
-        host, port = url.removeprefix("http://").split(":")
-        with socket.create_connection((host, int(port)), timeout=120) as fit:
-            fit.sendall(
-                b"POST /api/fits?method=full HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-                b"Content-Length: %d\r\n\r\n%s" % (len(csv), csv)
-            )
-            # the server has the whole upload and works on it: it still answers others,
-            # and the fit has not answered by the time it has
-            assert call(url, "GET", "/api/health")[0] == 200
-            assert call(url, "GET", "/api/runs")[0] == 200
-            assert not select.select([fit], [], [], 0)[0], "the fit ended before health answered"
-            answer = _read_response(fit)
-        assert answer.startswith(b"HTTP/1.1 200"), answer[:300]
+def test_a_fit_runs_off_the_event_loop(
+    tmp_path: Path, rig_config: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """While an uploaded sweep is being fitted (held in the fit by the test), the server
+    answers other requests; released, the fit answers 200."""
+    in_fit, release = threading.Event(), threading.Event()
+
+    def held_fit(*args: Any, **kwargs: Any) -> Any:
+        in_fit.set()
+        assert release.wait(HUNG_S), "the test never let the fit go on"
+        return fit(*args, **kwargs)
+
+    monkeypatch.setattr(uploads, "fit", held_fit)
+    csv = _sweep_csv(rig_config, copies=1)
+    app = create_app(ServerSettings(database=tmp_path / "db.sqlite", viser_port=None))
+    with local_client(app) as client, ThreadPoolExecutor(1) as pool:
+        fitting = pool.submit(client.post, "/api/fits?method=seed", content=csv)
+        assert in_fit.wait(HUNG_S)
+        assert client.get("/api/health").status_code == 200  # the fit holds no event loop
+        assert client.get("/api/runs").status_code == 200
+        assert not fitting.done()
+        release.set()
+        assert fitting.result(HUNG_S).status_code == 200
 
 
 # --- tokens where they do not belong ----------------------------------------------------
@@ -334,10 +381,3 @@ def _read_response(sock: socket.socket) -> bytes:
             break
         body += chunk
     return head + b"\r\n\r\n" + body
-
-
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return float(line.split()[1]) / 1024
-    raise AssertionError(f"no VmRSS for process {pid}")

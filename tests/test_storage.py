@@ -20,7 +20,7 @@ from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.storage import NotFound, Owner, Storage
-from tests.conftest import run_sim_sweep
+from tests.conftest import HUNG_S, run_sim_sweep
 
 
 def test_a_run_is_stored_with_its_documents_and_truth(
@@ -71,7 +71,7 @@ def test_kill_9_mid_sweep_loses_at_most_the_pose_in_progress(tmp_path: Path) -> 
     db = tmp_path / "db.sqlite"
     proc = subprocess.Popen([sys.executable, "-c", CRASHING_SWEEP, str(db)])
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + HUNG_S
         while time.monotonic() < deadline:
             time.sleep(0.2)
             if db.exists():
