@@ -175,6 +175,21 @@ def test_remount_prompt_and_confirmation(client: TestClient) -> None:
             "greater than or equal to 0.01",
         ),
         ("post", "/api/rig/connect", {"kind": "emulated", "speed": 500}, 422, "at most 20×"),
+        (
+            "post",
+            "/api/plans/check",
+            {
+                "plan": {
+                    "name": "fine",
+                    "samples_per_pose": 3,
+                    "q1": {"start_deg": 0, "stop_deg": 270, "step_deg": 5},
+                    "q2": {"start_deg": 0, "stop_deg": 300, "step_deg": 1},
+                }
+            },
+            422,
+            "16555 poses: more than the 5000 the console checks",
+        ),
+        ("post", "/api/plans/optimize", {"budget_s": 60, "mounts": 3}, 422, "defines 2 mount"),
     ],
 )
 def test_bad_requests_get_clear_4xx(

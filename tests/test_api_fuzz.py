@@ -25,6 +25,7 @@ from tests.conftest import LocalClient, local_client
 from tests.test_api import connect, wait_for_sweep
 
 EXAMPLES_PER_OPERATION = 15
+FUZZ_CALL_TIMEOUT_S = 120.0
 # Numbers JSON should not carry or no field can hold: NaN and infinity (Python's JSON reads
 # them, and 1e400 as infinity), the largest and smallest doubles, integers past 64 bits.
 EXTREMES = ["NaN", "Infinity", "-Infinity", "1e400", "1e308", "-1e308", "1e-320", "1" + "0" * 30]
@@ -64,7 +65,9 @@ def test_no_request_gets_a_server_error(app: FastAPI) -> None:
             suppress_health_check=list(HealthCheck),
         )
         def fuzz(case: schemathesis.Case) -> None:
-            case.call_and_validate(checks=[not_a_server_error])
+            # what is asserted is the status; the time a loaded machine takes is not (long
+            # work is a job, answered at once: test_plan_optimize_jobs, bench/)
+            case.call_and_validate(checks=[not_a_server_error], timeout=FUZZ_CALL_TIMEOUT_S)
 
         try:
             fuzz()

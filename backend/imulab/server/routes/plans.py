@@ -8,7 +8,14 @@ from typing import Annotated
 from fastapi import APIRouter, Request
 from pydantic import Field
 
-from imulab.acquisition.plans import PRESETS, PlanError, SweepPlan, expand, resolve_plan
+from imulab.acquisition.plans import (
+    PRESETS,
+    PlanError,
+    PlannedPose,
+    SweepPlan,
+    expand,
+    resolve_plan,
+)
 from imulab.calibration.plan_check import check_plan
 from imulab.server.planning import OptimizeDetail
 from imulab.server.responses import (
@@ -46,6 +53,18 @@ def plan_of(plan: str | SweepPlan, mounts: int | None) -> SweepPlan:
     return plan.model_copy(update={"mounts": mounts})
 
 
+def bounded(plan: SweepPlan) -> list[PlannedPose]:
+    """The plan's poses, refused past what a request checks in seconds (the command line's
+    `imulab plan check` has no such bound)."""
+    poses = expand(plan)
+    if len(poses) > PREVIEW_POSES_MAX:
+        raise PlanError(
+            f"{len(poses)} poses: more than the {PREVIEW_POSES_MAX} the console checks and "
+            "previews (imulab plan check takes any plan)"
+        )
+    return poses
+
+
 @router.get("/plans")
 def plans() -> dict[str, PresetPlan]:
     return {
@@ -60,6 +79,7 @@ def plan_check(body: PlanRequest, request: Request) -> PlanCheck:
     rig = app_state(request).rig_config
     plan = plan_of(body.plan, body.mounts)
     plan.check_against(rig)
+    bounded(plan)
     return PlanCheck.model_validate(check_plan(plan, rig))
 
 
@@ -69,9 +89,7 @@ def plan_preview(body: PlanRequest, request: Request) -> PlanPreview:
     state = app_state(request)
     plan = plan_of(body.plan, body.mounts)
     plan.check_against(state.rig_config)
-    poses = expand(plan)
-    if len(poses) > PREVIEW_POSES_MAX:
-        raise PlanError(f"{len(poses)} poses: more than the {PREVIEW_POSES_MAX} a preview shows")
+    poses = bounded(plan)
     if state.scene is not None:
         state.scene.show_plan(
             state.rig_config, [(p.mount, p.q1_deg, p.q2_deg) for p in poses if p.mount == 0]
