@@ -123,6 +123,22 @@ def test_a_rehearsed_fault_ends_a_cli_sweep_with_its_reason(
     assert "no fault 'gremlins'" in capsys.readouterr().err
 
 
+def test_transient_faults_are_ridden_out_and_counted(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "t.csv"
+    faults = ["--fault", "servo-late", "--fault", "imu-corrupt-line@3"]
+    assert main(["sweep", "--plan", "quick", *faults, "--seed", "2", "--out", str(out)]) == 0
+    said = capsys.readouterr().err
+    link = json.loads((tmp_path / "t.meta.json").read_text())["link"]
+    assert link["servo_retries"] > 10 and link["imu_corrupt_lines"] > 10
+    assert f"rode out {link['servo_retries']} servo status packets" in said
+    data = read_sweep_csv(out)
+    assert sorted(set(data.pose[data.pose >= 0])) == list(range(24))  # every pose recorded
+    # the skipped lines are gaps in the sensor time, not samples out of order
+    assert np.all(np.diff(data.t) > 0)
+
+
 def test_a_database_that_does_not_answer_is_one_line(tmp_path: Path) -> None:
     exe = Path(sys.executable).with_name("imulab")
     url = "postgresql+psycopg://lab:secret@127.0.0.1:1/imulab"

@@ -68,14 +68,27 @@ def test_driver_against_the_ax12_emulator(rig_config: RigConfig) -> None:
         with pytest.raises(DeviceError, match="servo 1 reports: overheating"):
             bus.present_position(1)
         emulator.faults.error_bits.clear()
-        emulator.faults.corrupt_probability = 0.3  # the driver's retry absorbs most of these
+        emulator.faults.corrupt_probability = 0.3  # the driver's retries absorb these
         readings = []
         for _ in range(40):
             try:
                 readings.append(bus.present_position(1))
             except DeviceError as exc:
-                assert "corrupted packets" in str(exc)
-        assert len(readings) > 25
+                assert "corrupted packets" in str(exc) and "asked 4 times" in str(exc)
+        assert len(readings) >= 38 and bus.retries(1) >= 5
+        emulator.faults.corrupt_probability = 0.0
+        # every other status packet late, past the driver's timeout: each is asked for again,
+        # and the late answer is flushed, never read as the next question's
+        before = bus.retries(2)
+        emulator.faults.late_every = 2
+        emulator.faults.late_by_s = 0.05  # past this bus's 34 ms timeout, within its backoff
+        positions = [bus.present_position(2) for _ in range(6)]
+        moving = [bus.is_moving(2) for _ in range(2)]
+        assert bus.retries(2) - before >= 4
+        # nothing advances the simulated clock here, so the arm is where it was, moving: every
+        # answer is that of its own question (a stale 2-byte position taken for the 1-byte
+        # moving flag, or the reverse, would differ)
+        assert positions == [start] * 6 and moving == [True, True]
     finally:
         bus.close()
         emulator.close()
@@ -86,11 +99,19 @@ def test_emulated_sweep_fits_like_the_simulated_one(rig_config: RigConfig) -> No
     try:
         rig.imu_emulator.faults.garbage_probability = 0.02
         rig.imu_emulator.faults.truncate_probability = 0.02
+        rig.inject_fault("servo-late")  # 1 status packet in 20 after the driver's timeout
+        rig.inject_fault("imu-corrupt-line")  # 1 line in 50 garbled inside
         stop, data = record(rig, rig_config, PRESETS["quick"], "emulated")
     finally:
         rig.close()
+    # the transient faults are ridden out through the real drivers, and counted
     assert stop.exit_status == "success" and stop.poses_done == 24
-    assert rig.imu.corrupt_lines > 0  # damaged lines were seen, skipped and counted
+    status_packets = rig.servo_emulator.status_packets
+    assert stop.servo_retries >= status_packets // 20 - 1 and stop.servo_retries > 10
+    lines = rig.imu_emulator.lines_sent
+    assert lines // 50 - 2 <= stop.imu_corrupt_lines <= lines // 50 + 1  # each garbled one
+    # (a line cut short runs into the next and is lost unseen: counted as dropped)
+    assert stop.imu_dropped_lines > 0
     cal = fit([data], "full", rig=rig_config)
     truth = rig.truth()["calibration"]
     np.testing.assert_allclose(cal.gyroscope.bias, truth["gyroscope"]["bias"], atol=0.05)

@@ -87,6 +87,14 @@ def test_servo_health_jog_and_torque(tmp_path: Path) -> None:
         assert busy.status_code == 409 and "sweep owns the rig" in busy.text
         client.delete(f"/api/jobs/{sweep['id']}")
         wait_for_sweep(client, sweep["id"])
+        # a late status packet in 20: a sweep rides it out; the health counts what it asked
+        assert client.post("/api/rig/faults", json={"fault": "servo-late"}).status_code == 200
+        quick = client.post("/api/sweeps", json={"plan": "quick"}).json()
+        assert wait_for_sweep(client, quick["id"])["exit_status"] == "success"
+        stop = client.get(f"/api/runs/{quick['id']}/documents").json()[-1]
+        health = client.get("/api/rig/health").json()
+        assert stop["kind"] == "stop" and stop["servo_retries"] > 10
+        assert sum(j["retries"] for j in health["joints"]) >= stop["servo_retries"]
 
 
 def test_the_server_runs_on_postgresql(postgres_url: str) -> None:

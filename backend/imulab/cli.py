@@ -106,8 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--fault",
         metavar="NAME[@POSE]",
+        action="append",
         help="rehearse a device fault on a sim or emulated rig from pose POSE on "
-        f"({', '.join(FAULTS)}); the run ends with it, as a fault ends a CLI sweep",
+        f"({', '.join(FAULTS)}; repeat for several); a lasting one ends the run, as a fault "
+        "ends a CLI sweep, a transient one (servo-late, imu-corrupt-line) is ridden out",
     )
     sweep.add_argument("--out", required=True, help="sweep CSV to write")
     sweep.set_defaults(func=cmd_sweep)

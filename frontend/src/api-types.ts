@@ -1311,7 +1311,7 @@ export interface components {
         FaultRequest: {
             /**
              * Fault
-             * @description servo-silent, servo-overload, servo-stalled, imu-stalled, imu-garbage
+             * @description servo-silent, servo-overload, servo-stalled, imu-stalled, imu-garbage, servo-late, imu-corrupt-line
              */
             fault: string;
         };
@@ -1679,6 +1679,11 @@ export interface components {
             load: number;
             /** Q Deg */
             q_deg: number;
+            /**
+             * Retries
+             * @description status packets asked for again since the rig connected
+             */
+            retries: number;
             /** Servo Id */
             servo_id: number;
             /** Temperature C */
@@ -2466,6 +2471,16 @@ export interface components {
         };
         /** ServoHealth */
         ServoHealth: {
+            /**
+             * Imu Corrupt Lines
+             * @description IMU lines skipped as corrupt since connecting
+             */
+            imu_corrupt_lines: number;
+            /**
+             * Imu Dropped Lines
+             * @description IMU lines that never arrived since connecting
+             */
+            imu_dropped_lines: number;
             /** Joints */
             joints: components["schemas"]["JointHealth"][];
         };

@@ -71,10 +71,16 @@ class Fault:
 
 @dataclass(frozen=True)
 class RunStop:
+    """The run's end; the link's transient faults it rode out are counted (servo status
+    packets asked for again, IMU lines skipped as corrupt, lines that never came)."""
+
     run_id: str
     exit_status: ExitStatus
     reason: str
     poses_done: int
+    servo_retries: int = 0
+    imu_corrupt_lines: int = 0
+    imu_dropped_lines: int = 0
     kind: Literal["stop"] = "stop"
     time: float = field(default_factory=time.time)
 

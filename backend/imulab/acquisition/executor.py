@@ -145,8 +145,15 @@ class SweepExecutor:
         self._ids = [j.servo_id for j in config.joints]
 
     # --- the run -------------------------------------------------------------------------
+    def _link_counts(self) -> tuple[int, int, int]:
+        """(servo retries, corrupt IMU lines, dropped IMU lines) since the rig opened."""
+        imu = self.rig.imu
+        retries = sum(self.rig.servos.retries(i) for i in self._ids)
+        return retries, imu.corrupt_lines, imu.dropped_lines
+
     def run(self) -> RunStop:
         """Execute the whole plan; always ends with a stop document, which it returns."""
+        link_at_start = self._link_counts()
         self.emit(
             RunStart(
                 self.run_id,
@@ -192,7 +199,18 @@ class SweepExecutor:
         self.control.state = {"success": "completed", "aborted": "cancelled", "failed": "failed"}[
             status
         ]
-        stop = RunStop(self.run_id, status, reason, self._progress.done)
+        retries, corrupt, dropped = (
+            now - then for now, then in zip(self._link_counts(), link_at_start, strict=True)
+        )
+        stop = RunStop(
+            self.run_id,
+            status,
+            reason,
+            self._progress.done,
+            servo_retries=retries,
+            imu_corrupt_lines=corrupt,
+            imu_dropped_lines=dropped,
+        )
         self.emit(stop)
         return stop
 

@@ -290,7 +290,8 @@ class RigSession:
             ) from None
 
     def servo_health(self) -> dict[str, Any]:
-        """Per joint: servo id, temperature, voltage, load and the present angle."""
+        """Per joint: servo id, temperature, voltage, load, the present angle and the status
+        packets asked for again; the IMU lines skipped and lost since connecting."""
 
         def read(backend: RigBackend) -> dict[str, Any]:
             return {
@@ -302,9 +303,12 @@ class RigSession:
                         "q_deg": joint.deg_from_unit(
                             backend.servos.present_position(joint.servo_id)
                         ),
+                        "retries": backend.servos.retries(joint.servo_id),
                     }
                     for joint in self.config.joints
-                ]
+                ],
+                "imu_corrupt_lines": backend.imu.corrupt_lines,
+                "imu_dropped_lines": backend.imu.dropped_lines,
             }
 
         return self.command(read)

@@ -43,12 +43,12 @@ class _CsvWriter:
         self,
         out: Path,
         control: SweepControl | None = None,
-        fault_at: tuple[int, Callable[[], None]] | None = None,
+        faults_at: list[tuple[int, Callable[[], None]]] | None = None,
         hold_s: float | None = None,
     ) -> None:
         self.out = out
         self.control = control  # set: remounts are confirmed by the operator at the terminal
-        self.fault_at = fault_at  # (pose, inject): a rehearsed fault from that pose on
+        self.faults_at = faults_at or []  # (pose, inject): rehearsed faults from that pose on
         self.hold_s = hold_s  # a static hold: progress in minutes, not poses
         self.partial = out.with_name(out.name + ".partial")
         self.file = self.partial.open("w", newline="")
@@ -58,8 +58,9 @@ class _CsvWriter:
         if isinstance(doc, PoseDone):
             write_rows(self.file, doc.rows, header=False)
             self.file.flush()
-            if self.fault_at is not None and doc.poses_done == self.fault_at[0]:
-                self.fault_at[1]()
+            for pose, inject in self.faults_at:
+                if doc.poses_done == pose:
+                    inject()
             if doc.poses_done % max(1, doc.poses_total // 20, 6 if self.hold_s else 1) == 0 or (
                 doc.poses_done == doc.poses_total
             ):
@@ -124,10 +125,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     # Simulated and emulated rigs remount themselves; a real one waits for the operator.
     self_remounting = args.rig in ("sim", "emulated")
     control = SweepControl()
-    fault_at = _fault(args.fault, rig) if args.fault else None
-    if fault_at is not None and fault_at[0] == 0:
-        fault_at[1]()
-    writer = _CsvWriter(out, None if self_remounting else control, fault_at, plan.hold_s)
+    faults_at = [_fault(spec, rig) for spec in args.fault or []]
+    for pose, inject in faults_at:
+        if pose == 0:
+            inject()
+    writer = _CsvWriter(out, None if self_remounting else control, faults_at, plan.hold_s)
     if plan.hold_s is not None:
         q1, q2 = plan.grid()[0]
         log.info(
@@ -173,6 +175,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "installed_mount_at_start": args.installed_mount,
         "exit_status": stop.exit_status,
         "poses_done": stop.poses_done,
+        "link": {
+            "servo_retries": stop.servo_retries,
+            "imu_corrupt_lines": stop.imu_corrupt_lines,
+            "imu_dropped_lines": stop.imu_dropped_lines,
+        },
         "software": f"imulab {__version__}",
     }
     sweep_meta_path(out).write_text(json.dumps(meta, indent=2) + "\n")
@@ -181,6 +188,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         truth_path.write_text(json.dumps(truth, indent=2) + "\n")
         log.info("ground truth of the simulated IMU: %s", truth_path)
     log.info("%s: %d poses written to %s", stop.exit_status, stop.poses_done, out)
+    if stop.servo_retries or stop.imu_corrupt_lines or stop.imu_dropped_lines:
+        log.info(
+            "the link rode out %d servo status packets asked for again, %d corrupt IMU lines "
+            "(skipped) and %d lost",
+            stop.servo_retries,
+            stop.imu_corrupt_lines,
+            stop.imu_dropped_lines,
+        )
     return 0 if stop.exit_status == "success" else 1
 
 

@@ -2,12 +2,15 @@
 
 One owner: every transaction goes through one lock (the SDK is not thread-safe). Goals go
 out together with GroupSyncWrite; Protocol 1.0 has no sync read, so each servo is read on
-its own. A failed transaction is retried once, then reported in words.
+its own. A missed or corrupt status packet is asked for again, up to RETRIES times with a
+growing backoff (a USB adapter's latency spike, a late packet), and counted; only a servo
+that stays silent is reported, in words.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -17,7 +20,9 @@ from imulab.devices import ax12
 from imulab.devices.interfaces import DeviceError
 
 T = TypeVar("T")
-RETRIES = 1
+RETRIES = 3
+# Answers worth asking again for: the packet may come late or garbled, the servo is there.
+TRANSIENT = {dxl.COMM_RX_TIMEOUT, dxl.COMM_RX_CORRUPT, dxl.COMM_RX_FAIL}
 COMM_WORDS = {
     dxl.COMM_RX_TIMEOUT: ax12.NO_ANSWER,
     dxl.COMM_RX_CORRUPT: "answers with corrupted packets: check the cable and the baud rate",
@@ -38,6 +43,11 @@ class _PortHandler(dxl.PortHandler):  # type: ignore[misc]
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + 2.0
 
+    def backoff_s(self, attempt: int) -> float:
+        """How long to wait before asking again: a late packet arrives, then is flushed
+        (it would otherwise be read as the answer to the next question)."""
+        return (2.0 * self.latency_ms + 2.0) / 1000.0 * (attempt + 1)
+
 
 class DynamixelBus:
     """AX-12A servos on one serial port (a U2D2, a USB2AX, or an emulator's pseudo-terminal).
@@ -51,6 +61,7 @@ class DynamixelBus:
         self._port = _PortHandler(port, latency_ms)
         self._packets = dxl.PacketHandler(1.0)
         self._lock = threading.Lock()
+        self._retries: dict[int, int] = {}
         try:
             opened = self._port.openPort() and self._port.setBaudRate(baud)
         except OSError as exc:  # termios' errors carry no strerror: say what it means
@@ -65,9 +76,15 @@ class DynamixelBus:
                 value, result, error = call()
                 if result == dxl.COMM_SUCCESS:
                     break
-                if attempt == RETRIES:
+                if attempt == RETRIES or result not in TRANSIENT:
                     words = COMM_WORDS.get(result, self._packets.getTxRxResult(result))
-                    raise DeviceError(f"servo {servo_id} {words} (while reading/writing {what})")
+                    tries = f"; asked {attempt + 1} times" if attempt else ""
+                    raise DeviceError(
+                        f"servo {servo_id} {words} (while reading/writing {what}{tries})"
+                    )
+                self._retries[servo_id] = self._retries.get(servo_id, 0) + 1
+                time.sleep(self._port.backoff_s(attempt))
+                self._port.clearPort()
         if error:
             raise DeviceError(f"servo {servo_id} reports: {ax12.describe_error(error)}")
         return value
@@ -125,6 +142,10 @@ class DynamixelBus:
 
     def is_moving(self, servo_id: int) -> bool:
         return bool(self._read1(servo_id, ax12.ADDR_MOVING, "moving flag"))
+
+    def retries(self, servo_id: int) -> int:
+        with self._lock:
+            return self._retries.get(servo_id, 0)
 
     # --- health, for the operator ------------------------------------------------------------
     def health(self, servo_id: int) -> dict[str, float]:

@@ -1,5 +1,6 @@
 """Device faults a simulated or emulated rig can show on request, so an operator can rehearse
-a paused sweep (a silent servo, an overload, a stalled IMU) before the real rig does it.
+a paused sweep (a silent servo, an overload, a stalled IMU) before the real rig does it, or
+watch a sweep ride out the transient ones (a late status packet, a garbled line).
 
 `ServoFaults` and `StreamFaults` are what the devices read; `FAULTS` names the faults an
 operator can inject (the CLI's `--fault`, the Rig page, `POST /api/rig/faults`).
@@ -26,12 +27,17 @@ class ServoFaults:
     # Seconds before each status packet: a USB adapter's latency timer (an FTDI's default is
     # 16 ms; ROBOTIS advise 1 ms).
     response_delay_s: float = 0.0
+    late_every: int = 0  # every Nth status packet arrives after the driver stopped waiting
+    # How late: past the timeout of a driver that allows the emulated rig's latency (~0.2 s),
+    # within its first backoff (so the late packet is flushed, not taken for the next answer).
+    late_by_s: float = 0.3
 
     def clear(self) -> None:
         self.silent.clear()
         self.error_bits.clear()
         self.stalled.clear()
         self.corrupt_probability = 0.0
+        self.late_every = 0
 
 
 @dataclass
@@ -42,10 +48,12 @@ class StreamFaults:
     truncate_probability: float = 0.0  # chance a line is cut short (a lost byte)
     stalled: bool = False  # lines stop until cleared
     unplugged: bool = False  # lines stop for good
+    corrupt_every: int = 0  # every Nth line garbled inside (its checksum no longer matches)
 
     def clear(self) -> None:
         self.stalled = False
         self.garbage_probability = self.truncate_probability = 0.0
+        self.corrupt_every = 0
 
 
 # name → (what the operator sees, how it is set)
@@ -55,7 +63,12 @@ FAULTS: dict[str, str] = {
     "servo-stalled": "servo 2 ignores its goals, as with a stripped gear (the move times out)",
     "imu-stalled": "the IMU stream stops, as when the Teensy hangs or Bluetooth drops",
     "imu-garbage": "one IMU line in five arrives corrupted (the reader skips them)",
+    "servo-late": "one servo status packet in 20 arrives late, as with a USB adapter's latency "
+    "spikes (the driver asks again)",
+    "imu-corrupt-line": "one IMU line in 50 is garbled on the way (the reader skips and counts it)",
 }
+SERVO_LATE_EVERY = 20
+IMU_CORRUPT_EVERY = 50
 
 
 class UnknownFault(ValueError):
@@ -78,6 +91,10 @@ def inject(name: str, servos: ServoFaults, stream: StreamFaults) -> None:
         stream.stalled = True
     elif name == "imu-garbage":
         stream.garbage_probability = 0.2
+    elif name == "servo-late":
+        servos.late_every = SERVO_LATE_EVERY
+    elif name == "imu-corrupt-line":
+        stream.corrupt_every = IMU_CORRUPT_EVERY
     else:
         raise UnknownFault(f"no fault {name!r}; faults: {', '.join(FAULTS)}")
 
@@ -90,6 +107,8 @@ def active(servos: ServoFaults, stream: StreamFaults) -> list[str]:
         "servo-stalled": 2 in servos.stalled,
         "imu-stalled": stream.stalled,
         "imu-garbage": stream.garbage_probability > 0,
+        "servo-late": servos.late_every > 0,
+        "imu-corrupt-line": stream.corrupt_every > 0,
     }
     return [name for name, set_ in on.items() if set_]
 

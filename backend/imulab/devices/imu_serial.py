@@ -44,6 +44,7 @@ class SerialImu:
         self._buffer = bytearray()  # read from the port, not yet split into lines
         self._last_us: int | None = None
         self._wraps = 0
+        self._skipped_since_good = 0  # corrupt lines since the last good one (not lost)
 
     @property
     def sample_rate_hz(self) -> float:
@@ -62,6 +63,7 @@ class SerialImu:
                 line = decode(raw[start:] if start >= 0 else raw)
             except LineError:
                 self.corrupt_lines += 1
+                self._skipped_since_good += 1
                 continue
             return sample_from_counts(
                 self._seconds(line.t_us), line.acc, line.gyro, line.mag_ak8963, line.temp
@@ -111,7 +113,9 @@ class SerialImu:
             gap = (t_us - self._last_us) % WRAP_US
             expected = 1e6 / self._rate
             if gap > 1.5 * expected:
-                self.dropped_lines += round(gap / expected) - 1
+                missing = round(gap / expected) - 1
+                self.dropped_lines += max(0, missing - self._skipped_since_good)
+        self._skipped_since_good = 0
         self._last_us = t_us
         return (self._wraps * WRAP_US + t_us) / 1e6
 

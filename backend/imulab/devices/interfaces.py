@@ -64,6 +64,11 @@ class ServoBus(Protocol):
         """temperature_c (°C), voltage_v (V) and load (signed share of the torque limit)."""
         ...
 
+    def retries(self, servo_id: int) -> int:
+        """Transactions with this servo asked again (a status packet missed or corrupt)
+        since the bus was opened."""
+        ...
+
 
 class ImuStream(Protocol):
     """The IMU's sample stream, in order; read() blocks until the next line arrives."""
@@ -89,6 +94,17 @@ class ImuStream(Protocol):
     @property
     def bytes_read(self) -> int:
         """Bytes of the lines handed out so far (0 for a stream made in-process)."""
+        ...
+
+    @property
+    def corrupt_lines(self) -> int:
+        """Lines skipped since the stream opened: garbled, cut short or failing their
+        checksum."""
+        ...
+
+    @property
+    def dropped_lines(self) -> int:
+        """Lines that never arrived since the stream opened (gaps in the sensor time)."""
         ...
 
     def backlog_mark(self) -> int:

@@ -263,10 +263,13 @@ class JointHealth(Open):
     voltage_v: float
     load: float
     q_deg: float
+    retries: int = Field(description="status packets asked for again since the rig connected")
 
 
 class ServoHealth(Out):
     joints: list[JointHealth]
+    imu_corrupt_lines: int = Field(description="IMU lines skipped as corrupt since connecting")
+    imu_dropped_lines: int = Field(description="IMU lines that never arrived since connecting")
 
 
 class JogGoal(Out):

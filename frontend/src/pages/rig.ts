@@ -104,14 +104,16 @@ async function refreshPorts(): Promise<void> {
 async function refreshHealth(): Promise<void> {
   if (!shared.connected || shared.sweepActive || !isVisible()) return;
   try {
-    const { joints } = await api.health();
+    const { joints, imu_corrupt_lines, imu_dropped_lines } = await api.health();
     fillTable(
       $<HTMLTableElement>("health"),
       joints.map((j) => ({
         key: j.joint,
-        cells: [j.joint, String(j.servo_id), `${j.q_deg.toFixed(1)}°`, `${j.temperature_c.toFixed(0)} °C`, `${j.voltage_v.toFixed(1)} V`, `${(100 * j.load).toFixed(0)} %`],
+        cells: [j.joint, String(j.servo_id), `${j.q_deg.toFixed(1)}°`, `${j.temperature_c.toFixed(0)} °C`, `${j.voltage_v.toFixed(1)} V`, `${(100 * j.load).toFixed(0)} %`, String(j.retries)],
       })),
     );
+    // transient faults ridden out since connecting: a count that keeps growing is a cable
+    $("health-link").textContent = `since connecting: ${joints.reduce((n, j) => n + j.retries, 0)} servo status packets asked for again, ${imu_corrupt_lines} corrupt IMU lines skipped, ${imu_dropped_lines} lost`;
     const hot = joints.filter((j) => j.temperature_c >= HOT_C);
     setStatus("health-status", hot.length ? `${hot.map((j) => j.joint).join(", ")} running hot: let it cool before a sweep` : "", hot.length ? "error" : "ok");
     $("health-time").textContent = `read ${new Date().toLocaleTimeString()}`;

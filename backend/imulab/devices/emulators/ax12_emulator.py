@@ -2,7 +2,8 @@
 
 The control table is backed by the simulator's servo physics; PING, READ, WRITE and
 SYNC WRITE are answered as the e-manual describes, with the status error bits. Faults can
-be injected while it runs (no reply, corrupted checksums, error bits, a stalled servo).
+be injected while it runs (no reply, corrupted checksums, late replies, error bits, a
+stalled servo).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class Ax12Emulator(PtyDevice):
         self.faults = ServoFaults()
         self._buffer = bytearray()
         self._rng = random.Random(seed)
+        self.status_packets = 0
         self.start()
 
     # --- the control table -----------------------------------------------------------------
@@ -78,8 +80,11 @@ class Ax12Emulator(PtyDevice):
         chk = checksum(body)
         if self._rng.random() < self.faults.corrupt_probability:
             chk ^= 0x5A
+        self.status_packets += 1
         if self.faults.response_delay_s > 0:
             time.sleep(self.faults.response_delay_s)
+        if self.faults.late_every and self.status_packets % self.faults.late_every == 0:
+            time.sleep(self.faults.late_by_s)
         self._write(b"\xff\xff" + body + bytes([chk]))
 
     def _handle(self, servo_id: int, instruction: int, params: bytes) -> None:

@@ -81,6 +81,7 @@ class SimImu:
         self._drift = drift if drift is not None and drift.active else None
         self._next_index = int(np.ceil(clock.now() * sample_rate_hz))
         self.dropped_lines = 0
+        self.corrupt_lines = 0
         self.faults = StreamFaults()  # what an operator rehearses (the Rig page's faults)
 
     @property
@@ -112,9 +113,9 @@ class SimImu:
         if self.faults.stalled or self.faults.unplugged:
             self.clock.sleep(STALL_S)  # a reader waits this long before it gives up
             raise DeviceError(stall_message())
-        if self.faults.garbage_probability and self._rng.random() < self.faults.garbage_probability:
-            self._next_index += 1  # the line arrived corrupted: the reader skips it
-            self.dropped_lines += 1
+        if self._arrives_corrupt():
+            self._next_index += 1  # the reader skips it
+            self.corrupt_lines += 1
         now = self.clock.now()
         t = self._next_index / self._rate
         if now - t > MAX_BACKLOG_S:  # nobody read for a while: the oldest lines were lost
@@ -126,6 +127,14 @@ class SimImu:
             self.clock.sleep(t - now)
         self._next_index += 1
         return self._counts_at(t)
+
+    def _arrives_corrupt(self) -> bool:
+        """Whether the next line arrives garbled (the faults an operator rehearses)."""
+        faults = self.faults
+        every = faults.corrupt_every
+        if every and (self._next_index + 1) % every == 0:
+            return True
+        return bool(faults.garbage_probability) and self._rng.random() < faults.garbage_probability
 
     def truth_at(self, t: float) -> tuple[Arr, Arr, Arr]:
         """(specific force in g, angular rate in deg/s, field in µT), all in the box frame."""

@@ -28,6 +28,8 @@ RING_DEG_PER_DPS = 0.002
 SIM_TEMPERATURE_C = 34.0
 SIM_SUPPLY_V = 12.0
 SERVO_TO_DIE_HEAT = 4.0  # a servo warms this many times more than the IMU it heats
+# What a late status packet costs the bus: the driver's wait for it, its backoff, the retry.
+LATE_RETRY_S = 0.05
 
 
 def speed_units_per_s(speed_unit: int) -> float:
@@ -114,11 +116,18 @@ class SimServoBus:
         self.gear_play_deg = GEAR_PLAY_DEG
         self.random_play = False  # each stop leaves the play anywhere (drawn per move)
         self.heat_at: Callable[[float], float] = lambda t: 0.0  # the IMU's rise from the servos, °C
+        self._retries = {sid: 0 for sid in start_units}
+        self._transactions = 0
 
     def _servo(self, servo_id: int) -> _SimServo:
         """The servo a bus transaction reaches, or the fault a real bus would report."""
         if servo_id in self.faults.silent:
             raise DeviceError(f"servo {servo_id} {NO_ANSWER}")
+        self._transactions += 1
+        if self.faults.late_every and self._transactions % self.faults.late_every == 0:
+            # its status packet came after the driver stopped waiting: asked again, once
+            self.clock.sleep(LATE_RETRY_S)
+            self._retries[servo_id] = self._retries.get(servo_id, 0) + 1
         try:
             servo = self._servos[servo_id]
         except KeyError:
@@ -162,6 +171,9 @@ class SimServoBus:
 
     def is_moving(self, servo_id: int) -> bool:
         return self.clock.now() < self._servo(servo_id).segment.t_stop
+
+    def retries(self, servo_id: int) -> int:
+        return self._retries.get(servo_id, 0)
 
     def health(self, servo_id: int) -> dict[str, float]:
         """A 12 V bench supply; a holding servo runs warmer and more loaded than a free one."""
