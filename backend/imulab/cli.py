@@ -19,10 +19,11 @@ from imulab.calibration.contract import (
 from imulab.calibration.fit import DEFAULT_METHOD, METHODS
 from imulab.calibration.poses import FitError
 from imulab.commands.acquisition import cmd_plan_check, cmd_plan_optimize, cmd_ports, cmd_sweep
-from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_import
+from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit
 from imulab.commands.fusion import cmd_orientation
 from imulab.commands.learning import cmd_predict, cmd_train
 from imulab.commands.noise import cmd_noise
+from imulab.commands.ros import add_mcap_parser, add_rosbag_options, cmd_import_any
 from imulab.commands.serve import cmd_serve
 from imulab.devices.faults import FAULTS, NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
@@ -137,9 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     fitp.set_defaults(func=cmd_fit)
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
-    imp.add_argument("format", choices=["imu-tk", "imucal"])
+    imp.add_argument("format", choices=["imu-tk", "imucal", "rosbag"])
     imp.add_argument(
-        "inputs", nargs="+", help="imu-tk: ACC.mat GYRO.mat; imucal: SESSION.csv SECTIONS.json"
+        "inputs",
+        nargs="+",
+        help="imu-tk: ACC.mat GYRO.mat; imucal: SESSION.csv SECTIONS.json; rosbag: BAG",
     )
     imp.add_argument("--acc-counts-per-g", type=float, default=CountsToUnits.acc_counts_per_g)
     imp.add_argument("--gyro-counts-per-dps", type=float, default=CountsToUnits.gyro_counts_per_dps)
@@ -150,8 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="imu-tk: the capture's units (default: found from gravity at rest and the turns)",
     )
     imp.add_argument("--sampling-hz", type=float, default=102.4, help="imucal session rate")
+    add_rosbag_options(imp)
     imp.add_argument("--out", required=True, help="sweep CSV to write")
-    imp.set_defaults(func=cmd_import)
+    imp.set_defaults(func=cmd_import_any)
 
     app = sub.add_parser("apply", help="calibrate a sweep CSV's sensor columns")
     app.add_argument("calibration", help="calibration JSON")
@@ -250,6 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--out", help="write the plan as TOML here")
     opt.add_argument("--json", action="store_true", help="print plan and checks as JSON")
     opt.set_defaults(func=cmd_plan_optimize)
+
+    add_mcap_parser(sub)
 
     ports = sub.add_parser("ports", help="list serial ports and their stable names")
     ports.add_argument("--json", action="store_true")
