@@ -19,6 +19,7 @@ from imulab.server.routes import (
     meta,
     plans,
     rig,
+    ros,
     runs,
     sweeps,
     trainings,
@@ -57,7 +58,7 @@ def create_app(settings: ServerSettings) -> FastAPI:
 
     app = FastAPI(title="imulab", version=__version__, lifespan=lifespan)
     install_error_handlers(app)
-    for routes in (meta, rig, plans, sweeps, runs, uploads, calibrations, jobs, trainings):
+    for routes in (meta, rig, plans, sweeps, runs, ros, uploads, calibrations, jobs, trainings):
         app.include_router(routes.router)
     app.include_router(streams.router)
     app.include_router(viser_proxy.router)
