@@ -566,6 +566,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/runs/rosbag": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Import Rosbag
+         * @description A ROS bag (the request body) imported as a new run, as `imulab import rosbag` does:
+         *     its IMU, magnetometer and thermometer topics (the only one of each type unless named).
+         */
+        post: operations["import_rosbag_api_runs_rosbag_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/runs/{run_id}": {
         parameters: {
             query?: never;
@@ -639,6 +660,28 @@ export interface paths {
          *     `wait: false` it is the job at once (202).
          */
         post: operations["fit_run_api_runs__run_id__fit_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/runs/{run_id}/mcap": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Run Mcap
+         * @description The run as MCAP for Foxglove: raw and calibrated readings, joints, the rig's transform
+         *     tree, the fused orientation with its σ, the poses as events. `calibration` names one of
+         *     the run's calibrations (default: its latest, if it has one).
+         */
+        get: operations["run_mcap_api_runs__run_id__mcap_get"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -3796,6 +3839,40 @@ export interface operations {
             };
         };
     };
+    import_rosbag_api_runs_rosbag_post: {
+        parameters: {
+            query?: {
+                filename?: string;
+                imu_topic?: string | null;
+                mag_topic?: string | null;
+                temp_topic?: string | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RunView"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     get_run_api_runs__run_id__get: {
         parameters: {
             query?: never;
@@ -3921,6 +3998,37 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["JobView"];
                 };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    run_mcap_api_runs__run_id__mcap_get: {
+        parameters: {
+            query?: {
+                calibration?: string | null;
+            };
+            header?: never;
+            path: {
+                run_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
             /** @description Validation Error */
             422: {

@@ -103,6 +103,7 @@ async function showCalibration(): Promise<void> {
   setLink("download-header", `/api/calibrations/${id}/export?format=c-header`, `${id}.h`);
   setLink("download-imucal", `/api/calibrations/${id}/export?format=imucal`, `${id}.imucal.json`);
   setLink("download-px4", `/api/calibrations/${id}/export?format=px4-params`, `${id}.params`);
+  setLink("download-mcap", `/api/runs/${selectedRun}/mcap?calibration=${encodeURIComponent(id)}`, `${selectedRun}.mcap`);
   try {
     const truth = await truthOf(selectedRun);
     const cal = await api.calibration(id);
@@ -174,6 +175,7 @@ async function selectRun(id: string, selectCal?: string, compare?: string): Prom
   noiseRun(id);
   $("runs").querySelectorAll("tr[data-key]").forEach((tr) => tr.classList.toggle("selected", (tr as HTMLElement).dataset.key === id));
   setLink("download-csv", `/api/runs/${id}/csv`, `${id}.csv`);
+  setLink("download-mcap", `/api/runs/${id}/mcap`, `${id}.mcap`);
   $<HTMLButtonElement>("fit").disabled = false;
   $<HTMLButtonElement>("fit-compare").disabled = false;
   calibrations = await api.calibrations(id);
@@ -236,6 +238,23 @@ async function fitRun(methods: string[]): Promise<void> {
   }
 }
 
+/** A ROS bag (a ROS 1 .bag or a zipped ROS 2 bag folder) imported as a new run. */
+async function importBag(input: HTMLInputElement): Promise<void> {
+  const file = input.files?.[0];
+  input.value = "";
+  if (!file) return;
+  setStatus("fit-status", `importing ${file.name}…`);
+  try {
+    const response = await fetch(`/api/runs/rosbag?filename=${encodeURIComponent(file.name)}`, { method: "POST", body: file });
+    const data = await response.json();
+    if (!response.ok) throw new Error(`${response.status}: ${typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)}`);
+    setStatus("fit-status", `${file.name} imported as run ${(data as Run).id}`, "ok");
+    await refreshRuns((data as Run).id);
+  } catch (err) {
+    setStatus("fit-status", errorText(err), "error");
+  }
+}
+
 export function initResultsPage(methods: string[]): void {
   initNoisePanel();
   initThermalPanel();
@@ -251,6 +270,7 @@ export function initResultsPage(methods: string[]): void {
   for (const id of ["runs-rig", "runs-device"]) $(id).addEventListener("change", () => void refreshRuns());
   $("fit").addEventListener("click", () => void fitRun([$<HTMLSelectElement>("method").value]));
   $("fit-compare").addEventListener("click", () => void fitRun(["seed", "full"]));
+  $("import-bag").addEventListener("change", (e) => void importBag(e.target as HTMLInputElement));
   $("cal-select").addEventListener("change", () => void showCalibration());
   $("cal-compare").addEventListener("change", () => void showCalibration());
   $("activate-live").addEventListener("click", () => {
