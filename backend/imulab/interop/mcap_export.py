@@ -39,7 +39,7 @@ from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 
 Arr = NDArray[np.float64]
-FRAMES = ("world", "base", "link1", "link2", "imu")
+FRAMES = ("world", "base", "link1", "link2", "imu", "imu_fused")
 JOINTS = ("joint1", "joint2")
 _VEC = {"type": "object", "properties": {a: {"type": "number"} for a in "xyz"}}
 IMU_READING_SCHEMA = {
@@ -122,17 +122,21 @@ def _reading(
     return out
 
 
-def transform(t_ns: int, parent: str, child: str, T_parent_child: Arr) -> fg.FrameTransform:
-    """A foxglove FrameTransform from a 4×4 T_parent_child (child's pose in the parent)."""
-    x, y, z, w = Rotation.from_matrix(T_parent_child[:3, :3]).as_quat()
-    p = T_parent_child[:3, 3]
+def transform(t_ns: int, parent: str, child: str, p: Arr, q_xyzw: Arr) -> fg.FrameTransform:
+    """A foxglove FrameTransform: the child's origin `p` and orientation `q_xyzw`
+    (R_parent_child) in the parent."""
     return fg.FrameTransform(
         timestamp=_stamp(t_ns),
         parent_frame_id=parent,
         child_frame_id=child,
         translation=fg.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-        rotation=fg.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
+        rotation=_quaternion(q_xyzw),
     )
+
+
+def _quaternion(q_xyzw: Arr) -> fg.Quaternion:
+    x, y, z, w = (float(c) for c in q_xyzw)
+    return fg.Quaternion(x=x, y=y, z=z, w=w)
 
 
 def rig_chain(kinematics: RigKinematics, q_deg: Arr, T_tool_imu: Arr) -> list[tuple[str, Arr]]:
@@ -142,6 +146,42 @@ def rig_chain(kinematics: RigKinematics, q_deg: Arr, T_tool_imu: Arr) -> list[tu
     T_base_1, T_base_tool = kinematics.link_transforms(float(q_deg[0]), float(q_deg[1]))
     T_1_tool = np.linalg.inv(T_base_1) @ T_base_tool
     return [("base", T_world_base), ("link1", T_base_1), ("link2", T_1_tool), ("imu", T_tool_imu)]
+
+
+FRAME_TREE = (
+    ("world", "base"),
+    ("base", "link1"),
+    ("link1", "link2"),
+    ("link2", "imu"),
+    ("world", "imu_fused"),
+)
+
+
+def frame_poses(
+    data: SweepData,
+    kinematics: RigKinematics,
+    mounts: dict[int, Arr],
+    R_world_fused: Arr | None,
+) -> tuple[Arr, Arr]:
+    """Per row, each FRAME_TREE edge's child origin (n, 5, 3) and orientation (n, 5, 4: x, y,
+    z, w) in its parent; NaN where unknown (no joint angles, no fusion). The fused frame sits
+    where the rig holds the IMU (at the origin without joints). One batched conversion to
+    quaternions: scipy's per-matrix call costs a millisecond."""
+    n = len(data)
+    T = np.full((n, len(FRAME_TREE), 4, 4), np.nan)
+    for i in np.flatnonzero(np.isfinite(data.q_deg).all(axis=1)):
+        chain = rig_chain(kinematics, data.q_deg[i], mounts[int(data.mount[i])])
+        T[i, :4] = [T_parent_child for _, T_parent_child in chain]
+    if R_world_fused is not None:
+        T_world_imu = T[:, 0] @ T[:, 1] @ T[:, 2] @ T[:, 3]
+        T[:, 4] = np.eye(4)
+        T[:, 4, :3, :3] = R_world_fused
+        T[:, 4, :3, 3] = np.nan_to_num(T_world_imu[:, :3, 3], nan=0.0)
+    known = np.isfinite(T[:, :, 0, 0])
+    quat = np.full((n, len(FRAME_TREE), 4), np.nan)
+    if known.any():
+        quat[known] = Rotation.from_matrix(T[known][:, :3, :3]).as_quat()
+    return T[:, :, :3, 3], quat
 
 
 def _mounts(cal: Calibration | None, rig: RigConfig, data: SweepData) -> dict[int, Arr]:
@@ -210,6 +250,7 @@ def write_run_mcap(
     has_cmd = np.asarray(np.isfinite(data.q_cmd_deg).all(axis=1))
     mounts = _mounts(cal, rig, data)
     starts = _pose_spans(data, t_ns)
+    origin, quat = frame_poses(data, kinematics, mounts, None if fused is None else fused[0])
     for i in range(len(data)):
         t = int(t_ns[i])
         pose, mount, temp = int(data.pose[i]), int(data.mount[i]), float(data.temp_c[i])
@@ -223,25 +264,17 @@ def write_run_mcap(
         if calibrated is not None:
             acc, gyro, mag = (c[i] for c in calibrated)
             channels.write("/imu/calibrated", t, _reading(t, acc, gyro, mag, temp, pose, mount))
-        tfs = []
-        T_world_imu = None
+        tfs = [
+            transform(t, parent, child, origin[i, k], quat[i, k])
+            for k, (parent, child) in enumerate(FRAME_TREE)
+            if np.isfinite(quat[i, k, 0])
+        ]
         if has_joints[i]:
-            q = data.q_deg[i]
-            channels.write("/joints", t, _joints(t, q))
-            chain = rig_chain(kinematics, q, mounts[mount])
-            parents = ("world", "base", "link1", "link2")
-            tfs = [transform(t, p, c, T) for p, (c, T) in zip(parents, chain, strict=True)]
-            T_world_imu = np.linalg.multi_dot([T for _, T in chain])
+            channels.write("/joints", t, _joints(t, data.q_deg[i]))
         if has_cmd[i]:
             channels.write("/joints/commanded", t, _joints(t, data.q_cmd_deg[i]))
         if fused is not None:
-            R, sigma = fused[0][i], float(fused[1][i])
-            T_world_fused = np.eye(4)  # placed where the rig holds the IMU, if it does
-            if T_world_imu is not None:
-                T_world_fused[:3, 3] = T_world_imu[:3, 3]
-            T_world_fused[:3, :3] = R
-            tfs.append(transform(t, "world", "imu_fused", T_world_fused))
-            _write_orientation(channels, t, T_world_fused, sigma)
+            _write_orientation(channels, t, origin[i, 4], quat[i, 4], float(fused[1][i]))
         if tfs:
             channels.write("/tf", t, fg.FrameTransforms(transforms=tfs))
         if progress is not None and (i + 1) % 10_000 == 0:
@@ -258,12 +291,12 @@ def _joints(t_ns: int, q_deg: Arr) -> fg.JointStates:
     return fg.JointStates(timestamp=_stamp(t_ns), joints=joints)
 
 
-def _write_orientation(channels: _Channels, t_ns: int, T_world_imu: Arr, sigma_deg: float) -> None:
-    x, y, z, w = Rotation.from_matrix(T_world_imu[:3, :3]).as_quat()
-    p = T_world_imu[:3, 3]
+def _write_orientation(
+    channels: _Channels, t_ns: int, p: Arr, q_xyzw: Arr, sigma_deg: float
+) -> None:
     pose = fg.Pose(
         position=fg.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-        orientation=fg.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
+        orientation=_quaternion(q_xyzw),
     )
     channels.write(
         "/orientation", t_ns, fg.PoseInFrame(timestamp=_stamp(t_ns), frame_id="world", pose=pose)

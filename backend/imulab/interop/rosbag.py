@@ -8,8 +8,10 @@ instead, and the notes say so. The magnetometer and the thermometer are interpol
 IMU's sample times. The still intervals become poses (`static_detection.label_poses`, as the
 imu_tk import does); joint columns stay empty.
 
-The bag is streamed: each message is decoded, reduced to its few numbers and dropped, so
-memory holds ~100 bytes a sample (float64 columns), not the bag's messages.
+The bag is streamed: each message is decoded, reduced to its few numbers (compact float64
+columns) and dropped; rosbags' reading stays flat. What grows is the capture itself, about
+0.6 kB a sample at the peak (the columns, the still-interval detection's windows and the
+SweepData): a 20 min, 100 Hz bag (65 MB) peaks at 230 MB, a 2 min one at 165 MB.
 """
 
 from __future__ import annotations
