@@ -54,7 +54,7 @@ def write_bag(
     folder: Path,
     kind: Kind,
     *,
-    stamps: Literal["header", "zero"] = "header",
+    stamps: Literal["header", "zero", "coarse"] = "header",  # coarse: at 50 ms, repeating
     field_scale: float = 1e-6,  # µT → T; 1e-2 writes gauss by mistake
     imu_topic: str = "/imu/data_raw",
     extra_imu_topic: str | None = None,
@@ -76,7 +76,8 @@ def write_bag(
         writer = Ros2Writer(path, version=9, storage_plugin=plugin)
 
     def header(ns: int, frame: str) -> Any:
-        sec, nanosec = divmod(ns if stamps == "header" else 0, 10**9)
+        stamp_ns = {"header": ns, "zero": 0, "coarse": ns // 50_000_000 * 50_000_000}[stamps]
+        sec, nanosec = divmod(stamp_ns, 10**9)
         stamp = T(sec=sec, nanosec=nanosec)
         return H(seq=0, stamp=stamp, frame_id=frame) if kind == "ros1" else H(stamp, frame)
 
@@ -232,12 +233,13 @@ def test_a_swept_bag_gives_the_same_ellipsoid_calibration_as_its_csv(
         np.testing.assert_allclose(b.matrix, a.matrix, rtol=1e-6, atol=1e-9)
 
 
-def test_zero_header_stamps_are_said_and_the_bag_time_used(
-    short: SweepData, tmp_path: Path
+@pytest.mark.parametrize(("stamps", "said"), [("zero", "zero"), ("coarse", "repeated")])
+def test_zero_or_repeated_header_stamps_are_said_and_the_bag_time_used(
+    stamps: Literal["zero", "coarse"], said: str, short: SweepData, tmp_path: Path
 ) -> None:
-    source = write_bag(short, tmp_path, "mcap", stamps="zero")
+    source = write_bag(short, tmp_path, "mcap", stamps=stamps)
     result = read_rosbag(source)
-    assert any("header stamps not used" in n and "zero" in n for n in result.notes)
+    assert any("header stamps not used" in n and said in n for n in result.notes), result.notes
     np.testing.assert_allclose(result.data.t, short.t, atol=1e-9)
 
 
