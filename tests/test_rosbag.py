@@ -59,6 +59,8 @@ def write_bag(
     imu_topic: str = "/imu/data_raw",
     extra_imu_topic: str | None = None,
     with_imu: bool = True,
+    mag_every: int = 1,  # the magnetometer on every k-th IMU sample …
+    mag_delay_ns: int = 0,  # … stamped this much later
 ) -> Path:
     """The capture as a bag of sensor_msgs/Imu, MagneticField and (where the capture has a
     temperature) Temperature messages, each stamped EPOCH + t; returns what to import."""
@@ -113,7 +115,10 @@ def write_bag(
                     cov,
                 )
                 writer.write(conn, ns, serialize(msg))
-            writer.write(mag, ns, serialize(Mag(header(ns, "imu_link"), V(*field[i]), cov)))
+            if i % mag_every == 0:
+                mag_ns = ns + mag_delay_ns
+                msg = Mag(header(mag_ns, "imu_link"), V(*field[i]), cov)
+                writer.write(mag, mag_ns, serialize(msg))
             if temp is not None:
                 msg = Temp(header(ns, "imu_link"), float(data.temp_c[i]), 0.0)
                 writer.write(temp, ns, serialize(msg))
@@ -227,6 +232,12 @@ def test_a_swept_bag_gives_the_same_ellipsoid_calibration_as_its_csv(
     np.testing.assert_array_equal(bag.pose, csv.pose)  # the same still intervals
     np.testing.assert_allclose(bag.gyro_dps, csv.gyro_dps, rtol=1e-8, atol=1e-9)
     from_bag = ellipsoid_fit(out)
+    if kind == "mcap":  # and it feeds the fusion: every sample's orientation with its σ
+        track = tmp_path / "track.csv"
+        cal = str(out.with_suffix(".cal.json"))
+        assert main(["orientation", str(out), "--calibration", cal, "--out", str(track)]) == 0
+        table = np.loadtxt(track, delimiter=",", skiprows=1)
+        assert len(table) == len(bag) and np.isfinite(table[:, 5]).all()
     for sensor in ("accelerometer", "gyroscope", "magnetometer"):
         a, b = getattr(handheld_calibration, sensor), getattr(from_bag, sensor)
         np.testing.assert_allclose(b.bias, a.bias, rtol=1e-6, atol=1e-9)
@@ -241,6 +252,28 @@ def test_zero_or_repeated_header_stamps_are_said_and_the_bag_time_used(
     result = read_rosbag(source)
     assert any("header stamps not used" in n and said in n for n in result.notes), result.notes
     np.testing.assert_allclose(result.data.t, short.t, atol=1e-9)
+
+
+def test_the_magnetometer_is_matched_to_the_imu_samples_by_time(
+    short: SweepData, tmp_path: Path
+) -> None:
+    # a field that changes linearly, f(t), on every other IMU sample, each stamped 3 ms late:
+    # the magnetometer reads g(s) = f(s − 3 ms), and at the IMU's times the import gives that
+    def f(t: np.ndarray) -> np.ndarray:
+        return np.array([20.0, -5.0, 30.0]) + np.outer(t, [1.0, -2.0, 0.5])
+
+    delay_s = 0.003
+    data = replace(short, mag_uT=f(short.t))
+    source = write_bag(data, tmp_path, "sqlite3", mag_every=2, mag_delay_ns=3_000_000)
+    result = read_rosbag(source)
+    got = result.data
+    last_s = short.t[(len(short) - 1) // 2 * 2] + delay_s  # the last field sample
+    # within a sample period outside the field's span the nearest field is held
+    inside = (got.t >= delay_s) & (got.t <= last_s)
+    assert inside.sum() >= len(short) - 3
+    np.testing.assert_allclose(got.mag_uT[inside], f(got.t[inside] - delay_s), atol=1e-9)
+    assert len(got) >= len(short) - 2  # at most the samples past the last field's span
+    assert any("matched by time" in n for n in result.notes)
 
 
 def test_with_no_topic_named_the_only_one_is_taken_and_several_are_listed(
