@@ -14,6 +14,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from scipy.spatial.transform import Rotation
+from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
 from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
 from imulab.calibration.contract import Calibration
@@ -22,6 +24,10 @@ from imulab.cli import main
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings
+
+from .conftest import local_client
 
 FOXGLOVE_TOPICS = {
     "/joints": "foxglove.JointStates",
@@ -177,3 +183,31 @@ def test_the_fused_orientation_agrees_with_the_rig_at_rest_and_carries_its_sigma
         np.testing.assert_allclose(np.diag(cov)[3:], np.radians(sigma) ** 2 / 3, rtol=1e-5)
         assert 0 < sigma < 5
     assert np.median(errors) < 1.0, errors  # the rig's world frame is the fusion's
+
+
+def test_the_live_stream_reaches_a_foxglove_client_on_loopback(tmp_path: Path) -> None:
+    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=None, foxglove_port=0)
+    with local_client(create_app(settings)) as client:
+        bridge = client.app.state.imulab.foxglove  # type: ignore[attr-defined]
+        connected = client.post("/api/rig/connect", json={"kind": "sim", "seed": 0, "speed": 5})
+        assert connected.status_code == 200, connected.text
+        url = f"ws://127.0.0.1:{bridge.port}"
+        with connect(url, subprotocols=[Subprotocol("foxglove.sdk.v1")], open_timeout=10) as ws:
+            advertised: dict[str, int] = {}
+            while not {"/imu/raw", "/joints", "/tf"} <= advertised.keys():
+                message = json.loads(ws.recv(timeout=10))
+                if message["op"] == "advertise":
+                    advertised |= {c["topic"]: c["id"] for c in message["channels"]}
+            subscribe = [{"id": 1, "channelId": advertised["/imu/raw"]}]
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": subscribe}))
+            while isinstance(frame := ws.recv(timeout=10), str):
+                pass  # control messages until the first sample
+        assert isinstance(frame, bytes) and frame[0] == 1  # messageData
+        assert int.from_bytes(frame[1:5], "little") == 1  # our subscription
+        reading = json.loads(frame[13:])
+        assert abs(np.linalg.norm([reading["acc_g"][a] for a in "xyz"]) - 1.0) < 0.2  # at rest
+        assert int.from_bytes(frame[5:13], "little") == (
+            reading["timestamp"]["sec"] * 10**9 + reading["timestamp"]["nsec"]
+        )
+    with pytest.raises(OSError):  # the server stops with the app
+        connect(url, open_timeout=5)

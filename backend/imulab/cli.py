@@ -279,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--viser-port", type=int, default=8081, help="port of the 3D view")
     serve.add_argument("--no-3d", action="store_true", help="do not start the 3D view")
     serve.add_argument(
+        "--foxglove-port", type=int, help="stream the live data to Foxglove on this port (loopback)"
+    )
+    serve.add_argument(
         "--token-file",
         help="file holding the access token (required off 127.0.0.1; or set IMULAB_TOKEN)",
     )

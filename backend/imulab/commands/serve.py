@@ -53,6 +53,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         rig_config=Path(args.rig_config) if args.rig_config else None,
         frontend_dir=Path(args.frontend) if args.frontend else default_frontend(),
         viser_port=None if args.no_3d else args.viser_port,
+        foxglove_port=args.foxglove_port,
         token=read_token(args),
         allowed_hosts=tuple(h.strip() for h in allowed if h.strip()),
         max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),

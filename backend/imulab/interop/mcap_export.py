@@ -109,7 +109,7 @@ def _vec(v: Arr) -> dict[str, float]:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
 
 
-def _reading(
+def imu_reading(
     t_ns: int, acc: Arr, gyro: Arr, mag: Arr, temp: float, pose: int, mount: int
 ) -> dict[str, Any]:
     sec, nsec = divmod(t_ns, 1_000_000_000)
@@ -259,20 +259,20 @@ def write_run_mcap(
         channels.write(
             "/imu/raw",
             t,
-            _reading(t, data.acc_g[i], data.gyro_dps[i], data.mag_uT[i], temp, pose, mount),
+            imu_reading(t, data.acc_g[i], data.gyro_dps[i], data.mag_uT[i], temp, pose, mount),
         )
         if calibrated is not None:
             acc, gyro, mag = (c[i] for c in calibrated)
-            channels.write("/imu/calibrated", t, _reading(t, acc, gyro, mag, temp, pose, mount))
+            channels.write("/imu/calibrated", t, imu_reading(t, acc, gyro, mag, temp, pose, mount))
         tfs = [
             transform(t, parent, child, origin[i, k], quat[i, k])
             for k, (parent, child) in enumerate(FRAME_TREE)
             if np.isfinite(quat[i, k, 0])
         ]
         if has_joints[i]:
-            channels.write("/joints", t, _joints(t, data.q_deg[i]))
+            channels.write("/joints", t, joint_states(t, data.q_deg[i]))
         if has_cmd[i]:
-            channels.write("/joints/commanded", t, _joints(t, data.q_cmd_deg[i]))
+            channels.write("/joints/commanded", t, joint_states(t, data.q_cmd_deg[i]))
         if fused is not None:
             _write_orientation(channels, t, origin[i, 4], quat[i, 4], float(fused[1][i]))
         if tfs:
@@ -283,7 +283,7 @@ def write_run_mcap(
     return summary
 
 
-def _joints(t_ns: int, q_deg: Arr) -> fg.JointStates:
+def joint_states(t_ns: int, q_deg: Arr) -> fg.JointStates:
     joints = [
         fg.JointState(name=name, position=float(np.radians(q)))
         for name, q in zip(JOINTS, q_deg, strict=True)

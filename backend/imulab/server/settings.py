@@ -23,6 +23,7 @@ class ServerSettings:
     rig_config: Path | None = None
     frontend_dir: Path | None = None
     viser_port: int | None = 8081  # None: no 3D view
+    foxglove_port: int | None = None  # the live stream for Foxglove (loopback); None: none
     token: str | None = None
     max_upload_bytes: int = 64 * 1024 * 1024
     connect_rig: str | None = None  # a rig back-end to connect at start-up

@@ -13,6 +13,7 @@ from imulab.jobs import JobRegistry
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, RigGeometry, load_rig_config
 from imulab.server.fitting import Fitter
+from imulab.server.foxglove_live import FoxgloveLive
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
 from imulab.server.live_view import LiveSample, LiveView
@@ -61,6 +62,11 @@ class AppState:
             RigScene("127.0.0.1", settings.viser_port) if settings.viser_port is not None else None
         )
         self.view = LiveView(self.live, self.documents, self.scene)
+        self.foxglove = (
+            FoxgloveLive(self.live, self.rig_config, settings.foxglove_port)
+            if settings.foxglove_port is not None
+            else None
+        )
         self.session: RigSession | None = None
         # The calibration the live stream applies (id, calibration), if one is active.
         self.active_calibration: tuple[str, Calibration] | None = None
@@ -153,4 +159,6 @@ class AppState:
         self.fitter.close()
         if self.scene is not None:
             self.scene.close()
+        if self.foxglove is not None:
+            self.foxglove.close()
         self.storage.close()
