@@ -317,6 +317,12 @@ def test_bad_bags_get_one_line_and_exit_2(
     assert main(["import", "rosbag", str(bag), "--imu-topic", "/imu/mag", "--out", out]) == 2
     _one_error_line(capsys, "/imu/mag carries sensor_msgs/msg/MagneticField, not")
 
+    bare = tmp_path / "d" / "copied.mcap"  # a ROS 2 storage file without its metadata.yaml
+    bare.parent.mkdir()
+    bare.write_bytes(write_bag(data, tmp_path / "e", "mcap").read_bytes())
+    assert main(["import", "rosbag", str(bare), "--out", out]) == 2
+    _one_error_line(capsys, "metadata.yaml")
+
     gauss = write_bag(data, tmp_path / "c", "mcap", field_scale=1e-2)
     assert main(["import", "rosbag", str(gauss), "--out", out]) == 2
     _one_error_line(capsys, "written in gauss", "tesla")
