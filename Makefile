@@ -67,6 +67,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_time_to_accuracy.py
 	$(BIN)/python bench/bench_rig.py
 	$(BIN)/python bench/bench_noise.py
+	$(BIN)/python bench/bench_cli_start.py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

@@ -139,6 +139,26 @@ def test_transient_faults_are_ridden_out_and_counted(
     assert np.all(np.diff(data.t) > 0)
 
 
+def test_the_command_line_starts_without_the_heavy_libraries() -> None:
+    """--version and --help import neither numpy, scipy, pydantic, SQLAlchemy nor torch: a
+    command imports what it needs when it runs (bench/bench_cli_start.py times it)."""
+    probe = (
+        "import argparse, sys\n"
+        "from imulab.cli import build_parser\n"
+        "parser = build_parser()\n"
+        "parser.format_help()\n"
+        "sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))\n"
+        "assert len(sub.choices) > 12\n"
+        "for command in sub.choices.values():\n"
+        "    command.format_help()\n"
+        "heavy = ('numpy', 'scipy', 'pydantic', 'sqlalchemy', 'torch', 'fastapi', 'rosbags')\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & set(heavy)))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]", done.stdout
+
+
 def test_a_database_that_does_not_answer_is_one_line(tmp_path: Path) -> None:
     exe = Path(sys.executable).with_name("imulab")
     url = "postgresql+psycopg://lab:secret@127.0.0.1:1/imulab"

@@ -9,50 +9,48 @@ import sys
 from collections.abc import Sequence
 
 from imulab import __version__
-from imulab.acquisition.plans import PlanError
-from imulab.acquisition.sweep_csv import (
-    SweepCsvError,
-)
-from imulab.calibration.contract import (
-    CalibrationError,
-)
-from imulab.calibration.fit import DEFAULT_METHOD, METHODS
-from imulab.calibration.poses import FitError
-from imulab.commands.acquisition import cmd_plan_check, cmd_plan_optimize, cmd_ports, cmd_sweep
-from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit
-from imulab.commands.fusion import cmd_orientation
-from imulab.commands.learning import cmd_predict, cmd_train
-from imulab.commands.noise import cmd_noise
-from imulab.commands.ros import add_mcap_parser, add_rosbag_options, cmd_import_any
-from imulab.commands.serve import cmd_serve
-from imulab.devices.faults import FAULTS, NotInjectable, UnknownFault
-from imulab.devices.interfaces import DeviceError
-from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
-from imulab.interop.imu_tk import CountsToUnits
-from imulab.interop.units import UNIT_CHOICES
-from imulab.learning.model_file import ModelError
-from imulab.noise.capture import NoiseError
-from imulab.rig.config import RigConfigError
-from imulab.server.settings import SettingsError
-from imulab.storage import StorageError
+from imulab.calibration.method_names import DEFAULT_METHOD, METHOD_NAMES
+from imulab.commands.lazy import lazy
+from imulab.commands.ros_arguments import add_mcap_parser, add_rosbag_options
+from imulab.devices.faults import FAULTS
+from imulab.devices.registry import rig_kinds
+from imulab.interop.unit_choices import UNIT_CHOICES, CountsToUnits
 
 log = logging.getLogger("imulab")
-USER_ERRORS = (
-    PlanError,
-    SweepCsvError,
-    FitError,
-    CalibrationError,
-    RigConfigError,
-    UnknownRigError,
-    RigSettingsError,
-    DeviceError,
-    SettingsError,
-    ModelError,
-    StorageError,
-    UnknownFault,
-    NotInjectable,
-    NoiseError,
-)
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """The errors that are the user's to mend: one line, exit status 2 (imported once a
+    command runs, which has imported their modules already)."""
+    from imulab.acquisition.plans import PlanError
+    from imulab.acquisition.sweep_csv import SweepCsvError
+    from imulab.calibration.contract import CalibrationError
+    from imulab.calibration.poses import FitError
+    from imulab.devices.faults import NotInjectable, UnknownFault
+    from imulab.devices.interfaces import DeviceError
+    from imulab.devices.registry import RigSettingsError, UnknownRigError
+    from imulab.learning.model_file import ModelError
+    from imulab.noise.capture import NoiseError
+    from imulab.rig.config import RigConfigError
+    from imulab.server.settings import SettingsError
+    from imulab.storage import StorageError
+
+    return (
+        PlanError,
+        SweepCsvError,
+        FitError,
+        CalibrationError,
+        RigConfigError,
+        UnknownRigError,
+        RigSettingsError,
+        DeviceError,
+        SettingsError,
+        ModelError,
+        StorageError,
+        UnknownFault,
+        NotInjectable,
+        NoiseError,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -113,11 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
         "ends a CLI sweep, a transient one (servo-late, imu-corrupt-line) is ridden out",
     )
     sweep.add_argument("--out", required=True, help="sweep CSV to write")
-    sweep.set_defaults(func=cmd_sweep)
+    sweep.set_defaults(func=lazy("acquisition", "cmd_sweep"))
 
     fitp = sub.add_parser("fit", help="fit a calibration from sweep CSVs")
     fitp.add_argument("sweeps", nargs="+", help="sweep CSV file(s), fitted jointly")
-    fitp.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHODS))
+    fitp.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHOD_NAMES))
     fitp.add_argument("--rig-config", help="rig config TOML the sweeps ran on (default: seed)")
     fitp.add_argument("--out", required=True, help="calibration JSON to write")
     fitp.add_argument("--device", help="the IMU's name, kept in the calibration (its history)")
@@ -137,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the biases' polynomial order in temperature (default: the rig config's, auto: "
         "from the sweep's span; 0 ignores the temp column)",
     )
-    fitp.set_defaults(func=cmd_fit)
+    fitp.set_defaults(func=lazy("calibration", "cmd_fit"))
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
     imp.add_argument("format", choices=["imu-tk", "imucal", "rosbag"])
@@ -157,13 +155,13 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--sampling-hz", type=float, default=102.4, help="imucal session rate")
     add_rosbag_options(imp)
     imp.add_argument("--out", required=True, help="sweep CSV to write")
-    imp.set_defaults(func=cmd_import_any)
+    imp.set_defaults(func=lazy("ros", "cmd_import_any"))
 
     app = sub.add_parser("apply", help="calibrate a sweep CSV's sensor columns")
     app.add_argument("calibration", help="calibration JSON")
     app.add_argument("sweep", help="sweep CSV with raw readings")
     app.add_argument("--out", required=True, help="calibrated CSV (same columns) to write")
-    app.set_defaults(func=cmd_apply)
+    app.set_defaults(func=lazy("calibration", "cmd_apply"))
 
     exp = sub.add_parser("export", help="a calibration or network for firmware or another tool")
     exp.add_argument("calibration", help="calibration JSON or trained model")
@@ -174,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--px4-gyro-id", type=int, default=0, help="px4-params: TC_G0_ID")
     exp.add_argument("--rig-config", help="rig config TOML (a network header wraps angles)")
     exp.add_argument("--out", required=True)
-    exp.set_defaults(func=cmd_export)
+    exp.set_defaults(func=lazy("calibration", "cmd_export"))
 
     noise = sub.add_parser("noise", help="the IMU's noise from a static capture (Allan)")
     noise.add_argument("capture", help="a static capture (imulab sweep --plan static)")
@@ -183,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--json", help="write the whole report (per axis, the curves) here; - prints it"
     )
     noise.add_argument("--rostopic", default="/imu0", help="the imu.yaml's rostopic")
-    noise.set_defaults(func=cmd_noise)
+    noise.set_defaults(func=lazy("noise", "cmd_noise"))
 
     tr = sub.add_parser("train", help="train a network from sweeps to joint angles")
     tr.add_argument("sweeps", nargs="+", help="sweep CSV file(s)")
@@ -196,14 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", help="torch device (default: cuda when present, else cpu)")
     tr.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     tr.add_argument("--out", required=True, help="model file (JSON) to write")
-    tr.set_defaults(func=cmd_train)
+    tr.set_defaults(func=lazy("learning", "cmd_train"))
 
     pr = sub.add_parser("predict", help="joint angles from a model or a calibration")
     pr.add_argument("model", help="trained model, or a full-method calibration JSON")
     pr.add_argument("sweep", help="sweep CSV (its joint columns are ignored)")
     pr.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
     pr.add_argument("--out", required=True, help="CSV with q1, q2 per input row")
-    pr.set_defaults(func=cmd_predict)
+    pr.set_defaults(func=lazy("learning", "cmd_predict"))
 
     ori = sub.add_parser("orientation", help="score fused orientation against the rig's")
     ori.add_argument("sweep", help="sweep CSV with joint angles (moving rows included)")
@@ -220,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     ori.add_argument(
         "--out", help="write every sample's fused orientation (Kalman filter) and its 1σ as CSV"
     )
-    ori.set_defaults(func=cmd_orientation)
+    ori.set_defaults(func=lazy("fusion", "cmd_orientation"))
 
     plan = sub.add_parser("plan", help="plans: check one before anything moves")
     plan_sub = plan.add_subparsers(dest="plan_command", required=True)
@@ -241,7 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument(
         "--warmup-tau", type=float, default=300.0, help="the warm-up's time constant, s"
     )
-    check.set_defaults(func=cmd_plan_check)
+    check.set_defaults(func=lazy("acquisition", "cmd_plan_check"))
 
     opt = plan_sub.add_parser(
         "optimize", help="the best plan for a rig time, or the shortest for an accuracy"
@@ -255,13 +253,13 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--noise", help="the IMU's measured noise model, else the datasheet's")
     opt.add_argument("--out", help="write the plan as TOML here")
     opt.add_argument("--json", action="store_true", help="print plan and checks as JSON")
-    opt.set_defaults(func=cmd_plan_optimize)
+    opt.set_defaults(func=lazy("acquisition", "cmd_plan_optimize"))
 
     add_mcap_parser(sub)
 
     ports = sub.add_parser("ports", help="list serial ports and their stable names")
     ports.add_argument("--json", action="store_true")
-    ports.set_defaults(func=cmd_ports)
+    ports.set_defaults(func=lazy("acquisition", "cmd_ports"))
 
     serve = sub.add_parser("serve", help="start the web server")
     serve.add_argument("--host", default="127.0.0.1")
@@ -310,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--servo-port", help="the real rig's servo bus (else IMULAB_SERVO_PORT, else the config)"
     )
     serve.add_argument("--imu-port", help="the real rig's IMU (else IMULAB_IMU_PORT, or config)")
-    serve.set_defaults(func=cmd_serve)
+    serve.set_defaults(func=lazy("serve", "cmd_serve"))
     return parser
 
 
@@ -323,7 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
-    except USER_ERRORS as exc:
+    except user_errors() as exc:
         log.error("error: %s", exc)
         return 2
     except KeyboardInterrupt:

@@ -14,6 +14,7 @@ import numpy as np
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
 from imulab.calibration.contract import Calibration, NoiseModel
+from imulab.calibration.method_names import DEFAULT_METHOD, METHOD_NAMES
 from imulab.calibration.methods.ellipsoid import fit_ellipsoid
 from imulab.calibration.methods.full import fit_full
 from imulab.calibration.methods.seed import fit_seed
@@ -31,7 +32,7 @@ def _seed(data: SweepData, stats: PoseStats, rig: RigConfig) -> tuple[Calibratio
 
 
 METHODS: dict[str, Method] = {"full": fit_full, "seed": _seed, "ellipsoid": fit_ellipsoid}
-DEFAULT_METHOD = "full"
+assert tuple(METHODS) == METHOD_NAMES  # the command line's list, kept apart from the code
 NEEDS_MAGNETOMETER = ("full", "seed")
 
 

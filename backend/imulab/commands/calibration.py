@@ -28,8 +28,9 @@ from imulab.calibration.contract import (
 from imulab.calibration.fit import fit, source_entry
 from imulab.calibration.quality import describe_gates
 from imulab.interop.calibration_exports import c_header, imucal_json, px4_thermal_params
-from imulab.interop.imu_tk import CountsToUnits, read_imu_tk
+from imulab.interop.imu_tk import read_imu_tk
 from imulab.interop.imucal import import_imucal
+from imulab.interop.unit_choices import CountsToUnits
 from imulab.interop.units import parse_units
 from imulab.learning.model_file import ModelError, NetworkModel, parse_model
 from imulab.learning.network_exports import c_header as net_c_header

@@ -13,25 +13,11 @@ from imulab.acquisition.sweep_csv import Row, SweepData, read_sweep_csv, write_s
 from imulab.calibration.contract import load_calibration
 from imulab.commands.calibration import cmd_import
 from imulab.interop.mcap_export import write_run_mcap_file
-from imulab.interop.rosbag import NO_TOPIC, RosbagError, read_rosbag
+from imulab.interop.rosbag import RosbagError, read_rosbag
 from imulab.rig.config import load_rig_config
 
 log = logging.getLogger("imulab")
 CHUNK_ROWS = 50_000
-
-
-def add_rosbag_options(imp: argparse.ArgumentParser) -> None:
-    """`imulab import rosbag BAG`'s options, on the import command's parser."""
-    for sensor, kind in (
-        ("imu", "sensor_msgs/Imu"),
-        ("mag", "sensor_msgs/MagneticField"),
-        ("temp", "sensor_msgs/Temperature"),
-    ):
-        none = f"; {NO_TOPIC}: leave its columns empty" if sensor != "imu" else ""
-        imp.add_argument(
-            f"--{sensor}-topic",
-            help=f"rosbag: the {kind} topic (default: the bag's only one{none})",
-        )
 
 
 def cmd_import_any(args: argparse.Namespace) -> int:
@@ -68,16 +54,6 @@ def chunked_rows(data: SweepData, chunk: int = CHUNK_ROWS) -> Iterator[Row]:
         keep = np.zeros(len(data), dtype=bool)
         keep[start : start + chunk] = True
         yield from data.select(keep).rows()
-
-
-def add_mcap_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """`imulab mcap RUN.csv [--calibration CAL.json] --out run.mcap`."""
-    mc = sub.add_parser("mcap", help="a run as MCAP for Foxglove (readings, joints, 3D rig)")
-    mc.add_argument("sweep", help="sweep CSV")
-    mc.add_argument("--calibration", help="calibration JSON: calibrated readings, fitted mounts")
-    mc.add_argument("--rig-config", help="rig config TOML the sweep ran on (default: seed)")
-    mc.add_argument("--out", required=True, help="MCAP file to write")
-    mc.set_defaults(func=cmd_mcap)
 
 
 def cmd_mcap(args: argparse.Namespace) -> int:

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from imulab.devices.interfaces import RigBackend
-from imulab.rig.config import RigConfig
+
+if TYPE_CHECKING:  # the command line lists the back-ends without loading a config's types
+    from imulab.rig.config import RigConfig
 
 
 class UnknownRigError(ValueError):

@@ -18,18 +18,11 @@ from numpy.typing import NDArray
 
 from imulab.acquisition.sweep_csv import Row, SweepCsvError, SweepData
 from imulab.calibration.static_detection import label_poses
+from imulab.interop.unit_choices import CountsToUnits
 from imulab.interop.units import Units, detect_units, to_g_and_dps, uniform_times
 
 Arr = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class CountsToUnits:
-    """Nominal conversion of unsigned 16-bit counts."""
-
-    zero_counts: float = 32768.0
-    acc_counts_per_g: float = 4096.0  # an Xsens MTx: ±5 g over the ADC's 16 bits ≈ 4100
-    gyro_counts_per_dps: float = 109.2  # ±300 °/s over 16 bits
+NOMINAL_COUNTS = CountsToUnits()
 
 
 def _read_matrix(path: str | Path, what: str) -> Arr:
@@ -58,7 +51,7 @@ class Imported:
 def read_imu_tk(
     acc_path: str | Path,
     gyro_path: str | Path,
-    counts: CountsToUnits = CountsToUnits(),
+    counts: CountsToUnits = NOMINAL_COUNTS,
     units: Units | None = None,
 ) -> Imported:
     """Sweep rows (COLUMNS order) from imu_tk's two files, sampled at the same times;
@@ -83,7 +76,7 @@ def read_imu_tk(
 
 
 def import_imu_tk(
-    acc_path: str | Path, gyro_path: str | Path, counts: CountsToUnits = CountsToUnits()
+    acc_path: str | Path, gyro_path: str | Path, counts: CountsToUnits = NOMINAL_COUNTS
 ) -> list[Row]:
     """Sweep rows from imu_tk's two files, their units found from the data."""
     return read_imu_tk(acc_path, gyro_path, counts).rows

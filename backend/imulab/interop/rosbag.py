@@ -32,6 +32,7 @@ from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
 from imulab.acquisition.sweep_csv import SweepCsvError, SweepData
 from imulab.calibration.static_detection import label_poses
+from imulab.interop.rosbag_names import NO_TOPIC
 from imulab.interop.units import G_MPS2, uniform_times
 
 Arr = NDArray[np.float64]
@@ -40,7 +41,6 @@ MAG_TYPE = "sensor_msgs/msg/MagneticField"
 TEMP_TYPE = "sensor_msgs/msg/Temperature"
 TESLA_TO_UT = 1e6
 MAX_FIELD_UT = 1000.0  # 20× Earth's field: beyond it the values are in another unit
-NO_TOPIC = "none"  # --mag-topic none: the bag has several, use none
 # What can go wrong inside a damaged bag: rosbags' own errors, and those its storages raise
 # before rosbags wraps them (a cut-off sqlite page, an mcap record past the end).
 BAG_ERRORS: tuple[type[Exception], ...] = (

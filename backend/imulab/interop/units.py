@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.static_detection import still_intervals
+from imulab.interop.unit_choices import UNIT_CHOICES
 
 Arr = NDArray[np.float64]
 AccUnits = Literal["counts", "g", "m/s2"]
@@ -31,7 +32,6 @@ G_MPS2 = 9.80665
 GRAVITY_TOLERANCE = 0.3  # |a| at rest within 30 % of 1 g in a unit: that unit
 MIN_TURN_DEG = 10.0  # a transition that turns gravity less says little about the scale
 MAX_RESIDUAL_DEG = 15.0  # the right hypothesis predicts the next gravity direction this well
-UNIT_CHOICES = ("auto", "counts", "g,deg/s", "g,rad/s", "m/s2,deg/s", "m/s2,rad/s")
 
 
 class UnitsError(SweepCsvError):

@@ -13,7 +13,7 @@ from pydantic import Field
 
 from imulab.acquisition.sweep_csv import write_rows
 from imulab.calibration.contract import parse_calibration
-from imulab.calibration.fit import DEFAULT_METHOD
+from imulab.calibration.method_names import DEFAULT_METHOD
 from imulab.interop.kalibr import imu_yaml, report_json
 from imulab.jobs import JobView
 from imulab.noise.capture import DATASHEET_DENSITY, NoiseReport, analyse_capture
