@@ -14,6 +14,7 @@ import numpy as np
 from imulab import __version__
 from imulab.acquisition.sweep_csv import SweepData, concat
 from imulab.calibration.contract import Calibration, NoiseModel
+from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.methods.ellipsoid import fit_ellipsoid
 from imulab.calibration.methods.full import fit_full
 from imulab.calibration.methods.seed import fit_seed
@@ -97,7 +98,8 @@ def _gates_of(
     if mag is not None and field is None:
         field = float(np.median(np.linalg.norm(mag, axis=1)))
     figures = residual_figures(acc, mag, field)
-    return {"residuals": figures, "quality": gates(figures, rig.gates)}
+    gyro = gyro_moves(data, cal, rig.fit.joint_noise_deg, rig)
+    return {"residuals": figures, "quality": gates(figures, rig.gates, gyro)}
 
 
 def _refuse_dead_channels(data: SweepData) -> None:

@@ -115,6 +115,23 @@ def fit_gyro_static(
     )
 
 
+def unwrapped_rotvec_deg(dR: Arr, near_deg: Arr) -> Arr:
+    """(n, 3) each rotation dR[k] as the rotation vector (deg) of the turn nearest near_deg[k].
+
+    A rotation matrix knows its angle only modulo 360°: scipy's rotation vector is the turn
+    of at most 180°, but a joint that turns 240° one way ends where a 120° turn the other way
+    would. A single joint's turn about its axis n by φ is equally φ n + 360° k n; the k whose
+    vector is nearest the gyroscope's own integral (within a few % of the truth) is the turn
+    the rig made."""
+    theta = np.degrees(Rotation.from_matrix(dR).as_rotvec())
+    angle = np.linalg.norm(theta, axis=1, keepdims=True)
+    axis = theta / np.where(angle > 0, angle, 1.0)
+    turns = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
+    options = theta[:, None, :] + 360.0 * turns[None, :, None] * axis[:, None, :]
+    best = np.argmin(np.linalg.norm(options - near_deg[:, None, :], axis=2), axis=1)
+    return np.asarray(options[np.arange(len(theta)), best], dtype=np.float64)
+
+
 def moves(data: SweepData) -> list[tuple[int, int, slice]]:
     """(pose before, pose after, rows from the last static sample before to the first after)."""
     pose = data.pose
@@ -140,12 +157,15 @@ def fit_gyro(
     joint_noise_deg: float,
     thermal: ThermalDesign | None = None,
     lower_unseen_orders: bool = True,
+    joint_gain_std: float = 0.0,
 ) -> GyroSolution:
     """The whole gyroscope model.
 
     acc_cal_of: calibrated acceleration per static pose (stats order); acc_cal_rows: the
     same for every row of `data`; R_world_imu: the rig's IMU orientation per pose index;
-    thermal: the bias's temperature polynomial to fit (its order may come down).
+    thermal: the bias's temperature polynomial to fit (its order may come down);
+    joint_gain_std: σ of the joints' gains (the rig fit's): each move's rotation is the
+    joint's turn times its gain, so that σ is a floor under the matrix's diagonal.
     """
     static = fit_gyro_static(stats, acc_cal_of, thermal, lower_unseen_orders)
     bias, bias_std, K, K_std = static.bias, static.bias_std, static.K, static.K_std
@@ -163,7 +183,7 @@ def fit_gyro(
         rate = data.gyro_dps[rows] - bias_rows[rows] - acc_cal_rows[rows] @ K.T
         W.append(np.sum(rate[1:] * np.diff(data.t[rows])[:, None], axis=0))
         dR.append(R_world_imu[p_a].T @ R_world_imu[p_b])
-    theta = np.degrees(Rotation.from_matrix(np.array(dR)).as_rotvec()) if dR else np.zeros((0, 3))
+    theta = unwrapped_rotvec_deg(np.array(dR), np.array(W)) if dR else np.zeros((0, 3))
     M = np.eye(3)
     M_std = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
     residual_deg: float | None = None
@@ -181,7 +201,7 @@ def fit_gyro(
         # The rotation axes in the IMU frame are known only as well as the joint angles,
         # and that error (gear play, offsets) is shared by many moves instead of averaging
         # out: it is a floor under the misalignment terms' uncertainty.
-        floor = np.radians(joint_noise_deg) * (1 - np.eye(3))
+        floor = np.radians(joint_noise_deg) * (1 - np.eye(3)) + joint_gain_std * np.eye(3)
         M_std = np.sqrt(M_std**2 + floor**2)
         residual_deg = sigma
     else:

@@ -139,7 +139,13 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
             or max(dq) < MIN_MOVE_DEG
         ):
             continue
-        W.append(np.degrees(Rotation.from_matrix(R_world_imu[a].T @ R_world_imu[b]).as_rotvec()))
+        theta = np.degrees(Rotation.from_matrix(R_world_imu[a].T @ R_world_imu[b]).as_rotvec())
+        angle = float(np.linalg.norm(theta))
+        if angle > 0 and max(dq) > 180.0:
+            # a turn past 180° reads as the shorter one the other way: the joint turned
+            # max(dq), so the rotation vector is the same axis, 360° − angle the other way
+            theta = theta * (angle - 360.0) / angle
+        W.append(theta)
     prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
     if not W:
         return prior
@@ -153,6 +159,32 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
     )
     floor = np.radians(rig.fit.joint_noise_deg) * (1 - np.eye(3))
     return np.sqrt(std**2 + floor**2)
+
+
+GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is determined
+GYRO_NAMES = [f"gyro M[{r},{c}]" for r in "xyz" for c in "xyz"]
+
+
+def gyro_observability(matrix_std: Arr) -> dict[str, Any]:
+    """The gyroscope matrix's elements the plan's single-joint moves determine (σ below
+    GYRO_DETERMINED of the datasheet's spread), in observability's shape."""
+    prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
+    loose = (np.asarray(matrix_std) > GYRO_DETERMINED * prior).ravel()
+    undetermined = [n for n, bad in zip(GYRO_NAMES, loose, strict=True) if bad]
+    return {"parameters": 9, "rank": 9 - len(undetermined), "undetermined": undetermined}
+
+
+def gyro_note(observability: dict[str, Any]) -> str | None:
+    """A warning where the plan's moves leave part of the gyroscope's matrix undetermined."""
+    missing = observability["undetermined"]
+    if not missing:
+        return None
+    return (
+        f"warning: the gyroscope's {', '.join(missing)} stay undetermined (at the "
+        "datasheet's ±3 %/±2 %): the plan's single-joint moves turn the IMU about too few "
+        "axes in its frame (q1-only moves turn it about one at a fixed q2). Add q2 moves, "
+        "and q1 moves at several q2 on each mount"
+    )
 
 
 def pose_times_s(plan: SweepPlan, rig: RigConfig) -> Arr:
@@ -250,6 +282,9 @@ def check_plan(
             "a bent bracket or a tilted table will show as IMU error"
         )
     gyro_bias_std = stats.gyro_noise_dps / np.sqrt(float(stats.n_samples.sum()) * 0.94)
+    gyro_matrix_std = _gyro_matrix_std(stats, rig, R_world_imu)
+    observability["gyroscope"] = gyro_observability(gyro_matrix_std)
+    notes.append(gyro_note(observability["gyroscope"]))
     thermal_report = None
     if warmup_c:
         thermal_report = {
@@ -280,7 +315,7 @@ def check_plan(
         "orientation_error_deg": predicted_error_deg(sol.cov, rig),
         "gyroscope": {
             "bias_std_dps": float(gyro_bias_std),
-            "matrix_std": _gyro_matrix_std(stats, rig, R_world_imu).tolist(),
+            "matrix_std": gyro_matrix_std.tolist(),
         },
         "observability": observability,
         "notes": [n for n in notes if n is not None],

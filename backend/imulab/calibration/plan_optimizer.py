@@ -27,6 +27,7 @@ from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.orientation_error import IMU_PARAMETERS
 from imulab.calibration.plan_check import (
+    GYRO_DETERMINED,
     check_plan,
     nominal_stats,
     planner_field,
@@ -146,7 +147,7 @@ def greedy(
     A = cands.sensitivity
     J = cands.jacobian
     taken = np.zeros(len(J), dtype=bool)
-    pose_key = cands.mount * 100000 + np.round(cands.q_deg[:, 0] * 10) * 100 + cands.q_deg[:, 1]
+    pose_key = _pose_keys(cands)
     chosen: list[int] = []
     spent = 0.0
     while len(chosen) < MAX_POSES:
@@ -178,6 +179,14 @@ def greedy(
     return Design(chosen, _figure(cov, A))
 
 
+def _pose_keys(cands: Candidates) -> NDArray[np.int64]:
+    """One integer per distinct (mount, q1, q2) of the candidates (their sample counts
+    aside), whatever the rig's joint ranges."""
+    poses = np.column_stack([cands.mount, np.round(cands.q_deg, 6)])
+    _, keys = np.unique(poses, axis=0, return_inverse=True)
+    return np.asarray(keys.ravel(), dtype=np.int64)
+
+
 def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
     """Each candidate's move from the nearest chosen pose of its mount along one joint (s)."""
     out = np.full(len(cands.mount), Q2_STEP_DEG / speed_dps)
@@ -194,10 +203,14 @@ def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
     return out
 
 
-def route(cands: Candidates, chosen: list[int]) -> list[PlanPose]:
+def route(
+    cands: Candidates, chosen: list[int], q1_range: tuple[float, float] | None = None
+) -> list[PlanPose]:
     """The chosen poses visited mount by mount in rows of equal q1 (q1-only moves between
     rows, q2-only moves within), each row entered where the last ended (a pose added there
-    where none was chosen, at the fewest samples)."""
+    where none was chosen, at the fewest samples). A mount with one row gets a second, a
+    q1 step towards the middle of `q1_range` (joint 1's limits; default the candidates')."""
+    lo, hi = q1_range or (float(cands.q_deg[:, 0].min()), float(cands.q_deg[:, 0].max()))
     out: list[PlanPose] = []
     for m in sorted({int(cands.mount[i]) for i in chosen}):
         mine = [i for i in chosen if cands.mount[i] == m]
@@ -207,7 +220,8 @@ def route(cands: Candidates, chosen: list[int]) -> list[PlanPose]:
             rows.setdefault(q1, {})[q2] = int(cands.samples[i])
         if len(rows) < MIN_ROWS:  # a second row: q1 moves for the gyroscope's matrix
             q1_existing, row = next(iter(rows.items()))
-            q1_next = q1_existing + Q1_STEP_DEG * (1 if q1_existing < 135 else -1)
+            middle = (lo + hi) / 2  # towards the middle: inside the range
+            q1_next = q1_existing + Q1_STEP_DEG * (1 if q1_existing < middle else -1)
             rows[q1_next] = {min(row): SAMPLE_OPTIONS[0]}
         q2_now: float | None = None
         for q1 in sorted(rows):
@@ -275,9 +289,6 @@ def optimize(
     )
 
 
-GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is determined
-
-
 class _Search:
     """One optimization's fixed parts: the rig, the grid's check, the coarse candidates."""
 
@@ -331,7 +342,7 @@ class _Search:
     def _plan(self, cands: Candidates, chosen: list[int]) -> SweepPlan:
         return SweepPlan(
             name=self.name,
-            poses=route(cands, chosen),
+            poses=route(cands, chosen, (self.rig.joints[0].min_deg, self.rig.joints[0].max_deg)),
             samples_per_pose=20,  # the default of poses that do not say (none here)
             speed_rpm=self.speed_rpm,
             settle_s=self.settle_s,
@@ -345,7 +356,7 @@ class _Search:
         missing = [
             name
             for sensor, obs in report["observability"].items()
-            if sensor != "rig"
+            if sensor not in ("rig", "gyroscope")  # the gyroscope's: below, on its diagonal
             for name in obs["undetermined"]
             if name not in grid.get(sensor, {}).get("undetermined", [])
         ]

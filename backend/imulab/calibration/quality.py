@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from imulab.calibration.gyro_gate import GyroMoves, gyro_gate
 from imulab.calibration.sphere import fibonacci_sphere
 from imulab.rig.config import QualityGates
 
@@ -64,8 +65,11 @@ def residual_figures(
     return figures
 
 
-def gates(figures: dict[str, float], thresholds: QualityGates) -> dict[str, Any]:
-    """Pass/fail per sensor, each check with its value and threshold."""
+def gates(
+    figures: dict[str, float], thresholds: QualityGates, gyro: GyroMoves | None = None
+) -> dict[str, Any]:
+    """Pass/fail per sensor, each check with its value and threshold; the gyroscope's where
+    `gyro` has its moves (calibration/gyro_gate.py: its limits come from the noise)."""
 
     def check(value: float, limit: float, at_least: bool = False) -> dict[str, Any]:
         ok = value >= limit if at_least else value <= limit
@@ -79,6 +83,8 @@ def gates(figures: dict[str, float], thresholds: QualityGates) -> dict[str, Any]
     out: dict[str, Any] = {
         "accelerometer": {"pass": all(c["pass"] for c in acc.values()), "checks": acc}
     }
+    if gyro is not None:
+        out["gyroscope"] = gyro_gate(gyro)
     if "mag_fit_error_percent" not in figures:
         return out
     mag = {
@@ -103,6 +109,8 @@ GATE_WORDS = {
     "variance_percent": ("variance", "%"),
     "wobble_percent": ("wobble", "%"),
     "dip_spread_deg": ("dip spread", "°"),
+    "move_error_deg_rms": ("move error RMS", "°"),
+    "move_error_deg_worst": ("worst move error", "°"),
 }
 
 
@@ -117,6 +125,16 @@ def describe_gates(quality: dict[str, Any]) -> list[str]:
                 below = "<" if name == "coverage_percent" else ">"
                 failed.append(f"{words} {c['value']:.3g} {unit} {below} {c['limit']:g} {unit}")
         state = "PASS" if verdict["pass"] else "FAIL: " + "; ".join(failed)
+        if sensor == "gyroscope":
+            rms, worst = (
+                verdict["checks"]["move_error_deg_rms"],
+                verdict["checks"]["move_error_deg_worst"],
+            )
+            state += (
+                f" ({verdict['moves']} moves against the {verdict['reference']}: "
+                f"{rms['value']:.2f}° RMS, worst {worst['value']:.2f}°; limits "
+                f"{rms['limit']:.2f}°, {worst['limit']:.2f}° from the noise)"
+            )
         if not verdict["checks"].get("coverage_percent", {"pass": True})["pass"]:
             state += " (the field's directions cover too little of the sphere: sweep more poses)"
         lines.append(f"{sensor}: {state}")

@@ -20,6 +20,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from imulab.acquisition.sweep_csv import SweepData
+from imulab.calibration import priors
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
@@ -245,6 +246,9 @@ def fit_ellipsoid(
     return cal, report
 
 
+DETERMINED_BELOW_PRIOR = 1.0  # a matrix element σ above the datasheet's spread: not determined
+
+
 def _gyroscope(
     data: SweepData, stats: PoseStats, acc_cal: Arr, notes: list[str], report: dict[str, Any]
 ) -> GyroCalibration:
@@ -263,9 +267,25 @@ def _gyroscope(
             "and misalignment; bias only (turns about the vertical do not count)"
         )
     else:
-        g_M, g_M_std = gyro_fit.matrix, gyro_fit.matrix_std.tolist()
         report["gyro_transitions_used"] = gyro_fit.transitions
         report["gyro_gravity_residual_deg_rms"] = gyro_fit.residual_deg
+        prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
+        loose = gyro_fit.matrix_std > DETERMINED_BELOW_PRIOR * prior
+        if loose.any():
+            # moves that tilt about one or two axes only (a rig's q2, say) leave the rest of
+            # the matrix to the solver's whim: say so rather than print it
+            g_M, g_M_std = np.eye(3), None
+            report["gyro_determined"] = False
+            worst = float(gyro_fit.matrix_std.max())
+            notes.append(
+                f"gyroscope not determined: its {int(loose.sum())} of 9 matrix elements the "
+                f"moves' tilts leave loose (σ up to {worst:.3g}, the datasheet's ±3 %/±2 % "
+                "is tighter); bias only, matrix left at identity. Tilt about all three axes "
+                "between still intervals, or use the full method on a rig sweep"
+            )
+        else:
+            g_M, g_M_std = gyro_fit.matrix, gyro_fit.matrix_std.tolist()
+            report["gyro_determined"] = True
     return GyroCalibration(
         unit="deg/s",
         bias=g_b.tolist(),

@@ -25,6 +25,7 @@ from imulab.calibration.contract import (
     uncalibrated_gyroscope,
 )
 from imulab.calibration.gyro_fit import GyroSolution, fit_gyro
+from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.observability import (
     MAG_ADVICE,
     describe,
@@ -219,16 +220,21 @@ def fit_full(
     up_expected = sol.up_imu
     field_expected = np.einsum("kji,j->ki", R_wi, sol.field_base)
     acc_cal_rows = (data.acc_g - sol.acc_bias_at(data.temp_c)) @ sol.acc_matrix.T
+    poses_of = {int(p): R_wi[i] for i, p in enumerate(stats.pose)}
     gyro = (
         fit_gyro(
             data,
             stats,
             acc_cal,
             acc_cal_rows,
-            {int(p): R_wi[i] for i, p in enumerate(stats.pose)},
+            poses_of,
             rig.fit.joint_noise_deg,
             thermal,
             lower_unseen_orders=asked == "auto",
+            joint_gain_std=max(
+                (float(s) for n, s in zip(sol.names, std, strict=True) if n.endswith(" gain")),
+                default=0.0,
+            ),
         )
         if data.has_gyroscope
         else None
@@ -362,7 +368,13 @@ def fit_full(
         "gyro_moves_used": gyro.moves_used if gyro is not None else 0,
         "chi2_per_dof": sol.chi2_per_dof,
         "residuals": figures,
-        "quality": gates(figures, rig.gates),
+        "quality": gates(
+            figures,
+            rig.gates,
+            gyro_moves(data, cal, rig.fit.joint_noise_deg, rig, poses_of)
+            if gyro is not None
+            else None,
+        ),
         "observability": observability,
         "notes": notes,
         # the figures the page and the CLI show for every method
