@@ -15,6 +15,7 @@ each entered by a q1-only move and swept in q2.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -187,6 +188,19 @@ def _pose_keys(cands: Candidates) -> NDArray[np.int64]:
     return np.asarray(keys.ravel(), dtype=np.int64)
 
 
+def reachable_bound_deg(cands: Candidates) -> float:
+    """A floor under any plan's predicted figure: every candidate pose at its most samples
+    at once (a plan visits each pose once, at one count, so its information is less)."""
+    keys = _pose_keys(cands)
+    most = np.zeros(len(keys), dtype=bool)
+    for key in np.unique(keys):
+        mine = np.flatnonzero(keys == key)
+        most[mine[np.argmax(cands.samples[mine])]] = True
+    J = cands.jacobian[most]
+    info = cands.prior_information + np.einsum("cki,ckj->ij", J, J)
+    return _figure(np.asarray(np.linalg.inv(info), dtype=np.float64), cands.sensitivity)
+
+
 def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
     """Each candidate's move from the nearest chosen pose of its mount along one joint (s)."""
     out = np.full(len(cands.mount), Q2_STEP_DEG / speed_dps)
@@ -261,9 +275,12 @@ def optimize(
     speed_rpm: float = SPEED_RPM,
     settle_s: float = SETTLE_S,
     name: str = "optimized",
+    progress: Callable[[float, str], None] | None = None,
 ) -> Optimized:
     """The plan within `budget_s` of rig time with the lowest predicted orientation error, or
-    (target_deg) the shortest whose predicted error is at most that."""
+    (target_deg) the shortest whose predicted error is at most that. `progress` is told the
+    fraction done (0..1) and a short phrase a few times along the way. A target below what
+    any plan of the candidates could reach is refused at once."""
     if (budget_s is None) == (target_deg is None):
         raise PlanError("give a rig-time budget or a target orientation error (one of them)")
     if budget_s is not None and not 0 < budget_s <= 48 * 3600:
@@ -272,13 +289,26 @@ def optimize(
         raise PlanError(f"a target of {target_deg:g}°: give a positive orientation error")
     if not 1 <= mounts <= len(rig.mounts):
         raise PlanError(f"rig {rig.name!r} defines {len(rig.mounts)} mount(s), not {mounts}")
+    report = progress or (lambda _fraction, _phrase: None)
+    report(0.0, "computing the candidate poses' information")
     fine = budget_s is None or budget_s > FINE_ABOVE_S  # enough time to visit every coarse pose
+    cands = candidates(rig, mounts, noise_model, fine=fine)
+    if target_deg is not None:
+        best = reachable_bound_deg(cands)
+        if target_deg < best:
+            raise PlanError(
+                f"a target of {target_deg:g}° is out of reach: no plan of up to {MAX_POSES} "
+                f"poses (48 h) on {mounts} mount(s) predicts less than about {best:.3g}° "
+                "(every candidate pose at the most samples); ask for that or more"
+            )
+    report(0.25, "checking the seed grid for comparison")
     search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name)
-    result, missing = search.run(
-        candidates(rig, mounts, noise_model, fine=fine), budget_s, target_deg
-    )
+    report(0.4, "choosing poses")
+    result, missing = search.run(cands, budget_s, target_deg)
     if result is not None:
+        report(1.0, "done")
         return result
+    report(0.7, "searching the shortest budget that determines the IMU")
     if budget_s is None:
         raise PlanError(f"no plan of up to {MAX_POSES} poses determines {', '.join(missing)}")
     shortest = search.shortest_budget(budget_s)
