@@ -85,7 +85,7 @@ def test_the_gyroscope_gate_passes_the_fit_and_fails_a_wrong_scale(
     wrong = cal.model_copy(deep=True)
     M = np.array(wrong.gyroscope.matrix)
     M[1, 1] *= 0.97  # the datasheet's ±3 %
-    wrong.gyroscope.matrix = M.tolist()  # type: ignore[assignment]
+    wrong.gyroscope.matrix = M.tolist()
     found = gyro_moves(data, wrong, rig_config.fit.joint_noise_deg, rig_config)
     assert found is not None
     rms_limit, worst_limit = found.limits()
