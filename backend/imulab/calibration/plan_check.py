@@ -161,15 +161,16 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
     return np.sqrt(std**2 + floor**2)
 
 
-GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is determined
+GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is well determined
+GYRO_UNDETERMINED = 0.5  # ... and one above this share of its prior is not determined at all
 GYRO_NAMES = [f"gyro M[{r},{c}]" for r in "xyz" for c in "xyz"]
 
 
 def gyro_observability(matrix_std: Arr) -> dict[str, Any]:
-    """The gyroscope matrix's elements the plan's single-joint moves determine (σ below
-    GYRO_DETERMINED of the datasheet's spread), in observability's shape."""
+    """The gyroscope matrix's elements the plan's single-joint moves leave undetermined (σ
+    above GYRO_UNDETERMINED of the datasheet's spread), in observability's shape."""
     prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
-    loose = (np.asarray(matrix_std) > GYRO_DETERMINED * prior).ravel()
+    loose = (np.asarray(matrix_std) > GYRO_UNDETERMINED * prior).ravel()
     undetermined = [n for n, bad in zip(GYRO_NAMES, loose, strict=True) if bad]
     return {"parameters": 9, "rank": 9 - len(undetermined), "undetermined": undetermined}
 
