@@ -9,6 +9,16 @@ the last refit's), and the measured held-out error (TRIAD over 500 orientations,
 parts). Then the adaptive refit's cost: the warm-started full fit on up to 200 poses, one
 core (target ≤ 0.1 s). Writes docs/images/time-to-accuracy.png.
 
+Beside TRIAD, what the operator sees (issue 24): the fused orientation (the rig config's
+filter, gyroscope included) on held-out motion, a second sweep of the same part on poses and
+moves the plan never visited, static and moving RMS against the rig's. Parts are judged on
+draws they were not designed on: each part's error draw across the datasheet's ranges (the
+simulator's seeds) and its noise 0.5–2× the datasheet's (log-uniform); per plan the median
+and 90th percentile over the parts, and the 90th percentile of each part's ratio to the
+seed grid's error on the same part.
+
+    PYTHONPATH=backend python bench/bench_time_to_accuracy.py [parts] [plan names, comma]
+
 Figures, not pass/fail; the machine is shared (timings are the best of 3).
 """
 
@@ -28,16 +38,18 @@ import numpy as np
 
 from imulab.acquisition.documents import Document, Replan
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import SweepPlan, resolve_plan
+from imulab.acquisition.plans import GridAxis, SweepPlan, resolve_plan
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.adaptive import adaptive_plan
+from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.plan_check import check_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.calibration.poses import PoseStats, pose_stats
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg
-from imulab.rig.config import load_rig_config
+from imulab.fusion.scoring import score
+from imulab.rig.config import RigConfig, load_rig_config
 
 FIELDS = ("pose", "mount", "q_deg", "acc_g", "gyro_dps", "mag_uT", "n_samples", "torque", "temp_c")
 
@@ -46,32 +58,69 @@ def first(stats: PoseStats, n: int) -> PoseStats:
     return replace(stats, **{k: getattr(stats, k)[:n] for k in FIELDS})
 
 
-def main(parts: int = 3) -> None:
+# Held-out motion: a grid between the quick grid's poses (other q1, q2 and moves).
+HELD_OUT = SweepPlan(
+    name="held-out",
+    q1=GridAxis(start_deg=20, stop_deg=250, step_deg=75),
+    q2=GridAxis(start_deg=15, stop_deg=285, step_deg=54),
+    samples_per_pose=10,
+    settle_s=0.5,
+    mounts=2,
+)
+
+
+def part(rig: RigConfig, seed: int) -> tuple[RigConfig, SimRig]:
+    """A part off the design's: its own error draw and noise 0.5–2× the datasheet's."""
+    scale = float(np.exp(np.random.default_rng([seed, 9]).uniform(np.log(0.5), np.log(2.0))))
+    config = rig.model_copy(
+        update={"simulator": rig.simulator.model_copy(update={"noise_scale": scale})}
+    )
+    return config, SimRig(config, seed=seed)
+
+
+def fused_deg(config: RigConfig, seed: int, cal: Calibration) -> tuple[float, float]:
+    """(static, moving) RMS of the fused orientation on held-out motion of the same part."""
+    sim = SimRig(config, seed=seed, run_seed=seed + 1000)
+    _, held = record(sim, config, HELD_OUT, "held out")
+    result = score({"cal": cal}, cal, held, config)["cal"]
+    return float(result["static"]["rms_deg"]), float(result["moving"]["rms_deg"])
+
+
+def _pct(values: list[float]) -> str:
+    return f"{np.median(values):7.3f} {np.percentile(values, 90):7.3f}"
+
+
+def main(parts: int = 3, only: set[str] | None = None) -> None:
     rig = load_rig_config()
     plans: list[tuple[str, SweepPlan | None, float | None, float | None]] = [
         ("seed grid", resolve_plan("seed", 2), None, None),
         ("quick grid", resolve_plan("quick", 2), None, None),
-        *[
-            (f"optimized {b:.0f} s", optimize(rig, budget_s=b).plan, None, None)
-            for b in (60, 150, 300)
-        ],
+        *[(f"optimized {b:.0f} s", None, float(b), None) for b in (60, 150, 300)],
         ("adaptive 150 s", None, 150.0, None),
         ("adaptive → 0.04°", None, 600.0, 0.04),
     ]
+    plans = [p for p in plans if only is None or p[0] in only]
     rows = []
     print(
-        f"{'plan':18s} {'poses':>6s} {'rig time':>9s} {'predicted':>10s} {'measured':>10s}"
-        "  per part"
+        f"{'plan':18s} {'poses':>6s} {'rig time':>9s} {'predicted':>10s} "
+        f"{'TRIAD med p90':>15s} {'fused static':>15s} {'fused moving':>15s}"
     )
+    per_part: dict[str, list[tuple[float, float, float]]] = {}
     for name, plan, budget, target in plans:
+        if plan is None and name.startswith("optimized"):
+            plan = optimize(rig, budget_s=budget).plan
         errors, times, predicted, poses = [], [], [], []
+        static, moving = [], []
         for seed in range(71, 71 + parts):
-            sim = SimRig(rig, seed=seed)
+            config, sim = part(rig, seed)
             docs: list[Document] = []
             run = plan if plan is not None else adaptive_plan(rig, budget or 0.0, target)
-            _, data = record(sim, rig, run, "bench", on_document=docs.append)
+            _, data = record(sim, config, run, "bench", on_document=docs.append)
             cal = fit([data], "full", rig=rig)
             errors.append(float(np.sqrt(np.mean(held_out_orientation_errors_deg(sim, cal) ** 2))))
+            s_deg, m_deg = fused_deg(config, seed, cal)
+            static.append(s_deg)
+            moving.append(m_deg)
             times.append(float(data.t[data.pose >= 0].max()))
             replans = [d for d in docs if isinstance(d, Replan)]
             predicted.append(
@@ -80,19 +129,27 @@ def main(parts: int = 3) -> None:
                 else check_plan(run, rig)["orientation_error_deg"]
             )
             poses.append(len(np.unique(data.pose[data.pose >= 0])))
+        per_part[name] = list(zip(errors, static, moving, strict=True))
         rms = float(np.sqrt(np.mean(np.square(errors))))
         rows.append((name, float(np.mean(times)), rms))
         print(
             f"{name:18s} {np.mean(poses):6.0f} {np.mean(times):8.0f}s {np.mean(predicted):9.4f}° "
-            f"{rms:9.4f}°  " + " ".join(f"{e:.4f}" for e in errors)
+            f"{_pct(errors)} {_pct(static)} {_pct(moving)}  fused worst "
+            f"{max(static):.3f}/{max(moving):.3f}°"
         )
         sys.stdout.flush()
-    seed_error = rows[0][2]
-    for name, t, e in rows[1:]:
-        print(
-            f"  {name:18s} {t / rows[0][1]:6.1%} of the seed grid's time, "
-            f"{e / seed_error:.2f}× its error"
-        )
+    if "seed grid" in per_part:
+        base = np.array(per_part["seed grid"])
+        for name, figures in per_part.items():
+            if name == "seed grid":
+                continue
+            p90 = np.percentile(np.array(figures) / base, 90, axis=0)
+            print(
+                f"  {name:18s} 90th percentile of its error / the seed grid's on the same "
+                f"part: TRIAD {p90[0]:.2f}×, fused static {p90[1]:.2f}×, moving {p90[2]:.2f}×"
+            )
+    if only is not None:
+        return
 
     # the adaptive sweep's refit: warm-started from the previous one, up to 200 poses
     sim = SimRig(rig, seed=5)
@@ -133,4 +190,7 @@ def main(parts: int = 3) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 3)
+    main(
+        int(sys.argv[1]) if len(sys.argv) > 1 else 10,
+        set(sys.argv[2].split(",")) if len(sys.argv) > 2 else None,
+    )

@@ -50,7 +50,8 @@ def first_spread(rig: RigConfig, plan_budget_s: float, mounts: int) -> list[Plan
     cands = candidates(rig, mounts)
     share = FIRST_SHARE * plan_budget_s / mounts
     mount0 = cands.subset(cands.mount == 0)
-    return route(mount0, greedy(mount0, rig.imu.sample_rate_hz, share, None).chosen)
+    chosen = greedy(mount0, rig.imu.sample_rate_hz, share, None).chosen
+    return route(mount0, chosen, (rig.joints[0].min_deg, rig.joints[0].max_deg))
 
 
 def adaptive_plan(
@@ -202,7 +203,8 @@ class AdaptivePlanner:
         for m in range(mount, self.mounts):  # this mount's share of the plan, else the next's
             chosen = [i for i in design.chosen if sub.mount[i] == m]
             if chosen:
-                batch = route(sub, chosen)
+                j1 = self.rig.joints[0]
+                batch = route(sub, chosen, (j1.min_deg, j1.max_deg))
                 poses = [
                     PlannedPose(
                         next_index + k, p.mount, p.q1_deg, p.q2_deg, samples=p.samples or 20

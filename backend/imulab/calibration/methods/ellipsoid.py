@@ -263,8 +263,8 @@ def _gyroscope(
     if gyro_fit is None:
         g_M, g_M_std = np.eye(3), None
         notes.append(
-            "gyroscope: too few tilting moves between still intervals for its scale "
-            "and misalignment; bias only (turns about the vertical do not count)"
+            "gyroscope not determined: too few tilting moves between still intervals for "
+            "its scale and misalignment; bias only (turns about the vertical do not count)"
         )
     else:
         report["gyro_transitions_used"] = gyro_fit.transitions
