@@ -103,6 +103,8 @@ def test_quality_gates_and_observability_of_a_two_mount_session(
 ) -> None:
     report = two_mounts[2].model_dump()["report"]
     assert report["quality"]["accelerometer"]["pass"] and report["quality"]["magnetometer"]["pass"]
+    gyro = report["quality"]["gyroscope"]  # every move integrated against the rig's rotation
+    assert gyro["pass"] and gyro["moves"] > 200 and gyro["reference"] == "rig"
     assert report["observability"]["accelerometer"]["undetermined"] == []
     assert report["observability"]["accelerometer"]["rank"] == 9
     assert report["gyro_moves_used"] > 200

@@ -128,8 +128,11 @@ def _sigma(model: NoiseModel | None, sensor: str, rig: RigConfig, datasheet: flo
     return datasheet if measured is None else measured
 
 
-def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
-    """σ of the gyroscope matrix from the plan's single-joint moves (linear model θ = M w)."""
+def _gyro_matrix_std(
+    stats: PoseStats, rig: RigConfig, R_world_imu: Arr, joint_gain_std: float = 0.0
+) -> Arr:
+    """σ of the gyroscope matrix from the plan's single-joint moves (linear model θ = M w),
+    with the fit's floors: the joints' noise off the diagonal, their gains' σ on it."""
     W = []
     for a, b in zip(range(len(stats) - 1), range(1, len(stats)), strict=True):
         dq = np.abs(stats.q_deg[b] - stats.q_deg[a])
@@ -157,7 +160,7 @@ def _gyro_matrix_std(stats: PoseStats, rig: RigConfig, R_world_imu: Arr) -> Arr:
             for i in range(3)
         ]
     )
-    floor = np.radians(rig.fit.joint_noise_deg) * (1 - np.eye(3))
+    floor = np.radians(rig.fit.joint_noise_deg) * (1 - np.eye(3)) + joint_gain_std * np.eye(3)
     return np.sqrt(std**2 + floor**2)
 
 
@@ -283,7 +286,8 @@ def check_plan(
             "a bent bracket or a tilted table will show as IMU error"
         )
     gyro_bias_std = stats.gyro_noise_dps / np.sqrt(float(stats.n_samples.sum()) * 0.94)
-    gyro_matrix_std = _gyro_matrix_std(stats, rig, R_world_imu)
+    gains = [float(v) for n, v in zip(sol.names, std, strict=True) if n.endswith(" gain")]
+    gyro_matrix_std = _gyro_matrix_std(stats, rig, R_world_imu, max(gains, default=0.0))
     observability["gyroscope"] = gyro_observability(gyro_matrix_std)
     notes.append(gyro_note(observability["gyroscope"]))
     thermal_report = None
