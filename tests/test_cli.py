@@ -106,7 +106,8 @@ def test_fit_prints_the_quality_gates_and_names_the_device_the_sweep_recorded(
         assert "magnetometer: FAIL: coverage" in err and "sweep more poses" in err, err
         cal = json.loads(out.read_text())
         assert cal["device"] == "sim-imu-8"  # as a server fit of the same run would say
-        assert set(cal["report"]["quality"]) == {"accelerometer", "magnetometer"}
+        assert set(cal["report"]["quality"]) == {"accelerometer", "gyroscope", "magnetometer"}
+        assert "quality gate, gyroscope: " in err and "moves against the rig" in err, err
 
 
 def test_a_rehearsed_fault_ends_a_cli_sweep_with_its_reason(

@@ -62,7 +62,9 @@ function qualityBadges(cal: Calibration): string {
       const checks = Object.entries(q.checks)
         .map(([name, c]) => `<li class="${c.pass ? "pass" : "fail"}">${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})</li>`)
         .join("");
-      return `<div class="gate ${q.pass ? "pass" : "fail"}" data-sensor="${sensor}"><strong>${sensor}: ${q.pass ? "PASS" : "FAIL"}</strong><ul>${checks}</ul></div>`;
+      // the gyroscope's gate: how many moves it integrated, against the rig or gravity
+      const moves = typeof q.moves === "number" ? ` (${q.moves} moves vs the ${q.reference === "gravity" ? "gravity" : "rig"})` : "";
+      return `<div class="gate ${q.pass ? "pass" : "fail"}" data-sensor="${sensor}"><strong>${sensor}: ${q.pass ? "PASS" : "FAIL"}${moves}</strong><ul>${checks}</ul></div>`;
     })
     .join("");
 }
