@@ -166,13 +166,14 @@ def test_pose_keys_tell_mounts_apart_at_any_angle(rig_config: RigConfig) -> None
     assert keys[0] != keys[1]
 
 
-def test_ellipsoid_on_a_rig_sweep_says_the_gyroscope_is_not_determined(
-    long_turns: tuple[SimRig, SweepData, Calibration], rig_config: RigConfig
+def test_ellipsoid_on_a_one_mount_rig_sweep_says_the_gyroscope_is_not_determined(
+    rig_config: RigConfig,
 ) -> None:
-    _, data, _ = long_turns
+    _, data = run_sim_sweep(rig_config, resolve_plan("quick", 1), seed=44)
     cal = fit([data], "ellipsoid", rig=rig_config)
     report = cal.model_dump()["report"]
-    # q2 turns tilt about one axis a mount: the rest of the matrix is the solver's whim
+    # one mount's q2 turns tilt about one axis: the rest of the matrix is the solver's whim
     assert any(n.startswith("gyroscope not determined") for n in report["notes"])
     np.testing.assert_array_equal(cal.gyroscope.matrix, np.eye(3))
+    assert report["gyro_determined"] is False
     assert report["quality"]["gyroscope"]["moves"] > 10  # and its gate still reports
