@@ -72,9 +72,18 @@ def _angle_deg(R: Arr) -> float:
 
 
 def _pose_means(data: SweepData, values: Arr) -> dict[int, Arr]:
-    return {
-        int(p): values[data.pose == p].mean(axis=0) for p in np.unique(data.pose[data.pose >= 0])
-    }
+    means, poses, _ = _means_and_rows(data, values)
+    return {int(p): m for p, m in zip(poses, means, strict=True)}
+
+
+def _means_and_rows(data: SweepData, values: Arr) -> tuple[Arr, NDArray[np.int64], Arr]:
+    """(each static pose's mean, the poses, each static row's scatter about its mean)."""
+    static = data.pose >= 0
+    poses, inverse, counts = np.unique(data.pose[static], return_inverse=True, return_counts=True)
+    sums = np.zeros((len(poses), values.shape[1]))
+    np.add.at(sums, inverse, values[static])
+    means = sums / counts[:, None]
+    return means, poses, values[static] - means[inverse]
 
 
 def nominal_R_world_imu(data: SweepData, acc_cal: Arr, rig: RigConfig) -> dict[int, Arr]:
@@ -122,14 +131,11 @@ def gyro_moves(
         assert rig is not None
         R_world_imu = nominal_R_world_imu(data, acc, rig)
     up = _pose_means(data, acc)
-    static = data.pose >= 0
-    # per-sample σ of the rate, from the static rows' scatter about their pose's mean
-    means = _pose_means(data, rate)
-    spread = np.array([rate[i] - means[int(data.pose[i])] for i in np.flatnonzero(static)])
-    sigma_rate = float(np.std(spread)) if len(spread) else 0.0
-    acc_spread = np.array([acc[i] - up[int(data.pose[i])] for i in np.flatnonzero(static)])
-    sigma_acc = float(np.std(acc_spread)) if len(acc_spread) else 0.0
-    counts = {int(p): int(np.sum(data.pose == p)) for p in up}
+    # per-sample σ of the rate and of gravity, from the static rows' scatter about their pose
+    sigma_rate = float(np.std(_means_and_rows(data, rate)[2]))
+    sigma_acc = float(np.std(_means_and_rows(data, acc)[2]))
+    poses, counts_of = np.unique(data.pose[data.pose >= 0], return_counts=True)
+    counts = {int(p): int(c) for p, c in zip(poses, counts_of, strict=True)}
     errors, sigmas = [], []
     for p_a, p_b, rows in found:
         dt = np.diff(data.t[rows])
