@@ -28,6 +28,7 @@ from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.orientation_error import IMU_PARAMETERS
 from imulab.calibration.plan_check import (
+    GYRO_DETERMINED,
     check_plan,
     nominal_stats,
     planner_field,
@@ -147,7 +148,7 @@ def greedy(
     A = cands.sensitivity
     J = cands.jacobian
     taken = np.zeros(len(J), dtype=bool)
-    pose_key = cands.mount * 100000 + np.round(cands.q_deg[:, 0] * 10) * 100 + cands.q_deg[:, 1]
+    pose_key = _pose_keys(cands)
     chosen: list[int] = []
     spent = 0.0
     while len(chosen) < MAX_POSES:
@@ -179,6 +180,27 @@ def greedy(
     return Design(chosen, _figure(cov, A))
 
 
+def _pose_keys(cands: Candidates) -> NDArray[np.int64]:
+    """One integer per distinct (mount, q1, q2) of the candidates (their sample counts
+    aside), whatever the rig's joint ranges."""
+    poses = np.column_stack([cands.mount, np.round(cands.q_deg, 6)])
+    _, keys = np.unique(poses, axis=0, return_inverse=True)
+    return np.asarray(keys.ravel(), dtype=np.int64)
+
+
+def reachable_bound_deg(cands: Candidates) -> float:
+    """A floor under any plan's predicted figure: every candidate pose at its most samples
+    at once (a plan visits each pose once, at one count, so its information is less)."""
+    keys = _pose_keys(cands)
+    most = np.zeros(len(keys), dtype=bool)
+    for key in np.unique(keys):
+        mine = np.flatnonzero(keys == key)
+        most[mine[np.argmax(cands.samples[mine])]] = True
+    J = cands.jacobian[most]
+    info = cands.prior_information + np.einsum("cki,ckj->ij", J, J)
+    return _figure(np.asarray(np.linalg.inv(info), dtype=np.float64), cands.sensitivity)
+
+
 def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
     """Each candidate's move from the nearest chosen pose of its mount along one joint (s)."""
     out = np.full(len(cands.mount), Q2_STEP_DEG / speed_dps)
@@ -195,10 +217,14 @@ def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
     return out
 
 
-def route(cands: Candidates, chosen: list[int]) -> list[PlanPose]:
+def route(
+    cands: Candidates, chosen: list[int], q1_range: tuple[float, float] | None = None
+) -> list[PlanPose]:
     """The chosen poses visited mount by mount in rows of equal q1 (q1-only moves between
     rows, q2-only moves within), each row entered where the last ended (a pose added there
-    where none was chosen, at the fewest samples)."""
+    where none was chosen, at the fewest samples). A mount with one row gets a second, a
+    q1 step towards the middle of `q1_range` (joint 1's limits; default the candidates')."""
+    lo, hi = q1_range or (float(cands.q_deg[:, 0].min()), float(cands.q_deg[:, 0].max()))
     out: list[PlanPose] = []
     for m in sorted({int(cands.mount[i]) for i in chosen}):
         mine = [i for i in chosen if cands.mount[i] == m]
@@ -208,7 +234,8 @@ def route(cands: Candidates, chosen: list[int]) -> list[PlanPose]:
             rows.setdefault(q1, {})[q2] = int(cands.samples[i])
         if len(rows) < MIN_ROWS:  # a second row: q1 moves for the gyroscope's matrix
             q1_existing, row = next(iter(rows.items()))
-            q1_next = q1_existing + Q1_STEP_DEG * (1 if q1_existing < 135 else -1)
+            middle = (lo + hi) / 2  # towards the middle: inside the range
+            q1_next = q1_existing + Q1_STEP_DEG * (1 if q1_existing < middle else -1)
             rows[q1_next] = {min(row): SAMPLE_OPTIONS[0]}
         q2_now: float | None = None
         for q1 in sorted(rows):
@@ -252,7 +279,9 @@ def optimize(
 ) -> Optimized:
     """The plan within `budget_s` of rig time with the lowest predicted orientation error, or
     (target_deg) the shortest whose predicted error is at most that. `progress(fraction,
-    phase)` hears of each phase (and may raise to stop the search)."""
+    phrase)` is told how far it is (0..1) a few times along the way, and may raise to stop
+    the search. A target below what any plan of the candidates could reach is refused at
+    once."""
     if (budget_s is None) == (target_deg is None):
         raise PlanError("give a rig-time budget or a target orientation error (one of them)")
     if budget_s is not None and not 0 < budget_s <= 48 * 3600:
@@ -261,28 +290,34 @@ def optimize(
         raise PlanError(f"a target of {target_deg:g}°: give a positive orientation error")
     if not 1 <= mounts <= len(rig.mounts):
         raise PlanError(f"rig {rig.name!r} defines {len(rig.mounts)} mount(s), not {mounts}")
-    report = progress if progress is not None else (lambda fraction, phase: None)
+    report = progress or (lambda _fraction, _phrase: None)
+    report(0.0, "computing the candidate poses' information")
     fine = budget_s is None or budget_s > FINE_ABOVE_S  # enough time to visit every coarse pose
-    report(0.0, "the seed grid's figures")
-    search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name)
-    report(0.3, "the candidate poses")
     cands = candidates(rig, mounts, noise_model, fine=fine)
-    report(0.5, "choosing poses")
+    if target_deg is not None:
+        best = reachable_bound_deg(cands)
+        if target_deg < best:
+            raise PlanError(
+                f"a target of {target_deg:g}° is out of reach: no plan of up to {MAX_POSES} "
+                f"poses (48 h) on {mounts} mount(s) predicts less than about {best:.3g}° "
+                "(every candidate pose at the most samples); ask for that or more"
+            )
+    report(0.25, "checking the seed grid for comparison")
+    search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name)
+    report(0.4, "choosing poses")
     result, missing = search.run(cands, budget_s, target_deg)
     if result is not None:
+        report(1.0, "done")
         return result
     if budget_s is None:
         raise PlanError(f"no plan of up to {MAX_POSES} poses determines {', '.join(missing)}")
-    report(0.7, "the shortest budget that would do")
+    report(0.7, "searching the shortest budget that determines the IMU")
     shortest = search.shortest_budget(budget_s, report)
     raise PlanError(
         f"a budget of {budget_s:g} s is too short to determine every parameter of the IMU "
         f"the grid does (not determined: {', '.join(missing)}); the shortest budget that "
         f"does is about {shortest:.0f} s"
     )
-
-
-GYRO_DETERMINED = 0.25  # a gyroscope matrix σ this far below its prior is determined
 
 
 class _Search:
@@ -338,7 +373,7 @@ class _Search:
     def _plan(self, cands: Candidates, chosen: list[int]) -> SweepPlan:
         return SweepPlan(
             name=self.name,
-            poses=route(cands, chosen),
+            poses=route(cands, chosen, (self.rig.joints[0].min_deg, self.rig.joints[0].max_deg)),
             samples_per_pose=20,  # the default of poses that do not say (none here)
             speed_rpm=self.speed_rpm,
             settle_s=self.settle_s,
@@ -352,7 +387,7 @@ class _Search:
         missing = [
             name
             for sensor, obs in report["observability"].items()
-            if sensor != "rig"
+            if sensor not in ("rig", "gyroscope")  # the gyroscope's: below, on its diagonal
             for name in obs["undetermined"]
             if name not in grid.get(sensor, {}).get("undetermined", [])
         ]
