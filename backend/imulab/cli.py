@@ -1,5 +1,5 @@
 """The `imulab` command: sweep, plan check, fit, noise, import, apply, export, train,
-predict, orientation, ports and serve (each one's work is in `imulab.commands`)."""
+predict, orientation, fuse, ports and serve (each one's work is in `imulab.commands`)."""
 
 from __future__ import annotations
 
@@ -20,13 +20,14 @@ from imulab.calibration.fit import DEFAULT_METHOD, METHODS
 from imulab.calibration.poses import FitError
 from imulab.commands.acquisition import cmd_plan_check, cmd_plan_optimize, cmd_ports, cmd_sweep
 from imulab.commands.calibration import cmd_apply, cmd_export, cmd_fit, cmd_import
-from imulab.commands.fusion import cmd_orientation
+from imulab.commands.fusion import cmd_fuse, cmd_orientation
 from imulab.commands.learning import cmd_predict, cmd_train
 from imulab.commands.noise import cmd_noise
 from imulab.commands.serve import cmd_serve
 from imulab.devices.faults import FAULTS, NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.registry import RigSettingsError, UnknownRigError, rig_kinds
+from imulab.fusion.track import FusionInputError
 from imulab.interop.imu_tk import CountsToUnits
 from imulab.interop.units import UNIT_CHOICES
 from imulab.learning.model_file import ModelError
@@ -37,6 +38,7 @@ from imulab.storage import StorageError
 
 log = logging.getLogger("imulab")
 USER_ERRORS = (
+    FusionInputError,
     PlanError,
     SweepCsvError,
     FitError,
@@ -207,14 +209,24 @@ def build_parser() -> argparse.ArgumentParser:
     ori.add_argument("--json", action="store_true")
     ori.add_argument(
         "--filter",
-        default="both",
-        choices=["both", "eskf", "mahony"],
-        help="which filter to score (default both: the Kalman filter, then Mahony's)",
+        default="all",
+        choices=["all", "both", "robust", "eskf", "mahony"],
+        help="which filter to score (default all: the robust filter, the Kalman filter, "
+        "Mahony's; both: the last two)",
     )
     ori.add_argument(
-        "--out", help="write every sample's fused orientation (Kalman filter) and its 1σ as CSV"
+        "--out", help="write every sample's fused orientation (robust filter) and its 1σ as CSV"
     )
     ori.set_defaults(func=cmd_orientation)
+
+    fuse = sub.add_parser("fuse", help="any recording's fused orientation, its 1σ and flags")
+    fuse.add_argument("recording", help="sweep CSV (rig columns may be empty: hand-held data)")
+    fuse.add_argument("--calibration", help="calibration JSON (else: taken as calibrated)")
+    fuse.add_argument("--frame", default="enu", help="world frame: enu (default), ned or rig")
+    fuse.add_argument("--filter", default="robust", choices=["robust"], help="the filter")
+    fuse.add_argument("--out", help="fused CSV (Contract 3); else the CSV goes to stdout")
+    fuse.add_argument("--json", action="store_true", help="a summary as JSON on stdout")
+    fuse.set_defaults(func=cmd_fuse)
 
     plan = sub.add_parser("plan", help="plans: check one before anything moves")
     plan_sub = plan.add_subparsers(dest="plan_command", required=True)

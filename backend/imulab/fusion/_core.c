@@ -54,6 +54,7 @@ typedef struct {
     double bias[3];
     /* the acceleration low-pass in I: second-order Butterworth, direct form II per axis */
     double lp_dt, lp_b[3], lp_a[2], lp_z[3][2], acc_lp[3];
+    double acc_time, acc_n; /* the first tau_acc_s: a plain mean in I (no start-up transient) */
     /* rest detection */
     double rest_gyr_lp[3], rest_acc_lp[3], rest_time;
     int rest;
@@ -65,6 +66,7 @@ typedef struct {
 } state_t;
 
 int imulab_fusion_n_params(void) { return N_PARAMS; }
+void imulab_fusion_bias(const state_t *s, double out[3]) { memcpy(out, s->bias, sizeof(s->bias)); }
 size_t imulab_fusion_state_size(void) { return sizeof(state_t); }
 
 static void qmul(const double a[4], const double b[4], double out[4]) {
@@ -111,7 +113,8 @@ static void lp_coefficients(state_t *s, const params_t *p, double dt) {
 }
 
 /* the filter's state for a steady input x (no transient at the start) */
-static void lp_steady(state_t *s, const double x[3]) {
+static void lp_steady(state_t *s, const double x_in[3]) {
+    double x[3] = {x_in[0], x_in[1], x_in[2]};
     for (int i = 0; i < 3; i++) {
         double y = x[i];
         s->lp_z[i][0] = y * (1 - s->lp_b[0]);
@@ -165,6 +168,8 @@ static void rest_detect(state_t *s, const params_t *p, const double gyr[3], cons
 
 static void bias_at_rest(state_t *s, const params_t *p, double dt) {
     double k = gain(dt, p->bias_tau_rest_s);
+    double since = s->rest_time - p->rest_time_s; /* the mean over this rest, then a low-pass */
+    if (dt / (since + dt) > k) k = dt / (since + dt);
     for (int i = 0; i < 3; i++) s->bias[i] += k * (s->rest_gyr_lp[i] - s->bias[i]);
     /* at rest the bias is known to the gyro's noise averaged over bias_tau_rest_s */
     s->sig_bias = s->sig_bias * (1 - k) + k * 0.1 * p->sig_bias0_rad_s;
@@ -186,7 +191,14 @@ static int inclination(state_t *s, const params_t *p, const double acc[3], doubl
     qrotate(s->q_gyr, acc, a_I);
     if (used) {
         if (fabs(dt - s->lp_dt) > 1e-3 * s->lp_dt) lp_coefficients(s, p, dt);
-        lp_step(s, a_I);
+        if (s->acc_time < p->tau_acc_s) {
+            s->acc_n += 1;
+            for (int i = 0; i < 3; i++) s->acc_lp[i] += (a_I[i] - s->acc_lp[i]) / s->acc_n;
+            s->acc_time += dt;
+            if (s->acc_time >= p->tau_acc_s) lp_steady(s, s->acc_lp);
+        } else {
+            lp_step(s, a_I);
+        }
         double n = norm3(s->acc_lp), dev2 = 0;
         for (int i = 0; i < 3; i++) {
             double d = a_I[i] / (g > 1e-9 ? g : 1) - s->acc_lp[i] / (n > 1e-9 ? n : 1);
@@ -284,7 +296,7 @@ static void start(state_t *s, const params_t *p, const double acc[3], double dt)
     lp_coefficients(s, p, dt > 0 ? dt : 1.0 / 100);
     for (int i = 0; i < 3; i++) a[i] = acc[i] / (n > 1e-9 ? n : 1);
     tilt_to_up(a, s->q_acc);
-    lp_steady(s, acc);
+    for (int i = 0; i < 3; i++) s->acc_lp[i] = acc[i];
     for (int i = 0; i < 3; i++) s->rest_acc_lp[i] = acc[i];
     s->sig_inc = p->sig_inc0_rad;
     s->sig_head = M_PI / 2; /* no heading before the first field sample */

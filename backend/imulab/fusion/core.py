@@ -63,6 +63,8 @@ def library() -> ctypes.CDLL:
     lib.imulab_fusion_state_size.restype = ctypes.c_size_t
     lib.imulab_fusion_step.restype = ctypes.c_int
     lib.imulab_fusion_step.argtypes = [ctypes.c_void_p, _D, _D, _D, _D, ctypes.c_double, _D, _D]
+    lib.imulab_fusion_bias.restype = None
+    lib.imulab_fusion_bias.argtypes = [ctypes.c_void_p, _D]
     lib.imulab_fusion_run.restype = None
     lib.imulab_fusion_run.argtypes = [
         ctypes.c_void_p,

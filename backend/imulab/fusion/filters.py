@@ -1,5 +1,6 @@
 """Which orientation filter runs: one place that builds it from the rig config's [fusion]
-table and the calibration's noise figures."""
+table and the calibration's noise figures. The robust filter (fusion/robust.py) is the default
+wherever the config does not name one; the Kalman and Mahony filters stay for comparison."""
 
 from __future__ import annotations
 
@@ -11,11 +12,12 @@ from numpy.typing import NDArray
 from imulab.calibration.contract import NoiseFigures, NoiseModel
 from imulab.fusion.eskf import EskfFilter, EskfNoise
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.fusion.robust import RobustFilter
 from imulab.rig.config import FusionConfig
 
 Arr = NDArray[np.float64]
-FilterKind = Literal["eskf", "mahony"]
-FILTERS: tuple[FilterKind, ...] = ("eskf", "mahony")
+FilterKind = Literal["robust", "eskf", "mahony"]
+FILTERS: tuple[FilterKind, ...] = ("robust", "eskf", "mahony")
 
 
 class OrientationFilter(Protocol):
@@ -25,6 +27,11 @@ class OrientationFilter(Protocol):
     mag_rejected: int
 
     def update(self, gyro_dps: Arr, acc_g: Arr, mag_uT: Arr, dt_s: float) -> Arr: ...
+
+
+def configured_kind(fusion: FusionConfig) -> FilterKind:
+    """The config's filter where its [fusion] table names one, else the robust filter."""
+    return fusion.filter if "filter" in fusion.model_fields_set else "robust"
 
 
 def eskf_noise(
@@ -58,6 +65,8 @@ def make_filter(
 ) -> OrientationFilter:
     """A fresh filter of `kind` in the world frame of `field_world` (µT); `gains` overrides
     the config's Mahony gains."""
+    if kind == "robust":
+        return RobustFilter.for_field(field_world)
     if kind == "eskf":
         return EskfFilter(field_world, eskf_noise(noise, fusion, noise_model))
     return MahonyFilter(field_world, gains or MahonyGains.from_config(fusion))
@@ -65,4 +74,4 @@ def make_filter(
 
 def sigma_deg(filt: OrientationFilter) -> float:
     """The filter's 1σ orientation uncertainty (deg); NaN for a filter that keeps none."""
-    return filt.sigma_deg if isinstance(filt, EskfFilter) else float("nan")
+    return filt.sigma_deg if isinstance(filt, EskfFilter | RobustFilter) else float("nan")

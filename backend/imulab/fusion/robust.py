@@ -123,7 +123,8 @@ class RobustFilter:
         self._state = ctypes.create_string_buffer(lib.imulab_fusion_state_size())
         self._q = (ctypes.c_double * 4)()
         self._sig = (ctypes.c_double * 3)()
-        self._in = (ctypes.c_double * 9)()
+        self._gyr, self._acc, self._mag = ((ctypes.c_double * 3)() for _ in range(3))
+        self._qw = tuple(float(v) for v in self.q_world_enu)
 
     @classmethod
     def for_field(cls, field_world: Arr, params: RobustParams | None = None) -> RobustFilter:
@@ -131,38 +132,46 @@ class RobustFilter:
         return cls(params or RobustParams(), heading_offset(np.asarray(field_world, float)))
 
     @property
+    def bias_dps(self) -> Arr:
+        """The gyro bias estimate (°/s, sensor frame)."""
+        out = (ctypes.c_double * 3)()
+        self._lib.imulab_fusion_bias(self._state, out)
+        return np.degrees(np.array(out[:]))
+
+    @property
     def sigma_deg(self) -> float:
         return self.sigmas_deg[0]
 
     def update(self, gyro_dps: Arr, acc_g: Arr, mag_uT: Arr | None, dt_s: float) -> Arr:
         """One sample (°/s, g, µT or None); returns q (w, x, y, z) of R_world_sensor."""
-        buf = self._in
-        for i in range(3):
-            buf[i] = math.radians(float(gyro_dps[i]))
-            buf[3 + i] = float(acc_g[i]) * G_MPS2
+        gyr, acc, mag = self._gyr, self._acc, self._mag
+        gx, gy, gz = gyro_dps
+        gyr[0], gyr[1], gyr[2] = math.radians(gx), math.radians(gy), math.radians(gz)
+        ax, ay, az = acc_g
+        acc[0], acc[1], acc[2] = ax * G_MPS2, ay * G_MPS2, az * G_MPS2
         has_mag = mag_uT is not None and bool(np.isfinite(mag_uT).all())
         if has_mag:
             assert mag_uT is not None
-            for i in range(3):
-                buf[6 + i] = float(mag_uT[i])
-        D = ctypes.POINTER(ctypes.c_double)
-        base = ctypes.addressof(buf)
-        size = ctypes.sizeof(ctypes.c_double)
+            mag[0], mag[1], mag[2] = mag_uT
         self.flags = self._lib.imulab_fusion_step(
-            self._state,
-            self._p,
-            ctypes.cast(base, D),
-            ctypes.cast(base + 3 * size, D),
-            ctypes.cast(base + 6 * size, D) if has_mag else None,
-            float(dt_s),
-            self._q,
-            self._sig,
+            self._state, self._p, gyr, acc, mag if has_mag else None, dt_s, self._q, self._sig
         )
         self.initialised = True
         if has_mag and not self.flags & FIELD_USED:
             self.mag_rejected += 1
-        self.sigmas_deg = tuple(math.degrees(s) for s in self._sig)  # type: ignore[assignment]
-        return qmul(self.q_world_enu, np.array(self._q[:]))
+        s0, s1, s2 = self._sig
+        self.sigmas_deg = (math.degrees(s0), math.degrees(s1), math.degrees(s2))
+        # q_world_enu ⊗ q_enu_sensor, in floats: this runs per live sample
+        aw, ax_, ay_, az_ = self._qw
+        bw, bx, by, bz = self._q
+        return np.array(
+            [
+                aw * bw - ax_ * bx - ay_ * by - az_ * bz,
+                aw * bx + ax_ * bw + ay_ * bz - az_ * by,
+                aw * by - ax_ * bz + ay_ * bw + az_ * bx,
+                aw * bz + ax_ * by - ay_ * bx + az_ * bw,
+            ]
+        )
 
     def run(self, gyro_dps: Arr, acc_g: Arr, mag_uT: Arr | None, dt_s: Arr) -> FusedTrack:
         """A whole recording (n samples) through the compiled loop, continuing this state."""

@@ -3,6 +3,7 @@ joint angles, through the mount the fit found."""
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -12,8 +13,15 @@ from scipy.spatial.transform import Rotation
 from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
-from imulab.fusion.filters import FilterKind, OrientationFilter, make_filter, sigma_deg
+from imulab.fusion.filters import (
+    FilterKind,
+    OrientationFilter,
+    configured_kind,
+    make_filter,
+    sigma_deg,
+)
 from imulab.fusion.mahony import MahonyGains
+from imulab.fusion.robust import RobustFilter
 from imulab.rig.config import FusionConfig, RigConfig
 from imulab.rig.kinematics import RigKinematics
 
@@ -89,10 +97,19 @@ def fuse_track(
     def fresh() -> OrientationFilter:
         return make_filter(kind, field_world, fusion, sensors.noise, gains, sensors.noise_model)
 
+    dt = np.diff(data.t, prepend=data.t[0])
+    if kind == "robust":  # the compiled loop over each mount's rows, fresh at each remount
+        quats, sigmas = np.empty((len(data), 4)), np.empty(len(data))
+        cuts = [0, *(np.flatnonzero(np.diff(data.mount)) + 1), len(data)]
+        for a, b in itertools.pairwise(cuts):
+            step = dt[a:b].copy()
+            step[0] = step[1] if b - a > 1 else 0.01
+            track = RobustFilter.for_field(field_world).run(gyro[a:b], acc[a:b], mag[a:b], step)
+            quats[a:b], sigmas[a:b] = track.q, track.sigma_deg[:, 0]
+        return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix(), sigmas
     filt = fresh()
     quats = np.empty((len(data), 4))
     sigmas = np.empty(len(data))
-    dt = np.diff(data.t, prepend=data.t[0])
     for i in range(len(data)):
         if i > 0 and data.mount[i] != data.mount[i - 1]:
             filt = fresh()  # remounted: start again
@@ -137,7 +154,9 @@ def score(
     scored = data.t >= np.array([starts[int(m)] for m in data.mount]) + SETTLING_S
     out: dict[str, Any] = {}
     for name, cal in calibrations.items():
-        fused = fuse(cal, data, field, gains, rig_field, kind or rig.fusion.filter, rig.fusion)
+        fused = fuse(
+            cal, data, field, gains, rig_field, kind or configured_kind(rig.fusion), rig.fusion
+        )
         err = orientation_errors(fused, data, mounts, kinematics)
         parts = {"static": scored & (data.pose >= 0), "moving": scored & (data.pose < 0)}
         out[name] = {

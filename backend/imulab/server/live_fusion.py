@@ -1,6 +1,7 @@
 """Fusion on the live stream: the active calibration applied to each sample, the filter's
-orientation (the rig config's: the Kalman filter, with its 1σ, or Mahony's), and its angle to
-the rig's DH orientation when there is a rig.
+orientation (the robust filter unless the rig config names another, with its 1σ and the
+per-sample flags: at rest, gravity used, field used or disturbed, heading free), and its angle
+to the rig's DH orientation when there is a rig.
 
 On a calibrated rig (its geometry: the tilt, servo 2's axis, the pots, servo 2's magnets)
 the rig's orientation is the one the rig calibration gives, in the level frame, and servo
@@ -17,7 +18,15 @@ from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
-from imulab.fusion.filters import OrientationFilter, make_filter, sigma_deg
+from imulab.fusion.filters import OrientationFilter, configured_kind, make_filter, sigma_deg
+from imulab.fusion.robust import (
+    FIELD_DISTURBED,
+    FIELD_USED,
+    GRAVITY_USED,
+    HEADING_FREE,
+    REST,
+    RobustFilter,
+)
 from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
 from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig, RigGeometry
@@ -43,6 +52,7 @@ class LiveFusion:
             None if field is None else np.asarray(field.world_uT, dtype=float)
         )
         self.fusion = rig.fusion
+        self.kind = configured_kind(rig.fusion)
         self.filter: OrientationFilter | None = None
         self._gravity: list[float] = []
         self.note: str | None = (
@@ -56,10 +66,12 @@ class LiveFusion:
         self._last_t: float | None = None
 
     def _start(self, acc: Arr, mag: Arr) -> OrientationFilter:
+        if self.field_world is None and self.kind == "robust":
+            return RobustFilter()  # no rig frame: ENU, y magnetic north, as `imulab fuse`
         if self.field_world is None:
             self.field_world = north_frame_field(acc, mag)  # no rig frame: the first sample's
         return make_filter(
-            self.fusion.filter,
+            self.kind,
             self.field_world,
             self.fusion,
             self.cal.noise,
@@ -96,9 +108,11 @@ class LiveFusion:
             "wxyz": [float(w), float(x), float(y), float(z)],
             "calibration": self.cal_id,
             "note": self.note,
-            "filter": self.fusion.filter,
+            "filter": self.kind,
             "sigma_deg": None if np.isnan(sigma) else sigma,
         }
+        if isinstance(self.filter, RobustFilter):
+            out.update(robust_fields(self.filter))
         R_fused = Rotation.from_quat([x, y, z, w]).as_matrix()
         if q_deg is not None and mount in self.mounts:
             R_rig = self.kinematics.R_level_tool(*q_deg) @ self.mounts[mount]
@@ -109,3 +123,20 @@ class LiveFusion:
             out["note"] = f"mount {mount} is not in this calibration: no rig comparison"
         out["R_world_imu"] = R_fused
         return out
+
+
+def robust_fields(filt: RobustFilter) -> dict[str, Any]:
+    """The robust filter's σ parts (deg; heading None where free) and this sample's flags."""
+    _, inclination, heading = filt.sigmas_deg
+    f = filt.flags
+    return {
+        "sigma_inclination_deg": inclination,
+        "sigma_heading_deg": None if np.isnan(heading) else heading,
+        "flags": {
+            "rest": bool(f & REST),
+            "gravity_used": bool(f & GRAVITY_USED),
+            "field_used": bool(f & FIELD_USED),
+            "field_disturbed": bool(f & FIELD_DISTURBED),
+            "heading_free": bool(f & HEADING_FREE),
+        },
+    }
