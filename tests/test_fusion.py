@@ -37,8 +37,9 @@ def test_fused_orientation_is_near_the_rigs_and_calibration_is_what_gets_it_ther
         {"raw": identity_calibration(), "seed": seed, "full": full}, full, data, rig_config
     )
     # the floor: the rig reference itself (0.12° joint noise, 0.07° gear play) and, static,
-    # the magnetometer's heading noise averaged by the gyro
-    assert report["full"]["static"]["rms_deg"] < 0.3
+    # the magnetometer's heading noise averaged by the gyro; the robust filter (the default)
+    # trades some of the Kalman filter's precision on clean motion (0.12°) for robustness
+    assert report["full"]["static"]["rms_deg"] < 0.5
     assert report["full"]["moving"]["rms_deg"] < 1.5
     assert report["full"]["static"]["max_deg"] < 2.0
     for part in ("static", "moving"):

@@ -223,3 +223,32 @@ def test_broad_trials(name: str) -> None:
     scored = trial.movement & np.isfinite(total)
     z = float(np.sqrt(np.mean((total[scored] / track.sigma_deg[scored, 0]) ** 2)))
     assert 0.5 <= z <= 2.0, z
+
+
+def test_live_view_hand_held(motion: DisturbedMotion) -> None:
+    """No rig frame: the live view fuses in ENU like `imulab fuse`, with the σ parts and the
+    flags in its message; a six-axis stream gets inclination only, heading free."""
+    from imulab.calibration.contract import identity_calibration
+    from imulab.devices.interfaces import ImuSample
+    from imulab.rig.config import load_rig_config
+    from imulab.server.live_fusion import LiveFusion
+
+    for mag in (True, False):
+        live = LiveFusion("none", identity_calibration(), load_rig_config())
+        out: dict[str, object] = {}
+        for i in range(800):
+            m = tuple(motion.mag_uT[i]) if mag else (np.nan, np.nan, np.nan)
+            sample = ImuSample(
+                float(motion.t[i]),
+                tuple(motion.acc_g[i]),  # type: ignore[arg-type]
+                tuple(motion.gyro_dps[i]),  # type: ignore[arg-type]
+                m,  # type: ignore[arg-type]
+                25.0,
+            )
+            out = live.update(sample, None, 0)
+        flags = out["flags"]
+        assert isinstance(flags, dict) and flags["heading_free"] is (not mag)
+        q = np.array(out["wxyz"])
+        total, _, inclination = errors_deg(q[None], motion.q_world_imu[799:800])
+        assert (total if mag else inclination)[0] < 2.0
+        assert out["filter"] == "robust" and out["sigma_inclination_deg"] is not None

@@ -116,8 +116,8 @@ def test_the_fused_track_is_written_and_both_filters_scored(
     )
     report = json.loads(capsys.readouterr().out)
     filters = report["full"]["filters"]
-    assert set(filters) == {"eskf", "mahony"}
-    assert report["full"]["static"] == filters["eskf"]["static"]  # the first: the default
+    assert set(filters) == {"robust", "eskf", "mahony"}
+    assert report["full"]["static"] == filters["robust"]["static"]  # the first: the default
     lines = out.read_text().splitlines()
     assert lines[0] == "t,qw,qx,qy,qz,sigma_deg" and len(lines) == len(data) + 1
     table = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
@@ -136,7 +136,7 @@ def test_the_fused_track_is_written_and_both_filters_scored(
     assert read_sweep_csv(bare).has_joint_angles is False
 
 
-def test_the_live_view_fuses_with_the_kalman_filter_and_says_its_sigma(
+def test_the_live_view_fuses_with_the_robust_filter_and_says_its_sigma(
     sweeps: list[tuple[SweepData, Calibration]], rig_config: RigConfig
 ) -> None:
     data, full = sweeps[0]
@@ -153,5 +153,9 @@ def test_the_live_view_fuses_with_the_kalman_filter_and_says_its_sigma(
         last = live.update(
             sample, (float(data.q_deg[i, 0]), float(data.q_deg[i, 1])), int(data.mount[i])
         )
-    assert last["filter"] == "eskf" and 0 < last["sigma_deg"] < 0.5
-    assert last["error_deg"] < 0.5
+    # the robust filter by default: its σ (with its floor) covers the error, its flags say
+    # what it used
+    assert last["filter"] == "robust" and 0 < last["sigma_deg"] < 3.0
+    assert last["error_deg"] < min(0.5, last["sigma_deg"])
+    assert last["flags"]["gravity_used"] and not last["flags"]["heading_free"]
+    assert last["sigma_inclination_deg"] <= last["sigma_deg"]

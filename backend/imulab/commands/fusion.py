@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv
 from imulab.calibration.contract import Calibration, identity_calibration, load_calibration
 from imulab.commands.calibration import write_atomically
-from imulab.fusion.filters import FILTERS, FilterKind
+from imulab.fusion.filters import FILTERS, FilterKind, robust_params
 from imulab.fusion.robust import FRAMES, FusedTrack
 from imulab.fusion.scoring import fuse_track, score, servo_field_imu
 from imulab.fusion.track import GAP, FusionInputError, fuse_readings, world_rotation
@@ -134,7 +134,13 @@ def cmd_fuse(args: argparse.Namespace) -> int:
     q_world_enu = world_rotation(args.frame, field)
     acc, gyro, mag = cal.apply(data.acc_g, data.gyro_dps, data.mag_uT, data.temp_c)
     track, intervals, note = fuse_readings(
-        data.t, gyro, acc, mag, q_world_enu, progress=_progress(len(data))
+        data.t,
+        gyro,
+        acc,
+        mag,
+        q_world_enu,
+        robust_params(cal) if args.calibration else None,
+        progress=_progress(len(data)),
     )
     if note:
         log.info("%s", note)

@@ -9,10 +9,10 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.contract import NoiseFigures, NoiseModel
+from imulab.calibration.contract import Calibration, NoiseFigures, NoiseModel
 from imulab.fusion.eskf import EskfFilter, EskfNoise
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
-from imulab.fusion.robust import RobustFilter
+from imulab.fusion.robust import RobustFilter, RobustParams, params_for
 from imulab.rig.config import FusionConfig
 
 Arr = NDArray[np.float64]
@@ -62,11 +62,12 @@ def make_filter(
     noise: NoiseFigures | None = None,
     gains: MahonyGains | None = None,
     noise_model: NoiseModel | None = None,
+    robust: RobustParams | None = None,
 ) -> OrientationFilter:
     """A fresh filter of `kind` in the world frame of `field_world` (µT); `gains` overrides
-    the config's Mahony gains."""
+    the config's Mahony gains, `robust` the robust filter's defaults."""
     if kind == "robust":
-        return RobustFilter.for_field(field_world)
+        return RobustFilter.for_field(field_world, robust)
     if kind == "eskf":
         return EskfFilter(field_world, eskf_noise(noise, fusion, noise_model))
     return MahonyFilter(field_world, gains or MahonyGains.from_config(fusion))
@@ -75,3 +76,10 @@ def make_filter(
 def sigma_deg(filt: OrientationFilter) -> float:
     """The filter's 1σ orientation uncertainty (deg); NaN for a filter that keeps none."""
     return filt.sigma_deg if isinstance(filt, EskfFilter | RobustFilter) else float("nan")
+
+
+def robust_params(cal: Calibration) -> RobustParams:
+    """The robust filter's parameters for readings calibrated by `cal`."""
+    gyro = cal.gyroscope
+    std = gyro.bias_std if gyro.fitted is not False else None
+    return params_for(None if std is None else np.asarray(std, dtype=float))

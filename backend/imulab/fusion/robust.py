@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import math
-from dataclasses import astuple, dataclass, field
+from dataclasses import astuple, dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -65,6 +65,16 @@ class RobustParams:
         if len(values) != library().imulab_fusion_n_params():
             raise RuntimeError("RobustParams and _core.c disagree on the parameters")
         return (ctypes.c_double * len(values))(*values)
+
+
+def params_for(gyro_bias_std_dps: Arr | None, base: RobustParams | None = None) -> RobustParams:
+    """The defaults with the initial bias uncertainty the calibration knows (its gyroscope
+    bias's 1σ, RMS over the axes), where it knows one."""
+    base = base or RobustParams()
+    if gyro_bias_std_dps is None:
+        return base
+    rms = float(np.sqrt(np.mean(np.square(gyro_bias_std_dps))))
+    return replace(base, sig_bias0_rad_s=math.radians(max(rms, 0.02)))
 
 
 def heading_offset(field_world: Arr) -> Arr:

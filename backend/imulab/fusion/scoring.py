@@ -18,6 +18,7 @@ from imulab.fusion.filters import (
     OrientationFilter,
     configured_kind,
     make_filter,
+    robust_params,
     sigma_deg,
 )
 from imulab.fusion.mahony import MahonyGains
@@ -104,7 +105,8 @@ def fuse_track(
         for a, b in itertools.pairwise(cuts):
             step = dt[a:b].copy()
             step[0] = step[1] if b - a > 1 else 0.01
-            track = RobustFilter.for_field(field_world).run(gyro[a:b], acc[a:b], mag[a:b], step)
+            robust = RobustFilter.for_field(field_world, robust_params(sensors))
+            track = robust.run(gyro[a:b], acc[a:b], mag[a:b], step)
             quats[a:b], sigmas[a:b] = track.q, track.sigma_deg[:, 0]
         return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix(), sigmas
     filt = fresh()

@@ -18,7 +18,13 @@ from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
-from imulab.fusion.filters import OrientationFilter, configured_kind, make_filter, sigma_deg
+from imulab.fusion.filters import (
+    OrientationFilter,
+    configured_kind,
+    make_filter,
+    robust_params,
+    sigma_deg,
+)
 from imulab.fusion.robust import (
     FIELD_DISTURBED,
     FIELD_USED,
@@ -67,7 +73,8 @@ class LiveFusion:
 
     def _start(self, acc: Arr, mag: Arr) -> OrientationFilter:
         if self.field_world is None and self.kind == "robust":
-            return RobustFilter()  # no rig frame: ENU, y magnetic north, as `imulab fuse`
+            # no rig frame: ENU, y magnetic north, as `imulab fuse`
+            return RobustFilter(robust_params(self.cal))
         if self.field_world is None:
             self.field_world = north_frame_field(acc, mag)  # no rig frame: the first sample's
         return make_filter(
@@ -76,14 +83,18 @@ class LiveFusion:
             self.fusion,
             self.cal.noise,
             noise_model=self.cal.noise_model,
+            robust=robust_params(self.cal),
         )
 
     def update(
         self, sample: ImuSample, q_deg: tuple[float, float] | None, mount: int
     ) -> dict[str, Any]:
         raw = np.array([[*sample.acc_g, *sample.gyro_dps, *sample.mag_uT]])
-        if not np.isfinite(raw).all():
+        six_axis = self.kind == "robust" and np.isfinite(raw[:, :6]).all()
+        if not np.isfinite(raw).all() and not six_axis:
             return {"note": "the stream lacks a gyroscope or a magnetometer: no fused orientation"}
+        if not np.isfinite(raw[:, 6:]).all():  # the robust filter: inclination only
+            self.note = "no magnetometer: inclination only, the heading is free"
         temp = np.array([sample.temp_c], dtype=float)
         acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], temp))
         R_tool_imu = self.mounts.get(mount)
