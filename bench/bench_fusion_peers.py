@@ -46,9 +46,9 @@ def run_imulab(trial: BroadTrial) -> tuple[np.ndarray, np.ndarray, float]:
     n = len(trial.acc_mps2)
     dt = np.full(n, 1.0 / trial.rate_hz)
     filt = RobustFilter()
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the shared machine's load does not count
     track = filt.run(np.degrees(trial.gyr_rad_s), trial.acc_mps2 / G_MPS2, trial.mag_uT, dt)
-    us = (time.perf_counter() - t0) / n * 1e6
+    us = (time.process_time() - t0) / n * 1e6
     return track.q, track.sigma_deg[:, 0], us
 
 
@@ -141,7 +141,7 @@ def main() -> None:
         f"\nimulab err/σ RMS over all movement samples: {np.sqrt(np.mean(all_ratios**2)):.2f} "
         f"(per trial {min(np.sqrt(np.mean(r**2)) for r in ratios):.2f}"
         f"–{max(np.sqrt(np.mean(r**2)) for r in ratios):.2f}); "
-        f"speed {np.median(speeds):.2f} µs a sample (median over trials, compiled loop)"
+        f"speed {np.median(speeds):.2f} µs a sample (CPU time, median over trials, compiled loop)"
     )
 
 

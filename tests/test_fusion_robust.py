@@ -252,3 +252,15 @@ def test_live_view_hand_held(motion: DisturbedMotion) -> None:
         total, _, inclination = errors_deg(q[None], motion.q_world_imu[799:800])
         assert (total if mag else inclination)[0] < 2.0
         assert out["filter"] == "robust" and out["sigma_inclination_deg"] is not None
+
+
+def test_progress_on_long_recordings(capsys: pytest.CaptureFixture[str]) -> None:
+    from imulab.commands.fusion import PROGRESS_FROM, _progress
+
+    assert _progress(1000) is None  # short: silent
+    report = _progress(PROGRESS_FROM * 2)
+    assert report is not None
+    report(PROGRESS_FROM, PROGRESS_FROM * 2)
+    report(PROGRESS_FROM * 2, PROGRESS_FROM * 2)
+    err = capsys.readouterr().err
+    assert "(50 %)" in err and err.endswith("(100 %)\n")

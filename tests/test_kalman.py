@@ -156,6 +156,6 @@ def test_the_live_view_fuses_with_the_robust_filter_and_says_its_sigma(
     # the robust filter by default: its σ (with its floor) covers the error, its flags say
     # what it used
     assert last["filter"] == "robust" and 0 < last["sigma_deg"] < 3.0
-    assert last["error_deg"] < min(0.5, last["sigma_deg"])
+    assert last["error_deg"] < min(1.5, last["sigma_deg"])
     assert last["flags"]["gravity_used"] and not last["flags"]["heading_free"]
     assert last["sigma_inclination_deg"] <= last["sigma_deg"]

@@ -159,10 +159,11 @@ class RobustFilter:
         gyr[0], gyr[1], gyr[2] = math.radians(gx), math.radians(gy), math.radians(gz)
         ax, ay, az = acc_g
         acc[0], acc[1], acc[2] = ax * G_MPS2, ay * G_MPS2, az * G_MPS2
-        has_mag = mag_uT is not None and bool(np.isfinite(mag_uT).all())
-        if has_mag:
-            assert mag_uT is not None
-            mag[0], mag[1], mag[2] = mag_uT
+        has_mag = False
+        if mag_uT is not None:
+            mx, my, mz = mag_uT
+            has_mag = math.isfinite(mx + my + mz)
+            mag[0], mag[1], mag[2] = mx, my, mz
         self.flags = self._lib.imulab_fusion_step(
             self._state, self._p, gyr, acc, mag if has_mag else None, dt_s, self._q, self._sig
         )

@@ -70,6 +70,7 @@ class LiveFusion:
             )
         )
         self._last_t: float | None = None
+        self._mount: int | None = None
 
     def _start(self, acc: Arr, mag: Arr) -> OrientationFilter:
         if self.field_world is None and self.kind == "robust":
@@ -109,6 +110,9 @@ class LiveFusion:
                         f"with this calibration gravity reads {g:.2f} g: it belongs to "
                         "another IMU? The fused orientation is not trustworthy"
                     )
+        if self._mount is not None and mount != self._mount:
+            self.filter = None  # remounted by hand: a turn the gyro did not see, start again
+        self._mount = mount
         if self.filter is None:
             self.filter = self._start(acc, mag)
         dt = 0.0 if self._last_t is None else max(0.0, sample.t_s - self._last_t)
