@@ -9,7 +9,7 @@ PORT ?= 8000
 
 install: $(VENV)/.installed frontend
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml setup.py backend/imulab/fusion/_core.c
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev,learning,notebooks]'
@@ -68,6 +68,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_rig.py
 	$(BIN)/python bench/bench_noise.py
 	$(BIN)/python bench/bench_cli_start.py
+	$(BIN)/python bench/bench_gyro_sigma.py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist var test-artifacts

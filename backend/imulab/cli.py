@@ -1,5 +1,5 @@
 """The `imulab` command: sweep, plan check, fit, noise, import, apply, export, train,
-predict, orientation, ports and serve (each one's work is in `imulab.commands`)."""
+predict, orientation, fuse, ports and serve (each one's work is in `imulab.commands`)."""
 
 from __future__ import annotations
 
@@ -29,6 +29,7 @@ def user_errors() -> tuple[type[Exception], ...]:
     from imulab.devices.faults import NotInjectable, UnknownFault
     from imulab.devices.interfaces import DeviceError
     from imulab.devices.registry import RigSettingsError, UnknownRigError
+    from imulab.fusion.track import FusionInputError
     from imulab.learning.model_file import ModelError
     from imulab.noise.capture import NoiseError
     from imulab.rig.config import RigConfigError
@@ -36,6 +37,7 @@ def user_errors() -> tuple[type[Exception], ...]:
     from imulab.storage import StorageError
 
     return (
+        FusionInputError,
         PlanError,
         SweepCsvError,
         FitError,
@@ -211,14 +213,24 @@ def build_parser() -> argparse.ArgumentParser:
     ori.add_argument("--json", action="store_true")
     ori.add_argument(
         "--filter",
-        default="both",
-        choices=["both", "eskf", "mahony"],
-        help="which filter to score (default both: the Kalman filter, then Mahony's)",
+        default="all",
+        choices=["all", "both", "robust", "eskf", "mahony"],
+        help="which filter to score (default all: the robust filter, the Kalman filter, "
+        "Mahony's; both: the last two)",
     )
     ori.add_argument(
-        "--out", help="write every sample's fused orientation (Kalman filter) and its 1σ as CSV"
+        "--out", help="write every sample's fused orientation (robust filter) and its 1σ as CSV"
     )
     ori.set_defaults(func=lazy("fusion", "cmd_orientation"))
+
+    fuse = sub.add_parser("fuse", help="any recording's fused orientation, its 1σ and flags")
+    fuse.add_argument("recording", help="sweep CSV (rig columns may be empty: hand-held data)")
+    fuse.add_argument("--calibration", help="calibration JSON (else: taken as calibrated)")
+    fuse.add_argument("--frame", default="enu", help="world frame: enu (default), ned or rig")
+    fuse.add_argument("--filter", default="robust", choices=["robust"], help="the filter")
+    fuse.add_argument("--out", help="fused CSV (Contract 3); else the CSV goes to stdout")
+    fuse.add_argument("--json", action="store_true", help="a summary as JSON on stdout")
+    fuse.set_defaults(func=lazy("fusion", "cmd_fuse"))
 
     plan = sub.add_parser("plan", help="plans: check one before anything moves")
     plan_sub = plan.add_subparsers(dest="plan_command", required=True)

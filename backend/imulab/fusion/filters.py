@@ -1,5 +1,6 @@
 """Which orientation filter runs: one place that builds it from the rig config's [fusion]
-table and the calibration's noise figures."""
+table and the calibration's noise figures. The robust filter (fusion/robust.py) is the default
+wherever the config does not name one; the Kalman and Mahony filters stay for comparison."""
 
 from __future__ import annotations
 
@@ -8,14 +9,15 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.contract import NoiseFigures, NoiseModel
+from imulab.calibration.contract import Calibration, NoiseFigures, NoiseModel
 from imulab.fusion.eskf import EskfFilter, EskfNoise
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
+from imulab.fusion.robust import RobustFilter, RobustParams, params_for
 from imulab.rig.config import FusionConfig
 
 Arr = NDArray[np.float64]
-FilterKind = Literal["eskf", "mahony"]
-FILTERS: tuple[FilterKind, ...] = ("eskf", "mahony")
+FilterKind = Literal["robust", "eskf", "mahony"]
+FILTERS: tuple[FilterKind, ...] = ("robust", "eskf", "mahony")
 
 
 class OrientationFilter(Protocol):
@@ -25,6 +27,11 @@ class OrientationFilter(Protocol):
     mag_rejected: int
 
     def update(self, gyro_dps: Arr, acc_g: Arr, mag_uT: Arr, dt_s: float) -> Arr: ...
+
+
+def configured_kind(fusion: FusionConfig) -> FilterKind:
+    """The config's filter where its [fusion] table names one, else the robust filter."""
+    return fusion.filter if "filter" in fusion.model_fields_set else "robust"
 
 
 def eskf_noise(
@@ -55,9 +62,12 @@ def make_filter(
     noise: NoiseFigures | None = None,
     gains: MahonyGains | None = None,
     noise_model: NoiseModel | None = None,
+    robust: RobustParams | None = None,
 ) -> OrientationFilter:
     """A fresh filter of `kind` in the world frame of `field_world` (µT); `gains` overrides
-    the config's Mahony gains."""
+    the config's Mahony gains, `robust` the robust filter's defaults."""
+    if kind == "robust":
+        return RobustFilter.for_field(field_world, robust)
     if kind == "eskf":
         return EskfFilter(field_world, eskf_noise(noise, fusion, noise_model))
     return MahonyFilter(field_world, gains or MahonyGains.from_config(fusion))
@@ -65,4 +75,11 @@ def make_filter(
 
 def sigma_deg(filt: OrientationFilter) -> float:
     """The filter's 1σ orientation uncertainty (deg); NaN for a filter that keeps none."""
-    return filt.sigma_deg if isinstance(filt, EskfFilter) else float("nan")
+    return filt.sigma_deg if isinstance(filt, EskfFilter | RobustFilter) else float("nan")
+
+
+def robust_params(cal: Calibration) -> RobustParams:
+    """The robust filter's parameters for readings calibrated by `cal`."""
+    gyro = cal.gyroscope
+    std = gyro.bias_std if gyro.fitted is not False else None
+    return params_for(None if std is None else np.asarray(std, dtype=float))
