@@ -51,8 +51,10 @@ lint: $(VENV)/.installed frontend/node_modules/.installed
 	$(BIN)/mypy
 	cd frontend && npm run typecheck
 
+# Two workers (the lab machine's two cores); a module's tests stay on one worker, so its
+# fixtures (a served app, the browser) are built once.
 pytest: install chromium postgres
-	$(BIN)/pytest
+	$(BIN)/pytest -n 2 --dist loadscope
 
 test: install chromium postgres lint pytest
 
