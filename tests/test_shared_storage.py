@@ -91,6 +91,7 @@ def test_an_existing_database_is_upgraded_in_place_without_losing_rows(
     assert len(list(storage.rows("run-old"))) == 5
     assert [d["kind"] for d in storage.documents("run-old")] == ["start"]
     assert storage.calibration("cal-old")["method"] == "seed"
+    assert storage.mountings("run-old") == {}  # recorded before mountings were named
     sweep = storage.job("run-old")
     assert sweep["status"] == "completed" and sweep["progress"] == {"done": 24, "total": 24}
     # a job left running by the old server, which had no owners: interrupted now
@@ -101,6 +102,27 @@ def test_an_existing_database_is_upgraded_in_place_without_losing_rows(
     assert migrate.current(again.engine) == migrate.head()
     assert again.run("run-old").poses_done == 24
     again.close()
+
+
+def test_a_rigs_installed_mount_from_before_mountings_is_its_first_mounting(
+    tmp_path: Path,
+) -> None:
+    where = str(tmp_path / "db.sqlite")
+    engine = make_engine(database_url(where))
+    config = migrate.alembic_config()
+    with engine.begin() as conn:
+        config.attributes["connection"] = conn
+        command.upgrade(config, "0003")
+        conn.execute(sa.text("INSERT INTO rig_state VALUES ('lab/sim', 1, 5.0)"))
+    engine.dispose()
+    storage = Storage(where, Owner(rig="lab"))
+    assert storage.installed_mount("lab/sim") == 1
+    with storage.engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT mountings FROM rig_state")).scalar() == 1
+    storage.set_installed_mount("lab/sim", 0)  # a remount: the IMU's second mounting
+    with storage.engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT mountings FROM rig_state")).scalar() == 2
+    storage.close()
 
 
 def test_a_server_marks_only_its_own_rigs_stale_runs(

@@ -104,6 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the mount the IMU is on now (a plan starting on another asks for the remount)",
     )
     sweep.add_argument(
+        "--mounting",
+        help="name the IMU's present mounting (the CSV's mounting column): a later sweep given "
+        "the same name, untouched in between, is fitted with this one as one mounting "
+        "(default: a name of this sweep's own)",
+    )
+    sweep.add_argument(
         "--fault",
         metavar="NAME[@POSE]",
         help="rehearse a device fault on a sim or emulated rig from pose POSE on "
@@ -134,7 +140,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="the biases' polynomial order in temperature (default: the rig config's, auto: "
         "from the sweep's span; 0 ignores the temp column)",
     )
-    fitp.set_defaults(func=cmd_fit)
+    joining = fitp.add_mutually_exclusive_group()
+    joining.add_argument(
+        "--same-mounts",
+        dest="mounts",
+        action="store_const",
+        const="same",
+        help="several sweeps: each mount is one mounting in all of them (never remounted)",
+    )
+    joining.add_argument(
+        "--new-mounts",
+        dest="mounts",
+        action="store_const",
+        const="new",
+        help="several sweeps: every file's mounts are mountings of their own (remounted)",
+    )
+    fitp.set_defaults(func=cmd_fit, mounts="auto")
 
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
     imp.add_argument("format", choices=["imu-tk", "imucal"])

@@ -1376,11 +1376,23 @@ export interface components {
              */
             method: string;
             /**
+             * Mounts
+             * @description several runs: auto joins the mounts recorded on one mounting of the IMU (not remounted in between), same joins each mount across them, new keeps every run's mounts apart
+             * @default auto
+             * @enum {string}
+             */
+            mounts: "auto" | "same" | "new";
+            /**
              * Wait
              * @description answer with the calibration once fitted; false: at once, with the job (202), whose end arrives on /ws/documents
              * @default true
              */
             wait: boolean;
+            /**
+             * With Runs
+             * @description further runs of the same IMU, fitted jointly with this one
+             */
+            with_runs?: string[];
         };
         /** FitResult */
         FitResult: {

@@ -4,6 +4,8 @@ Columns (order free, extras ignored): t, mount, pose, q1_cmd, q2_cmd, q1, q2, ax
 gx, gy, gz, mx, my, mz, optional temp. Joint columns may be empty (data without a rig).
 imulab also writes `torque` (1 while servo 2 holds its pose, 0 with its torque released:
 the rig's torque check), an extra column other tools ignore; empty or absent means on.
+It also writes `mounting` where it knows it: which physical mounting of the IMU each row was
+recorded on (a name; the same name in two files: the IMU was not remounted in between).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -70,6 +72,7 @@ class SweepData:
     temp_c: Arr
     source: str = "sweep"
     torque: Arr | None = None  # 1 holding, 0 released; None: on throughout
+    mounting: NDArray[np.str_] | None = None  # each row's physical mounting ("": unknown)
 
     @property
     def torque_on(self) -> Arr:
@@ -160,14 +163,19 @@ def write_rows(
     stream: TextIO,
     rows: Iterable[Sequence[float | int | None]],
     header: bool = True,
+    mountings: Mapping[int, str] | None = None,
 ) -> int:
-    """Write rows (COLUMNS order) as CSV text; returns how many rows were written."""
+    """Write rows (COLUMNS order) as CSV text; returns how many rows were written.
+    `mountings` (mount → its physical mounting's name) adds the `mounting` column."""
     writer = csv.writer(stream, lineterminator="\n")
     if header:
-        writer.writerow(COLUMNS)
+        writer.writerow((*COLUMNS, "mounting") if mountings is not None else COLUMNS)
     n = 0
     for row in rows:
-        writer.writerow([_cell(v) for v in row])
+        cells = [_cell(v) for v in row]
+        if mountings is not None:
+            cells.append(mountings.get(int(row[1] or 0), ""))
+        writer.writerow(cells)
         n += 1
     return n
 
@@ -178,12 +186,16 @@ def sweep_meta_path(csv_path: str | Path) -> Path:
     return path.with_name(path.stem + ".meta.json")
 
 
-def write_sweep_csv(path: str | Path, rows: Iterable[Sequence[float | int | None]]) -> int:
+def write_sweep_csv(
+    path: str | Path,
+    rows: Iterable[Sequence[float | int | None]],
+    mountings: Mapping[int, str] | None = None,
+) -> int:
     """Write a sweep CSV atomically (a crash never leaves half a file under the name)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".partial")
     with tmp.open("w", newline="") as f:
-        n = write_rows(f, rows)
+        n = write_rows(f, rows, mountings=mountings)
     tmp.replace(path)
     return n
 
@@ -206,6 +218,8 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
         raise SweepCsvError(f"{source} is missing column(s): {', '.join(missing)}")
     index = {name: header.index(name) for name in COLUMNS if name in header}
     values: dict[str, list[float]] = {name: [] for name in COLUMNS}
+    at_mounting = header.index("mounting") if "mounting" in header else None
+    mounting: list[str] = []
     for line_no, row in enumerate(reader, start=2):
         if not row or all(not c.strip() for c in row):
             continue
@@ -213,6 +227,8 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
             raise SweepCsvError(
                 f"{source} line {line_no}: {len(row)} fields, the header has {len(header)}"
             )
+        if at_mounting is not None:
+            mounting.append(row[at_mounting].strip())
         for name in COLUMNS:
             cell = row[index[name]].strip() if name in index else ""
             if cell == "":
@@ -251,7 +267,10 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
     for name in ("mount", "pose"):
         if not np.all(col[name] == np.round(col[name])):
             raise SweepCsvError(f"{source}: column {name} must hold whole numbers")
-    return sweep_from_columns(col, source, has_torque="torque" in index)
+    data = sweep_from_columns(col, source, has_torque="torque" in index)
+    if at_mounting is None:
+        return data
+    return replace(data, mounting=np.asarray(mounting, dtype=str))
 
 
 def sweep_from_columns(col: dict[str, Arr], source: str, has_torque: bool = True) -> SweepData:

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from imulab import __version__
-from imulab.acquisition.sweep_csv import SweepData, concat
+from imulab.acquisition.mountings import MountPolicy, join_sweeps
+from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration, NoiseModel
 from imulab.calibration.methods.ellipsoid import fit_ellipsoid
 from imulab.calibration.methods.full import fit_full
@@ -43,8 +44,10 @@ def fit(
     device: str | None = None,
     rig_prior: RigCalibration | None = None,
     noise_model: NoiseModel | None = None,
+    mounts: MountPolicy = "auto",
 ) -> Calibration:
-    """Fit `method` on one or more sweeps (fitted jointly) and stamp the result; `device`
+    """Fit `method` on one or more sweeps (fitted jointly, their mounts joined into
+    physical mountings by `mounts`: see acquisition.mountings) and stamp the result; `device`
     names the IMU (its history of calibrations is kept by that name); `rig_prior` is the
     rig's last calibration (the full method's prior for the rig's parameters); `noise_model`
     the IMU's measured noise (the full method's weights; carried by the calibration)."""
@@ -54,7 +57,10 @@ def fit(
         raise FitError(f"unknown method {method!r}; available: {', '.join(METHODS)}") from None
     if method == "full" and (rig_prior is not None or noise_model is not None):
         fitter = partial(fit_full, rig_prior=rig_prior, noise_model=noise_model)
-    data = concat(sweeps)
+    rig = rig or load_rig_config()
+    joined = join_sweeps(sweeps, mounts, first_extra=len(rig.mounts))
+    data = joined.data
+    rig = with_mountings(rig, joined.nominal)
     if method in NEEDS_MAGNETOMETER and not data.has_magnetometer:
         raise FitError(
             f"{data.source} has no magnetometer data; the {method} method needs it "
@@ -65,14 +71,16 @@ def fit(
         gyro = data.gyro_dps if data.has_gyroscope else None
         data = replace(data, pose=label_poses(data.t, data.acc_g, gyro))
     try:
-        cal, report = fitter(data, pose_stats(data), rig or load_rig_config())
+        cal, report = fitter(data, pose_stats(data), rig)
     except FitError:
         raise
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         # scipy's "residuals are not finite", a singular matrix: data no model can fit
         raise FitError(f"the {method} fit of {data.source} failed numerically: {exc}") from exc
     if "quality" not in report:
-        report = {**report, **_gates_of(cal, data, report, rig or load_rig_config())}
+        report = {**report, **_gates_of(cal, data, report, rig)}
+    if joined.notes:
+        report = {**report, "mountings": joined.notes}
     extra = {
         **({"device": device} if device else {}),
         "method": method,
@@ -83,6 +91,28 @@ def fit(
         **({"noise_model": noise_model.model_dump()} if noise_model is not None else {}),
     }
     return Calibration.model_validate({**cal.model_dump(), **extra})
+
+
+def with_mountings(rig: RigConfig, nominal: dict[int, int]) -> RigConfig:
+    """The rig with a mount for each further physical mounting (numbered after the rig's
+    own, at the nominal rotation of the rig mount it repeats): a second mounting of mount 0
+    is fitted with a rotation of its own."""
+    for m in nominal.values():
+        if not 0 <= m < len(rig.mounts):
+            raise FitError(
+                f"the sweep uses mount {m}, rig {rig.name!r} defines {len(rig.mounts)} "
+                f"(0–{len(rig.mounts) - 1})"
+            )
+    extras = sorted(j for j in nominal if j >= len(rig.mounts))
+    if not extras:
+        return rig
+    mounts, count = list(rig.mounts), dict.fromkeys(range(len(rig.mounts)), 1)
+    for j in extras:
+        count[nominal[j]] += 1
+        base = rig.mounts[nominal[j]]
+        name = f"{base.name} (mounting {count[nominal[j]]})"
+        mounts.append(base.model_copy(update={"name": name}))
+    return rig.model_copy(update={"mounts": mounts})
 
 
 def _gates_of(

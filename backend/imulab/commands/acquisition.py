@@ -12,7 +12,14 @@ from pathlib import Path
 from typing import Any
 
 from imulab import __version__
-from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded, Replan
+from imulab.acquisition.documents import (
+    Document,
+    Fault,
+    PoseDone,
+    Remounted,
+    RemountNeeded,
+    Replan,
+)
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import (
     GridAxis,
@@ -45,18 +52,25 @@ class _CsvWriter:
         control: SweepControl | None = None,
         fault_at: tuple[int, Callable[[], None]] | None = None,
         hold_s: float | None = None,
+        mounting: tuple[int, str] | None = None,
     ) -> None:
+        """`mounting`: (the installed mount, the name of that mounting of the IMU); each
+        remount in the sweep starts a mounting named OUT-STEM/mount N (the `mounting`
+        column, which tells `imulab fit` which sweeps' mounts are one mounting)."""
         self.out = out
+        self.mountings = dict([mounting]) if mounting is not None else {}
         self.control = control  # set: remounts are confirmed by the operator at the terminal
         self.fault_at = fault_at  # (pose, inject): a rehearsed fault from that pose on
         self.hold_s = hold_s  # a static hold: progress in minutes, not poses
         self.partial = out.with_name(out.name + ".partial")
         self.file = self.partial.open("w", newline="")
-        self.file.write(",".join(COLUMNS) + "\n")
+        self.file.write(",".join((*COLUMNS, "mounting")) + "\n")
 
     def __call__(self, doc: Document) -> None:
+        if isinstance(doc, Remounted):
+            self.mountings[doc.mount] = f"{self.out.stem}/mount {doc.mount}"
         if isinstance(doc, PoseDone):
-            write_rows(self.file, doc.rows, header=False)
+            write_rows(self.file, doc.rows, header=False, mountings=self.mountings)
             self.file.flush()
             if self.fault_at is not None and doc.poses_done == self.fault_at[0]:
                 self.fault_at[1]()
@@ -127,7 +141,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     fault_at = _fault(args.fault, rig) if args.fault else None
     if fault_at is not None and fault_at[0] == 0:
         fault_at[1]()
-    writer = _CsvWriter(out, None if self_remounting else control, fault_at, plan.hold_s)
+    mounting = args.mounting or f"{out.stem}/mount {args.installed_mount}"
+    writer = _CsvWriter(
+        out,
+        None if self_remounting else control,
+        fault_at,
+        plan.hold_s,
+        (args.installed_mount, mounting),
+    )
     if plan.hold_s is not None:
         q1, q2 = plan.grid()[0]
         log.info(
@@ -171,6 +192,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "rig": rig.describe(),
         "plan": plan.model_dump(),
         "installed_mount_at_start": args.installed_mount,
+        "mountings": {str(m): name for m, name in writer.mountings.items()},
         "exit_status": stop.exit_status,
         "poses_done": stop.poses_done,
         "software": f"imulab {__version__}",

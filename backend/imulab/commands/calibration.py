@@ -61,6 +61,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         device=device,
         rig_prior=rig_prior,
         noise_model=noise_model,
+        mounts=args.mounts,
     )
     if args.rig_out and (cal.report is None or cal.report.rig is None):
         raise CalibrationError(
@@ -82,6 +83,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     quality = report.model_dump()["quality"] or {}
     for line, verdict in zip(describe_gates(quality), quality.values(), strict=True):
         (log.info if verdict["pass"] else log.warning)("quality gate, %s", line)
+    for line in getattr(report, "mountings", None) or []:
+        log.info("mounts: %s", line)
     for note in report.notes:
         log.warning("%s", note)
     log.info("calibration written to %s", out)

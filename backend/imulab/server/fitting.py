@@ -8,13 +8,15 @@ stored with the rig (its history), and what moved since the last is flagged in b
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 
+from imulab.acquisition.mountings import MountPolicy
 from imulab.calibration.fit import fit
+from imulab.calibration.poses import FitError
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
@@ -31,6 +33,7 @@ class FitDetail(BaseModel):
     id: str
     kind: str = "fit"
     run_id: str
+    with_runs: list[str] = []
     method: str
     status: JobStatus
     calibration_id: str | None = None
@@ -40,9 +43,16 @@ class FitDetail(BaseModel):
 class FitJob(Job):
     kind = "fit"
 
-    def __init__(self, run_id: str, method: str) -> None:
+    def __init__(
+        self,
+        run_id: str,
+        method: str,
+        with_runs: Sequence[str] = (),
+        mounts: MountPolicy = "auto",
+    ) -> None:
         super().__init__(new_id("fit"), run_id)
         self.method = method
+        self.with_runs, self.mounts = list(with_runs), mounts
         self.state = JobStatus.QUEUED
         self.calibration_id: str | None = None
         self.error: str | None = None
@@ -60,6 +70,7 @@ class FitJob(Job):
         return FitDetail(
             id=self.id,
             run_id=self.run_id or "",
+            with_runs=self.with_runs,
             method=self.method,
             status=self.state,
             calibration_id=self.calibration_id,
@@ -86,10 +97,23 @@ class Fitter:
         self.rig_calibrated = rig_calibrated
         self._pool = ThreadPoolExecutor(FIT_WORKERS, thread_name_prefix="fit")
 
-    def submit(self, run_id: str, method: str) -> tuple[FitJob, Future[str]]:
-        """Queue a fit of a stored run; the future gives the stored calibration's id."""
+    def submit(
+        self,
+        run_id: str,
+        method: str,
+        with_runs: Sequence[str] = (),
+        mounts: MountPolicy = "auto",
+    ) -> tuple[FitJob, Future[str]]:
+        """Queue a fit of a stored run (and `with_runs`, fitted jointly, their mounts
+        joined by `mounts`); the future gives the stored calibration's id (kept with
+        `run_id`)."""
         record = self.storage.run(run_id)  # an unknown run is a 404 now, not in the job
-        job = FitJob(run_id, method)
+        for other in with_runs:
+            if self.storage.run(other).device_id != record.device_id:
+                raise FitError(
+                    f"run {other} recorded another IMU than run {run_id}: fit them apart"
+                )
+        job = FitJob(run_id, method, [r for r in with_runs if r != run_id], mounts)
         self.jobs.add(job)
         device = record.rig.get("device_id")
         future = self._pool.submit(
@@ -106,11 +130,23 @@ class Fitter:
         self.jobs.save(job)
         run_id = job.run_id or ""
         try:
-            data = self.storage.sweep_data(run_id)
+            runs = [run_id, *job.with_runs]
+            sweeps = [self.storage.sweep_data(r) for r in runs]
             rig = self.storage.run_config(run_id) or self.rig  # the run's own rig, if known
-            source = {"name": f"run {run_id}", "sha256": samples_digest(data)}
+            sources = [
+                {"name": f"run {r}", "sha256": samples_digest(d)}
+                for r, d in zip(runs, sweeps, strict=True)
+            ]
             previous = self.last_rig_calibration(rig_key, before_run=run_id)
-            cal = fit([data], job.method, [source], rig=rig, device=device, rig_prior=previous)
+            cal = fit(
+                sweeps,
+                job.method,
+                sources,
+                rig=rig,
+                device=device,
+                rig_prior=previous,
+                mounts=job.mounts,
+            )
             rig_cal = cal.report.rig if cal.report is not None else None
             job.calibration_id = self.storage.add_calibration(run_id, job.method, cal.to_json())
             if rig_cal is not None and rig_key is not None:

@@ -29,6 +29,7 @@ runs_table = sa.Table(
     sa.Column("rig", RIG),  # the rig's name
     sa.Column("device_id", sa.String(200)),  # the IMU's name
     sa.Column("rig_config_json", sa.Text),  # the rig config it was recorded with
+    sa.Column("mountings_json", sa.Text),  # {mount: the IMU's mounting's name} (0004)
 )
 documents_table = sa.Table(
     "documents",
@@ -105,4 +106,6 @@ rig_state_table = sa.Table(
     sa.Column("rig", RIG, primary_key=True),
     sa.Column("installed_mount", sa.Integer, nullable=False),
     sa.Column("updated", sa.Float, nullable=False),
+    # how many times the IMU was mounted on this rig: the present mounting's number (0004)
+    sa.Column("mountings", sa.Integer, nullable=False, server_default="1"),
 )

@@ -14,7 +14,7 @@ import threading
 import time
 import uuid
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,15 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
-from imulab.acquisition.documents import Document, PoseDone, Replan, RunStart, RunStop, summary
+from imulab.acquisition.documents import (
+    Document,
+    PoseDone,
+    Remounted,
+    Replan,
+    RunStart,
+    RunStop,
+    summary,
+)
 from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
 from imulab.rig.config import RigConfig
 from imulab.storage import migrate
@@ -105,6 +113,7 @@ class Storage:
         # One writer at a time keeps each run's document numbering simple and gap-free.
         self._write_lock = threading.RLock()
         self._seq: dict[str, int] = {}
+        self._run_rig_key: dict[str, str | None] = {}  # a running run's rig, for mountings
         self._lease: Lease | None = None
         try:
             migrate.upgrade(self.engine)
@@ -195,6 +204,9 @@ class Storage:
                     )
                 )
                 self._seq[doc.run_id] = 0
+                self._note_mounting(conn, doc.run_id, doc.rig.get("kind"), None)
+            elif isinstance(doc, Remounted):  # the session counted the new mounting already
+                self._note_mounting(conn, doc.run_id, None, doc.mount)
             elif isinstance(doc, PoseDone):
                 if doc.rows:
                     conn.execute(
@@ -236,6 +248,37 @@ class Storage:
                     body_json=json.dumps(summary(doc)),
                 )
             )
+
+    def _note_mounting(
+        self, conn: Connection, run_id: str, kind: str | None, mount: int | None
+    ) -> None:
+        """Name the rig's present mounting in the run's mountings (at its start: the
+        installed mount's; after a remount: `mount`'s). A run without a rig name (a script's
+        storage) keeps none."""
+        if kind is not None:
+            self._run_rig_key[run_id] = None if self.owner is None else f"{self.owner.rig}/{kind}"
+        key = self._run_rig_key.get(run_id)
+        if key is None:
+            return
+        state = conn.execute(
+            sa.select(rig_state_table.c.installed_mount, rig_state_table.c.mountings).where(
+                rig_state_table.c.rig == key
+            )
+        ).first()
+        installed, count = (0, 1) if state is None else (int(state[0]), int(state[1]))
+        here = runs_table.c.id == run_id
+        stored = conn.execute(sa.select(runs_table.c.mountings_json).where(here)).scalar()
+        known = json.loads(stored or "{}")
+        known[str(installed if mount is None else mount)] = f"{key}#{count}"
+        conn.execute(runs_table.update().where(here).values(mountings_json=json.dumps(known)))
+
+    def mountings(self, run_id: str) -> dict[int, str]:
+        """The run's mounts' mounting names (empty: recorded before mountings were kept)."""
+        self.run(run_id)
+        query = sa.select(runs_table.c.mountings_json).where(runs_table.c.id == run_id)
+        with self.engine.connect() as conn:
+            text = conn.execute(query).scalar()
+        return {int(m): name for m, name in json.loads(text or "{}").items()}
 
     def _next_seq(self, conn: Connection, run_id: str) -> int:
         if run_id not in self._seq:
@@ -339,7 +382,11 @@ class Storage:
             [[np.nan if v is None else v for v in r] for r in rows], dtype=float
         ).reshape(len(rows), len(COLUMNS))
         col = {name: table[:, i] for i, name in enumerate(COLUMNS)}
-        return sweep_from_columns(col, f"run {run_id}")
+        data = sweep_from_columns(col, f"run {run_id}")
+        names = self.mountings(run_id)
+        if not names:
+            return data
+        return replace(data, mounting=np.array([names.get(int(m), "") for m in data.mount]))
 
     # --- calibrations ---------------------------------------------------------------------
     def add_calibration(self, run_id: str, method: str, calibration_json: str) -> str:
@@ -511,13 +558,17 @@ class Storage:
         return int(mount) if mount is not None else 0
 
     def set_installed_mount(self, rig: str, mount: int) -> None:
-        values = {"installed_mount": mount, "updated": time.time()}
+        """The IMU was mounted (again) on `mount`: a new mounting of it on this rig."""
+        values: dict[str, Any] = {"installed_mount": mount, "updated": time.time()}
         with self._write_lock, self._writer.begin() as conn:
             done = conn.execute(
-                rig_state_table.update().where(rig_state_table.c.rig == rig).values(**values)
+                rig_state_table.update()
+                .where(rig_state_table.c.rig == rig)
+                .values(mountings=rig_state_table.c.mountings + 1, **values)
             )
             if done.rowcount == 0:
-                conn.execute(rig_state_table.insert().values(rig=rig, **values))
+                # never recorded: the IMU was on its first mounting, this is its second
+                conn.execute(rig_state_table.insert().values(rig=rig, mountings=2, **values))
 
     # --- the rig's own calibrations -------------------------------------------------------
     def add_rig_calibration(

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse, Response
 from pydantic import Field
 
+from imulab.acquisition.mountings import MountPolicy
 from imulab.acquisition.sweep_csv import write_rows
 from imulab.calibration.contract import parse_calibration
 from imulab.calibration.fit import DEFAULT_METHOD
@@ -33,6 +34,16 @@ Filter = Annotated[str | None, Query(max_length=200)]
 
 class FitRequest(Body):
     method: Annotated[str, Field(max_length=32)] = DEFAULT_METHOD
+    with_runs: Annotated[list[Annotated[str, Field(max_length=64)]], Field(max_length=20)] = Field(
+        default_factory=list,
+        description="further runs of the same IMU, fitted jointly with this one",
+    )
+    mounts: MountPolicy = Field(
+        "auto",
+        description="several runs: auto joins the mounts recorded on one mounting of the "
+        "IMU (not remounted in between), same joins each mount across them, new keeps "
+        "every run's mounts apart",
+    )
     wait: bool = Field(
         True,
         description="answer with the calibration once fitted; false: at once, with the job "
@@ -74,7 +85,8 @@ def run_truth(run_id: str, request: Request) -> dict[str, Any]:
 def run_csv(run_id: str, request: Request) -> Response:
     """The run as the sweep CSV (contract 1)."""
     buffer = io.StringIO()
-    write_rows(buffer, app_state(request).storage.rows(run_id))
+    storage = app_state(request).storage
+    write_rows(buffer, storage.rows(run_id), mountings=storage.mountings(run_id) or None)
     return attachment(buffer.getvalue(), "text/csv", f"{run_id}.csv")
 
 
@@ -89,7 +101,7 @@ async def fit_run(run_id: str, body: FitRequest, request: Request) -> FitResult:
     recorded with. By default the answer waits for the calibration (201); with
     `wait: false` it is the job at once (202)."""
     state = app_state(request)
-    job, future = state.fitter.submit(run_id, body.method)
+    job, future = state.fitter.submit(run_id, body.method, body.with_runs, body.mounts)
     if not body.wait:
         view = state.jobs.view(job.id)
         return JSONResponse(view.model_dump(mode="json"), status_code=202)  # type: ignore[return-value]
