@@ -23,7 +23,7 @@ from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
 from imulab.devices.sim.rig import SimRig
 from imulab.fusion.filters import eskf_noise
-from imulab.noise.allan import allan_deviation, fit_noise_terms
+from imulab.noise.allan import allan_deviation, capture_needed_s, fit_noise_terms
 from imulab.noise.capture import NoiseError, analyse_capture
 from imulab.rig.config import RigConfig, SimulatorConfig, load_rig_config
 from imulab.server.app import create_app
@@ -93,6 +93,9 @@ def test_the_simulated_noise_and_random_walk_are_recovered_within_three_sigma(
     mag = report.sensors["magnetometer"].terms
     assert all(abs(t.white - MAG_NOISE_UT / np.sqrt(rate)) < 3 * t.white_std for t in mag)
     assert not any("random walk" in w for w in report.warnings)
+    # the rule the README and the Sweep page state agrees: these walks show within 20 min
+    for sensor, (white, walk) in truth.items():
+        assert capture_needed_s(white, walk) < report.duration_s, sensor
 
 
 def test_kalibrs_imu_yaml_is_in_kalibrs_units(capture: Path, tmp_path: Path) -> None:
@@ -131,9 +134,25 @@ def test_a_short_capture_says_its_random_walk_needs_longer(
 ) -> None:
     data = record_static(rig_config, tmp_path / "short.csv", minutes=3)  # no walk simulated
     report = analyse_capture(data)
-    assert any(
-        "random walk is not determined" in w and "record at least" in w for w in report.warnings
+    said = [w for w in report.warnings if "random walk is not determined" in w]
+    assert len(said) == 2 and all("shows in a capture of" in w for w in said), said
+    # one rule: the capture it asks for is longer than this one, and would see the bound
+    for noise in report.sensors.values():
+        for t in noise.terms:
+            if not t.random_walk_determined:
+                assert capture_needed_s(t.white, t.random_walk_upper) > report.duration_s
+                assert t.random_walk_upper > t.random_walk
+    # Kalibr's file holds no figure the capture did not determine: bounds, and says so
+    path = tmp_path / "imu.yaml"
+    assert main(["noise", str(tmp_path / "short.csv"), "--out", str(path)]) == 0
+    kalibr = yaml.safe_load(path.read_text())
+    acc = report.sensors["accelerometer"].terms
+    assert kalibr["accelerometer_random_walk"] == pytest.approx(
+        max(t.random_walk_upper for t in acc) * 9.80665, rel=1e-5
     )
+    assert kalibr["accelerometer_random_walk"] > 0 and kalibr["gyroscope_random_walk"] > 0
+    walks = [line for line in path.read_text().splitlines() if "_random_walk:" in line]
+    assert all("an upper bound: not determined" in line for line in walks), walks
     # the white noise is measured all the same
     rate = rig_config.imu.sample_rate_hz
     gyro = report.sensors["gyroscope"].terms

@@ -31,7 +31,7 @@ def cmd_noise(args: argparse.Namespace) -> int:
             walk = (
                 f"random walk {term.random_walk:.3g} ± {term.random_walk_std:.2g} {noise.unit}/√s"
                 if term.random_walk_determined
-                else "random walk not determined"
+                else f"random walk not determined (≤ {term.random_walk_upper:.2g} {noise.unit}/√s)"
             )
             log.info(
                 "%s %s: white %.3g ± %.2g %s/√Hz (%.3g SI), bias instability %.3g %s at %.0f s, %s",

@@ -7,6 +7,11 @@ The noise density is the Allan deviation's white-noise line at τ = 1 s (N), the
 its rising line's K. Each scalar is the largest of the three axes (Kalibr takes the sensor as
 isotropic; the largest keeps its weighting honest for the worst axis); the per-axis figures
 are in the JSON report.
+
+No figure the capture did not determine is written as if it had: a random walk that a
+capture too short (or a part too good) leaves undetermined is written as the largest walk
+the capture allows, an upper bound, with a comment saying so. Kalibr then takes the walk as
+no smaller than it may be, never as zero.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from imulab.noise.allan import capture_needed_s
 from imulab.noise.capture import NoiseReport, SensorNoise
 
 G_MPS2 = 9.80665
@@ -27,7 +33,7 @@ SI_UNIT = {
 
 def imu_yaml(report: NoiseReport, rostopic: str = "/imu0") -> str:
     """Kalibr's imu.yaml; NoiseError-free: a sensor the capture lacks is left out, a random
-    walk the capture did not determine is written as measured and flagged in a comment."""
+    walk the capture did not determine is written as its upper bound, so commented."""
     lines = [
         f"# imulab noise model of {report.source}: {report.duration_s / 3600:.2f} h static, "
         f"{report.samples} samples",
@@ -42,9 +48,16 @@ def imu_yaml(report: NoiseReport, rostopic: str = "/imu0") -> str:
             continue
         density_unit, walk_unit = SI_UNIT[sensor]
         white, walk = _largest(noise)
-        determined = all(t.random_walk_determined for t in noise.terms)
+        undetermined = "".join(
+            axis for axis, t in zip("xyz", noise.terms, strict=True) if not t.random_walk_determined
+        )
         lines.append(f"{key}_noise_density: {white:.6e}  # {density_unit}")
-        note = "" if determined else " (not determined by this capture: record longer)"
+        note = (
+            f" (an upper bound: not determined on {undetermined} by this capture; "
+            "`imulab noise` says how long a capture would)"
+            if undetermined
+            else ""
+        )
         lines.append(f"{key}_random_walk: {walk:.6e}  # {walk_unit}{note}")
     return "\n".join(lines) + "\n"
 
@@ -53,8 +66,12 @@ def _largest(noise: SensorNoise) -> tuple[float, float]:
     scale = TO_SI[noise.sensor]
     return (
         max(t.white for t in noise.terms) * scale,
-        max(t.random_walk for t in noise.terms) * scale,
+        max(t.random_walk_figure for t in noise.terms) * scale,
     )
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def report_json(report: NoiseReport) -> dict[str, Any]:
@@ -74,6 +91,10 @@ def report_json(report: NoiseReport) -> dict[str, Any]:
                     "random_walk": term.random_walk,
                     "random_walk_std": term.random_walk_std,
                     "random_walk_determined": term.random_walk_determined,
+                    "random_walk_upper": _finite(term.random_walk_upper),
+                    "capture_needed_s": _finite(
+                        capture_needed_s(term.white, term.random_walk_figure)
+                    ),
                     "rate_ramp_per_s": term.ramp,
                     "si": {
                         "white_noise_density": term.white * scale,

@@ -20,6 +20,7 @@ random walk, makes it too).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,10 @@ BIAS_FACTOR = 2.0 * np.log(2.0) / np.pi  # σ² of a flat 1/f floor of bias inst
 POINTS_PER_DECADE = 4
 MIN_CLUSTERS = 9  # the longest τ keeps at least this many independent clusters
 DETERMINED_REL_STD = 0.5  # a term whose σ is under half its value is determined
+# The one rule for how long a noise capture must be (README, the Sweep page, `imulab noise`):
+# a random walk K is seen once the longest τ (a ninth of the capture) reaches twice the τ
+# where K's line overtakes the white noise N's (τ = √3 N / K): 18 √3 N / K seconds.
+WALK_SEEN_AT_CROSSOVERS = 2.0
 # Neighbouring τ share samples, so the curve's points are not independent and a fit that
 # takes them as such is too sure of itself: on simulated captures (white noise and random
 # walk, 30 parts each of three settings) the RMS of the errors in reported σ was 1.6–2.2
@@ -67,10 +72,26 @@ class NoiseTerms:
     random_walk_std: float
     ramp: float  # R, units/s
     longest_tau_s: float
+    # the largest K the curve allows: its line stays under the deviation's 2σ upper bound
+    random_walk_upper: float = math.inf
 
     @property
     def random_walk_determined(self) -> bool:
         return self.random_walk > 0 and self.random_walk_std < DETERMINED_REL_STD * self.random_walk
+
+    @property
+    def random_walk_figure(self) -> float:
+        """K where the capture determined it, else the largest K it allows (a bound)."""
+        return self.random_walk if self.random_walk_determined else self.random_walk_upper
+
+
+def capture_needed_s(white: float, walk: float) -> float:
+    """How long a static capture must last to see a random walk `walk` over white noise
+    `white` (same units, per √Hz and per √s): WALK_SEEN_AT_CROSSOVERS × the crossover τ as
+    its longest τ, a ninth of the capture."""
+    if walk <= 0:
+        return math.inf
+    return MIN_CLUSTERS * WALK_SEEN_AT_CROSSOVERS * math.sqrt(3.0) * white / walk
 
 
 def allan_deviation(x: Arr, rate_hz: float) -> AllanCurve:
@@ -146,4 +167,5 @@ def fit_noise_terms(curve: AllanCurve) -> NoiseTerms:
         random_walk_std=float(std[2] / (2 * walk)) if walk > 0 else 0.0,
         ramp=float(ramp),
         longest_tau_s=float(tau[-1]),
+        random_walk_upper=float(np.min(curve.adev * (1 + 2 * curve.rel_std) * np.sqrt(3 / tau))),
     )

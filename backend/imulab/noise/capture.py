@@ -9,7 +9,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imulab.acquisition.sweep_csv import SweepData
-from imulab.noise.allan import AllanCurve, NoiseTerms, allan_deviation, fit_noise_terms
+from imulab.noise.allan import (
+    AllanCurve,
+    NoiseTerms,
+    allan_deviation,
+    capture_needed_s,
+    fit_noise_terms,
+)
 
 Arr = NDArray[np.float64]
 MIN_DURATION_S = 60.0
@@ -59,7 +65,8 @@ def analyse_capture(data: SweepData) -> NoiseReport:
     if duration < MIN_DURATION_S:
         raise NoiseError(
             f"{data.source} lasts {duration:.0f} s; a noise analysis needs at least "
-            f"{MIN_DURATION_S:.0f} s (its random walk, an hour or more)"
+            f"{MIN_DURATION_S:.0f} s (and its random walk a capture of hours: "
+            "`imulab noise` says how long from the white noise it measures)"
         )
     sensors: dict[str, SensorNoise] = {}
     columns = (
@@ -77,7 +84,7 @@ def analyse_capture(data: SweepData) -> NoiseReport:
         terms = [fit_noise_terms(c) for c in curves]
         sensors[sensor] = SensorNoise(sensor, unit, terms, curves)
         if sensor != "magnetometer":
-            warnings += _undetermined_walks(sensor, terms, duration)
+            warnings += _undetermined_walks(sensor, unit, terms, duration)
     return NoiseReport(data.source, rate, duration, len(t), sensors, warnings)
 
 
@@ -140,14 +147,22 @@ def _check_still(t: Arr, acc_g: Arr, gyro_dps: Arr, source: str) -> None:
             )
 
 
-def _undetermined_walks(sensor: str, terms: list[NoiseTerms], duration_s: float) -> list[str]:
-    axes = [AXES[i] for i, term in enumerate(terms) if not term.random_walk_determined]
+def _undetermined_walks(
+    sensor: str, unit: str, terms: list[NoiseTerms], duration_s: float
+) -> list[str]:
+    axes = [i for i, term in enumerate(terms) if not term.random_walk_determined]
     if not axes:
         return []
-    longest = terms[0].longest_tau_s
+    bound = max(terms[i].random_walk_upper for i in axes)
+    needed = max(capture_needed_s(terms[i].white, terms[i].random_walk_upper) for i in axes)
     return [
-        f"the {sensor}'s bias random walk is not determined on {', '.join(axes)} by this "
-        f"{duration_s / 60:.0f} min capture: it shows at τ beyond the longest it supports "
-        f"({longest:.0f} s, a ninth of the capture); record at least "
-        f"{max(2.0, 4 * duration_s / 3600):.0f} h"
+        f"the {sensor}'s bias random walk is not determined on "
+        f"{', '.join(AXES[i] for i in axes)} by this {_span(duration_s)} capture: it is at most "
+        f"{bound:.2g} {unit}/√s; a walk that large shows in a capture of {_span(needed)} or "
+        "more (a ninth of it must reach twice the τ where the walk overtakes the white "
+        "noise), a smaller one only in a longer capture"
     ]
+
+
+def _span(seconds: float) -> str:
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"

@@ -20,7 +20,12 @@ function show(report: NoiseReport): void {
   const rows: { key: string; cells: string[] }[] = [];
   for (const [sensor, noise] of Object.entries(report.sensors)) {
     for (const [axis, a] of Object.entries(noise.axes)) {
-      const walk = a.random_walk_determined ? `${a.random_walk.toExponential(2)} ± ${(a.random_walk_std ?? 0).toExponential(1)} ${noise.unit}/√s` : "not determined";
+      // not determined: the largest walk the capture allows, and the capture that would show it
+      const extra = a as Record<string, unknown>;
+      const upper = Number(extra.random_walk_upper ?? NaN);
+      const needed = Number(extra.capture_needed_s ?? NaN);
+      const bound = Number.isFinite(upper) ? ` (≤ ${upper.toExponential(1)} ${noise.unit}/√s; ${(needed / 3600).toFixed(1)} h would show that)` : "";
+      const walk = a.random_walk_determined ? `${a.random_walk.toExponential(2)} ± ${(a.random_walk_std ?? 0).toExponential(1)} ${noise.unit}/√s` : `not determined${bound}`;
       rows.push({
         key: `${sensor}-${axis}`,
         cells: [

@@ -43,7 +43,7 @@ function describePlan(): void {
     $<HTMLInputElement>("mounts").value = "1";
     $("plan-info").textContent =
       `a static hold at q1 = ${p.q1?.start_deg}°, q2 = ${p.q2?.start_deg}°, stored every ${p.samples_per_pose} samples: ` +
-      "the IMU's noise (analyse it on the Results page); the random walk needs two hours or more";
+      "the IMU's noise (analyse it on the Results page); a random walk shows once a ninth of the hold reaches twice the τ where it overtakes the white noise: hours for a good part, and the Noise panel says how long";
     return;
   }
   $("plan-info").textContent = p ? `${p.samples_per_pose} samples per pose, settle ${p.settle_s} s, ${p.speed_rpm} rpm` : "";
