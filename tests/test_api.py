@@ -188,7 +188,7 @@ def test_plan_outside_the_joint_limits_is_422(client: TestClient) -> None:
     }
     response = client.post("/api/sweeps", json={"plan": plan})
     assert response.status_code == 422
-    assert "q1 = 300° is outside the joint's limits 0–270°" in response.json()["detail"]
+    assert "q1 stop 300° is outside the joint's limits 0–270°" in response.json()["detail"]
     assert client.get("/api/runs").json() == []  # nothing was started or stored
     bad_preset = client.post("/api/sweeps", json={"plan": "../etc/passwd"})
     assert bad_preset.status_code == 404

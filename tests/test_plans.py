@@ -38,8 +38,19 @@ def test_plan_outside_the_joint_limits_is_named(rig_config: RigConfig, tmp_path:
     )
     plan = resolve_plan(str(path))
     assert plan.name == "wide"
-    with pytest.raises(PlanError, match=r"q1 = 280° is outside the joint's limits 0–270°"):
+    with pytest.raises(
+        PlanError, match=r"plan 'wide': q1 stop 280° is outside the joint's limits 0–270°"
+    ):
         plan.check_against(rig_config)
+    # the value typed is named, not the grid point it led to
+    typed = plan.model_copy(
+        update={
+            "name": "custom",
+            "q1": plan.q1.model_copy(update={"stop_deg": 400, "step_deg": 90}),
+        }
+    )
+    with pytest.raises(PlanError, match=r"^q1 stop 400° is outside .* \(its grid reaches 360°\)$"):
+        typed.check_against(rig_config)
 
 
 def test_more_mounts_than_the_rig_defines(rig_config: RigConfig) -> None:

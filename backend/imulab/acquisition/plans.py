@@ -253,11 +253,18 @@ class SweepPlan(BaseModel):
         for axis, joint in zip((self.q1, self.q2), rig.joints, strict=True):
             if axis is None:
                 continue
-            for q in (axis.start_deg, axis.start_deg + (axis.count - 1) * axis.step_deg):
+            last = axis.start_deg + (axis.count - 1) * axis.step_deg
+            for end, typed, q in (
+                ("start", axis.start_deg, axis.start_deg),
+                ("stop", axis.stop_deg, last),
+            ):
                 if not joint.min_deg - 1e-9 <= q <= joint.max_deg + 1e-9:
+                    # name the value the operator typed, not the grid point it led to
+                    reaches = "" if abs(q - typed) < 1e-9 else f" (its grid reaches {q:g}°)"
+                    named = "" if self.name == "custom" else f"plan {self.name!r}: "
                     raise PlanError(
-                        f"plan {self.name!r}: {joint.name} = {q:g}° is outside the joint's "
-                        f"limits {joint.min_deg:g}–{joint.max_deg:g}°"
+                        f"{named}{joint.name} {end} {typed:g}° is outside the joint's limits "
+                        f"{joint.min_deg:g}–{joint.max_deg:g}°{reaches}"
                     )
         if self.mounts > len(rig.mounts):
             raise PlanError(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -13,6 +14,7 @@ from pydantic import ValidationError
 
 from imulab.acquisition.sweep_csv import (
     SweepCsvError,
+    SweepData,
     read_sweep_csv,
     sweep_meta_path,
     write_sweep_csv,
@@ -44,7 +46,7 @@ log = logging.getLogger("imulab")
 def cmd_fit(args: argparse.Namespace) -> int:
     sweeps, sources = [], []
     for path in args.sweeps:
-        sweeps.append(read_sweep_csv(path))
+        sweeps.append(_read_sweep_or_say_which_import(path))
         sources.append(source_entry(Path(path).name, Path(path).read_bytes()))
     device = args.device or recorded_device(args.sweeps)
     rig_prior = load_rig_calibration(Path(args.rig_prior)) if args.rig_prior else None
@@ -72,13 +74,15 @@ def cmd_fit(args: argparse.Namespace) -> int:
     out = Path(args.out)
     write_atomically(out, cal.to_json())
     report = cal.report or FitReport()
+    mag = report.magnetometer_norm_residual_uT_rms
     log.info(
-        "%s fit of %d pose(s)%s: accelerometer norm residual %.2f mg RMS, magnetometer %.3f µT RMS",
+        "%s fit of %d pose(s)%s: the norm residual of each pose's mean (|a| − 1 g; |m| − the "
+        "field), RMS over the poses: accelerometer %.2f mg%s",
         args.method,
         report.poses or 0,
         f" of {device}" if device else "",
         _or_nan(report.accelerometer_norm_residual_mg_rms),
-        _or_nan(report.magnetometer_norm_residual_uT_rms),
+        f", magnetometer {mag:.3f} µT" if mag is not None and math.isfinite(mag) else "",
     )
     quality = report.model_dump()["quality"] or {}
     for line, verdict in zip(describe_gates(quality), quality.values(), strict=True):
@@ -95,6 +99,27 @@ def cmd_fit(args: argparse.Namespace) -> int:
             log.info("rig: %s", words)
         log.info("the rig's calibration written to %s", rig_out)
     return 0
+
+
+# Other tools' capture files, by the columns that give them away: the import that reads each.
+FOREIGN_CAPTURES = {
+    ("gyr_x", "acc_x"): "an imucal session: import it with `imulab import imucal SESSION.csv "
+    "SECTIONS.json --out run.csv`, then fit run.csv",
+}
+
+
+def _read_sweep_or_say_which_import(path: str) -> SweepData:
+    """The sweep CSV; a file of another tool's format is refused naming its import."""
+    try:
+        return read_sweep_csv(path)
+    except SweepCsvError as exc:
+        if "missing column" in str(exc):
+            with contextlib.suppress(OSError):
+                header = Path(path).read_text().splitlines()[0]
+                for columns, words in FOREIGN_CAPTURES.items():
+                    if all(c in header for c in columns):
+                        raise SweepCsvError(f"{path} is not a sweep CSV but {words}") from None
+        raise
 
 
 def load_rig_calibration(path: Path) -> RigCalibration:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 from collections.abc import Callable
 from typing import Annotated, Any
 
@@ -61,7 +62,8 @@ async def _serve(
 @router.websocket("/ws/live")
 async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 100.0) -> None:
     """Batches of {"samples": [[t, ax, ay, az, gx, gy, gz, mx, my, mz], …], "q": [q1, q2],
-    "skipped": n, "published": [t_oldest, t_newest]} (t: sensor s; published: wall-clock s)."""
+    "skipped": n, "published": [t_oldest, t_newest], "temp_c": the newest sample's die
+    temperature (°C; absent without one)} (t: sensor s; published: wall-clock s)."""
     state = _state(ws)
     hub = state.live
     cursor = hub.seq
@@ -80,6 +82,9 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
             # wall-clock publication time of the oldest and newest sample in the batch
             "published": [items[0].published_s, items[-1].published_s],
         }
+        temp = items[-1].sample.temp_c
+        if temp is not None and math.isfinite(temp):
+            message["temp_c"] = temp
         fused = next((i.fused for i in reversed(items) if i.fused is not None), None)
         if fused is not None:
             message["fused"] = {k: v for k, v in fused.items() if k != "R_world_imu"}
