@@ -49,11 +49,37 @@ async function call<T>(method: string, path: string, body?: unknown): Promise<T>
   });
   const text = await response.text();
   const data = text ? JSON.parse(text) : null;
-  if (!response.ok) {
-    const detail = data && typeof data.detail === "string" ? data.detail : JSON.stringify(data?.detail ?? text);
-    throw new Error(`${response.status}: ${detail}`);
-  }
+  if (!response.ok) throw new ApiError(response.status, detailText(data?.detail ?? text));
   return data as T;
+}
+
+/** The server's refusal in words; `status` keeps the HTTP code for code that needs it. */
+export class ApiError extends Error {
+  constructor(
+    readonly status: number,
+    message: string,
+  ) {
+    super(message);
+  }
+}
+
+const FIELD_WORDS: Record<string, string> = { start_deg: "start", stop_deg: "stop", step_deg: "step", samples_per_pose: "samples per pose", settle_s: "settle", speed_rpm: "speed", hold_s: "hold" };
+
+/** A request body's validation errors (FastAPI's list) as words naming each field:
+ *  "q1 step: must be greater than 0". A union's other branches (a plan by name) are left out. */
+function detailText(detail: unknown): string {
+  if (typeof detail === "string") return detail;
+  if (!Array.isArray(detail)) return JSON.stringify(detail);
+  const errors = detail as { loc?: (string | number)[]; msg?: string }[];
+  const named = errors.filter((e) => !(e.loc ?? []).includes("str"));
+  return (named.length ? named : errors)
+    .map((e) => {
+      const loc = (e.loc ?? []).filter((part) => part !== "body" && part !== "plan" && part !== "SweepPlan" && typeof part === "string");
+      const field = loc.map((part) => FIELD_WORDS[String(part)] ?? String(part).replaceAll("_", " ")).join(" ");
+      const msg = (e.msg ?? "not valid").replace(/^Input should be /, "must be ").replace(/^Value error, /, "");
+      return field ? `${field}: ${msg}` : msg;
+    })
+    .join("; ");
 }
 
 export const api = {
@@ -72,6 +98,7 @@ export const api = {
   clearFaults: () => call<Faults>("DELETE", "/api/rig/faults"),
   plans: () => call<Record<string, PlanInfo>>("GET", "/api/plans"),
   preview: (plan: SweepPlan) => call<PlanPreview>("POST", "/api/plans/preview", { plan }),
+  clearPreview: () => call<unknown>("DELETE", "/api/plans/preview"),
   optimize: (request: { budget_s?: number; target_deg?: number; mounts?: number }) => call<OptimizedPlan>("POST", "/api/plans/optimize", request),
   methods: () => call<string[]>("GET", "/api/methods"),
   viz: () => call<{ port: number | null; path: string | null }>("GET", "/api/viz"),
@@ -94,7 +121,8 @@ export const api = {
     call<CalibrationRow[]>("GET", runId ? `/api/calibrations?run_id=${encodeURIComponent(runId)}` : "/api/calibrations"),
   calibration: (id: string) => call<Calibration>("GET", `/api/calibrations/${id}`),
   diagnostics: (id: string) => call<Diagnostics>("GET", `/api/calibrations/${id}/diagnostics`),
-  fit: (runId: string, method: string) => call<FitResult>("POST", `/api/runs/${runId}/fit`, { method }),
+  fit: (runId: string, method: string, joint: { with_runs?: string[]; mounts?: "auto" | "same" | "new" } = {}) =>
+    call<FitResult>("POST", `/api/runs/${runId}/fit`, { method, ...joint }),
   activate: (calId: string) => call<{ id: string }>("POST", `/api/calibrations/${calId}/activate`),
   train: (runId: string, body: Partial<TrainRequest>) => call<Training>("POST", `/api/runs/${runId}/train`, body),
   trainAdvice: (runId: string, arch: string, inputs: string) =>

@@ -14,8 +14,13 @@ import "./style.css";
 const PAGES = ["rig", "plan", "sweep", "live", "results", "training", "history"];
 const WITH_3D = new Set(["rig", "plan", "sweep", "live"]);
 
+let shownPage: string | null = null;
+
 function route(): void {
   const page = PAGES.includes(location.hash.slice(1)) ? location.hash.slice(1) : "rig";
+  // a plan's preview (small axes at each pose) belongs to the Plan page: gone when leaving it
+  if (page !== "plan" && shownPage !== page) void api.clearPreview().catch(() => undefined);
+  shownPage = page;
   document.body.dataset.page = page;
   document.querySelectorAll<HTMLElement>(".page").forEach((el) => (el.hidden = el.dataset.page !== page));
   document.querySelectorAll<HTMLElement>("#tabs a").forEach((a) => a.classList.toggle("active", a.dataset.tab === page));

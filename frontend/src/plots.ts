@@ -18,6 +18,23 @@ function fitToContainer(plot: uPlot, container: HTMLElement, height: number, squ
   }).observe(container);
 }
 
+const LIVE_HEIGHT = 200;
+
+/** The data's range padded by a tenth (never empty: one value, or a flat line, still gets
+ *  an axis with ticks either side), for uPlot's `range`. */
+function paddedRange(_u: uPlot, lo: number | null, hi: number | null): uPlot.Range.MinMax {
+  if (lo === null || hi === null || !Number.isFinite(lo) || !Number.isFinite(hi)) return [-1, 1];
+  const pad = Math.max(0.1 * (hi - lo), 0.02 * Math.max(Math.abs(lo), Math.abs(hi)), 1e-3);
+  return [lo - pad, hi + pad];
+}
+
+/** Tick labels with as many decimals as the tick spacing needs (uPlot's would round 0.05 to 0). */
+function tickLabels(_u: uPlot, ticks: number[]): string[] {
+  const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
+  const decimals = Math.min(6, Math.max(0, -Math.floor(Math.log10(step || 1))));
+  return ticks.map((t) => t.toFixed(decimals));
+}
+
 export class LivePlot {
   private readonly plot: uPlot;
   private readonly t: number[] = [];
@@ -29,16 +46,17 @@ export class LivePlot {
       {
         title,
         width: widthOf(container, 600),
-        height: 170,
-        scales: { x: { time: false } },
-        axes: [{ label: "sensor time (s)" }, { label: unit, size: 60 }],
+        height: LIVE_HEIGHT,
+        scales: { x: { time: false }, y: { range: paddedRange } },
+        // a tick every 22 px at least: a small range (a gyroscope at rest) still gets several
+        axes: [{ label: "sensor time (s)" }, { label: unit, size: 60, space: 22, values: tickLabels }],
         series: [{}, ...labels.map((label, i) => ({ label, stroke: COLORS[i], width: 1.25 }))],
         legend: { live: false },
       },
       [[], [], [], []],
       container,
     );
-    fitToContainer(this.plot, container, 170, false);
+    fitToContainer(this.plot, container, LIVE_HEIGHT, false);
   }
 
   push(t: number, values: [number, number, number]): void {
@@ -107,11 +125,12 @@ export class LineChart {
         title: this.title,
         width: widthOf(this.container, 600),
         height,
-        scales: { x: xScale, y: this.options.logY ? { distr: 3 } : {} },
+        scales: { x: xScale, y: this.options.logY ? { distr: 3 } : { range: paddedRange } },
         axes: [
           { label: this.xLabel },
-          // uPlot's own labels round small decades (1e-4 g) to 0 on a log axis
-          { label: this.yLabel, size: 70, ...(this.options.logY ? { values: (_u: uPlot, ticks: number[]) => ticks.map(logLabel) } : {}) },
+          // uPlot's own labels round small decades (1e-4 g) to 0 on a log axis, and small
+          // steps (0.05 µT) to 0 on a linear one
+          { label: this.yLabel, size: 70, space: 22, values: this.options.logY ? (_u: uPlot, ticks: number[]) => ticks.map(logLabel) : tickLabels },
         ],
         series: [
           { label: this.xLabel },
@@ -153,6 +172,7 @@ export class ScatterChart {
     private readonly xLabel: string,
     private readonly yLabel: string,
     private readonly square = true,
+    private readonly height = 220,
   ) {}
 
   /** `range` sets both axes (equal scales); `yRange` overrides the y axis alone. */
@@ -175,7 +195,7 @@ export class ScatterChart {
         mode: 2 as uPlot.Mode,
         title: this.title,
         width,
-        height: this.square ? width : 220,
+        height: this.square ? width : this.height,
         scales: { x: { time: false, auto: false, range: xRange as uPlot.Range.MinMax }, y: { auto: false, range: yr as uPlot.Range.MinMax } },
         axes: [{ label: this.xLabel }, { label: this.yLabel, size: 55 }],
         legend: { live: false },
@@ -196,7 +216,7 @@ export class ScatterChart {
       data as unknown as uPlot.AlignedData,
       this.container,
     );
-    fitToContainer(this.plot, this.container, 220, this.square);
+    fitToContainer(this.plot, this.container, this.height, this.square);
     this.container.dataset.points = String(xs.length); // what is drawn, for a person or a test
   }
 }

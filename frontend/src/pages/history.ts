@@ -4,7 +4,7 @@ import { $, fillSelect, fillTable, tableHead, timeOf } from "../dom";
 import { LineChart } from "../plots";
 
 let history: History | null = null;
-const HOURS_6 = 6 * 3600;
+const HALF_HOUR = 1800;
 let charts: Record<"accBias" | "accScale" | "gyroBias" | "magBias", LineChart>;
 
 const GROUPS = [
@@ -44,9 +44,10 @@ function show(): void {
     })),
   );
   const x = cals.map((c) => c.created);
-  // The time axis spans the calibrations (a single one: the day around it), not uPlot's years.
+  // The time axis spans the calibrations with a margin (a single one: the hour around it),
+  // not uPlot's years, nor hours that would crowd the points into the middle.
   const [first, last] = [Math.min(...x), Math.max(...x)];
-  const pad = Math.max(HOURS_6, 0.05 * (last - first));
+  const pad = last > first ? 0.08 * (last - first) : HALF_HOUR;
   for (const [chartKey, prefix] of GROUPS) {
     charts[chartKey].show(
       x,
@@ -56,11 +57,18 @@ function show(): void {
   }
 }
 
+/** The device and method to open on: the latest full calibration's (else the latest). */
+function latestFull(h: History): string | undefined {
+  const newest = (d: History["devices"][number]) => Math.max(...d.calibrations.map((c) => c.created));
+  const ranked = [...h.devices].sort((a, b) => Number(b.method === "full") - Number(a.method === "full") || newest(b) - newest(a));
+  return ranked[0] ? `${ranked[0].device}|${ranked[0].method}` : undefined;
+}
+
 export async function enterHistoryPage(): Promise<void> {
   history = await api.history();
   const select = $<HTMLSelectElement>("history-device");
   const options: [string, string][] = history.devices.map((d) => [`${d.device}|${d.method}`, `${d.device} · ${d.method} (${d.calibrations.length})`]);
-  fillSelect(select, options, select.value || options[0]?.[0]);
+  fillSelect(select, options, select.value || latestFull(history));
   show();
 }
 

@@ -8,6 +8,7 @@ interface LiveBatch {
   skipped: number;
   calibration?: string;
   calibrated?: number[][];
+  temp_c?: number;
   fused?: { wxyz?: number[]; error_deg?: number; sigma_deg?: number | null; filter?: string; note?: string | null };
 }
 
@@ -32,6 +33,7 @@ export function onLive(batch: LiveBatch): void {
   received += batch.samples.length;
   const q = batch.q ? `q1 = ${batch.q[0].toFixed(1)}°, q2 = ${batch.q[1].toFixed(1)}°` : "";
   $("q-readout").textContent = q;
+  $("temp-readout").textContent = batch.temp_c !== undefined ? `· IMU ${batch.temp_c.toFixed(1)} °C` : "";
   $("view-caption").textContent = q;
   const fused = batch.fused;
   const sigma = fused?.sigma_deg != null ? ` (${fused.filter} 1σ ${fused.sigma_deg.toFixed(2)}°)` : "";

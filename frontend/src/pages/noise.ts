@@ -67,10 +67,12 @@ async function analyse(): Promise<void> {
   }
 }
 
-/** The run the Results page selected: the noise panel works on it. */
-export function noiseRun(id: string): void {
+/** The run the Results page selected: the noise panel works on it, if it is a static hold
+ *  (a grid sweep moves between its poses: no noise capture). */
+export function noiseRun(id: string, hold: boolean): void {
   runFor = id;
-  $<HTMLButtonElement>("noise-analyse").disabled = false;
+  $<HTMLButtonElement>("noise-analyse").disabled = !hold;
+  $("noise-analyse").title = hold ? "" : "a sweep moves between its poses: record a static hold (plan \"static\") for the noise";
   $("download-imu-yaml").hidden = true;
 }
 

@@ -10,9 +10,21 @@ let checked: SweepPlan | null = null;
 const num = (id: string): number => Number($<HTMLInputElement>(id).value);
 const setNum = (id: string, v: number): void => void ($<HTMLInputElement>(id).value = String(v));
 
+const GRID_FIELDS = ["q1-start", "q1-stop", "q1-step", "q2-start", "q2-stop", "q2-step"];
+
+/** The editor shows `plan`: a grid in its fields; an explicit list of poses (an optimized
+ *  plan) leaves the grid's fields empty and locked, so they never show another plan's grid. */
 function load(plan: SweepPlan): void {
+  const explicit = Array.isArray(plan.poses);
+  for (const id of GRID_FIELDS) {
+    $<HTMLInputElement>(id).disabled = explicit;
+    if (explicit) $<HTMLInputElement>(id).value = "";
+  }
+  $("grid-legend").textContent = explicit
+    ? `Poses: ${plan.poses?.length ?? 0} chosen by imulab (no grid; pick a preset to edit a grid)`
+    : "Pose grid (degrees, DH convention)";
   for (const axis of ["q1", "q2"] as const) {
-    if (!plan[axis]) continue;
+    if (!plan[axis] || explicit) continue;
     setNum(`${axis}-start`, plan[axis]?.start_deg ?? 0);
     setNum(`${axis}-stop`, plan[axis]?.stop_deg ?? 0);
     setNum(`${axis}-step`, plan[axis]?.step_deg ?? 1);
@@ -67,8 +79,13 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
       return li;
     }),
   );
-  const first = preview.poses.filter((p) => p[0] === 0);
-  grid.show([{ label: "poses (mount 0)", x: first.map((p) => p[1]), y: first.map((p) => p[2]) }]);
+  const mountsSeen = [...new Set(preview.poses.map((p) => p[0]))].sort((a, b) => a - b);
+  grid.show(
+    mountsSeen.map((m) => {
+      const mine = preview.poses.filter((p) => p[0] === m);
+      return { label: `poses (mount ${m})`, x: mine.map((p) => p[1]), y: mine.map((p) => p[2]) };
+    }),
+  );
   const table = $<HTMLTableElement>("plan-std");
   tableHead(table, ["parameter", "predicted σ", "determined", ...(seedGrid ? ["seed grid σ"] : [])]);
   const undetermined = new Set(Object.values(check.observability).flatMap((o) => o.undetermined));
@@ -95,6 +112,10 @@ async function optimizePlan(request: { budget_s?: number; target_deg?: number })
   try {
     const result = await api.optimize({ ...request, mounts: num("plan-mounts") || 2 });
     checked = result.plan;
+    load(result.plan);
+    const preset = $<HTMLSelectElement>("plan-preset");
+    if (![...preset.options].some((o) => o.value === "optimized")) preset.add(new Option("optimized (imulab's poses)", "optimized"));
+    preset.value = "optimized";
     show(result, result.seed_grid);
     setStatus("plan-status", `optimized: ${result.plan.poses?.length ?? 0} poses chosen by imulab; shown in the 3D view`, "ok");
     $<HTMLButtonElement>("plan-use").disabled = false;
@@ -106,7 +127,9 @@ async function optimizePlan(request: { budget_s?: number; target_deg?: number })
 }
 
 async function checkPlan(): Promise<void> {
-  const plan = edited();
+  // an optimized plan is its poses: checked as it is (its grid fields are empty)
+  const optimized = $<HTMLSelectElement>("plan-preset").value === "optimized" && checked?.poses;
+  const plan = optimized && checked ? checked : edited();
   setStatus("plan-status", "checking…");
   try {
     const preview = await api.preview(plan);
@@ -126,7 +149,12 @@ export function initPlanPage(): void {
   const presets = Object.keys(shared.plans);
   fillSelect($<HTMLSelectElement>("plan-preset"), presets.map((p) => [p, p]), "seed");
   const fromPreset = () => {
-    const { poses: _count, ...preset } = shared.plans[$<HTMLSelectElement>("plan-preset").value];
+    const name = $<HTMLSelectElement>("plan-preset").value;
+    if (name === "optimized") {
+      if (checked) load(checked);
+      return;
+    }
+    const { poses: _count, ...preset } = shared.plans[name];
     load(preset);
   };
   $("plan-preset").addEventListener("change", fromPreset);

@@ -1,6 +1,7 @@
 // Results page: runs, fits (seed vs full side by side, truth where simulated), per-pose plots,
 // downloads.
 import { api, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
+import { fillFitWith, jointFit } from "./fit-with";
 import { initNoisePanel, noiseRun } from "./noise";
 import { biasAt, initThermalPanel, showThermal } from "./thermal";
 import { $, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
@@ -69,7 +70,8 @@ function qualityBadges(cal: Calibration): string {
 
 function calibrationColumn(title: string, cal: Calibration, truth?: Truth): string {
   const report = cal.report;
-  const notes = (report?.notes ?? []).map((n) => `<li>${n}</li>`).join("");
+  const mountings = ((report as Record<string, unknown> | null | undefined)?.mountings as string[] | undefined) ?? [];
+  const notes = [...mountings, ...(report?.notes ?? [])].map((n) => `<li>${n}</li>`).join("");
   const accMg = report?.accelerometer_norm_residual_mg_rms;
   const magUt = report?.magnetometer_norm_residual_uT_rms;
   const residuals =
@@ -166,12 +168,14 @@ async function showDiagnostics(id: string): Promise<void> {
   }
   const azimuth = d.gravity_direction.map((u) => (Math.atan2(u[1], u[0]) * 180) / Math.PI);
   const elevation = d.gravity_direction.map((u) => (Math.asin(Math.max(-1, Math.min(1, u[2]))) * 180) / Math.PI);
-  charts.coverage.show([{ label: "gravity direction in the sensor frame", x: azimuth, y: elevation, color: "#ae3ec9" }], [-180, 180], false, [-90, 90]);
+  // a margin past ±180° and ±90°, so the poles and the seam are not on the frame's edge
+  charts.coverage.show([{ label: "gravity direction in the sensor frame", x: azimuth, y: elevation, color: "#ae3ec9" }], [-195, 195], false, [-100, 100]);
 }
 
 async function selectRun(id: string, selectCal?: string, compare?: string): Promise<void> {
   selectedRun = id;
-  noiseRun(id);
+  noiseRun(id, runs.find((r) => r.id === id)?.plan?.hold_s != null);
+  fillFitWith(runs, id);
   $("runs").querySelectorAll("tr[data-key]").forEach((tr) => tr.classList.toggle("selected", (tr as HTMLElement).dataset.key === id));
   setLink("download-csv", `/api/runs/${id}/csv`, `${id}.csv`);
   $<HTMLButtonElement>("fit").disabled = false;
@@ -227,7 +231,8 @@ async function fitRun(methods: string[]): Promise<void> {
   setStatus("fit-status", `fitting ${run} (${methods.join(", ")})…`);
   try {
     const ids: string[] = [];
-    for (const method of methods) ids.push((await api.fit(run, method)).id);
+    const joint = jointFit();
+    for (const method of methods) ids.push((await api.fit(run, method, joint)).id);
     setStatus("fit-status", `calibration ${ids.join(", ")}`, "ok");
     await refreshRuns();
     await selectRun(run, ids[ids.length - 1], ids.length > 1 ? ids[0] : undefined);
@@ -245,7 +250,7 @@ export function initResultsPage(methods: string[]): void {
     magYZ: new ScatterChart($("plot-mag-yz"), "y–z", "y", "z"),
     norm: new LineChart($("plot-norm"), "Norm residual per pose", "pose (visiting order)", "mg · 0.1 µT"),
     gyro: new LineChart($("plot-gyro-bias"), "Gyroscope at rest per pose: the bias (raw) and what is left (calibrated)", "pose", "deg/s"),
-    coverage: new ScatterChart($("plot-coverage"), "Coverage: gravity directions visited", "azimuth (°)", "elevation (°)", false),
+    coverage: new ScatterChart($("plot-coverage"), "Coverage: gravity directions visited", "azimuth (°)", "elevation (°)", false, 380),
   };
   fillSelect($<HTMLSelectElement>("method"), methods.map((m) => [m, m]), methods[0]);
   for (const id of ["runs-rig", "runs-device"]) $(id).addEventListener("change", () => void refreshRuns());

@@ -60,8 +60,31 @@ async function faultCall(action: () => Promise<{ active: string[] }>): Promise<v
   }
 }
 
+/** The form shows what is connected (after a reload too): its back-end, part and clock. */
+function showForm(info: RigInfo): void {
+  const extra = info as Record<string, unknown>;
+  if (document.activeElement !== $("rig-speed") && info.clock_speed != null) $<HTMLInputElement>("rig-speed").value = String(info.clock_speed);
+  if (typeof extra.seed === "number" && document.activeElement !== $("rig-seed")) $<HTMLInputElement>("rig-seed").value = String(extra.seed);
+  const kind = $<HTMLSelectElement>("rig-kind");
+  if ([...kind.options].some((o) => o.value === info.kind)) kind.value = info.kind;
+}
+
+/** A new clock speed applies at once: the simulated rig is connected again at it (the same
+ *  part, on the same mount); refused during a sweep, and kept for Connect with none. */
+async function applySpeed(): Promise<void> {
+  const info = shared.connected;
+  const speed = Number($<HTMLInputElement>("rig-speed").value);
+  if (!info || info.clock_speed == null || speed === info.clock_speed || !(speed > 0)) return;
+  if (shared.sweepActive) {
+    setStatus("rig-info", `a sweep is running: clock × ${speed} applies once it ends (press Connect then)`, "error");
+    return;
+  }
+  await connect();
+}
+
 export function showConnected(info: RigInfo | null): void {
   shared.connected = info;
+  if (info) showForm(info);
   const pill = $("rig-status");
   pill.textContent = info ? `${info.kind} rig · ${info.rig}` : "no rig";
   pill.dataset.kind = info ? (info.error ? "error" : "ok") : "";
@@ -101,10 +124,31 @@ async function refreshPorts(): Promise<void> {
   fillSelect($<HTMLSelectElement>("imu-port"), options, options[1]?.[0]);
 }
 
+let jogGoal: [number, number] | null = null; // the last Move's goal, until the arm is there
+let jogEdited = false; // the operator moved a slider and has not pressed Move yet
+
+/** The sliders follow the arm (unless the operator is choosing a goal); the status says
+ *  when the last move got there. */
+function followArm(joints: { q_deg: number }[]): void {
+  if (!jogEdited) {
+    joints.forEach((j, i) => {
+      const slider = $<HTMLInputElement>(`jog-q${i + 1}`);
+      if (document.activeElement === slider) return;
+      slider.value = String(Math.round(j.q_deg));
+      $(`jog-q${i + 1}-value`).textContent = slider.value;
+    });
+  }
+  if (jogGoal && joints.length === 2 && joints.every((j, i) => Math.abs(j.q_deg - (jogGoal as [number, number])[i]) < 1)) {
+    setStatus("jog-status", `at q1 = ${joints[0].q_deg.toFixed(1)}°, q2 = ${joints[1].q_deg.toFixed(1)}° (asked for ${jogGoal[0]}°, ${jogGoal[1]}°)`, "ok");
+    jogGoal = null;
+  }
+}
+
 async function refreshHealth(): Promise<void> {
   if (!shared.connected || shared.sweepActive || !isVisible()) return;
   try {
     const { joints } = await api.health();
+    followArm(joints);
     fillTable(
       $<HTMLTableElement>("health"),
       joints.map((j) => ({
@@ -131,7 +175,10 @@ function setUpJog(): void {
     slider.max = String(joint.max_deg);
     slider.value = String((joint.min_deg + joint.max_deg) / 2);
     const show = () => ($(`jog-q${i + 1}-value`).textContent = slider.value);
-    slider.addEventListener("input", show);
+    slider.addEventListener("input", () => {
+      jogEdited = true;
+      show();
+    });
     show();
   });
 }
@@ -171,14 +218,20 @@ export function initRigPage(kinds: Record<string, string>): void {
     if (!shared.sweepActive) void refreshMount(); // a sweep's remounts changed it
   });
   $("connect").addEventListener("click", () => void connect());
+  $("rig-speed").addEventListener("change", () => void applySpeed());
   $("disconnect").addEventListener("click", () => void api.disconnect().then(() => showConnected(null)));
   $("jog").addEventListener("click", () => {
     const q1 = Number($<HTMLInputElement>("jog-q1").value);
     const q2 = Number($<HTMLInputElement>("jog-q2").value);
+    jogEdited = false;
+    jogGoal = [q1, q2];
     void rigCall(() => api.jog(q1, q2), `moving to q1 = ${q1}°, q2 = ${q2}°`);
   });
   $("torque-on").addEventListener("click", () => void rigCall(() => api.torque(true), "torque on: the servos hold"));
-  $("torque-off").addEventListener("click", () => void rigCall(() => api.torque(false), "torque off: the arm moves freely"));
+  $("torque-off").addEventListener("click", () => {
+    jogGoal = null; // a freed arm goes nowhere
+    void rigCall(() => api.torque(false), "torque off: the arm moves freely");
+  });
   shared.on("rig", updateButtons);
   shared.on("job", updateButtons);
   setInterval(() => void refreshHealth(), HEALTH_EVERY_MS);

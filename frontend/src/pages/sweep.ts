@@ -172,6 +172,9 @@ function holdProgress(job: Job): string | null {
 
 export function showJob(job: Job): void {
   shared.job = job;
+  // a page opened (or reloaded) during a sweep shows that sweep's mounts, not the default
+  const planMounts = (job.plan as { mounts?: number } | undefined)?.mounts;
+  if (shared.sweepActive && planMounts) $<HTMLInputElement>("mounts").value = String(planMounts);
   const bar = $<HTMLProgressElement>("progress");
   bar.max = Math.max(1, job.poses_total);
   bar.value = job.poses_done;
