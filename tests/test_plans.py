@@ -43,12 +43,9 @@ def test_plan_outside_the_joint_limits_is_named(rig_config: RigConfig, tmp_path:
     ):
         plan.check_against(rig_config)
     # the value typed is named, not the grid point it led to
-    typed = plan.model_copy(
-        update={
-            "name": "custom",
-            "q1": plan.q1.model_copy(update={"stop_deg": 400, "step_deg": 90}),
-        }
-    )
+    assert plan.q1 is not None
+    q1 = plan.q1.model_copy(update={"stop_deg": 400, "step_deg": 90})
+    typed = plan.model_copy(update={"name": "custom", "q1": q1})
     with pytest.raises(PlanError, match=r"^q1 stop 400° is outside .* \(its grid reaches 360°\)$"):
         typed.check_against(rig_config)
 

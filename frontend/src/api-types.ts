@@ -1860,6 +1860,12 @@ export interface components {
         PlanCheck: {
             /** Duration S */
             duration_s: number;
+            /**
+             * Duration Words
+             * @description the duration as the CLI says it too
+             * @default
+             */
+            duration_words: string;
             gyroscope: components["schemas"]["GyroPrediction"];
             /** Noise Assumed */
             noise_assumed: {
@@ -1885,6 +1891,11 @@ export interface components {
             plan: string;
             /** Poses */
             poses: number;
+            /**
+             * Rows
+             * @description every parameter's σ with its unit (the CLI's rows)
+             */
+            rows: components["schemas"]["PlanRow"][];
             /** Std */
             std: {
                 [key: string]: number;
@@ -1935,6 +1946,20 @@ export interface components {
              * @default quick
              */
             plan: string | components["schemas"]["SweepPlan"];
+        };
+        /**
+         * PlanRow
+         * @description One parameter's predicted σ, in its unit, and whether the plan determines it.
+         */
+        PlanRow: {
+            /** Determined */
+            determined: boolean;
+            /** Name */
+            name: string;
+            /** Std */
+            std: number;
+            /** Unit */
+            unit: string;
         };
         /** PortView */
         PortView: {

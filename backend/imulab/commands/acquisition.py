@@ -34,6 +34,7 @@ from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import load_noise_model
 from imulab.calibration.plan_check import check_plan, plan_duration_s
 from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.plan_words import plan_lines, plan_words
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig
@@ -229,27 +230,9 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
         warmup_tau_s=args.warmup_tau,
     )
     if args.json:
-        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+        sys.stdout.write(json.dumps(plan_words(report), indent=2) + "\n")
         return 0
-    minutes = report["duration_s"] / 60
-    lines = [
-        f"plan {report['plan']}: {report['poses']} poses, {minutes:.1f} min at least "
-        "(moves + settling + samples at the line rate; remounts not counted)",
-        f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report['noise_source']}):",
-    ]
-    lines += [
-        f"  {name:24s} {std:.3g}"
-        for name, std in report["std"].items()
-        if not name.startswith(("mount", "field"))
-    ]
-    lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
-    thermal = report.get("thermal")
-    if thermal:
-        lines += [
-            f"  gyro thermal c{k + 1}         {std:.3g}"
-            for k, std in enumerate(thermal["gyro_thermal_std_dps"])
-        ]
-    lines += [f"note: {n}" for n in report["notes"]]
+    lines = plan_lines(report)
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
 

@@ -71,6 +71,15 @@ class ThermalPrediction(Out):
     gyro_thermal_std_dps: list[float] = Field(description="σ of each order's coefficient")
 
 
+class PlanRow(Out):
+    """One parameter's predicted σ, in its unit, and whether the plan determines it."""
+
+    name: str
+    std: float
+    unit: str
+    determined: bool
+
+
 class PlanCheck(Open):
     """A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
     leaves undetermined, and its duration."""
@@ -89,6 +98,10 @@ class PlanCheck(Open):
     )
     thermal: ThermalPrediction | None = Field(
         None, description="with an expected warm-up: the temperature model the plan allows"
+    )
+    duration_words: str = Field("", description="the duration as the CLI says it too")
+    rows: list[PlanRow] = Field(
+        default_factory=list, description="every parameter's σ with its unit (the CLI's rows)"
     )
 
 

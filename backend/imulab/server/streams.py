@@ -82,9 +82,9 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
             # wall-clock publication time of the oldest and newest sample in the batch
             "published": [items[0].published_s, items[-1].published_s],
         }
-        temp = items[-1].sample.temp_c
-        if temp is not None and math.isfinite(temp):
-            message["temp_c"] = temp
+        newest_c = items[-1].sample.temp_c
+        if newest_c is not None and math.isfinite(newest_c):
+            message["temp_c"] = newest_c
         fused = next((i.fused for i in reversed(items) if i.fused is not None), None)
         if fused is not None:
             message["fused"] = {k: v for k, v in fused.items() if k != "R_world_imu"}

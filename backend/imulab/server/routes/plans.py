@@ -11,6 +11,7 @@ from pydantic import Field
 from imulab.acquisition.plans import PRESETS, PlanError, SweepPlan, expand, resolve_plan
 from imulab.calibration.plan_check import check_plan
 from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.plan_words import plan_words
 from imulab.server.responses import (
     OptimizedPlan,
     PlanCheck,
@@ -60,7 +61,7 @@ def plan_check(body: PlanRequest, request: Request) -> PlanCheck:
     rig = app_state(request).rig_config
     plan = plan_of(body.plan, body.mounts)
     plan.check_against(rig)
-    return PlanCheck.model_validate(check_plan(plan, rig))
+    return PlanCheck.model_validate(plan_words(check_plan(plan, rig)))
 
 
 @router.post("/plans/preview")
@@ -79,7 +80,7 @@ def plan_preview(body: PlanRequest, request: Request) -> PlanPreview:
     return PlanPreview(
         plan=plan,
         poses=[(p.mount, p.q1_deg, p.q2_deg) for p in poses],
-        check=PlanCheck.model_validate(check_plan(plan, state.rig_config)),
+        check=PlanCheck.model_validate(plan_words(check_plan(plan, state.rig_config))),
     )
 
 
@@ -106,8 +107,10 @@ def plan_optimize(body: OptimizeRequest, request: Request) -> OptimizedPlan:
     return OptimizedPlan(
         plan=result.plan,
         poses=[(p.mount, p.q1_deg, p.q2_deg) for p in poses],
-        check=PlanCheck.model_validate(check_plan(result.plan, rig)),
-        seed_grid=PlanCheck.model_validate(check_plan(resolve_plan("seed", body.mounts), rig)),
+        check=PlanCheck.model_validate(plan_words(check_plan(result.plan, rig))),
+        seed_grid=PlanCheck.model_validate(
+            plan_words(check_plan(resolve_plan("seed", body.mounts), rig))
+        ),
     )
 
 

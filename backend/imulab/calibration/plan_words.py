@@ -1,0 +1,82 @@
+"""One plan check, said the same way by the CLI (`imulab plan check`) and the Plan page:
+the duration in words, the predicted orientation error, and one row per parameter with its
+σ in its unit and whether the plan determines it (the gyroscope's bias included)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+# A parameter's unit by the start of its name (the full fit's layout; first match wins).
+UNITS = (
+    ("acc bias", "g"),
+    ("acc M", "1"),
+    ("mag bias", "µT"),
+    ("mag M", "1"),
+    ("field", "µT"),
+    ("mount", "rad"),  # a small rotation vector off the nominal mount
+    ("rig servo 2 field", "µT"),
+    ("rig holding field", "µT"),
+    ("rig q1 gain", "1"),
+    ("rig q2 gain", "1"),
+    ("rig", "°"),  # base tilt, servo 2's axis, the pots' harmonics
+    ("gyro bias", "°/s"),
+    ("gyro thermal", "°/s/°Cᵏ"),
+)
+
+
+def unit_of(name: str) -> str:
+    return next((unit for start, unit in UNITS if name.startswith(start)), "")
+
+
+def duration_words(seconds: float) -> str:
+    """The plan's duration as both say it: its physical limit, so 'at least'."""
+    span = f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+    return f"{span} at least (moves, settling and samples at the line rate; remounts not counted)"
+
+
+def plan_rows(report: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every parameter's predicted σ with its unit and whether the plan determines it
+    (undetermined: the prior only), then the gyroscope's bias (and thermal terms)."""
+    undetermined = {n for o in report["observability"].values() for n in o["undetermined"]}
+    rows = [
+        {"name": name, "std": std, "unit": unit_of(name), "determined": name not in undetermined}
+        for name, std in report["std"].items()
+    ]
+    rows.append(
+        {
+            "name": "gyro bias",
+            "std": report["gyroscope"]["bias_std_dps"],
+            "unit": "°/s",
+            "determined": True,
+        }
+    )
+    thermal = report.get("thermal") or {}
+    for k, std in enumerate(thermal.get("gyro_thermal_std_dps", [])):
+        rows.append(
+            {"name": f"gyro thermal c{k + 1}", "std": std, "unit": "°/s/°Cᵏ", "determined": True}
+        )
+    return rows
+
+
+def plan_words(report: dict[str, Any]) -> dict[str, Any]:
+    """The report with its words: `duration_words` and `rows`."""
+    return {
+        **report,
+        "duration_words": duration_words(report["duration_s"]),
+        "rows": plan_rows(report),
+    }
+
+
+def plan_lines(report: dict[str, Any]) -> list[str]:
+    """The CLI's text of a plan check (the Plan page shows the same rows)."""
+    said = plan_words(report)
+    error = report.get("orientation_error_deg")
+    lines = [
+        f"plan {report['plan']}: {report['poses']} poses, {said['duration_words']}",
+        *([f"predicted held-out orientation error {error:.4f}°"] if error is not None else []),
+        f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report['noise_source']}):",
+    ]
+    for row in said["rows"]:
+        flag = "" if row["determined"] else "  not determined: prior only"
+        lines.append(f"  {row['name']:24s} {row['std']:.3g} {row['unit']}{flag}")
+    return lines + [f"note: {n}" for n in report["notes"]]
