@@ -74,7 +74,8 @@ function detailText(detail: unknown): string {
   const named = errors.filter((e) => !(e.loc ?? []).includes("str"));
   return (named.length ? named : errors)
     .map((e) => {
-      const loc = (e.loc ?? []).filter((part) => part !== "body" && part !== "plan" && part !== "SweepPlan" && typeof part === "string");
+      // the field's path, without the body, the union's branch and validator tags
+      const loc = (e.loc ?? []).filter((part) => typeof part === "string" && !["body", "plan", "SweepPlan"].includes(part) && !/[[(]/.test(part));
       const field = loc.map((part) => FIELD_WORDS[String(part)] ?? String(part).replaceAll("_", " ")).join(" ");
       const msg = (e.msg ?? "not valid").replace(/^Input should be /, "must be ").replace(/^Value error, /, "");
       return field ? `${field}: ${msg}` : msg;

@@ -29,10 +29,12 @@ function paddedRange(_u: uPlot, lo: number | null, hi: number | null): uPlot.Ran
 }
 
 /** Tick labels with as many decimals as the tick spacing needs (uPlot's would round 0.05 to 0). */
-function tickLabels(_u: uPlot, ticks: number[]): string[] {
+function tickLabels(u: uPlot, ticks: number[]): string[] {
   const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
   const decimals = Math.min(6, Math.max(0, -Math.floor(Math.log10(step || 1))));
-  return ticks.map((t) => t.toFixed(decimals));
+  const labels = ticks.map((t) => t.toFixed(decimals));
+  u.root.dataset.yTicks = labels.join(" "); // what the y axis reads, for a person or a test
+  return labels;
 }
 
 export class LivePlot {
@@ -48,8 +50,8 @@ export class LivePlot {
         width: widthOf(container, 600),
         height: LIVE_HEIGHT,
         scales: { x: { time: false }, y: { range: paddedRange } },
-        // a tick every 22 px at least: a small range (a gyroscope at rest) still gets several
-        axes: [{ label: "sensor time (s)" }, { label: unit, size: 60, space: 22, values: tickLabels }],
+        // a tick every 15 px at least: a small range (a gyroscope at rest) still gets several
+        axes: [{ label: "sensor time (s)" }, { label: unit, size: 60, space: 15, values: tickLabels }],
         series: [{}, ...labels.map((label, i) => ({ label, stroke: COLORS[i], width: 1.25 }))],
         legend: { live: false },
       },
@@ -130,7 +132,7 @@ export class LineChart {
           { label: this.xLabel },
           // uPlot's own labels round small decades (1e-4 g) to 0 on a log axis, and small
           // steps (0.05 µT) to 0 on a linear one
-          { label: this.yLabel, size: 70, space: 22, values: this.options.logY ? (_u: uPlot, ticks: number[]) => ticks.map(logLabel) : tickLabels },
+          { label: this.yLabel, size: 70, space: 15, values: this.options.logY ? (_u: uPlot, ticks: number[]) => ticks.map(logLabel) : tickLabels },
         ],
         series: [
           { label: this.xLabel },

@@ -23,7 +23,7 @@ FUSED_POSITION = (0.0, 0.22, 0.46)  # the fused IMU box stands beside the rig's 
 IMU_BOX_M = (0.08, 0.055, 0.02)  # drawn larger than the chip so its axes can be read
 AXES_M = 0.07
 # The camera frames the rig (its base is at the origin, the IMU about 0.46 m up).
-CAMERA_POSITION = (0.78, -0.7, 0.78)
+CAMERA_POSITION = (0.6, -0.53, 0.66)  # near enough that the rig fills most of the frame
 CAMERA_LOOK_AT = (0.0, 0.06, 0.33)
 CAMERA_FOV_RAD = np.radians(40.0)  # viser's 75° shows the whole table, the rig a speck
 

@@ -64,8 +64,7 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
   const mounts = preview.plan.mounts;
   const error = check.orientation_error_deg;
   $("plan-summary").textContent =
-    `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, about ${minutes(check.duration_s)} at the servos' speed` +
-    ` (moves, settling and samples; the remount itself not counted)` +
+    `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, ${check.duration_words}` +
     (error != null ? `; predicted held-out orientation error ${error.toFixed(4)}°` : "") +
     (seedGrid?.orientation_error_deg != null && error != null
       ? ` — the seed grid: ${seedGrid.poses} poses, ${minutes(seedGrid.duration_s)}, ${seedGrid.orientation_error_deg.toFixed(4)}° (this plan ${(error / seedGrid.orientation_error_deg).toFixed(2)}× its error in ${((100 * check.duration_s) / seedGrid.duration_s).toFixed(0)} % of its time).`
@@ -86,18 +85,18 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
       return { label: `poses (mount ${m})`, x: mine.map((p) => p[1]), y: mine.map((p) => p[2]) };
     }),
   );
+  // the server's rows, as `imulab plan check` prints them: σ in its unit, determined or not
   const table = $<HTMLTableElement>("plan-std");
-  tableHead(table, ["parameter", "predicted σ", "determined", ...(seedGrid ? ["seed grid σ"] : [])]);
-  const undetermined = new Set(Object.values(check.observability).flatMap((o) => o.undetermined));
+  tableHead(table, ["parameter", "predicted σ", "unit", "determined", ...(seedGrid ? ["seed grid σ"] : [])]);
+  const seedStd = new Map((seedGrid?.rows ?? []).map((r) => [r.name, r.std]));
   const body = table.tBodies[0] ?? table.createTBody();
   body.replaceChildren(
-    ...Object.entries(check.std).map(([name, sigma]) => {
+    ...check.rows.map((row) => {
       const tr = document.createElement("tr");
-      const bad = undetermined.has(name);
       // the rig's own parameters (its geometry and magnets) are estimated with the IMU's
-      tr.className = [bad ? "warn" : "", name.startsWith("rig ") ? "rig" : ""].join(" ").trim();
-      const grid = seedGrid?.std[name];
-      for (const text of [name, sigma.toPrecision(2), bad ? "no — prior only" : "yes", ...(seedGrid ? [grid !== undefined ? grid.toPrecision(2) : "—"] : [])]) {
+      tr.className = [row.determined ? "" : "warn", row.name.startsWith("rig ") ? "rig" : ""].join(" ").trim();
+      const grid = seedStd.get(row.name);
+      for (const text of [row.name, row.std.toPrecision(2), row.unit, row.determined ? "yes" : "no — prior only", ...(seedGrid ? [grid !== undefined ? grid.toPrecision(2) : "—"] : [])]) {
         const td = document.createElement("td");
         td.textContent = text;
         tr.append(td);

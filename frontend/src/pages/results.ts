@@ -250,7 +250,7 @@ export function initResultsPage(methods: string[]): void {
     magYZ: new ScatterChart($("plot-mag-yz"), "y–z", "y", "z"),
     norm: new LineChart($("plot-norm"), "Norm residual per pose", "pose (visiting order)", "mg · 0.1 µT"),
     gyro: new LineChart($("plot-gyro-bias"), "Gyroscope at rest per pose: the bias (raw) and what is left (calibrated)", "pose", "deg/s"),
-    coverage: new ScatterChart($("plot-coverage"), "Coverage: gravity directions visited", "azimuth (°)", "elevation (°)", false, 380),
+    coverage: new ScatterChart($("plot-coverage"), "Coverage: gravity directions visited", "azimuth (°)", "elevation (°)", false, 460),
   };
   fillSelect($<HTMLSelectElement>("method"), methods.map((m) => [m, m]), methods[0]);
   for (const id of ["runs-rig", "runs-device"]) $(id).addEventListener("change", () => void refreshRuns());
