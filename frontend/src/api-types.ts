@@ -1442,11 +1442,23 @@ export interface components {
              */
             method: string;
             /**
+             * Mounts
+             * @description several runs: auto joins the mounts recorded on one mounting of the IMU (not remounted in between), same joins each mount across them, new keeps every run's mounts apart
+             * @default auto
+             * @enum {string}
+             */
+            mounts: "auto" | "same" | "new";
+            /**
              * Wait
              * @description answer with the calibration once fitted; false: at once, with the job (202), whose end arrives on /ws/documents
              * @default true
              */
             wait: boolean;
+            /**
+             * With Runs
+             * @description further runs of the same IMU, fitted jointly with this one
+             */
+            with_runs?: string[];
         };
         /** FitResult */
         FitResult: {
@@ -1948,6 +1960,12 @@ export interface components {
         PlanCheck: {
             /** Duration S */
             duration_s: number;
+            /**
+             * Duration Words
+             * @description the duration as the CLI says it too
+             * @default
+             */
+            duration_words: string;
             gyroscope: components["schemas"]["GyroPrediction"];
             /** Noise Assumed */
             noise_assumed: {
@@ -1973,6 +1991,11 @@ export interface components {
             plan: string;
             /** Poses */
             poses: number;
+            /**
+             * Rows
+             * @description every parameter's σ with its unit (the CLI's rows)
+             */
+            rows: components["schemas"]["PlanRow"][];
             /** Std */
             std: {
                 [key: string]: number;
@@ -2023,6 +2046,20 @@ export interface components {
              * @default quick
              */
             plan: string | components["schemas"]["SweepPlan"];
+        };
+        /**
+         * PlanRow
+         * @description One parameter's predicted σ, in its unit, and whether the plan determines it.
+         */
+        PlanRow: {
+            /** Determined */
+            determined: boolean;
+            /** Name */
+            name: string;
+            /** Std */
+            std: number;
+            /** Unit */
+            unit: string;
         };
         /** PortView */
         PortView: {

@@ -12,7 +12,14 @@ from pathlib import Path
 from typing import Any
 
 from imulab import __version__
-from imulab.acquisition.documents import Document, Fault, PoseDone, RemountNeeded, Replan
+from imulab.acquisition.documents import (
+    Document,
+    Fault,
+    PoseDone,
+    Remounted,
+    RemountNeeded,
+    Replan,
+)
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.acquisition.plans import (
     GridAxis,
@@ -27,6 +34,7 @@ from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import load_noise_model
 from imulab.calibration.plan_check import check_plan, plan_duration_s
 from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.plan_words import plan_lines, plan_words
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig
@@ -45,18 +53,25 @@ class _CsvWriter:
         control: SweepControl | None = None,
         faults_at: list[tuple[int, Callable[[], None]]] | None = None,
         hold_s: float | None = None,
+        mounting: tuple[int, str] | None = None,
     ) -> None:
+        """`mounting`: (the installed mount, the name of that mounting of the IMU); each
+        remount in the sweep starts a mounting named OUT-STEM/mount N (the `mounting`
+        column, which tells `imulab fit` which sweeps' mounts are one mounting)."""
         self.out = out
+        self.mountings = dict([mounting]) if mounting is not None else {}
         self.control = control  # set: remounts are confirmed by the operator at the terminal
         self.faults_at = faults_at or []  # (pose, inject): rehearsed faults from that pose on
         self.hold_s = hold_s  # a static hold: progress in minutes, not poses
         self.partial = out.with_name(out.name + ".partial")
         self.file = self.partial.open("w", newline="")
-        self.file.write(",".join(COLUMNS) + "\n")
+        self.file.write(",".join((*COLUMNS, "mounting")) + "\n")
 
     def __call__(self, doc: Document) -> None:
+        if isinstance(doc, Remounted):
+            self.mountings[doc.mount] = f"{self.out.stem}/mount {doc.mount}"
         if isinstance(doc, PoseDone):
-            write_rows(self.file, doc.rows, header=False)
+            write_rows(self.file, doc.rows, header=False, mountings=self.mountings)
             self.file.flush()
             for pose, inject in self.faults_at:
                 if doc.poses_done == pose:
@@ -129,7 +144,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for pose, inject in faults_at:
         if pose == 0:
             inject()
-    writer = _CsvWriter(out, None if self_remounting else control, faults_at, plan.hold_s)
+    mounting = args.mounting or f"{out.stem}/mount {args.installed_mount}"
+    writer = _CsvWriter(
+        out,
+        None if self_remounting else control,
+        faults_at,
+        plan.hold_s,
+        (args.installed_mount, mounting),
+    )
     if plan.hold_s is not None:
         q1, q2 = plan.grid()[0]
         log.info(
@@ -173,6 +195,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "rig": rig.describe(),
         "plan": plan.model_dump(),
         "installed_mount_at_start": args.installed_mount,
+        "mountings": {str(m): name for m, name in writer.mountings.items()},
         "exit_status": stop.exit_status,
         "poses_done": stop.poses_done,
         "link": {
@@ -222,27 +245,9 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
         warmup_tau_s=args.warmup_tau,
     )
     if args.json:
-        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+        sys.stdout.write(json.dumps(plan_words(report), indent=2) + "\n")
         return 0
-    minutes = report["duration_s"] / 60
-    lines = [
-        f"plan {report['plan']}: {report['poses']} poses, {minutes:.1f} min at least "
-        "(moves + settling + samples at the line rate; remounts not counted)",
-        f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report['noise_source']}):",
-    ]
-    lines += [
-        f"  {name:24s} {std:.3g}"
-        for name, std in report["std"].items()
-        if not name.startswith(("mount", "field"))
-    ]
-    lines += [f"  gyro bias                {report['gyroscope']['bias_std_dps']:.3g}"]
-    thermal = report.get("thermal")
-    if thermal:
-        lines += [
-            f"  gyro thermal c{k + 1}         {std:.3g}"
-            for k, std in enumerate(thermal["gyro_thermal_std_dps"])
-        ]
-    lines += [f"note: {n}" for n in report["notes"]]
+    lines = plan_lines(report)
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
 

@@ -20,7 +20,12 @@ function show(report: NoiseReport): void {
   const rows: { key: string; cells: string[] }[] = [];
   for (const [sensor, noise] of Object.entries(report.sensors)) {
     for (const [axis, a] of Object.entries(noise.axes)) {
-      const walk = a.random_walk_determined ? `${a.random_walk.toExponential(2)} ± ${(a.random_walk_std ?? 0).toExponential(1)} ${noise.unit}/√s` : "not determined";
+      // not determined: the largest walk the capture allows, and the capture that would show it
+      const extra = a as Record<string, unknown>;
+      const upper = Number(extra.random_walk_upper ?? NaN);
+      const needed = Number(extra.capture_needed_s ?? NaN);
+      const bound = Number.isFinite(upper) ? ` (≤ ${upper.toExponential(1)} ${noise.unit}/√s; ${(needed / 3600).toFixed(1)} h would show that)` : "";
+      const walk = a.random_walk_determined ? `${a.random_walk.toExponential(2)} ± ${(a.random_walk_std ?? 0).toExponential(1)} ${noise.unit}/√s` : `not determined${bound}`;
       rows.push({
         key: `${sensor}-${axis}`,
         cells: [
@@ -62,10 +67,12 @@ async function analyse(): Promise<void> {
   }
 }
 
-/** The run the Results page selected: the noise panel works on it. */
-export function noiseRun(id: string): void {
+/** The run the Results page selected: the noise panel works on it, if it is a static hold
+ *  (a grid sweep moves between its poses: no noise capture). */
+export function noiseRun(id: string, hold: boolean): void {
   runFor = id;
-  $<HTMLButtonElement>("noise-analyse").disabled = false;
+  $<HTMLButtonElement>("noise-analyse").disabled = !hold;
+  $("noise-analyse").title = hold ? "" : "a sweep moves between its poses: record a static hold (plan \"static\") for the noise";
   $("download-imu-yaml").hidden = true;
 }
 

@@ -10,9 +10,21 @@ let checked: SweepPlan | null = null;
 const num = (id: string): number => Number($<HTMLInputElement>(id).value);
 const setNum = (id: string, v: number): void => void ($<HTMLInputElement>(id).value = String(v));
 
+const GRID_FIELDS = ["q1-start", "q1-stop", "q1-step", "q2-start", "q2-stop", "q2-step"];
+
+/** The editor shows `plan`: a grid in its fields; an explicit list of poses (an optimized
+ *  plan) leaves the grid's fields empty and locked, so they never show another plan's grid. */
 function load(plan: SweepPlan): void {
+  const explicit = Array.isArray(plan.poses);
+  for (const id of GRID_FIELDS) {
+    $<HTMLInputElement>(id).disabled = explicit;
+    if (explicit) $<HTMLInputElement>(id).value = "";
+  }
+  $("grid-legend").textContent = explicit
+    ? `Poses: ${plan.poses?.length ?? 0} chosen by imulab (no grid; pick a preset to edit a grid)`
+    : "Pose grid (degrees, DH convention)";
   for (const axis of ["q1", "q2"] as const) {
-    if (!plan[axis]) continue;
+    if (!plan[axis] || explicit) continue;
     setNum(`${axis}-start`, plan[axis]?.start_deg ?? 0);
     setNum(`${axis}-stop`, plan[axis]?.stop_deg ?? 0);
     setNum(`${axis}-step`, plan[axis]?.step_deg ?? 1);
@@ -52,8 +64,7 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
   const mounts = preview.plan.mounts;
   const error = check.orientation_error_deg;
   $("plan-summary").textContent =
-    `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, about ${minutes(check.duration_s)} at the servos' speed` +
-    ` (moves, settling and samples; the remount itself not counted)` +
+    `${check.poses} poses${mounts > 1 ? ` over ${mounts} mounts` : ""}, ${check.duration_words}` +
     (error != null ? `; predicted held-out orientation error ${error.toFixed(4)}°` : "") +
     (seedGrid?.orientation_error_deg != null && error != null
       ? ` — the seed grid: ${seedGrid.poses} poses, ${minutes(seedGrid.duration_s)}, ${seedGrid.orientation_error_deg.toFixed(4)}° (this plan ${(error / seedGrid.orientation_error_deg).toFixed(2)}× its error in ${((100 * check.duration_s) / seedGrid.duration_s).toFixed(0)} % of its time).`
@@ -67,20 +78,25 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
       return li;
     }),
   );
-  const first = preview.poses.filter((p) => p[0] === 0);
-  grid.show([{ label: "poses (mount 0)", x: first.map((p) => p[1]), y: first.map((p) => p[2]) }]);
+  const mountsSeen = [...new Set(preview.poses.map((p) => p[0]))].sort((a, b) => a - b);
+  grid.show(
+    mountsSeen.map((m) => {
+      const mine = preview.poses.filter((p) => p[0] === m);
+      return { label: `poses (mount ${m})`, x: mine.map((p) => p[1]), y: mine.map((p) => p[2]) };
+    }),
+  );
+  // the server's rows, as `imulab plan check` prints them: σ in its unit, determined or not
   const table = $<HTMLTableElement>("plan-std");
-  tableHead(table, ["parameter", "predicted σ", "determined", ...(seedGrid ? ["seed grid σ"] : [])]);
-  const undetermined = new Set(Object.values(check.observability).flatMap((o) => o.undetermined));
+  tableHead(table, ["parameter", "predicted σ", "unit", "determined", ...(seedGrid ? ["seed grid σ"] : [])]);
+  const seedStd = new Map((seedGrid?.rows ?? []).map((r) => [r.name, r.std]));
   const body = table.tBodies[0] ?? table.createTBody();
   body.replaceChildren(
-    ...Object.entries(check.std).map(([name, sigma]) => {
+    ...check.rows.map((row) => {
       const tr = document.createElement("tr");
-      const bad = undetermined.has(name);
       // the rig's own parameters (its geometry and magnets) are estimated with the IMU's
-      tr.className = [bad ? "warn" : "", name.startsWith("rig ") ? "rig" : ""].join(" ").trim();
-      const grid = seedGrid?.std[name];
-      for (const text of [name, sigma.toPrecision(2), bad ? "no — prior only" : "yes", ...(seedGrid ? [grid !== undefined ? grid.toPrecision(2) : "—"] : [])]) {
+      tr.className = [row.determined ? "" : "warn", row.name.startsWith("rig ") ? "rig" : ""].join(" ").trim();
+      const grid = seedStd.get(row.name);
+      for (const text of [row.name, row.std.toPrecision(2), row.unit, row.determined ? "yes" : "no — prior only", ...(seedGrid ? [grid !== undefined ? grid.toPrecision(2) : "—"] : [])]) {
         const td = document.createElement("td");
         td.textContent = text;
         tr.append(td);
@@ -93,7 +109,7 @@ function show(preview: PlanPreview, seedGrid?: PlanCheck): void {
 const OPTIMIZE_POLL_MS = 500;
 
 /** The optimization job until it ends, its progress shown as it goes. */
-async function optimized(job: Optimization): Promise<OptimizedPlan> {
+async function awaitOptimization(job: Optimization): Promise<OptimizedPlan> {
   while (job.status === "queued" || job.status === "running") {
     const phase = job.status === "queued" ? "waiting for another optimization" : job.phase;
     setStatus("plan-status", `optimizing… ${job.progress.done}% (${phase})`);
@@ -107,8 +123,12 @@ async function optimized(job: Optimization): Promise<OptimizedPlan> {
 async function optimizePlan(request: { budget_s?: number; target_deg?: number }): Promise<void> {
   setStatus("plan-status", "optimizing…");
   try {
-    const result = await optimized(await api.optimize({ ...request, mounts: num("plan-mounts") || 2 }));
+    const result = await awaitOptimization(await api.optimize({ ...request, mounts: num("plan-mounts") || 2 }));
     checked = result.plan;
+    load(result.plan);
+    const preset = $<HTMLSelectElement>("plan-preset");
+    if (![...preset.options].some((o) => o.value === "optimized")) preset.add(new Option("optimized (imulab's poses)", "optimized"));
+    preset.value = "optimized";
     show(result, result.seed_grid);
     setStatus("plan-status", `optimized: ${result.plan.poses?.length ?? 0} poses chosen by imulab; shown in the 3D view`, "ok");
     $<HTMLButtonElement>("plan-use").disabled = false;
@@ -120,7 +140,9 @@ async function optimizePlan(request: { budget_s?: number; target_deg?: number })
 }
 
 async function checkPlan(): Promise<void> {
-  const plan = edited();
+  // an optimized plan is its poses: checked as it is (its grid fields are empty)
+  const optimized = $<HTMLSelectElement>("plan-preset").value === "optimized" && checked?.poses;
+  const plan = optimized && checked ? checked : edited();
   setStatus("plan-status", "checking…");
   try {
     const preview = await api.preview(plan);
@@ -140,7 +162,12 @@ export function initPlanPage(): void {
   const presets = Object.keys(shared.plans);
   fillSelect($<HTMLSelectElement>("plan-preset"), presets.map((p) => [p, p]), "seed");
   const fromPreset = () => {
-    const { poses: _count, ...preset } = shared.plans[$<HTMLSelectElement>("plan-preset").value];
+    const name = $<HTMLSelectElement>("plan-preset").value;
+    if (name === "optimized") {
+      if (checked) load(checked);
+      return;
+    }
+    const { poses: _count, ...preset } = shared.plans[name];
     load(preset);
   };
   $("plan-preset").addEventListener("change", fromPreset);

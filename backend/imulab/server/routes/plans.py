@@ -17,6 +17,7 @@ from imulab.acquisition.plans import (
     resolve_plan,
 )
 from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_words import plan_words
 from imulab.server.planning import OptimizeDetail
 from imulab.server.responses import (
     OptimizedPlan,
@@ -80,7 +81,7 @@ def plan_check(body: PlanRequest, request: Request) -> PlanCheck:
     plan = plan_of(body.plan, body.mounts)
     plan.check_against(rig)
     bounded(plan)
-    return PlanCheck.model_validate(check_plan(plan, rig))
+    return PlanCheck.model_validate(plan_words(check_plan(plan, rig)))
 
 
 @router.post("/plans/preview")
@@ -97,7 +98,7 @@ def plan_preview(body: PlanRequest, request: Request) -> PlanPreview:
     return PlanPreview(
         plan=plan,
         poses=[(p.mount, p.q1_deg, p.q2_deg) for p in poses],
-        check=PlanCheck.model_validate(check_plan(plan, state.rig_config)),
+        check=PlanCheck.model_validate(plan_words(check_plan(plan, state.rig_config))),
     )
 
 
