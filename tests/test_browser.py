@@ -419,7 +419,18 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     expect(page.locator("#fused-readout")).to_contain_text(
         re.compile(r"fused orientation [01]\.\d\d° from the rig's"), timeout=30_000
     )
+    detail = page.locator("#fused-detail")
+    expect(detail).to_contain_text(re.compile(r"roll -?\d+\.\d°, pitch -?\d+\.\d°, yaw"))
+    expect(detail).to_contain_text(re.compile(r"1σ inclination \d+\.\d\d°, heading \d"))
     shot(page, "page-live-calibrated")
+    # the seed method's calibration has no mounts: the hand-held view, the fused box alone
+    calibrations = get_json(f"{server}/api/runs/{run_id}")["calibrations"]
+    seed_cal = next(c["id"] for c in calibrations if c["method"] == "seed")
+    call(f"{server}/api/calibrations/{seed_cal}/activate", "POST", None)
+    expect(page.locator("#fused-readout")).to_contain_text("no rig comparison", timeout=30_000)
+    expect(detail).to_contain_text("gravity used", timeout=30_000)
+    expect(detail).to_contain_text(re.compile(r"1σ inclination \d+\.\d\d°"))
+    shot(page, "page-live-hand-held")
 
 
 def test_results_page_fits_two_sweeps_of_one_mounting_together_and_says_so(

@@ -9,7 +9,47 @@ interface LiveBatch {
   calibration?: string;
   calibrated?: number[][];
   temp_c?: number;
-  fused?: { wxyz?: number[]; error_deg?: number; sigma_deg?: number | null; filter?: string; note?: string | null };
+  fused?: Fused;
+}
+
+/** The fused orientation as the live stream sends it (server/live_fusion.py). */
+interface Fused {
+  wxyz?: number[];
+  error_deg?: number;
+  sigma_deg?: number | null;
+  sigma_inclination_deg?: number;
+  sigma_heading_deg?: number | null;
+  filter?: string;
+  note?: string | null;
+  flags?: { rest: boolean; gravity_used: boolean; field_used: boolean; field_disturbed: boolean; heading_free: boolean };
+}
+
+const FLAG_WORDS: [keyof NonNullable<Fused["flags"]>, string][] = [
+  ["rest", "at rest"],
+  ["gravity_used", "gravity used"],
+  ["field_used", "field used"],
+  ["field_disturbed", "field disturbed: heading held by the gyroscope"],
+  ["heading_free", "heading free (no magnetometer)"],
+];
+
+const deg = (rad: number) => (rad * 180) / Math.PI;
+
+/** Roll, pitch and yaw (ZYX, degrees) of R_world_imu, its σ split into inclination and
+ * heading, and what the filter used for this sample: the hand-held view's words. */
+export function fusedDetail(fused: Fused): string {
+  if (!fused.wxyz) return "";
+  const [w, x, y, z] = fused.wxyz;
+  const roll = deg(Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)));
+  const pitch = deg(Math.asin(Math.max(-1, Math.min(1, 2 * (w * y - z * x)))));
+  const yaw = deg(Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)));
+  const parts = [`roll ${roll.toFixed(1)}°, pitch ${pitch.toFixed(1)}°, yaw ${yaw.toFixed(1)}°`];
+  if (fused.sigma_inclination_deg !== undefined) {
+    const heading = fused.sigma_heading_deg == null ? "free" : `${fused.sigma_heading_deg.toFixed(2)}°`;
+    parts.push(`1σ inclination ${fused.sigma_inclination_deg.toFixed(2)}°, heading ${heading}`);
+  }
+  const flags = fused.flags;
+  if (flags) parts.push(...FLAG_WORDS.filter(([key]) => flags[key]).map(([, words]) => words));
+  return parts.join(" · ");
 }
 
 let plots: Record<"acc" | "gyro" | "mag", LivePlot>;
@@ -42,6 +82,7 @@ export function onLive(batch: LiveBatch): void {
     : fused.error_deg !== undefined
       ? `· fused orientation ${fused.error_deg.toFixed(2)}° from the rig's${sigma}`
       : `· ${fused.note ?? "fused orientation shown"}${sigma}`;
+  $("fused-detail").textContent = fused ? fusedDetail(fused) : "";
   if (!drawPending && document.body.dataset.page === "live") {
     drawPending = true;
     requestAnimationFrame(() => {
