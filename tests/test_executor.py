@@ -146,7 +146,7 @@ def test_a_plan_the_rig_cannot_run_is_refused_before_anything_moves(rig_config: 
 
     rig = SimRig(rig_config, seed=0)
     plan = TINY.model_copy(update={"q2": GridAxis(start_deg=0, stop_deg=310, step_deg=155)})
-    with pytest.raises(PlanError, match="q2 = 310°"):
+    with pytest.raises(PlanError, match="q2 stop 310° is outside the joint's limits"):
         SweepExecutor(rig, rig_config, plan, "r", lambda d: None)
     assert rig.clock.now() == 0.0
 

@@ -108,7 +108,9 @@ def test_the_server_runs_on_postgresql(postgres_url: str) -> None:
         assert fitted.status_code == 201, fitted.text
         assert client.get(f"/api/jobs/{job['id']}").json()["status"] == "completed"
         assert client.get(f"/api/calibrations/{fitted.json()['id']}/diagnostics").status_code == 200
-        devices = {d["device"] for d in client.get("/api/history").json()["devices"]}
+        history = client.get("/api/history")
+        assert history.status_code == 200, history.text
+        devices = {d["device"] for d in history.json()["devices"]}
         assert "sim-imu-21" in devices
 
 

@@ -1600,6 +1600,11 @@ export interface components {
             devices: components["schemas"]["DeviceHistory"][];
             /** Largest Drift Sigmas */
             largest_drift_sigmas: number | null;
+            /**
+             * Unreadable
+             * @description stored calibrations that cannot be read (their ids)
+             */
+            unreadable: string[];
         };
         /** HistoryEntry */
         HistoryEntry: {

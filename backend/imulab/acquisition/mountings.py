@@ -58,6 +58,7 @@ def join_sweeps(
     keys: dict[str, int] = {}
     nominal: dict[int, int] = {}
     members: dict[int, list[str]] = {}
+    next_mount: list[str] = []
     renumbered: list[SweepData] = []
     for file_no, s in enumerate(sweeps):
         labels = s.mounting if s.mounting is not None else np.full(len(s), "", dtype=str)
@@ -66,10 +67,17 @@ def join_sweeps(
         for mount, label in pairs:
             key = _key(file_no, label, mount, policy)
             if key not in keys:
-                first = mount not in nominal.values()
-                keys[key] = mount if first else extra
+                target = mount
+                unused = [m for m in range(first_extra or 0) if m not in nominal.values()]
+                if mount in nominal.values() and not label and policy != "same" and unused:
+                    # a later file naming no mounting: its mount is the next physical mount
+                    # of the rig (record the flat mount first, then the quarter-turned one)
+                    target = unused[0]
+                    next_mount.append(f"{s.source} mount {mount} as rig mount {target}")
+                first = target not in nominal.values()
+                keys[key] = target if first else extra
                 extra += 0 if first else 1
-                nominal[keys[key]] = mount
+                nominal[keys[key]] = target
             j = keys[key]
             members.setdefault(j, []).append(f"{s.source} mount {mount}")
             mounting[(s.mount == mount) & (labels == label)] = j
@@ -91,6 +99,10 @@ def join_sweeps(
             "between; --same-mounts joins them",
             "same": "",
         }[policy]
+        if next_mount:
+            notes.append(
+                "files naming no mounting, each the next physical mount: " + ", ".join(next_mount)
+            )
         counts = list(nominal.values())
         for m in sorted({m for m in counts if counts.count(m) > 1}):
             files = [", ".join(members[j]) for j, n in sorted(nominal.items()) if n == m]

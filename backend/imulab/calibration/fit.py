@@ -62,7 +62,8 @@ def fit(
     rig = rig or load_rig_config()
     joined = join_sweeps(sweeps, mounts, first_extra=len(rig.mounts))
     data = joined.data
-    rig = with_mountings(rig, joined.nominal)
+    if method != "ellipsoid":  # the ellipsoid takes nothing of the rig's mounts
+        rig = with_mountings(rig, joined.nominal)
     if method in NEEDS_MAGNETOMETER and not data.has_magnetometer:
         raise FitError(
             f"{data.source} has no magnetometer data; the {method} method needs it "

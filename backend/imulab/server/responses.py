@@ -233,6 +233,9 @@ class DeviceHistory(Out):
 class History(Out):
     devices: list[DeviceHistory]
     largest_drift_sigmas: float | None
+    unreadable: list[str] = Field(
+        default_factory=list, description="stored calibrations that cannot be read (their ids)"
+    )
 
 
 class RigDescription(Open):

@@ -231,10 +231,6 @@ def fit_full(
             rig.fit.joint_noise_deg,
             thermal,
             lower_unseen_orders=asked == "auto",
-            joint_gain_std=max(
-                (float(s) for n, s in zip(sol.names, std, strict=True) if n.endswith(" gain")),
-                default=0.0,
-            ),
         )
         if data.has_gyroscope
         else None

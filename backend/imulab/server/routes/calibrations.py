@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
-from imulab.calibration.contract import parse_calibration
+from imulab.calibration.contract import CalibrationError, parse_calibration
 from imulab.calibration.diagnostics import diagnostics
 from imulab.calibration.fit import METHODS
 from imulab.calibration.history import device_history
@@ -90,9 +90,12 @@ def history(request: Request) -> History:
     """Every stored calibration, of every rig, grouped by device and method, oldest first,
     with the drift of what both ends determined."""
     storage = app_state(request).storage
-    rows = storage.calibrations()
-    return History.model_validate(
-        device_history(
-            (row, parse_calibration(storage.calibration_json(row["id"]), row["id"])) for row in rows
-        )
-    )
+    readable, unreadable = [], []
+    for row in storage.calibrations():
+        try:  # one bad file (another tool's, a broken write) must not hide every device
+            readable.append(
+                (row, parse_calibration(storage.calibration_json(row["id"]), row["id"]))
+            )
+        except CalibrationError:
+            unreadable.append(str(row["id"]))
+    return History.model_validate({**device_history(readable), "unreadable": unreadable})
