@@ -144,7 +144,9 @@ def test_a_slow_servo_adapter_does_not_put_the_imu_reader_behind(rig_config: Rig
     prompt, slow = moving_lines(0.0), moving_lines(0.016)
     # Each arrival is seen a poll or two later (a few lines), not after the port's whole
     # buffer (48 lines and more) that a reader taking one line per poll would fall behind by.
-    assert np.all(slow - prompt < 20), (prompt, slow)
+    # (Real time on a shared machine: another worker's load has cost 28 lines once; the
+    # bound stays below the failure's 48.)
+    assert np.all(slow - prompt < 40), (prompt, slow)
 
 
 def test_a_busy_thread_in_the_server_does_not_starve_the_serial_devices(
