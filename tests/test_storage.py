@@ -19,8 +19,10 @@ from imulab.acquisition.plans import PRESETS
 from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
+from imulab.server.app import create_app
+from imulab.server.settings import ServerSettings
 from imulab.storage import NotFound, Owner, Storage
-from tests.conftest import HUNG_S, run_sim_sweep
+from tests.conftest import HUNG_S, local_client, run_sim_sweep
 
 
 def test_a_run_is_stored_with_its_documents_and_truth(
@@ -128,6 +130,11 @@ def test_every_database_keeps_a_run_its_documents_samples_and_calibrations(
     assert storage.calibration_json(cal_id) == '{"x": 1}'
     assert [c["id"] for c in storage.calibrations(run_id)] == [cal_id]
     storage.close()
+    # a stored file that is no calibration is named in History, which still answers
+    with local_client(create_app(ServerSettings(database=database, viser_port=None))) as client:
+        history = client.get("/api/history")
+        assert history.status_code == 200, history.text
+        assert cal_id in history.json()["unreadable"]
 
 
 def test_jobs_are_stored_and_a_restart_fails_the_ones_left_running(database: str) -> None:
