@@ -12,8 +12,8 @@ from __future__ import annotations
 import time
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import GridAxis, SweepPlan
 from imulab.calibration.plan_check import plan_duration_s
+from imulab.data.plans import GridAxis, SweepPlan
 from imulab.devices.emulated import EmulatedRig
 from imulab.rig.config import load_rig_config
 

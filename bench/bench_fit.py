@@ -18,10 +18,10 @@ import time
 import numpy as np
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import resolve_plan
 from imulab.calibration.fit import fit
 from imulab.calibration.methods.ellipsoid import fit_magnetometer
 from imulab.calibration.poses import pose_stats
+from imulab.data.plans import resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import load_rig_config
 

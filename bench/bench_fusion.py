@@ -8,9 +8,9 @@ from __future__ import annotations
 import time
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import resolve_plan
 from imulab.calibration.contract import identity_calibration
 from imulab.calibration.fit import fit
+from imulab.data.plans import resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.fusion.filters import FILTERS
 from imulab.fusion.scoring import fuse, score

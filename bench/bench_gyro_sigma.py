@@ -13,9 +13,9 @@ import sys
 import numpy as np
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import SweepPlan, resolve_plan
 from imulab.calibration.fit import fit
 from imulab.calibration.plan_optimizer import optimize
+from imulab.data.plans import SweepPlan, resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import truth_in_fit_frame
 from imulab.rig.config import load_rig_config

@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.documents import Document, PoseDone
 from imulab.acquisition.executor import SweepExecutor
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import COLUMNS, SweepData, write_rows
+from imulab.data.documents import Document, PoseDone
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import COLUMNS, SweepData, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.noise.capture import analyse_capture
 from imulab.rig.config import load_rig_config

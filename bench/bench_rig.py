@@ -24,9 +24,9 @@ import numpy as np
 
 from bench_fit import best_of  # bench/ is on the path: these run as scripts
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import resolve_plan
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
+from imulab.data.plans import resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg
 from imulab.rig.config import RigConfig, load_rig_config

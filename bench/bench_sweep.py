@@ -10,8 +10,8 @@ from __future__ import annotations
 import time
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import PRESETS
 from imulab.calibration.fit import fit
+from imulab.data.plans import PRESETS
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import load_rig_config
 

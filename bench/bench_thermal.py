@@ -28,10 +28,10 @@ import time
 import numpy as np
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import resolve_plan
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
+from imulab.data.plans import resolve_plan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg
 from imulab.rig.config import RigConfig, load_rig_config

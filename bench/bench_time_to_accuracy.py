@@ -36,9 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.documents import Document, Replan
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import GridAxis, SweepPlan, resolve_plan
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import Calibration
@@ -46,6 +44,8 @@ from imulab.calibration.fit import fit
 from imulab.calibration.plan_check import check_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.calibration.poses import PoseStats, pose_stats
+from imulab.data.documents import Document, Replan
+from imulab.data.plans import GridAxis, SweepPlan, resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg
 from imulab.fusion.scoring import score

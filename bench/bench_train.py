@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics

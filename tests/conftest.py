@@ -25,8 +25,8 @@ from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketTestSession
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import PRESETS, SweepPlan
-from imulab.acquisition.sweep_csv import SweepData
+from imulab.data.plans import PRESETS, SweepPlan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig, load_rig_config
 

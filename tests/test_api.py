@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import parse_calibration
+from imulab.data.sweep_csv import parse_sweep_csv
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings, UnsafeBindError
 from tests.conftest import HUNG_S, local_client

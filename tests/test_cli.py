@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import read_sweep_csv
 from imulab.calibration.contract import load_calibration
 from imulab.cli import main
+from imulab.data.sweep_csv import read_sweep_csv
 
 
 def test_sweep_then_fit(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from imulab.acquisition.plans import SweepPlan
+from imulab.data.plans import SweepPlan
 from imulab.rig.config import PortsConfig
 
 from .conftest import REPO

@@ -6,10 +6,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from imulab.acquisition.plans import GridAxis, SweepPlan
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
 from imulab.calibration.static_detection import label_poses
+from imulab.data.plans import GridAxis, SweepPlan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.truth import truth_in_fit_frame
 from imulab.rig.config import MountConfig, RigConfig
 

@@ -14,9 +14,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from imulab.acquisition.memory import record
-from imulab.acquisition.plans import PRESETS, GridAxis
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.fit import fit
+from imulab.data.plans import PRESETS, GridAxis
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulated import EmulatedRig
 from imulab.devices.emulators.ax12_emulator import Ax12Emulator

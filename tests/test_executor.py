@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from imulab.acquisition.documents import Document, PoseDone
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
+from imulab.data.documents import Document, PoseDone
+from imulab.data.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.storage import Storage
@@ -101,7 +101,8 @@ def test_pause_resume_and_abort_keep_completed_poses(rig_config: RigConfig, tmp_
     control.resume()
     _wait_for(lambda: storage.run("run-1").poses_done > done_at_pause)
     control.abort()
-    thread.join(10)
+    thread.join(HUNG_S)
+    assert not thread.is_alive()
     record = storage.run("run-1")
     assert record.status == "aborted" and 0 < record.poses_done < 24
     stored_poses = {r[2] for r in storage.rows("run-1") if r[2] >= 0}  # type: ignore[operator]
@@ -124,7 +125,8 @@ def test_remount_waits_for_the_operator(rig_config: RigConfig) -> None:
     _wait_for_rig_time(rig, 5.0)  # 5 s of the rig's time pass while the prompt is out
     assert control.state == "waiting_remount" and len(docs) == waited
     control.confirm_remount(1)
-    thread.join(10)
+    thread.join(HUNG_S)
+    assert not thread.is_alive()
     assert docs[-1].kind == "stop" and docs[-1].exit_status == "success"  # type: ignore[union-attr]
     assert rig.mount == 1
     second = [d for d in docs if isinstance(d, PoseDone) and d.mount == 1]
@@ -142,7 +144,7 @@ def test_two_mounts_put_gravity_on_every_axis(rig_config: RigConfig) -> None:
 
 
 def test_a_plan_the_rig_cannot_run_is_refused_before_anything_moves(rig_config: RigConfig) -> None:
-    from imulab.acquisition.plans import PlanError
+    from imulab.data.plans import PlanError
 
     rig = SimRig(rig_config, seed=0)
     plan = TINY.model_copy(update={"q2": GridAxis(start_deg=0, stop_deg=310, step_deg=155)})
@@ -160,7 +162,8 @@ def test_abort_is_honoured_within_a_long_pose(rig_config: RigConfig) -> None:
     thread = _run_in_thread(executor)
     _wait_for(lambda: control.phase == "measuring")
     control.abort()
-    thread.join(5)
+    thread.join(HUNG_S)
+    assert not thread.is_alive()
     assert not thread.is_alive(), "the abort waited for the pose to finish"
     assert docs[-1].kind == "stop" and docs[-1].exit_status == "aborted"  # type: ignore[union-attr]
     assert not any(isinstance(d, PoseDone) for d in docs)  # the cut pose is not stored

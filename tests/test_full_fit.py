@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import GridAxis, SweepPlan
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
+from imulab.data.plans import GridAxis, SweepPlan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import truth_in_fit_frame
 from imulab.rig.config import RigConfig

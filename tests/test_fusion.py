@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
 from imulab.calibration.contract import Calibration, CalibrationError, identity_calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
+from imulab.data.sweep_csv import SweepData, write_sweep_csv
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
 from imulab.fusion.scoring import fuse, orientation_errors, score
 from imulab.rig.config import RigConfig

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import write_sweep_csv
 from imulab.cli import main
+from imulab.data.sweep_csv import write_sweep_csv
 from imulab.devices.sim.disturbed import Disturbances, DisturbedMotion, Window, disturbed_motion
 from imulab.fusion.broad import errors_deg, load_trial, rmse_deg
 from imulab.fusion.robust import (

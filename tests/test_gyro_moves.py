@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.plans import PlanError, PlanPose, SweepPlan, resolve_plan
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.gyro_fit import unwrapped_rotvec_deg
@@ -17,6 +15,8 @@ from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.plan_check import check_plan
 from imulab.calibration.plan_optimizer import candidates, optimize, route
 from imulab.calibration.quality import describe_gates
+from imulab.data.plans import PlanError, PlanPose, SweepPlan, resolve_plan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import truth_in_fit_frame
 from imulab.rig.config import RigConfig

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.cli import main
+from imulab.data.sweep_csv import SweepData, read_sweep_csv
 from imulab.devices.sim.rig import SimRig
 from imulab.interop.calibration_exports import c_header, imucal_json
 from tests.conftest import compile_and_run_c

@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv, write_sweep_csv
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.cli import main
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import SweepData, read_sweep_csv, write_sweep_csv
 from imulab.devices.interfaces import ImuSample
 from imulab.fusion.scoring import SETTLING_S, fuse_track, orientation_errors, score, servo_field_imu
 from imulab.rig.config import RigConfig

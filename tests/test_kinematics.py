@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from imulab.rig.config import RigConfig
-from imulab.rig.kinematics import RigKinematics, dh_transform, mount_transform, wxyz_from_matrix
+from imulab.rig.kinematics import RigKinematics, dh_transform, mount_transform
+from imulab.so3 import matrix_from_wxyz, wxyz_from_matrix
 
 angles = st.floats(min_value=-360, max_value=360, allow_nan=False)
 
@@ -79,3 +81,6 @@ def test_quaternion_of_a_rotation_is_unit_and_faithful(rpy: list[float]) -> None
     w, x, y, z = wxyz_from_matrix(R)
     assert abs(w * w + x * x + y * y + z * z - 1) < 1e-12
     np.testing.assert_allclose(Rotation.from_quat([x, y, z, w]).as_matrix(), R, atol=1e-12)
+    np.testing.assert_allclose(matrix_from_wxyz([w, x, y, z]), R, atol=1e-12)
+    stacked = wxyz_from_matrix(np.stack([R, R.T]))  # vectorised, scalar first
+    assert stacked.shape == (2, 4) and abs(stacked[1, 0]) == pytest.approx(abs(w))  # R.T: w, -v

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
+from imulab.data.sweep_csv import SweepData, write_sweep_csv
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics

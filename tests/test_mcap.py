@@ -17,10 +17,10 @@ from scipy.spatial.transform import Rotation
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
-from imulab.acquisition.sweep_csv import SweepData, write_sweep_csv
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.cli import main
+from imulab.data.sweep_csv import SweepData, write_sweep_csv
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.mountings import join_sweeps
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import SweepData, parse_sweep_csv, write_sweep_csv
 from imulab.calibration.fit import fit
 from imulab.cli import main
+from imulab.data.mountings import join_sweeps
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import SweepData, parse_sweep_csv, write_sweep_csv
 from imulab.rig.config import RigConfig
 from tests.conftest import run_sim_sweep
 from tests.test_api import connect

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-from imulab.acquisition.documents import Document, PoseDone
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import PRESETS, parse_duration
-from imulab.acquisition.sweep_csv import COLUMNS, SweepData, read_sweep_csv, write_rows
 from imulab.calibration.contract import load_calibration
 from imulab.cli import main
+from imulab.data.documents import Document, PoseDone
+from imulab.data.plans import PRESETS, parse_duration
+from imulab.data.sweep_csv import COLUMNS, SweepData, read_sweep_csv, write_rows
 from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
 from imulab.devices.sim.rig import SimRig

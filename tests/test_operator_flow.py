@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from imulab.acquisition.sweep_csv import parse_sweep_csv
+from imulab.data.sweep_csv import parse_sweep_csv
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 from tests.conftest import HUNG_S, local_client
@@ -181,9 +181,9 @@ def test_an_operator_rehearses_a_fault_on_the_simulated_rig(client: TestClient) 
 
 
 def test_history_compares_only_what_both_calibrations_determined(rig_config: Any) -> None:
-    from imulab.acquisition.plans import PRESETS
     from imulab.calibration.fit import fit
     from imulab.calibration.history import device_history
+    from imulab.data.plans import PRESETS
     from tests.conftest import run_sim_sweep
 
     _, two = run_sim_sweep(rig_config, PRESETS["quick"].model_copy(update={"mounts": 2}), seed=9)

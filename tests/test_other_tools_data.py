@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import COLUMNS, SweepData, read_sweep_csv, write_sweep_csv
 from imulab.calibration.fit import fit
 from imulab.cli import main
+from imulab.data.sweep_csv import COLUMNS, SweepData, read_sweep_csv, write_sweep_csv
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.handheld import HandheldCapture, handheld_capture
 from imulab.interop.imu_tk import read_imu_tk

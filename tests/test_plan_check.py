@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import PRESETS, GridAxis, PlanError, resolve_plan
 from imulab.calibration.fit import fit
 from imulab.calibration.plan_check import check_plan, plan_duration_s
 from imulab.cli import main
+from imulab.data.plans import PRESETS, GridAxis, PlanError, resolve_plan
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings

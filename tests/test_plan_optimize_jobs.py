@@ -13,9 +13,9 @@ from typing import Any
 
 import pytest
 
-from imulab.acquisition.plans import PlanError, resolve_plan
 from imulab.calibration.plan_check import plan_duration_s
 from imulab.calibration.plan_optimizer import Optimized
+from imulab.data.plans import PlanError, resolve_plan
 from imulab.jobs import JobRegistry, JobStatus
 from imulab.rig.config import RigConfig
 from imulab.server import planning

@@ -9,8 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.documents import Replan
-from imulab.acquisition.plans import (
+from imulab.calibration.adaptive import adaptive_plan
+from imulab.calibration.contract import NoiseModel
+from imulab.calibration.fit import fit
+from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_optimizer import optimize
+from imulab.cli import main
+from imulab.data.documents import Replan
+from imulab.data.plans import (
     PlanError,
     PlanPose,
     SweepPlan,
@@ -18,13 +24,7 @@ from imulab.acquisition.plans import (
     plan_toml,
     resolve_plan,
 )
-from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv
-from imulab.calibration.adaptive import adaptive_plan
-from imulab.calibration.contract import NoiseModel
-from imulab.calibration.fit import fit
-from imulab.calibration.plan_check import check_plan
-from imulab.calibration.plan_optimizer import optimize
-from imulab.cli import main
+from imulab.data.sweep_csv import SweepData, read_sweep_csv
 from imulab.devices.sim.error_model import ACC_NOISE_G, GYRO_NOISE_DPS, MAG_NOISE_UT
 from imulab.devices.sim.rig import MEDELLIN_FIELD_WORLD_UT, SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg

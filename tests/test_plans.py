@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from imulab.acquisition.plans import PRESETS, PlanError, expand, resolve_plan
+from imulab.data.plans import PRESETS, PlanError, expand, resolve_plan
 from imulab.rig.config import RigConfig
 
 

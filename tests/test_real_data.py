@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import SweepData, parse_sweep_csv, write_rows
 from imulab.calibration.fit import fit
+from imulab.data.sweep_csv import SweepData, parse_sweep_csv, write_rows
 from imulab.interop.imu_tk import import_imu_tk
 from imulab.interop.imucal import import_imucal
 

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.diagnostics import diagnostics, fibonacci_sphere, sphere_coverage
 from imulab.calibration.fit import fit
 from imulab.calibration.history import device_history
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app

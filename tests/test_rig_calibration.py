@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import PRESETS, SweepPlan
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.calibration.rig_report import drift
+from imulab.data.plans import PRESETS, SweepPlan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import (
     held_out_orientation_errors_deg,

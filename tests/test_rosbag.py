@@ -22,15 +22,15 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
 
-from imulab.acquisition.sweep_csv import (
+from imulab.calibration.contract import Calibration, load_calibration, parse_calibration
+from imulab.calibration.static_detection import label_poses
+from imulab.cli import main
+from imulab.data.sweep_csv import (
     SweepData,
     parse_sweep_csv,
     read_sweep_csv,
     write_sweep_csv,
 )
-from imulab.calibration.contract import Calibration, load_calibration, parse_calibration
-from imulab.calibration.static_detection import label_poses
-from imulab.cli import main
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.handheld import handheld_capture
 from imulab.interop.rosbag import read_rosbag

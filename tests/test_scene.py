@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from scipy.spatial.transform import Rotation
 from starlette.testclient import WebSocketDenialResponse
 
-from imulab.acquisition.plans import PRESETS, expand
+from imulab.data.plans import PRESETS, expand
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 from imulab.server.app import create_app

@@ -23,9 +23,9 @@ import pytest
 import websockets.exceptions
 from websockets.sync.client import connect as ws_connect
 
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import CONTRACT_COLUMNS, write_rows
 from imulab.calibration.fit import fit
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import CONTRACT_COLUMNS, write_rows
 from imulab.server.app import create_app
 from imulab.server.routes import uploads
 from imulab.server.settings import ServerSettings

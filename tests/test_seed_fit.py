@@ -7,11 +7,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import resolve_plan
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import CalibrationError, parse_calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
+from imulab.data.plans import resolve_plan
+from imulab.data.sweep_csv import SweepData
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 

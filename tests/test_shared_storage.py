@@ -14,7 +14,7 @@ import sqlalchemy as sa
 from alembic import command
 
 from imulab.acquisition.executor import SweepExecutor
-from imulab.acquisition.plans import PRESETS
+from imulab.data.plans import PRESETS
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.storage import Owner, Storage, StorageError, migrate

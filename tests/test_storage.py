@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from imulab.acquisition.executor import SweepExecutor
-from imulab.acquisition.plans import PRESETS
-from imulab.acquisition.sweep_csv import parse_sweep_csv, write_rows
+from imulab.data.plans import PRESETS
+from imulab.data.sweep_csv import parse_sweep_csv, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
 from imulab.server.app import create_app
@@ -58,7 +58,7 @@ def test_unknown_ids_raise_not_found(tmp_path: Path) -> None:
 CRASHING_SWEEP = """
 import sys
 from imulab.acquisition.executor import SweepExecutor
-from imulab.acquisition.plans import PRESETS
+from imulab.data.plans import PRESETS
 from imulab.storage import Storage
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import load_rig_config

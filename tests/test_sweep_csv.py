@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.sweep_csv import (
+from imulab.data.sweep_csv import (
     COLUMNS,
     CONTRACT_COLUMNS,
     SweepCsvError,

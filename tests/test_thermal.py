@@ -10,9 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imulab.acquisition.plans import PRESETS, GridAxis, SweepPlan, expand
-from imulab.acquisition.session import SweepJob
-from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv, write_rows
 from imulab.calibration.contract import (
     Calibration,
     SensorCalibration,
@@ -22,6 +19,8 @@ from imulab.calibration.contract import (
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
+from imulab.data.plans import PRESETS, GridAxis, SweepPlan, expand
+from imulab.data.sweep_csv import SweepData, read_sweep_csv, write_rows
 from imulab.devices.imu_protocol import CountsLine, decode, encode, xor_checksum
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import held_out_orientation_errors_deg
@@ -32,6 +31,7 @@ from imulab.interop.calibration_exports import (
     px4_thermal_params,
 )
 from imulab.rig.config import RigConfig, load_rig_config
+from imulab.service.session import SweepJob
 from tests.conftest import compile_and_run_c, run_sim_sweep
 
 # A warm-up the tests can afford: 4 °C with a 1-minute time constant over ~3 min of poses.
@@ -397,7 +397,7 @@ def test_old_firmware_lines_without_temperature_are_read() -> None:
 def test_the_sweep_status_says_the_temperature_span(
     warm_sweep: tuple[SimRig, SweepData, RigConfig],
 ) -> None:
-    from imulab.acquisition.documents import PoseDone
+    from imulab.data.documents import PoseDone
 
     _, data, _ = warm_sweep
     job = SweepJob(WARM_PLAN)

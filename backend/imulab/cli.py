@@ -22,10 +22,10 @@ log = logging.getLogger("imulab")
 def user_errors() -> tuple[type[Exception], ...]:
     """The errors that are the user's to mend: one line, exit status 2 (imported once a
     command runs, which has imported their modules already)."""
-    from imulab.acquisition.plans import PlanError
-    from imulab.acquisition.sweep_csv import SweepCsvError
     from imulab.calibration.contract import CalibrationError
     from imulab.calibration.poses import FitError
+    from imulab.data.plans import PlanError
+    from imulab.data.sweep_csv import SweepCsvError
     from imulab.devices.faults import NotInjectable, UnknownFault
     from imulab.devices.interfaces import DeviceError
     from imulab.devices.registry import RigSettingsError, UnknownRigError

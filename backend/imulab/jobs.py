@@ -13,27 +13,14 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from enum import StrEnum
 from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from imulab.data.states import JobStatus
 from imulab.storage import NotFound, Storage
 
 JobKind = Literal["sweep", "fit", "train", "optimize"]
-
-
-class JobStatus(StrEnum):
-    QUEUED = "queued"
-    RUNNING = "running"
-    PAUSED = "paused"
-    COMPLETED = "completed"
-    FAILED = "failed"
-    CANCELLED = "cancelled"
-
-    @property
-    def active(self) -> bool:
-        return self in (JobStatus.QUEUED, JobStatus.RUNNING, JobStatus.PAUSED)
 
 
 class JobEnded(RuntimeError):

@@ -1350,6 +1350,11 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
+        /**
+         * ExitStatus
+         * @enum {string}
+         */
+        ExitStatus: "success" | "aborted" | "failed";
         /** FaultRequest */
         FaultRequest: {
             /**
@@ -2446,9 +2451,13 @@ export interface components {
              * @default false
              */
             stale: boolean;
-            /** Status */
-            status: string;
+            status: components["schemas"]["RunStatus"];
         };
+        /**
+         * RunStatus
+         * @enum {string}
+         */
+        RunStatus: "running" | "paused" | "completed" | "aborted" | "failed" | "interrupted";
         /**
          * RunView
          * @description A stored run, of any rig.
@@ -2492,8 +2501,7 @@ export interface components {
              * @default false
              */
             stale: boolean;
-            /** Status */
-            status: string;
+            status: components["schemas"]["RunStatus"];
         };
         /**
          * SensorCalibration
@@ -2678,11 +2686,14 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
-        /** SweepDetail */
+        /**
+         * SweepDetail
+         * @description A sweep job's own fields (the /api/sweeps shape); a record stored by an older server
+         *     may lack the later ones.
+         */
         SweepDetail: {
             adaptive: components["schemas"]["AdaptiveProgress"] | null;
-            /** Exit Status */
-            exit_status: string | null;
+            exit_status: components["schemas"]["ExitStatus"] | null;
             /** Failed Poses */
             failed_poses: number[];
             /** Fault */
@@ -2723,11 +2734,7 @@ export interface components {
             remount: components["schemas"]["RemountPrompt"] | null;
             /** Run Id */
             run_id: string;
-            /**
-             * State
-             * @default
-             */
-            state: string;
+            state: components["schemas"]["SweepState"];
             status: components["schemas"]["JobStatus"];
             /** Temp C */
             temp_c: number | null;
@@ -2800,6 +2807,11 @@ export interface components {
              */
             plan: string | components["schemas"]["SweepPlan"];
         };
+        /**
+         * SweepState
+         * @enum {string}
+         */
+        SweepState: "queued" | "running" | "paused" | "fault" | "waiting_remount" | "completed" | "cancelled" | "failed";
         /**
          * ThermalModel
          * @description A bias's temperature polynomial: bias(T) = bias + Σₖ coeffs[k−1] (T − t_ref_c)^k, per

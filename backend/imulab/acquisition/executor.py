@@ -12,13 +12,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from imulab.acquisition.documents import (
+from imulab.acquisition.joint_timing import ClockMap, interpolate_joints
+from imulab.calibration.adaptive import AdaptivePlanner
+from imulab.calibration.contract import NoiseModel
+from imulab.data.documents import (
     Document,
-    ExitStatus,
     Fault,
     PoseDone,
     Remounted,
@@ -26,15 +28,12 @@ from imulab.acquisition.documents import (
     RunStart,
     RunStop,
 )
-from imulab.acquisition.joint_timing import ClockMap, interpolate_joints
-from imulab.acquisition.plans import PlannedPose, SweepPlan, expand
-from imulab.acquisition.sweep_csv import Row
+from imulab.data.plans import PlannedPose, SweepPlan, expand
+from imulab.data.states import ExitStatus, SweepState
+from imulab.data.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend
 from imulab.rig.config import RigConfig
-
-if TYPE_CHECKING:
-    from imulab.calibration.contract import NoiseModel
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +56,7 @@ class SweepControl:
         self._paused = False
         self._aborted = False
         self._remount_confirmed = -1
-        self.state = "queued"
+        self.state = SweepState.QUEUED
         # Where the sweep is, for the pose grid: the pose in hand and what it is doing
         # ("moving", "settling", "measuring"), and poses a fault interrupted (until redone).
         self.pose: int | None = None
@@ -135,9 +134,7 @@ class SweepExecutor:
         self.installed_mount = installed_mount
         self.poses = expand(plan, config.imu.sample_rate_hz)
         self.planner = None
-        if plan.adaptive is not None:  # it refits: the calibration's, imported only here
-            from imulab.calibration.adaptive import AdaptivePlanner
-
+        if plan.adaptive is not None:  # it refits between its rounds
             self.planner = AdaptivePlanner(config, plan, noise_model)
         self._progress = _Progress()
         self._clock = ClockMap()  # the servos' reads (host clock) onto the IMU's clock
@@ -164,8 +161,8 @@ class SweepExecutor:
                 rig_config=self.config.model_dump(),
             )
         )
-        self.control.state = "running"
-        status: ExitStatus = "success"
+        self.control.state = SweepState.RUNNING
+        status = ExitStatus.SUCCESS
         reason = "all poses done"
         try:
             self._prepare_servos()
@@ -188,17 +185,15 @@ class SweepExecutor:
                             reason = replan.reason
                             break
         except SweepAborted:
-            status, reason = "aborted", "aborted by the operator"
+            status, reason = ExitStatus.ABORTED, "aborted by the operator"
         except DeviceError as exc:
-            status, reason = "failed", str(exc)
+            status, reason = ExitStatus.FAILED, str(exc)
             self.emit(Fault(self.run_id, str(exc)))
         except Exception as exc:
             log.exception("sweep %s failed", self.run_id)
-            status, reason = "failed", f"internal error: {exc}"
+            status, reason = ExitStatus.FAILED, f"internal error: {exc}"
             self.emit(Fault(self.run_id, reason))
-        self.control.state = {"success": "completed", "aborted": "cancelled", "failed": "failed"}[
-            status
-        ]
+        self.control.state = status.sweep_state
         retries, corrupt, dropped = (
             now - then for now, then in zip(self._link_counts(), link_at_start, strict=True)
         )
@@ -227,12 +222,12 @@ class SweepExecutor:
                     raise
                 self.emit(Fault(self.run_id, f"paused at pose {pose.index}: {exc}"))
                 self.control.pause()
-                self.control.state = "fault"
+                self.control.state = SweepState.FAULT
                 while self.control.paused:
                     if self.control.aborted:
                         raise SweepAborted from exc
                     time.sleep(FAULT_POLL_S)  # the devices may be what failed: wait, read nothing
-                self.control.state = "running"
+                self.control.state = SweepState.RUNNING
                 self._prepare_servos()
 
     def _prepare_servos(self) -> None:
@@ -248,19 +243,19 @@ class SweepExecutor:
         if self.control.aborted:
             raise SweepAborted
         if self.control.paused:
-            self.control.state = "paused"
+            self.control.state = SweepState.PAUSED
             while self.control.paused:
                 self._read()
                 if self.control.aborted:
                     raise SweepAborted
-            self.control.state = "running"
+            self.control.state = SweepState.RUNNING
 
     def _wait_for_remount(self, mount: int) -> None:
         now, then = self.config.mounts[self.installed_mount], self.config.mounts[mount]
         # waiting before the prompt is out: whoever sees the prompt sees the sweep waiting
         if self.auto_remount:
             self.control.confirm_remount(mount)
-        self.control.state = "waiting_remount"
+        self.control.state = SweepState.WAITING_REMOUNT
         self.emit(
             RemountNeeded(
                 self.run_id,
@@ -276,7 +271,7 @@ class SweepExecutor:
         self.rig.remounted(mount)
         self.installed_mount = mount
         self.emit(Remounted(self.run_id, mount))
-        self.control.state = "running"
+        self.control.state = SweepState.RUNNING
 
     # --- one pose ------------------------------------------------------------------------
     def _read(self, q: tuple[float, float] | None = None) -> ImuSample:

@@ -7,10 +7,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from imulab.acquisition.documents import Document, PoseDone, RunStop
 from imulab.acquisition.executor import SweepExecutor
-from imulab.acquisition.plans import SweepPlan
-from imulab.acquisition.sweep_csv import Row, SweepData, parse_sweep_csv, write_rows
+from imulab.data.documents import Document, PoseDone, RunStop
+from imulab.data.plans import SweepPlan
+from imulab.data.sweep_csv import Row, SweepData, parse_sweep_csv, write_rows
 from imulab.devices.interfaces import RigBackend
 from imulab.rig.config import RigConfig
 

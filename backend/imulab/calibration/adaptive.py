@@ -20,14 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.documents import PoseDone, Replan
-from imulab.acquisition.plans import PlannedPose, PlanPose, SweepPlan
-from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
 from imulab.calibration.acc_mag_fit import MOUNT_ROTATIONS_AT, fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.plan_check import predicted_error_deg
 from imulab.calibration.plan_optimizer import Candidates, candidates, greedy, route
 from imulab.calibration.poses import FitError, pose_stats
+from imulab.data.documents import PoseDone, Replan
+from imulab.data.plans import PlannedPose, PlanPose, SweepPlan
+from imulab.data.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]

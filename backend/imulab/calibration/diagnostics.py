@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import pose_stats
 from imulab.calibration.sphere import fibonacci_sphere
+from imulab.data.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 COVERAGE_DIRECTIONS = 200

@@ -12,8 +12,6 @@ from typing import Any
 import numpy as np
 
 from imulab import __version__
-from imulab.acquisition.mountings import MountPolicy, join_sweeps
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration, NoiseModel
 from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.method_names import DEFAULT_METHOD, METHOD_NAMES
@@ -23,6 +21,8 @@ from imulab.calibration.methods.seed import fit_seed
 from imulab.calibration.poses import FitError, PoseStats, pose_stats, refuse_dead_channels
 from imulab.calibration.quality import gates, residual_figures
 from imulab.calibration.static_detection import label_poses
+from imulab.data.mountings import MountPolicy, join_sweeps
+from imulab.data.sweep_csv import SweepData
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, load_rig_config
 
@@ -49,7 +49,7 @@ def fit(
     mounts: MountPolicy = "auto",
 ) -> Calibration:
     """Fit `method` on one or more sweeps (fitted jointly, their mounts joined into
-    physical mountings by `mounts`: see acquisition.mountings) and stamp the result; `device`
+    physical mountings by `mounts`: see data.mountings) and stamp the result; `device`
     names the IMU (its history of calibrations is kept by that name); `rig_prior` is the
     rig's last calibration (the full method's prior for the rig's parameters); `noise_model`
     the IMU's measured noise (the full method's weights; carried by the calibration)."""

@@ -16,7 +16,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.thermal import (
@@ -25,6 +24,7 @@ from imulab.calibration.thermal import (
     ThermalDesign,
     bias_at,
 )
+from imulab.data.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 MIN_MOVE_DEG = 2.0

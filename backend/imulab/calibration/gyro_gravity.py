@@ -15,9 +15,9 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.gyro_fit import moves
 from imulab.calibration.poses import PoseStats
+from imulab.data.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 MIN_TILT_DEG = 5.0  # a transition that changes gravity's direction less says little

@@ -16,7 +16,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.plans import PlannedPose, SweepPlan, expand
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
@@ -35,6 +34,7 @@ from imulab.calibration.orientation_error import (
 )
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.thermal import GYRO_LINEAR_SIGMA_DPS_PER_C, ThermalDesign, plan_thermal
+from imulab.data.plans import PlannedPose, SweepPlan, expand
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 

@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.plans import PlanError, PlannedPose, PlanPose, SweepPlan
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
@@ -35,6 +34,7 @@ from imulab.calibration.plan_check import (
     planner_sensitivity,
     pose_end_times_s,
 )
+from imulab.data.plans import PlanError, PlannedPose, PlanPose, SweepPlan
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
@@ -332,7 +332,7 @@ class _Search:
         settle_s: float,
         name: str,
     ) -> None:
-        from imulab.acquisition.plans import resolve_plan
+        from imulab.data.plans import resolve_plan
 
         self.rig, self.mounts, self.noise_model = rig, mounts, noise_model
         self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
@@ -429,7 +429,7 @@ class _Search:
 
 
 def _duration(plan: SweepPlan, rate_hz: float) -> float:
-    from imulab.acquisition.plans import expand
+    from imulab.data.plans import expand
 
     ends = pose_end_times_s(expand(plan), plan.speed_rpm, plan.settle_s, rate_hz)
     return float(ends[-1])

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
+from imulab.data.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 MIN_DISTINCT_POSES = 6

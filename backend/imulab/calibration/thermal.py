@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import MAX_THERMAL_ORDER, ThermalModel
 from imulab.calibration.poses import FitError, PoseStats
+from imulab.data.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 # Below this span of the poses' temperatures there is nothing to model: the die held.

@@ -12,7 +12,13 @@ from pathlib import Path
 from typing import Any
 
 from imulab import __version__
-from imulab.acquisition.documents import (
+from imulab.acquisition.executor import SweepControl, SweepExecutor
+from imulab.calibration.adaptive import adaptive_plan
+from imulab.calibration.contract import load_noise_model
+from imulab.calibration.plan_check import check_plan, plan_duration_s
+from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.plan_words import plan_lines, plan_words
+from imulab.data.documents import (
     Document,
     Fault,
     PoseDone,
@@ -20,8 +26,7 @@ from imulab.acquisition.documents import (
     RemountNeeded,
     Replan,
 )
-from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import (
+from imulab.data.plans import (
     GridAxis,
     PlanError,
     SweepPlan,
@@ -29,12 +34,7 @@ from imulab.acquisition.plans import (
     plan_toml,
     resolve_plan,
 )
-from imulab.acquisition.sweep_csv import COLUMNS, sweep_meta_path, write_rows
-from imulab.calibration.adaptive import adaptive_plan
-from imulab.calibration.contract import load_noise_model
-from imulab.calibration.plan_check import check_plan, plan_duration_s
-from imulab.calibration.plan_optimizer import optimize
-from imulab.calibration.plan_words import plan_lines, plan_words
+from imulab.data.sweep_csv import COLUMNS, sweep_meta_path, write_rows
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable, UnknownFault
 from imulab.devices.interfaces import RigBackend, Simulated
 from imulab.devices.registry import open_rig

@@ -12,13 +12,6 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from imulab.acquisition.sweep_csv import (
-    SweepCsvError,
-    SweepData,
-    read_sweep_csv,
-    sweep_meta_path,
-    write_sweep_csv,
-)
 from imulab.calibration.contract import (
     Calibration,
     CalibrationError,
@@ -29,6 +22,13 @@ from imulab.calibration.contract import (
 )
 from imulab.calibration.fit import fit, source_entry
 from imulab.calibration.quality import describe_gates
+from imulab.data.sweep_csv import (
+    SweepCsvError,
+    SweepData,
+    read_sweep_csv,
+    sweep_meta_path,
+    write_sweep_csv,
+)
 from imulab.interop.calibration_exports import c_header, imucal_json, px4_thermal_params
 from imulab.interop.imu_tk import read_imu_tk
 from imulab.interop.imucal import import_imucal

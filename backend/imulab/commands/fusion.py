@@ -11,11 +11,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepData, read_sweep_csv
 from imulab.calibration.contract import Calibration, identity_calibration, load_calibration
 from imulab.commands.calibration import write_atomically
+from imulab.data.sweep_csv import SweepData, read_sweep_csv
 from imulab.fusion.filters import FILTERS, FilterKind, robust_params
 from imulab.fusion.robust import FRAMES, FusedTrack
 from imulab.fusion.scoring import fuse_track, score, servo_field_imu
@@ -23,6 +22,7 @@ from imulab.fusion.track import GAP, FusionInputError, fuse_readings, world_rota
 from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig, load_rig_config
 from imulab.rig.kinematics import RigKinematics
+from imulab.so3 import wxyz_from_matrix
 
 log = logging.getLogger("imulab")
 
@@ -88,8 +88,7 @@ def write_track(path: Path, cal: Calibration, data: SweepData, rig: RigConfig) -
     R, sigma = fuse_track(
         cal, data, field, rig_field_imu=rig_field, kind="robust", fusion=rig.fusion
     )
-    x, y, z, w = Rotation.from_matrix(R).as_quat().T
-    table = np.column_stack([data.t, w, x, y, z, sigma])
+    table = np.column_stack([data.t, wxyz_from_matrix(R), sigma])
     lines = ["t,qw,qx,qy,qz,sigma_deg"] + [
         f"{r[0]:.6f},{r[1]:.8f},{r[2]:.8f},{r[3]:.8f},{r[4]:.8f},{r[5]:.4f}" for r in table
     ]

@@ -9,10 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.sweep_csv import (
-    concat,
-    read_sweep_csv,
-)
 from imulab.calibration.contract import (
     load_calibration,
 )
@@ -20,6 +16,10 @@ from imulab.commands.calibration import (
     load_model_or_calibration,
     recorded_device,
     write_atomically,
+)
+from imulab.data.sweep_csv import (
+    concat,
+    read_sweep_csv,
 )
 from imulab.learning.advice import advise
 from imulab.learning.geometric import geometric_angles

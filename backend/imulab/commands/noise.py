@@ -8,8 +8,8 @@ import logging
 import sys
 from pathlib import Path
 
-from imulab.acquisition.sweep_csv import read_sweep_csv
 from imulab.commands.calibration import write_atomically
+from imulab.data.sweep_csv import read_sweep_csv
 from imulab.interop.kalibr import TO_SI, imu_yaml, report_json
 from imulab.noise.capture import analyse_capture
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.sweep_csv import Row, SweepData, read_sweep_csv, write_sweep_csv
 from imulab.calibration.contract import load_calibration
 from imulab.commands.calibration import cmd_import
+from imulab.data.sweep_csv import Row, SweepData, read_sweep_csv, write_sweep_csv
 from imulab.interop.mcap_export import write_run_mcap_file
 from imulab.interop.rosbag import RosbagError, read_rosbag
 from imulab.rig.config import load_rig_config

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from imulab.fusion.triad import triad
+from imulab.so3 import exp_rotvec, skew, wxyz_from_matrix
 
 Arr = NDArray[np.float64]
 G_MPS2 = 9.80665
@@ -51,19 +51,6 @@ class EskfNoise:
     mag_norm_tolerance: float = 0.1  # the field only near its magnitude
 
 
-def _skew(v: Arr) -> Arr:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _exp(phi: Arr) -> Arr:
-    """Rodrigues: the rotation matrix of rotation vector phi (rad)."""
-    angle = float(np.linalg.norm(phi))
-    K = _skew(phi)
-    if angle < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + np.sin(angle) / angle * K + (1 - np.cos(angle)) / angle**2 * (K @ K)
-
-
 @dataclass
 class EskfFilter:
     """Feed calibrated samples in order; `q` is the current R_world_imu, `sigma_deg` its 1σ."""
@@ -84,8 +71,7 @@ class EskfFilter:
 
     @property
     def q(self) -> Arr:
-        x, y, z, w = Rotation.from_matrix(self.R).as_quat()
-        return np.array([w, x, y, z])
+        return wxyz_from_matrix(self.R)
 
     @property
     def sigma_deg(self) -> float:
@@ -130,7 +116,7 @@ class EskfFilter:
 
     def _predict(self, omega_rad: Arr, dt: float) -> None:
         n = self.noise
-        step = _exp(omega_rad * dt)
+        step = exp_rotvec(omega_rad * dt)
         self.R = self.R @ step
         F = np.eye(6)
         F[:3, :3] = step.T
@@ -145,7 +131,7 @@ class EskfFilter:
         """One unit-vector update; False (nothing changed) where the gate rejects it."""
         predicted = self.R.T @ reference_world
         H = np.zeros((3, 6))
-        H[:, :3] = _skew(predicted)
+        H[:, :3] = skew(predicted)
         y = measured - predicted
         S = H @ self.P @ H.T + sigma**2 * np.eye(3)
         # the radial direction carries no orientation: project it out before the χ² test
@@ -155,7 +141,7 @@ class EskfFilter:
             return False
         K = self.P @ H.T @ S_inv
         dx = K @ y
-        self.R = self.R @ _exp(dx[:3])
+        self.R = self.R @ exp_rotvec(dx[:3])
         self.bias_dps = self.bias_dps + np.degrees(dx[3:])
         I_KH = np.eye(6) - K @ H
         self.P = I_KH @ self.P @ I_KH.T + sigma**2 * K @ K.T

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from imulab.fusion.triad import triad
 from imulab.rig.config import FusionConfig
+from imulab.so3 import wxyz_from_matrix
 
 Arr = NDArray[np.float64]
 
@@ -69,8 +69,7 @@ class MahonyFilter:
     def _start(self, acc: Arr, mag: Arr) -> None:
         """First sample: the TRIAD solution, so the filter need not converge from identity."""
         R_world_imu = triad(acc, mag, np.array([0.0, 0.0, 1.0]), self._field_dir)
-        x, y, z, w = Rotation.from_matrix(R_world_imu).as_quat()
-        self.q = np.array([w, x, y, z])
+        self.q = wxyz_from_matrix(R_world_imu)
         self.initialised = True
 
     def _field_usable(self, mag: Arr, acc: Arr) -> bool:

@@ -10,9 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
+from imulab.data.sweep_csv import SweepData
 from imulab.fusion.filters import (
     FilterKind,
     OrientationFilter,
@@ -25,6 +25,7 @@ from imulab.fusion.mahony import MahonyGains
 from imulab.fusion.robust import RobustFilter
 from imulab.rig.config import FusionConfig, RigConfig
 from imulab.rig.kinematics import RigKinematics
+from imulab.so3 import matrix_from_wxyz
 
 Arr = NDArray[np.float64]
 SETTLING_S = 2.0  # the filter's start is not scored
@@ -108,7 +109,7 @@ def fuse_track(
             robust = RobustFilter.for_field(field_world, robust_params(sensors))
             track = robust.run(gyro[a:b], acc[a:b], mag[a:b], step)
             quats[a:b], sigmas[a:b] = track.q, track.sigma_deg[:, 0]
-        return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix(), sigmas
+        return matrix_from_wxyz(quats), sigmas
     filt = fresh()
     quats = np.empty((len(data), 4))
     sigmas = np.empty(len(data))
@@ -117,7 +118,7 @@ def fuse_track(
             filt = fresh()  # remounted: start again
         quats[i] = filt.update(gyro[i], acc[i], mag[i], float(dt[i]))
         sigmas[i] = sigma_deg(filt)
-    return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix(), sigmas
+    return matrix_from_wxyz(quats), sigmas
 
 
 def orientation_errors(

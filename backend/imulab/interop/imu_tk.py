@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import Row, SweepCsvError, SweepData
 from imulab.calibration.static_detection import label_poses
+from imulab.data.sweep_csv import Row, SweepCsvError, SweepData
 from imulab.interop.unit_choices import CountsToUnits
 from imulab.interop.units import Units, detect_units, to_g_and_dps, uniform_times
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imulab.acquisition.sweep_csv import Row, SweepCsvError, SweepData
+from imulab.data.sweep_csv import Row, SweepCsvError, SweepData
 
 STILL_SECTIONS = ("x_p", "x_a", "y_p", "y_a", "z_p", "z_a")
 COLUMNS = ("n_samples", "gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z")

@@ -30,9 +30,9 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab import __version__
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration, identity_calibration
 from imulab.calibration.poses import FitError
+from imulab.data.sweep_csv import SweepData
 from imulab.fusion.scoring import fuse_track, servo_field_imu
 from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig

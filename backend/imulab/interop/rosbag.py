@@ -30,8 +30,8 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
-from imulab.acquisition.sweep_csv import SweepCsvError, SweepData
 from imulab.calibration.static_detection import label_poses
+from imulab.data.sweep_csv import SweepCsvError, SweepData
 from imulab.interop.rosbag_names import NO_TOPIC
 from imulab.interop.units import G_MPS2, uniform_times
 

@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.static_detection import still_intervals
+from imulab.data.sweep_csv import SweepCsvError
 from imulab.interop.unit_choices import UNIT_CHOICES
 
 Arr = NDArray[np.float64]

@@ -12,9 +12,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
+from imulab.data.sweep_csv import SweepData
 
 Arr = NDArray[np.float64]
 Inputs = Literal["raw", "calibrated"]

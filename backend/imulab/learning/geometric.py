@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
+from imulab.data.sweep_csv import SweepData
 from imulab.fusion.triad import triad
 from imulab.rig.config import RigConfig
 

@@ -24,9 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imulab import __version__
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
 from imulab.calibration.poses import FitError
+from imulab.data.sweep_csv import SweepData
 from imulab.learning.dataset import Inputs, features, split_by_pose, static_rows
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics, wrap_deg

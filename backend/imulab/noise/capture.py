@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
+from imulab.data.sweep_csv import SweepData
 from imulab.noise.allan import (
     AllanCurve,
     NoiseTerms,

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab.rig.config import DHLink, MountConfig, RigConfig, RigGeometry
+from imulab.so3 import rot_x, rot_y, rot_z, wxyz_from_matrix
 
 Mat = NDArray[np.float64]
 UP_WORLD = np.array([0.0, 0.0, 1.0])
@@ -48,29 +49,6 @@ def mount_transform(mount: MountConfig) -> Mat:
 
 
 # --- the chain, vectorized over poses: what the fit evaluates at every step ----------------
-def _rot(a: Mat, i: int) -> Mat:
-    """Rotations (…, 3, 3) by angles `a` (rad, any shape) about axis i."""
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((*np.shape(a), 3, 3))
-    j, k = (i + 1) % 3, (i + 2) % 3
-    R[..., i, i] = 1.0
-    R[..., j, j], R[..., j, k] = c, -s
-    R[..., k, j], R[..., k, k] = s, c
-    return R
-
-
-def rot_x(a: Mat) -> Mat:
-    return _rot(a, 0)
-
-
-def rot_y(a: Mat) -> Mat:
-    return _rot(a, 1)
-
-
-def rot_z(a: Mat) -> Mat:
-    return _rot(a, 2)
-
-
 def true_joints_rad(q_deg: Mat, zero_deg: Mat, gain: Mat, harmonics_deg: Mat) -> Mat:
     """(k, 2) true joint angles (rad) from measured ones (deg): zero + gain·q + harmonics."""
     q = np.radians(q_deg)
@@ -165,7 +143,7 @@ class RigKinematics:
         return R_level_imu.T @ UP_WORLD
 
 
-def wxyz_from_matrix(R: Mat) -> tuple[float, float, float, float]:
+def wxyz_tuple(R: Mat) -> tuple[float, float, float, float]:
     """Unit quaternion (w, x, y, z) of a rotation matrix, as viser wants it."""
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    w, x, y, z = wxyz_from_matrix(R)
     return (float(w), float(x), float(y), float(z))

@@ -9,18 +9,18 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from imulab.acquisition.plans import PlanError
-from imulab.acquisition.session import BusyError
-from imulab.acquisition.sweep_csv import SweepCsvError
 from imulab.calibration.contract import CalibrationError
 from imulab.calibration.poses import FitError
+from imulab.data.plans import PlanError
+from imulab.data.sweep_csv import SweepCsvError
 from imulab.devices.faults import NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
 from imulab.jobs import JobEnded, JobNotHere
 from imulab.noise.capture import NoiseError
-from imulab.server.state import NotConnectedError
+from imulab.server.state import ConnectFailed, NotConnectedError
+from imulab.service.session import BusyError
 from imulab.storage import NotFound
 
 
@@ -89,3 +89,10 @@ def install_error_handlers(app: FastAPI) -> None:
             return JSONResponse({"detail": str(message)}, status_code=status)
 
         app.add_exception_handler(exc_type, handler)
+
+    def connect_failed(request: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, ConnectFailed)
+        status = next((STATUS[t] for t in type(exc.cause).__mro__ if t in STATUS), 500)
+        return JSONResponse({"detail": str(exc)}, status_code=status)
+
+    app.add_exception_handler(ConnectFailed, connect_failed)

@@ -14,9 +14,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 
-from imulab.acquisition.mountings import MountPolicy
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
+from imulab.data.mountings import MountPolicy
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig

@@ -37,6 +37,7 @@ from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
 from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import RigKinematics
+from imulab.so3 import matrix_from_wxyz
 
 Arr = NDArray[np.float64]
 PLAUSIBILITY_SAMPLES = 200  # about three seconds of the stream
@@ -128,7 +129,7 @@ class LiveFusion:
         }
         if isinstance(self.filter, RobustFilter):
             out.update(robust_fields(self.filter))
-        R_fused = Rotation.from_quat([x, y, z, w]).as_matrix()
+        R_fused = matrix_from_wxyz([w, x, y, z])
         if q_deg is not None and mount in self.mounts:
             R_rig = self.kinematics.R_level_tool(*q_deg) @ self.mounts[mount]
             out["error_deg"] = float(

@@ -10,14 +10,14 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
-from imulab.acquisition.documents import Document, summary
+from imulab.data.documents import Document, summary
 from imulab.devices.interfaces import ImuSample
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
 from imulab.server.scene import RigScene
 
 if TYPE_CHECKING:
-    from imulab.acquisition.session import RigSession
+    from imulab.service.session import RigSession
 
 
 @dataclass(frozen=True)

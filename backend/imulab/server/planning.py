@@ -16,14 +16,14 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 
-from imulab.acquisition.plans import expand, resolve_plan
-from imulab.acquisition.session import BusyError
 from imulab.calibration.plan_check import check_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.calibration.plan_words import plan_words
+from imulab.data.plans import expand, resolve_plan
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
 from imulab.server.responses import OptimizedPlan, PlanCheck
+from imulab.service.session import BusyError
 from imulab.storage import new_id
 
 MAX_PENDING = 2  # optimizations queued or running at once

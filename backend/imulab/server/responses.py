@@ -11,8 +11,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from imulab.acquisition.plans import GridAxis, SweepPlan
 from imulab.calibration.contract import AxisNoise, Calibration, SensorObservability
+from imulab.data.plans import GridAxis, SweepPlan
+from imulab.data.states import RunStatus
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 
@@ -124,7 +125,7 @@ class RunView(Out):
 
     id: str
     created: float
-    status: str
+    status: RunStatus
     reason: str
     rig: dict[str, Any] = Field(description="the back-end's description (device_id, …)")
     plan: dict[str, Any]

@@ -16,7 +16,7 @@ import numpy as np
 import viser
 
 from imulab.rig.config import RigConfig, RigGeometry
-from imulab.rig.kinematics import RigKinematics, mount_transform, wxyz_from_matrix
+from imulab.rig.kinematics import RigKinematics, mount_transform, wxyz_tuple
 
 MIN_UPDATE_INTERVAL_S = 0.05
 FUSED_POSITION = (0.0, 0.22, 0.46)  # the fused IMU box stands beside the rig's IMU
@@ -72,7 +72,7 @@ class RigScene:
             self._config = config
             scene = self.server.scene
             self._handles["world"] = scene.add_frame(
-                "/world", show_axes=False, wxyz=wxyz_from_matrix(self._kin.R_level_base)
+                "/world", show_axes=False, wxyz=wxyz_tuple(self._kin.R_level_base)
             )
             d1 = config.links[0].d_m
             self._handles["base"] = scene.add_cylinder(
@@ -93,7 +93,7 @@ class RigScene:
                 color=(30, 120, 200),
                 dimensions=IMU_BOX_M,
                 position=tuple(T[:3, 3]),
-                wxyz=wxyz_from_matrix(T[:3, :3]),
+                wxyz=wxyz_tuple(T[:3, :3]),
             )
             add_labelled_axes(scene, "/world/tool/imu/axes", AXES_M)
             self.mount = mount
@@ -106,7 +106,7 @@ class RigScene:
             if self._config is None:
                 return
             self._kin = RigKinematics(self._config, geometry)
-            self._handles["world"].wxyz = wxyz_from_matrix(self._kin.R_level_base)
+            self._handles["world"].wxyz = wxyz_tuple(self._kin.R_level_base)
         if self.q_deg is not None:
             self.update(*self.q_deg, force=True)
 
@@ -121,7 +121,7 @@ class RigScene:
                 return
             T = mount_transform(self._config.mounts[mount])
             handle = self._handles["imu"]
-            handle.position, handle.wxyz = tuple(T[:3, 3]), wxyz_from_matrix(T[:3, :3])
+            handle.position, handle.wxyz = tuple(T[:3, 3]), wxyz_tuple(T[:3, :3])
             self.mount = mount
 
     def update(self, q1_deg: float, q2_deg: float, force: bool = False) -> None:
@@ -137,7 +137,7 @@ class RigScene:
             T1, T_tool = self._kin.link_transforms(q1_deg, q2_deg)
             for name, T in (("link1", T1), ("tool", T_tool)):
                 handle = self._handles[name]
-                handle.wxyz = wxyz_from_matrix(T[:3, :3])
+                handle.wxyz = wxyz_tuple(T[:3, :3])
                 handle.position = tuple(T[:3, 3])
             self.label.text = f"q1 = {q1_deg:6.1f}°   q2 = {q2_deg:6.1f}°"
 
@@ -149,7 +149,7 @@ class RigScene:
                 return
             _, T_tool = self._kin.link_transforms(q1_deg, q2_deg)
             T_world_imu = self._level(T_tool @ mount_transform(self._config.mounts[mount]))
-            wxyz, position = wxyz_from_matrix(T_world_imu[:3, :3]), tuple(T_world_imu[:3, 3])
+            wxyz, position = wxyz_tuple(T_world_imu[:3, :3]), tuple(T_world_imu[:3, 3])
             handle = self._handles.get("commanded")
             if handle is None:
                 self._handles["commanded"] = self.server.scene.add_box(
@@ -196,7 +196,7 @@ class RigScene:
                     "fused",
                     position=(FUSED_POSITION[0], FUSED_POSITION[1], FUSED_POSITION[2] + 0.1),
                 )
-            self._handles["fused"].wxyz = wxyz_from_matrix(R_world_imu)
+            self._handles["fused"].wxyz = wxyz_tuple(R_world_imu)
             text = "fused" if error_deg is None else f"fused: {error_deg:.2f}° from the rig"
             if sigma_deg is not None:
                 text += f" (1σ {sigma_deg:.2f}°)"
@@ -216,7 +216,7 @@ class RigScene:
         for mount, q1, q2 in poses:
             _, T_tool = kin.link_transforms(q1, q2)
             T = self._level(T_tool @ mount_transform(config.mounts[mount]))
-            wxyzs.append(wxyz_from_matrix(T[:3, :3]))
+            wxyzs.append(wxyz_tuple(T[:3, :3]))
             positions.append(T[:3, 3])
         with self._lock:
             self.clear_plan_locked()

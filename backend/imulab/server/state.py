@@ -6,7 +6,6 @@ import socket
 import threading
 from typing import Any
 
-from imulab.acquisition.session import BusyError, RigSession
 from imulab.calibration.contract import Calibration
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.jobs import JobRegistry
@@ -20,10 +19,21 @@ from imulab.server.live_view import LiveSample, LiveView
 from imulab.server.planning import Planner
 from imulab.server.scene import RigScene
 from imulab.server.settings import ServerSettings
+from imulab.service.session import BusyError, RigSession
 from imulab.storage import Owner, Storage
 
 LIVE_BUFFER_SAMPLES = 20000
 DOCUMENT_BUFFER = 5000
+
+
+class ConnectFailed(Exception):
+    """A connect that failed, after which the rig connected before is connected again; the
+    API answers with the status of `cause` (the original error, untouched)."""
+
+    def __init__(self, cause: Exception, previous_kind: str) -> None:
+        said = cause.args[0] if cause.args else cause
+        super().__init__(f"{said} (the {previous_kind} rig that was connected is connected again)")
+        self.cause = cause
 
 
 class NotConnectedError(RuntimeError):
@@ -96,10 +106,7 @@ class AppState:
                     raise
                 # A failed connect must not leave the lab without the rig it had.
                 self._open(*previous)
-                said = exc.args[0] if exc.args else exc
-                again = f"(the {previous[0]} rig that was connected is connected again)"
-                exc.args = (f"{said} {again}", *exc.args[1:])
-                raise
+                raise ConnectFailed(exc, previous[0]) from exc
 
     def _open(self, kind: str, seed: int, speed: float, ports: dict[str, str]) -> RigSession:
         config = with_ports(self.rig_config, ports)

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration.contract import Calibration
+from imulab.data.sweep_csv import SweepData
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.learning.advice import needs_calibration
 from imulab.learning.dataset import split_by_pose, static_rows

@@ -6,7 +6,6 @@ from imulab.storage.engine import StorageError, database_url, hide_password
 from imulab.storage.instances import Owner
 from imulab.storage.store import (
     ACTIVE_JOB,
-    JOB_STATUSES,
     NotFound,
     RunRecord,
     Storage,
@@ -16,7 +15,6 @@ from imulab.storage.store import (
 
 __all__ = [
     "ACTIVE_JOB",
-    "JOB_STATUSES",
     "NotFound",
     "Owner",
     "RunRecord",

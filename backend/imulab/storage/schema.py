@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sqlalchemy as sa
 
-from imulab.acquisition.sweep_csv import COLUMNS
+from imulab.data.sweep_csv import COLUMNS
 
 metadata = sa.MetaData()
 ID = sa.String(64)

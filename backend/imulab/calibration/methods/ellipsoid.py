@@ -19,7 +19,6 @@ from scipy.linalg import sqrtm
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
@@ -30,6 +29,7 @@ from imulab.calibration.contract import (
 )
 from imulab.calibration.gyro_gravity import fit_gyro_from_gravity
 from imulab.calibration.poses import FitError, PoseStats
+from imulab.data.sweep_csv import SweepData
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]

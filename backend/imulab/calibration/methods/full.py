@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.acquisition.sweep_csv import SweepData
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import (
     MOUNT_ROTATIONS_AT,
@@ -51,6 +50,7 @@ from imulab.calibration.thermal import (
     check_temperature,
     plan_thermal,
 )
+from imulab.data.sweep_csv import SweepData
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 

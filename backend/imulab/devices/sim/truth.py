@@ -18,7 +18,8 @@ from scipy.spatial.transform import Rotation
 from imulab.calibration.contract import Calibration
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigGeometry
-from imulab.rig.kinematics import UP_WORLD, level_from_base, rot_x, rot_y, rot_z
+from imulab.rig.kinematics import UP_WORLD, level_from_base
+from imulab.so3 import rot_x, rot_y, rot_z
 
 Arr = NDArray[np.float64]
 

@@ -8,7 +8,9 @@ from typing import Annotated
 from fastapi import APIRouter, Request
 from pydantic import Field
 
-from imulab.acquisition.plans import (
+from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_words import plan_words
+from imulab.data.plans import (
     PRESETS,
     PlanError,
     PlannedPose,
@@ -16,8 +18,6 @@ from imulab.acquisition.plans import (
     expand,
     resolve_plan,
 )
-from imulab.calibration.plan_check import check_plan
-from imulab.calibration.plan_words import plan_words
 from imulab.server.planning import OptimizeDetail
 from imulab.server.responses import (
     OptimizedPlan,

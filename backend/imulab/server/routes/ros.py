@@ -13,9 +13,10 @@ from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
-from imulab.acquisition.documents import PoseDone, RunStart, RunStop
-from imulab.acquisition.sweep_csv import Row, SweepData
 from imulab.calibration.contract import parse_calibration
+from imulab.data.documents import PoseDone, RunStart, RunStop
+from imulab.data.states import ExitStatus
+from imulab.data.sweep_csv import Row, SweepData
 from imulab.interop.mcap_export import write_run_mcap
 from imulab.interop.rosbag import ImportedBag, read_rosbag
 from imulab.server.errors import BadUpload
@@ -104,7 +105,7 @@ def _store(state: AppState, imported: ImportedBag, filename: str) -> str:
         done = max(done, pose + 1)
         nan = (float("nan"), float("nan"))
         storage(PoseDone(run_id, pose, 0, nan, nan, done, poses, rows))
-    storage(RunStop(run_id, "success", f"imported from {filename}", done))
+    storage(RunStop(run_id, ExitStatus.SUCCESS, f"imported from {filename}", done))
     return run_id
 
 

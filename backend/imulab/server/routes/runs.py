@@ -11,10 +11,10 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse, Response
 from pydantic import Field
 
-from imulab.acquisition.mountings import MountPolicy
-from imulab.acquisition.sweep_csv import write_rows
 from imulab.calibration.contract import parse_calibration
 from imulab.calibration.method_names import DEFAULT_METHOD
+from imulab.data.mountings import MountPolicy
+from imulab.data.sweep_csv import write_rows
 from imulab.interop.kalibr import imu_yaml, report_json
 from imulab.jobs import JobView
 from imulab.noise.capture import DATASHEET_DENSITY, NoiseReport, analyse_capture

@@ -9,11 +9,11 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 
-from imulab.acquisition.plans import Adaptive, SweepPlan, expand
-from imulab.acquisition.session import BusyError, SweepDetail, SweepJob
 from imulab.calibration.adaptive import adaptive_plan
+from imulab.data.plans import Adaptive, SweepPlan, expand
 from imulab.server.routes.common import app_state
 from imulab.server.routes.plans import PlanRequest, plan_of
+from imulab.service.session import BusyError, SweepDetail, SweepJob
 from imulab.storage import NotFound
 
 router = APIRouter(prefix="/api")

@@ -11,7 +11,6 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 from pydantic import Field
 
-from imulab.acquisition.session import BusyError
 from imulab.calibration.contract import parse_calibration
 from imulab.jobs import JobEnded
 from imulab.learning.advice import advise
@@ -20,6 +19,7 @@ from imulab.learning.train import TrainOptions
 from imulab.server.responses import TrainingAdviceView
 from imulab.server.routes.common import Body, app_state, attachment, run_rig
 from imulab.server.training import TrainDetail, TrainingJob, start_training
+from imulab.service.session import BusyError
 from imulab.storage import NotFound
 
 router = APIRouter(prefix="/api")

@@ -9,10 +9,10 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 
-from imulab.acquisition.sweep_csv import parse_sweep_csv
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit, source_entry
 from imulab.calibration.method_names import DEFAULT_METHOD
+from imulab.data.sweep_csv import parse_sweep_csv
 from imulab.rig.config import RigConfig
 from imulab.server.errors import BadUpload, UploadTooLarge
 from imulab.server.responses import UploadFit

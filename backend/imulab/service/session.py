@@ -16,12 +16,13 @@ from concurrent.futures import Future
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from imulab.acquisition.documents import Document, Remounted
 from imulab.acquisition.executor import SweepControl, SweepExecutor
-from imulab.acquisition.plans import PlanError, SweepPlan, expand
-from imulab.acquisition.sweep_csv import COLUMNS, Row
+from imulab.data.documents import Document, Remounted
+from imulab.data.plans import PlanError, SweepPlan, expand
+from imulab.data.states import ExitStatus, SweepState
+from imulab.data.sweep_csv import COLUMNS, Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
@@ -34,17 +35,6 @@ COMMAND_TIMEOUT_S = 5.0
 JOG_SPEED_RPM = 10.0
 SAVE_EVERY_POSES = 10
 T = TypeVar("T")
-# A sweep control's states as a job's status (the finer state stays in `state`).
-SWEEP_STATUS = {
-    "queued": JobStatus.QUEUED,
-    "running": JobStatus.RUNNING,
-    "paused": JobStatus.PAUSED,
-    "fault": JobStatus.PAUSED,
-    "waiting_remount": JobStatus.PAUSED,
-    "completed": JobStatus.COMPLETED,
-    "cancelled": JobStatus.CANCELLED,
-    "failed": JobStatus.FAILED,
-}
 
 
 class BusyError(RuntimeError):
@@ -95,22 +85,22 @@ class AdaptiveProgress(BaseModel):
 
 
 class SweepDetail(BaseModel):
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
-
     """A sweep job's own fields (the /api/sweeps shape); a record stored by an older server
     may lack the later ones."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
     id: str
     kind: str = "sweep"
     run_id: str
     plan: dict[str, Any] = Field(default_factory=dict)
     status: JobStatus
-    state: str = ""
+    state: SweepState  # the finer state; a record from before it existed: its status
     poses_done: int = 0
     poses_total: int = 0
     remount: RemountPrompt | None = None
     fault: str | None = None
-    exit_status: str | None = None
+    exit_status: ExitStatus | None = None
     reason: str = ""
     pose: int | None = None
     phase: str = ""
@@ -119,6 +109,13 @@ class SweepDetail(BaseModel):
     temp_c: float | None = None
     temp_span_c: list[float] | None = None
     adaptive: AdaptiveProgress | None = None  # an adaptive sweep's refits
+
+    @model_validator(mode="before")
+    @classmethod
+    def _state_from_status(cls, data: Any) -> Any:
+        if isinstance(data, dict) and not data.get("state") and "status" in data:
+            return {**data, "state": data["status"]}
+        return data
 
 
 class SweepJob(Job):
@@ -135,7 +132,7 @@ class SweepJob(Job):
         self.poses_total = plan.total_poses()
         self.remount: dict[str, Any] | None = None
         self.fault: str | None = None
-        self.exit_status: str | None = None
+        self.exit_status: ExitStatus | None = None
         self.reason = ""
         self.temp_c: float | None = None
         self.temp_span_c: list[float] | None = None
@@ -191,7 +188,7 @@ class SweepJob(Job):
 
     @property
     def status(self) -> JobStatus:
-        return SWEEP_STATUS.get(self.control.state, JobStatus.RUNNING)
+        return self.control.state.job_status
 
     @property
     def progress(self) -> Progress:

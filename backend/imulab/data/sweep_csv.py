@@ -27,7 +27,7 @@ COLUMNS = (
     "t", "mount", "pose", "q1_cmd", "q2_cmd", "q1", "q2",
     "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz", "temp", "torque",
 )  # fmt: skip
-CONTRACT_COLUMNS = COLUMNS[:17]  # DESIGN.md's contract; `torque` is imulab's own extra column
+CONTRACT_COLUMNS = COLUMNS[:17]  # contract 1 (docs/calibration-model.md); `torque` is our extra
 REQUIRED = COLUMNS[:-2]
 JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
 GYRO_COLUMNS = ("gx", "gy", "gz")

@@ -19,7 +19,7 @@ from typing import Literal
 
 import numpy as np
 
-from imulab.acquisition.sweep_csv import SweepData, concat
+from imulab.data.sweep_csv import SweepData, concat
 
 MountPolicy = Literal["auto", "same", "new"]
 MOUNT_POLICIES: tuple[MountPolicy, ...] = ("auto", "same", "new")

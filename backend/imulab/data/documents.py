@@ -11,9 +11,8 @@ import time
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
-from imulab.acquisition.sweep_csv import Row
-
-ExitStatus = Literal["success", "aborted", "failed"]
+from imulab.data.states import ExitStatus
+from imulab.data.sweep_csv import Row
 
 
 @dataclass(frozen=True)

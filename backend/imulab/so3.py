@@ -1,0 +1,63 @@
+"""Rotation helpers every layer shares (SO(3)): axis rotations, the skew matrix and its
+exponential, and quaternions scalar first (w, x, y, z), imulab's order everywhere, through
+scipy's own `scalar_first` rather than reordering scipy's (x, y, z, w) by hand.
+
+Matrices are `R_a_b`: they take vectors in frame b to frame a. Angles in radians unless a
+name says `_deg`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+Arr = NDArray[np.float64]
+
+
+def _rot(a: Any, i: int) -> Arr:
+    """Rotations (…, 3, 3) by angles `a` (rad, any shape) about axis i."""
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((*np.shape(a), 3, 3))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    R[..., i, i] = 1.0
+    R[..., j, j], R[..., j, k] = c, -s
+    R[..., k, j], R[..., k, k] = s, c
+    return R
+
+
+def rot_x(a: Any) -> Arr:
+    return _rot(a, 0)
+
+
+def rot_y(a: Any) -> Arr:
+    return _rot(a, 1)
+
+
+def rot_z(a: Any) -> Arr:
+    return _rot(a, 2)
+
+
+def skew(v: Arr) -> Arr:
+    """[v]×: skew(v) @ u == cross(v, u)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def exp_rotvec(phi: Arr) -> Arr:
+    """Rodrigues: the rotation matrix of rotation vector `phi` (rad); first order below 1e-9."""
+    angle = float(np.linalg.norm(phi))
+    K = skew(phi)
+    if angle < 1e-9:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(angle) / angle * K + (1 - np.cos(angle)) / angle**2 * (K @ K)
+
+
+def wxyz_from_matrix(R: Arr) -> Arr:
+    """Unit quaternions (…, 4), scalar first, of rotation matrices (…, 3, 3)."""
+    return np.asarray(Rotation.from_matrix(R).as_quat(scalar_first=True), dtype=float)
+
+
+def matrix_from_wxyz(q: Any) -> Arr:
+    """Rotation matrices (…, 3, 3) of quaternions (…, 4), scalar first (normalised first)."""
+    return np.asarray(Rotation.from_quat(q, scalar_first=True).as_matrix(), dtype=float)
