@@ -339,7 +339,7 @@ def test_kill_9_of_the_server_mid_sweep_keeps_every_completed_pose(tmp_path: Pat
         proc.wait(10)
     storage = Storage(db)  # a reader: the run still says 'running', but its server is gone
     assert storage.run(run_id).status == "running" and storage.run(run_id).stale
-    poses = [r[2] for r in storage.rows(run_id) if r[2] >= 0]  # type: ignore[operator]
+    poses = [r.pose for r in storage.rows(run_id) if r.pose >= 0]
     done = storage.run(run_id).poses_done
     assert done >= 4 and sorted(set(poses)) == list(range(done))
     assert all(poses.count(p) == 20 for p in set(poses))

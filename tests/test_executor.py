@@ -36,7 +36,7 @@ def test_document_stream_of_a_quick_sweep(rig_config: RigConfig) -> None:
     assert stop.exit_status == "success" and stop.poses_done == 24
     poses = [d for d in docs if isinstance(d, PoseDone)]
     for doc in poses:
-        static = [r for r in doc.rows if r[2] == doc.pose]
+        static = [r for r in doc.rows if r.pose == doc.pose]
         assert len(static) == 10
         # measured angles sit within the compliance margin of the command
         assert abs(doc.q_deg[0] - doc.q_cmd_deg[0]) < 0.7
@@ -59,7 +59,7 @@ def test_static_samples_start_a_settle_time_after_the_servos_stop(rig_config: Ri
     SweepExecutor(rig, rig_config, TINY, "r", docs.append).run()
     period = 1 / rig.imu.sample_rate_hz
     for doc in (d for d in docs if isinstance(d, PoseDone)):
-        t_static = min(float(r[0]) for r in doc.rows if r[2] == doc.pose)  # type: ignore[arg-type]
+        t_static = min(r.t for r in doc.rows if r.pose == doc.pose)
         last_moving = max(t for t in moving_seen if t < t_static)
         # sensor time starts at the simulator's zero, so row times compare with the clock
         assert t_static - last_moving >= TINY.settle_s - period
@@ -105,7 +105,7 @@ def test_pause_resume_and_abort_keep_completed_poses(rig_config: RigConfig, tmp_
     assert not thread.is_alive()
     record = storage.run("run-1")
     assert record.status == "aborted" and 0 < record.poses_done < 24
-    stored_poses = {r[2] for r in storage.rows("run-1") if r[2] >= 0}  # type: ignore[operator]
+    stored_poses = {r.pose for r in storage.rows("run-1") if r.pose >= 0}
     assert stored_poses == set(range(record.poses_done))
     storage.close()
 
@@ -139,7 +139,9 @@ def test_two_mounts_put_gravity_on_every_axis(rig_config: RigConfig) -> None:
     SweepExecutor(
         rig, rig_config, resolve_plan("quick", mounts=2), "r", docs.append, auto_remount=True
     ).run()
-    acc = np.array([r[7:10] for d in docs if isinstance(d, PoseDone) for r in d.rows if r[2] >= 0])  # type: ignore[operator]
+    acc = np.array(
+        [(r.ax, r.ay, r.az) for d in docs if isinstance(d, PoseDone) for r in d.rows if r.pose >= 0]
+    )
     assert np.all(acc.max(axis=0) - acc.min(axis=0) > 1.5)
 
 
@@ -203,7 +205,7 @@ def test_the_settle_starts_after_lines_buffered_before_the_servos_arrived(
         docs: list[Document] = []
         SweepExecutor(rig, rig_config, PRESETS["quick"], "r", docs.append).run()
         poses = [d for d in docs if isinstance(d, PoseDone)]
-        return np.array([sum(1 for r in d.rows if r[2] == -1) for d in poses])
+        return np.array([sum(1 for r in d.rows if r.pose == -1) for d in poses])
 
     in_time, behind = moving_rows(None), moving_rows(40)
     # every pose waited for the 40 buffered lines before its settle time began
@@ -229,10 +231,10 @@ def _moving_angle_errors(rig_config: RigConfig, interpolate: bool) -> tuple[np.n
         executor._at_sample_times = lambda rows, reads: rows  # type: ignore[method-assign]
     executor.run()
     at = {round(t - true[0][0], 9): (q1, q2) for t, q1, q2 in true}
-    rows = [r for d in docs if isinstance(d, PoseDone) for r in d.rows if r[2] == -1]
+    rows = [r for d in docs if isinstance(d, PoseDone) for r in d.rows if r.pose == -1]
     recorded = np.array([r[5:7] for r in rows], dtype=float)
-    real = np.array([at[round(float(r[0]), 9)] for r in rows])  # type: ignore[arg-type]
-    t = np.array([float(r[0]) for r in rows])  # type: ignore[arg-type]
+    real = np.array([at[round(r.t, 9)] for r in rows])
+    t = np.array([r.t for r in rows])
     speed = np.hypot(*np.gradient(real, t, axis=0).T)
     error = np.abs(recorded - real)
     return error[speed > 30], error[speed < 1]  # deg/s: moving, and still (settling)

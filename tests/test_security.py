@@ -350,7 +350,7 @@ def _sweep_csv(rig_config: Any, copies: int) -> bytes:
     n_poses = int(data.pose.max()) + 1
     out = io.StringIO()
     every = [
-        (r[0], r[1], r[2] + k * n_poses if r[2] >= 0 else -1, *r[3:])  # type: ignore[operator]
+        r._replace(pose=r.pose + k * n_poses if r.pose >= 0 else -1)
         for k in range(copies)
         for r in rows
     ]

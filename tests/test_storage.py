@@ -92,9 +92,9 @@ def test_kill_9_mid_sweep_loses_at_most_the_pose_in_progress(tmp_path: Path) -> 
     storage = Storage(db, Owner(rig="bench"))  # the next recorder: it repairs on start
     record = storage.run("run-crash")
     assert record.status == "interrupted" and record.poses_done >= 5
-    poses = sorted({r[2] for r in storage.rows("run-crash") if r[2] >= 0})  # type: ignore[operator]
+    poses = sorted({r.pose for r in storage.rows("run-crash") if r.pose >= 0})
     assert poses == list(range(record.poses_done))  # every committed pose is whole
-    static_counts = [sum(1 for r in storage.rows("run-crash") if r[2] == p) for p in poses]
+    static_counts = [sum(1 for r in storage.rows("run-crash") if r.pose == p) for p in poses]
     assert set(static_counts) == {20}
     storage.close()
 

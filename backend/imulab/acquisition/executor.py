@@ -297,7 +297,7 @@ class SweepExecutor:
 
     def _row(self, s: ImuSample, pose: PlannedPose, index: int, q: tuple[float, float]) -> Row:
         assert self._progress.t0 is not None
-        return (
+        return Row(
             s.t_s - self._progress.t0,
             pose.mount,
             index,
@@ -321,9 +321,9 @@ class SweepExecutor:
             return rows
         host = np.array([h for h, _ in reads])
         read_at = self._clock.sensor_time(host) + self.rig.imu.line_delay_s - self._progress.t0
-        sample_at = np.array([float(r[0]) for r in rows])  # type: ignore[arg-type]
+        sample_at = np.array([r.t for r in rows])
         q = interpolate_joints(read_at, np.array([q for _, q in reads]), sample_at)
-        return [(*r[:5], float(a), float(b), *r[7:]) for r, (a, b) in zip(rows, q, strict=True)]
+        return [r._replace(q1=float(a), q2=float(b)) for r, (a, b) in zip(rows, q, strict=True)]
 
     def _measure_pose(self, pose: PlannedPose) -> PoseDone:
         """Move to the pose, settle, record; a torque-check pose is recorded with servo 2's

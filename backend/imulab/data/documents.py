@@ -112,7 +112,7 @@ def summary(doc: Document) -> dict[str, Any]:
     """The document as JSON-ready data without its bulky rows (for websockets and history)."""
     if isinstance(doc, PoseDone):  # not asdict(): it would deep-copy every row first
         data = {f.name: getattr(doc, f.name) for f in fields(doc) if f.name != "rows"}
-        data["samples"] = sum(1 for r in doc.rows if r[2] is not None and r[2] >= 0)
+        data["samples"] = sum(1 for r in doc.rows if r.pose >= 0)
         return data
     data = asdict(doc)
     if isinstance(doc, RunStart):

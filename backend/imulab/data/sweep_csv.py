@@ -16,17 +16,40 @@ import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, NamedTuple, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
 
 Arr = NDArray[np.float64]
 
-COLUMNS = (
-    "t", "mount", "pose", "q1_cmd", "q2_cmd", "q1", "q2",
-    "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz", "temp", "torque",
-)  # fmt: skip
+
+class Row(NamedTuple):
+    """One sample of a sweep, the columns' one definition (their order is COLUMNS); None
+    for an empty cell: no rig (joints), a 6-axis IMU (mag), an e-compass (gyro), no
+    temperature sensor, torque unknown (on). Units: s, deg, g, deg/s, µT, °C."""
+
+    t: float  # s from the run's start
+    mount: int
+    pose: int  # -1 while moving
+    q1_cmd: float | None
+    q2_cmd: float | None
+    q1: float | None  # measured, deg
+    q2: float | None
+    ax: float
+    ay: float
+    az: float
+    gx: float | None
+    gy: float | None
+    gz: float | None
+    mx: float | None
+    my: float | None
+    mz: float | None
+    temp: float | None
+    torque: float | None  # 1 while servo 2 holds, 0 released
+
+
+COLUMNS: tuple[str, ...] = Row._fields
 CONTRACT_COLUMNS = COLUMNS[:17]  # contract 1 (docs/calibration-model.md); `torque` is our extra
 REQUIRED = COLUMNS[:-2]
 JOINT_COLUMNS = ("q1_cmd", "q2_cmd", "q1", "q2")
@@ -48,9 +71,6 @@ PLAUSIBLE_ABS = {
     "temp": 1000.0,  # °C
     "torque": 1.0,  # on (1) or off (0)
 }  # fmt: skip
-
-# One row in COLUMNS order; None for an empty cell.
-Row = tuple[float | int | None, ...]
 
 
 class SweepCsvError(ValueError):
@@ -111,7 +131,7 @@ class SweepData:
                 self.torque_on,
             ]
         )
-        return [(row[0], int(row[1]), int(row[2]), *row[3:]) for row in columns.tolist()]
+        return [Row(r[0], int(r[1]), int(r[2]), *r[3:]) for r in columns.tolist()]
 
     @classmethod
     def without_rig(
@@ -170,11 +190,11 @@ def write_rows(
     writer = csv.writer(stream, lineterminator="\n")
     if header:
         writer.writerow((*COLUMNS, "mounting") if mountings is not None else COLUMNS)
-    n = 0
+    n, mount = 0, COLUMNS.index("mount")
     for row in rows:
         cells = [_cell(v) for v in row]
         if mountings is not None:
-            cells.append(mountings.get(int(row[1] or 0), ""))
+            cells.append(mountings.get(int(row[mount] or 0), ""))
         writer.writerow(cells)
         n += 1
     return n

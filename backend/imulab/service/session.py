@@ -22,7 +22,7 @@ from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.data.documents import Document, Remounted
 from imulab.data.plans import PlanError, SweepPlan, expand
 from imulab.data.states import ExitStatus, SweepState
-from imulab.data.sweep_csv import COLUMNS, Row
+from imulab.data.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
@@ -49,9 +49,6 @@ class SessionListener(Protocol):
     def document(self, doc: Document) -> None: ...
 
     def mount_changed(self, mount: int) -> None: ...
-
-
-TEMP_COLUMN = COLUMNS.index("temp")
 
 
 class RemountPrompt(BaseModel):
@@ -145,7 +142,7 @@ class SweepJob(Job):
             )
 
     def _saw_temperature(self, rows: list[Row]) -> None:
-        temps = [float(t) for r in rows if (t := r[TEMP_COLUMN]) is not None]
+        temps = [r.temp for r in rows if r.temp is not None]
         if not temps:
             return
         self.temp_c = float(np.mean(temps))

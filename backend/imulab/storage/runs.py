@@ -264,7 +264,7 @@ class RunTables(Database):
             .order_by(samples_table.c.key)
         )
         with self.engine.connect() as conn:
-            rows = [tuple(r) for r in conn.execute(query).all()]
+            rows = [Row._make(r) for r in conn.execute(query).all()]
         return iter(rows)
 
     def sweep_data(self, run_id: str) -> SweepData:
