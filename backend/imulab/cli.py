@@ -7,6 +7,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+from typing import TypeAlias
 
 from imulab import __version__
 from imulab.calibration.method_names import DEFAULT_METHOD, METHOD_NAMES
@@ -17,6 +18,7 @@ from imulab.devices.registry import rig_kinds
 from imulab.interop.unit_choices import UNIT_CHOICES, CountsToUnits
 
 log = logging.getLogger("imulab")
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 
 def user_errors() -> tuple[type[Exception], ...]:
@@ -56,10 +58,28 @@ def user_errors() -> tuple[type[Exception], ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Every command's parser; each command's options are built by a function of its own."""
     parser = argparse.ArgumentParser(prog="imulab", description=__doc__)
     parser.add_argument("--version", action="version", version=f"imulab {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_sweep(sub)
+    _add_fit(sub)
+    _add_import_command(sub)
+    _add_apply(sub)
+    _add_export(sub)
+    _add_noise(sub)
+    _add_train(sub)
+    _add_predict(sub)
+    _add_orientation(sub)
+    _add_fuse(sub)
+    _add_plan(sub)
+    add_mcap_parser(sub)
+    _add_ports(sub)
+    _add_serve(sub)
+    return parser
 
+
+def _add_sweep(sub: Subparsers) -> None:
     sweep = sub.add_parser("sweep", help="run a sweep and write the sweep CSV")
     sweep.add_argument("--rig", default="sim", help=f"rig back-end: {', '.join(rig_kinds())}")
     sweep.add_argument("--rig-config", help="rig config TOML (default: the seed rig)")
@@ -121,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", required=True, help="sweep CSV to write")
     sweep.set_defaults(func=lazy("acquisition", "cmd_sweep"))
 
+
+def _add_fit(sub: Subparsers) -> None:
     fitp = sub.add_parser("fit", help="fit a calibration from sweep CSVs")
     fitp.add_argument("sweeps", nargs="+", help="sweep CSV file(s), fitted jointly")
     fitp.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHOD_NAMES))
@@ -160,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fitp.set_defaults(func=lazy("calibration", "cmd_fit"), mounts="auto")
 
+
+def _add_import_command(sub: Subparsers) -> None:
     imp = sub.add_parser("import", help="convert another tool's capture to the sweep CSV")
     imp.add_argument("format", choices=["imu-tk", "imucal", "rosbag"])
     imp.add_argument(
@@ -180,12 +204,16 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--out", required=True, help="sweep CSV to write")
     imp.set_defaults(func=lazy("ros", "cmd_import_any"))
 
+
+def _add_apply(sub: Subparsers) -> None:
     app = sub.add_parser("apply", help="calibrate a sweep CSV's sensor columns")
     app.add_argument("calibration", help="calibration JSON")
     app.add_argument("sweep", help="sweep CSV with raw readings")
     app.add_argument("--out", required=True, help="calibrated CSV (same columns) to write")
     app.set_defaults(func=lazy("calibration", "cmd_apply"))
 
+
+def _add_export(sub: Subparsers) -> None:
     exp = sub.add_parser("export", help="a calibration or network for firmware or another tool")
     exp.add_argument("calibration", help="calibration JSON or trained model")
     exp.add_argument(
@@ -197,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=lazy("calibration", "cmd_export"))
 
+
+def _add_noise(sub: Subparsers) -> None:
     noise = sub.add_parser("noise", help="the IMU's noise from a static capture (Allan)")
     noise.add_argument("capture", help="a static capture (imulab sweep --plan static)")
     noise.add_argument("--out", help="write Kalibr's imu.yaml here")
@@ -206,6 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     noise.add_argument("--rostopic", default="/imu0", help="the imu.yaml's rostopic")
     noise.set_defaults(func=lazy("noise", "cmd_noise"))
 
+
+def _add_train(sub: Subparsers) -> None:
     tr = sub.add_parser("train", help="train a network from sweeps to joint angles")
     tr.add_argument("sweeps", nargs="+", help="sweep CSV file(s)")
     tr.add_argument("--arch", default="hybrid", choices=["seed", "sincos", "hybrid", "sklearn"])
@@ -219,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", required=True, help="model file (JSON) to write")
     tr.set_defaults(func=lazy("learning", "cmd_train"))
 
+
+def _add_predict(sub: Subparsers) -> None:
     pr = sub.add_parser("predict", help="joint angles from a model or a calibration")
     pr.add_argument("model", help="trained model, or a full-method calibration JSON")
     pr.add_argument("sweep", help="sweep CSV (its joint columns are ignored)")
@@ -226,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True, help="CSV with q1, q2 per input row")
     pr.set_defaults(func=lazy("learning", "cmd_predict"))
 
+
+def _add_orientation(sub: Subparsers) -> None:
     ori = sub.add_parser("orientation", help="score fused orientation against the rig's")
     ori.add_argument("sweep", help="sweep CSV with joint angles (moving rows included)")
     ori.add_argument("--calibration", required=True, help="full-method calibration JSON")
@@ -244,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ori.set_defaults(func=lazy("fusion", "cmd_orientation"))
 
+
+def _add_fuse(sub: Subparsers) -> None:
     fuse = sub.add_parser("fuse", help="any recording's fused orientation, its 1σ and flags")
     fuse.add_argument("recording", help="sweep CSV (rig columns may be empty: hand-held data)")
     fuse.add_argument("--calibration", help="calibration JSON (else: taken as calibrated)")
@@ -253,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("--json", action="store_true", help="a summary as JSON on stdout")
     fuse.set_defaults(func=lazy("fusion", "cmd_fuse"))
 
+
+def _add_plan(sub: Subparsers) -> None:
     plan = sub.add_parser("plan", help="plans: check one before anything moves")
     plan_sub = plan.add_subparsers(dest="plan_command", required=True)
     check = plan_sub.add_parser("check", help="predicted uncertainty, warnings and duration")
@@ -288,12 +328,14 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--json", action="store_true", help="print plan and checks as JSON")
     opt.set_defaults(func=lazy("acquisition", "cmd_plan_optimize"))
 
-    add_mcap_parser(sub)
 
+def _add_ports(sub: Subparsers) -> None:
     ports = sub.add_parser("ports", help="list serial ports and their stable names")
     ports.add_argument("--json", action="store_true")
     ports.set_defaults(func=lazy("acquisition", "cmd_ports"))
 
+
+def _add_serve(sub: Subparsers) -> None:
     serve = sub.add_parser("serve", help="start the web server")
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
@@ -342,7 +384,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     serve.add_argument("--imu-port", help="the real rig's IMU (else IMULAB_IMU_PORT, or config)")
     serve.set_defaults(func=lazy("serve", "cmd_serve"))
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
