@@ -51,10 +51,11 @@ lint: $(VENV)/.installed frontend/node_modules/.installed
 	$(BIN)/mypy
 	cd frontend && npm run typecheck
 
-# Two workers (the lab machine's two cores); a module's tests stay on one worker, so its
-# fixtures (a served app, the browser) are built once.
+# Two workers (the lab machine's two cores), tests handed out one at a time; a module with
+# module-scoped fixtures (a served app, the browser) marks itself one xdist_group, so those
+# are built once, on one worker.
 pytest: install chromium postgres
-	$(BIN)/pytest -n 2 --dist loadscope
+	$(BIN)/pytest -n 2 --dist loadgroup
 
 test: install chromium postgres lint pytest
 

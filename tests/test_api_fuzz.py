@@ -24,6 +24,9 @@ from imulab.server.settings import ServerSettings
 from tests.conftest import LocalClient, local_client
 from tests.test_api import connect, wait_for_sweep
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("api_fuzz")
+
 EXAMPLES_PER_OPERATION = 15
 FUZZ_CALL_TIMEOUT_S = 120.0
 # Numbers JSON should not carry or no field can hold: NaN and infinity (Python's JSON reads

@@ -35,7 +35,7 @@ CHROMIUM_FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("browser")]  # one browser, one worker
 # Chromium renders the 3D view in software here, in the same process as the page: on two
 # loaded cores that can hold the page's script up for seconds, so allow for it.
 expect.set_options(timeout=20_000)

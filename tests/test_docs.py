@@ -18,6 +18,9 @@ from imulab.rig.config import PortsConfig
 
 from .conftest import REPO
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("docs")
+
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 VENV_BIN = Path(sys.executable).parent

@@ -20,6 +20,9 @@ from imulab.devices.imu_serial import SerialImu
 
 from .conftest import REPO
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("firmware")
+
 SKETCH = REPO / "firmware" / "imulab_imu"
 HARNESS = Path(__file__).parent / "firmware"
 SECONDS = 1.0

@@ -20,6 +20,9 @@ from imulab.rig.config import RigConfig
 
 from .conftest import run_sim_sweep, select_rows
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("full_fit")
+
 # 10 × 16 poses per mount: enough for every parameter, fast enough for the suite.
 MEDIUM = SweepPlan(
     name="medium",

@@ -22,6 +22,9 @@ from imulab.rig.kinematics import RigKinematics
 from .conftest import run_sim_sweep
 from .test_full_fit import MEDIUM
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("fusion")
+
 
 @pytest.fixture(scope="module")
 def session(rig_config: RigConfig) -> tuple[SweepData, Calibration, Calibration]:

@@ -26,6 +26,9 @@ from imulab.fusion.robust import (
 )
 from imulab.fusion.track import FusionInputError, fuse_readings, sample_intervals
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("fusion_robust")
+
 BROAD = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
 # VQF 2.1.2 (defaults, 9D) on the three shared trials, total RMSE (their README)
 VQF_TOTAL_DEG = {

@@ -23,6 +23,9 @@ from imulab.rig.config import RigConfig
 
 from .conftest import run_sim_sweep
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("gyro_moves")
+
 # A short hand-made plan with what an optimized route has: q2 rows swept end to end and
 # entered from the far end, so one move turns q2 by 240° (past 180°).
 LONG_TURNS = SweepPlan(

@@ -16,6 +16,9 @@ from imulab.devices.sim.rig import SimRig
 from imulab.interop.calibration_exports import c_header, imucal_json
 from tests.conftest import compile_and_run_c
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("interop")
+
 RAW = np.array(
     [
         [0.11, -0.93, 0.27, 12.5, -3.25, 0.75, 31.0, -12.0, 44.0],

@@ -26,6 +26,9 @@ from imulab.server.live_fusion import LiveFusion
 
 from .conftest import run_sim_sweep
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("kalman")
+
 QUICK_TWO_MOUNTS = PRESETS["quick"].model_copy(update={"mounts": 2})
 
 

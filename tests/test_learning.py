@@ -29,6 +29,9 @@ from imulab.server.settings import ServerSettings
 from .conftest import HUNG_S, local_client, run_sim_sweep, select_rows
 from .test_full_fit import MEDIUM
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("learning")
+
 FAST = {"max_epochs": 400, "patience": 30}
 
 

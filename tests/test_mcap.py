@@ -29,6 +29,9 @@ from imulab.server.settings import ServerSettings
 
 from .conftest import local_client
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("mcap")
+
 FOXGLOVE_TOPICS = {
     "/joints": "foxglove.JointStates",
     "/joints/commanded": "foxglove.JointStates",

@@ -20,6 +20,9 @@ from tests.conftest import run_sim_sweep
 from tests.test_api import connect
 from tests.test_operator_flow import served, sweep_through_remounts
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("mountings")
+
 HEADER = "t,mount,pose,q1_cmd,q2_cmd,q1,q2,ax,ay,az,gx,gy,gz,mx,my,mz,mounting"
 
 

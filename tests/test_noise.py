@@ -32,6 +32,9 @@ from imulab.server.settings import ServerSettings
 from .conftest import local_client
 from .test_operator_flow import sweep_through_remounts
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("noise")
+
 ACC_WALK_G = 2e-5  # g/√s: the walk overtakes the white noise near τ = 20 s
 GYRO_WALK_DPS = 1e-3  # °/s/√s
 

@@ -16,6 +16,9 @@ from imulab.devices.sim.handheld import HandheldCapture, handheld_capture
 from imulab.interop.imu_tk import read_imu_tk
 from imulab.interop.units import G_MPS2, UnitsError, detect_units
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("other_tools_data")
+
 EPOCH_S = 1_734_000_000.0  # a ROS bag's stamps
 
 

@@ -13,6 +13,9 @@ from imulab.data.sweep_csv import SweepData, parse_sweep_csv, write_rows
 from imulab.interop.imu_tk import import_imu_tk
 from imulab.interop.imucal import import_imucal
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("real_data")
+
 G_IMU_TK = 9.81744  # the gravity imu_tk used
 
 

@@ -21,6 +21,9 @@ from imulab.server.settings import ServerSettings
 from tests.conftest import local_client, run_sim_sweep
 from tests.test_api import connect, wait_for_sweep
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("results")
+
 
 @pytest.fixture(scope="module")
 def two_mount_quick(rig_config: RigConfig) -> tuple[SimRig, SweepData]:

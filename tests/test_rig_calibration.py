@@ -29,6 +29,8 @@ from .test_full_fit import MEDIUM
 
 TWO_MOUNTS = MEDIUM.model_copy(update={"mounts": 2})
 CHECKED = TWO_MOUNTS.model_copy(update={"torque_check": True})
+# The tests of the `bent` fixture (one sweep and fit) on one worker; the others spread.
+ON_THE_BENT_RIG = pytest.mark.xdist_group("rig_calibration_bent")
 
 
 def simulated(config: RigConfig, **simulator: Any) -> RigConfig:
@@ -60,6 +62,7 @@ def _z(fitted: Any, truth: Any, std: Any) -> np.ndarray:
     return (f - t)[fitted_mask] / s[fitted_mask]
 
 
+@ON_THE_BENT_RIG
 def test_the_rigs_geometry_and_magnets_are_recovered_within_three_sigma(
     bent: tuple[SimRig, SweepData, Calibration],
 ) -> None:
@@ -180,6 +183,7 @@ def test_gear_play_on_the_loads_side_biased_the_accelerometer_until_the_pots_har
     assert z["no harmonics"][0] > 3.0 and z["nominal chain"][0] > 3.0, z
 
 
+@ON_THE_BENT_RIG
 def test_a_second_sweep_on_one_mount_takes_the_rig_from_its_last_calibration(
     bent: tuple[SimRig, SweepData, Calibration], bracket: RigConfig
 ) -> None:
@@ -204,6 +208,7 @@ def test_a_second_sweep_on_one_mount_takes_the_rig_from_its_last_calibration(
     assert drift(first.report.rig, report) == []  # type: ignore[arg-type]
 
 
+@ON_THE_BENT_RIG
 def test_a_loosened_bracket_is_flagged_as_drift(
     bent: tuple[SimRig, SweepData, Calibration],
 ) -> None:

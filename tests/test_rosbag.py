@@ -42,6 +42,9 @@ from imulab.server.settings import ServerSettings
 from .conftest import local_client
 from .test_noise import record_static
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("rosbag")
+
 Kind = Literal["ros1", "sqlite3", "mcap"]
 KINDS: tuple[Kind, ...] = ("ros1", "sqlite3", "mcap")
 EPOCH_NS = 1_734_000_000 * 10**9  # the stamps of a bag recorded in December 2024

@@ -32,6 +32,9 @@ from imulab.server.settings import ServerSettings
 
 from .conftest import HUNG_S, local_client, run_sim_sweep, served_imulab
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("security")
+
 EVIL = "https://evil.example"
 UPLOAD_LIMIT_MB = 1
 

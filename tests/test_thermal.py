@@ -34,6 +34,9 @@ from imulab.rig.config import RigConfig, load_rig_config
 from imulab.service.session import SweepJob
 from tests.conftest import compile_and_run_c, run_sim_sweep
 
+# Its module-scoped fixtures are built once: all its tests on one worker.
+pytestmark = pytest.mark.xdist_group("thermal")
+
 # A warm-up the tests can afford: 4 °C with a 1-minute time constant over ~3 min of poses.
 WARM_PLAN = SweepPlan(
     name="warm-test",
