@@ -11,6 +11,7 @@ from imulab.devices.interfaces import DeviceError
 from imulab.devices.sim.clock import SimClock
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.servo import GEAR_PLAY_DEG
+from imulab.devices.sim.truth import truth_calibration
 from imulab.rig.config import AX12_DEG_PER_UNIT, RigConfig
 
 
@@ -28,7 +29,7 @@ def test_calibrated_static_output_is_gravity_and_field(rig_config: RigConfig) ->
     rig = SimRig(rig_config, seed=11)
     rig.clock.sleep(5.0)  # let the servos finish their start-up state
     s = _static_samples(rig, 2000)
-    truth = rig.error_model.as_calibration()
+    truth = truth_calibration(rig.error_model)
     acc, gyro, mag = truth.apply(s["acc"], s["gyro"], s["mag"])
     up, _, field = rig.imu.truth_at(s["t"][0])
     noise = rig.error_model

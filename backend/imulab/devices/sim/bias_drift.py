@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.signal import lfilter
 
 from imulab.rig.config import SimulatorConfig
 
@@ -41,3 +42,17 @@ class BiasDrift:
         self._gm = self._phi * self._gm + self._rng.normal(size=(2, 3)) * self._gm_step[:, None]
         offset = self._walk + self._gm
         return offset[0], offset[1]
+
+    def steps(self, n: int) -> tuple[Arr, Arr]:
+        """(accelerometer offsets g, gyroscope offsets °/s), each (n, 3), for the next n
+        lines: `step` n times over, in one batch."""
+        walk = (
+            self._walk
+            + np.cumsum(self._rng.normal(size=(n, 2, 3)), axis=0) * self._walk_step[:, None]
+        )
+        shocks = self._rng.normal(size=(n, 2, 3)) * self._gm_step[:, None]
+        # gm[i] = φ gm[i−1] + shock[i], from the state carried over
+        gm = lfilter([1.0], [1.0, -self._phi], shocks, axis=0, zi=self._phi * self._gm[None])[0]
+        self._walk, self._gm = walk[-1].copy(), gm[-1].copy()
+        offset = walk + gm
+        return offset[:, 0], offset[:, 1]

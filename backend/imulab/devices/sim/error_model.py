@@ -1,23 +1,24 @@
 """The simulated MPU-9250's true error model, drawn at datasheet level.
 
-Everything is kept in the calibration contract's form (calibrated = M @ (raw − b)), so the
-truth of a simulated run *is* a calibration, and fits are scored against it directly. The
-common frame is the IMU box's frame.
+The part is kept as the datasheet describes a sensor, per sensor, in the IMU box's frame:
+    raw_acc  = S_a C_a a + o_a(T)                   (g)
+    raw_gyro = S_g C_g (ω + G a) + o_g(T)           (°/s; G the linear-acceleration sensitivity)
+    raw_mag  = W m + h                              (µT; W the soft iron, h the hard iron)
+with S a diagonal scale error, C the cross-axis sensitivity (the `response` S C), o the
+zero-g / zero-rate offset, drifting with the die's temperature T as thermal.py says, and
+a, ω, m the true specific force, rate and field. The calibration contract's form
+(calibrated = M (raw − b)) is derived from it only to express the truth (`calibration_json`):
+M = (S C)⁻¹, b = o. tests/test_sim_physics.py checks the contract's `apply` undoes it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.contract import (
-    Calibration,
-    GyroCalibration,
-    SensorCalibration,
-    ThermalModel,
-)
 from imulab.devices.sim.thermal import thermal_offset
 
 Arr = NDArray[np.float64]
@@ -33,17 +34,21 @@ def _inv(M: Arr) -> Arr:
     return np.asarray(np.linalg.inv(M), dtype=np.float64)
 
 
+def _matrix_json(a: Arr) -> list[list[float]]:
+    return [[float(x) for x in row] for row in a]
+
+
 @dataclass(frozen=True)
 class ImuErrorModel:
-    """True parameters; raw = inv(M) @ true + b (+ noise), per sensor."""
+    """True parameters, the datasheet's way: raw = response @ true + bias (+ noise)."""
 
-    acc_matrix: Arr
-    acc_bias_g: Arr
-    gyro_matrix: Arr
-    gyro_bias_dps: Arr
-    gyro_g_sensitivity_dps_per_g: Arr
-    mag_matrix: Arr
-    mag_bias_uT: Arr
+    acc_response: Arr  # S C: what a true 1 g along each axis reads (columns), g/g
+    acc_bias_g: Arr  # zero-g offset at the reference temperature
+    gyro_response: Arr
+    gyro_bias_dps: Arr  # zero-rate offset at the reference temperature
+    gyro_g_sensitivity_dps_per_g: Arr  # G: rate sensed per g of specific force
+    mag_response: Arr  # soft iron
+    mag_bias_uT: Arr  # hard iron
     acc_noise_g: float = float(ACC_NOISE_G)
     gyro_noise_dps: float = float(GYRO_NOISE_DPS)
     mag_noise_uT: float = MAG_NOISE_UT
@@ -68,14 +73,28 @@ class ImuErrorModel:
             + (soft + soft.T) / 2 * (1.0 - np.eye(3))
         )
         return cls(
-            acc_matrix=_inv(response(0.03, 0.02)),
+            acc_response=response(0.03, 0.02),
             acc_bias_g=rng.uniform(-1.0, 1.0, 3) * np.array([0.060, 0.060, 0.080]),
-            gyro_matrix=_inv(response(0.03, 0.02)),
+            gyro_response=response(0.03, 0.02),
             gyro_bias_dps=rng.uniform(-5.0, 5.0, 3),
             gyro_g_sensitivity_dps_per_g=rng.uniform(-0.1, 0.1, (3, 3)),
-            mag_matrix=_inv(soft_iron),
+            mag_response=soft_iron,
             mag_bias_uT=rng.uniform(-40.0, 40.0, 3),
         )
+
+    # --- the contract's form of the same part, for scoring fits against ------------------
+    @property
+    def acc_matrix(self) -> Arr:
+        """The contract's M_a (calibrated = M_a (raw − b_a)): the response's inverse."""
+        return _inv(self.acc_response)
+
+    @property
+    def gyro_matrix(self) -> Arr:
+        return _inv(self.gyro_response)
+
+    @property
+    def mag_matrix(self) -> Arr:
+        return _inv(self.mag_response)
 
     def with_noise_scaled(self, factor: float) -> ImuErrorModel:
         """The same part with every sensor's noise times `factor`."""
@@ -92,34 +111,45 @@ class ImuErrorModel:
         """The same part with biases that move with the die's temperature."""
         return replace(self, acc_thermal_g=acc_g, gyro_thermal_dps=gyro_dps, thermal_ref_c=ref_c)
 
-    def acc_bias_at(self, temp_c: float | None) -> Arr:
-        """The accelerometer's true bias (g) at the die's temperature."""
+    # --- the forward model ----------------------------------------------------------------
+    def acc_bias_at(self, temp_c: Arr | float | None) -> Arr:
+        """The accelerometer's true bias (g), (3,) or (n, 3), at the die's temperature(s)
+        (°C; None: the reference)."""
         if temp_c is None or not len(self.acc_thermal_g):
             return self.acc_bias_g
         return self.acc_bias_g + thermal_offset(self.acc_thermal_g, temp_c, self.thermal_ref_c)
 
-    def gyro_bias_at(self, temp_c: float | None) -> Arr:
-        """The gyroscope's true bias (°/s) at the die's temperature."""
+    def gyro_bias_at(self, temp_c: Arr | float | None) -> Arr:
+        """The gyroscope's true bias (°/s), (3,) or (n, 3), at the die's temperature(s)."""
         if temp_c is None or not len(self.gyro_thermal_dps):
             return self.gyro_bias_dps
         return self.gyro_bias_dps + thermal_offset(
             self.gyro_thermal_dps, temp_c, self.thermal_ref_c
         )
 
-    def _inverse(self, name: str) -> Arr:
-        """raw = M⁻¹ true + b: each matrix inverted once (the stream inverts it per line)."""
-        cache: dict[str, Arr] = self.__dict__.setdefault("_inverses", {})
-        if name not in cache:
-            cache[name] = np.linalg.inv(getattr(self, name))
-        return cache[name]
+    def clean_acc(self, acc_true_g: Arr, temp_c: Arr | float | None = None) -> Arr:
+        """Noise-free raw accelerometer (g), (…, 3), for the true specific force (g) in the
+        box frame."""
+        return np.asarray(acc_true_g @ self.acc_response.T + self.acc_bias_at(temp_c))
+
+    def clean_gyro(
+        self, omega_true_dps: Arr, acc_true_g: Arr, temp_c: Arr | float | None = None
+    ) -> Arr:
+        """Noise-free raw gyroscope (°/s), (…, 3), for the true rate, with g-sensitivity."""
+        sensed = omega_true_dps + acc_true_g @ self.gyro_g_sensitivity_dps_per_g.T
+        return np.asarray(sensed @ self.gyro_response.T + self.gyro_bias_at(temp_c))
+
+    def clean_mag(self, field_true_uT: Arr) -> Arr:
+        """Noise-free raw magnetometer (µT, accel axes), (…, 3), for the true field."""
+        return np.asarray(field_true_uT @ self.mag_response.T + self.mag_bias_uT)
 
     def raw_acc(
         self, acc_true_g: Arr, rng: np.random.Generator, temp_c: float | None = None
     ) -> Arr:
         """Raw accelerometer (g) for the true specific force in the box frame (g), at the
         die's temperature (°C; None: the reference)."""
-        clean = self._inverse("acc_matrix") @ acc_true_g + self.acc_bias_at(temp_c)
-        return clean + rng.normal(0.0, self.acc_noise_g, 3)
+        clean = self.clean_acc(acc_true_g, temp_c)
+        return clean + rng.normal(0.0, self.acc_noise_g, np.shape(clean))
 
     def raw_gyro(
         self,
@@ -129,47 +159,48 @@ class ImuErrorModel:
         temp_c: float | None = None,
     ) -> Arr:
         """Raw gyroscope (deg/s) for the true rate, including g-sensitivity."""
-        sensed = omega_true_dps + self.gyro_g_sensitivity_dps_per_g @ acc_true_g
-        clean = self._inverse("gyro_matrix") @ sensed + self.gyro_bias_at(temp_c)
-        return clean + rng.normal(0.0, self.gyro_noise_dps, 3)
+        clean = self.clean_gyro(omega_true_dps, acc_true_g, temp_c)
+        return clean + rng.normal(0.0, self.gyro_noise_dps, np.shape(clean))
 
     def raw_mag(self, field_true_uT: Arr, rng: np.random.Generator) -> Arr:
         """Raw magnetometer (µT, accel axes) for the true field in the box frame."""
-        clean = self._inverse("mag_matrix") @ field_true_uT + self.mag_bias_uT
-        return clean + rng.normal(0.0, self.mag_noise_uT, 3)
+        clean = self.clean_mag(field_true_uT)
+        return clean + rng.normal(0.0, self.mag_noise_uT, np.shape(clean))
 
-    def as_calibration(self) -> Calibration:
-        """The exact calibration of this part (what a perfect fit would find)."""
+    def calibration_json(self) -> dict[str, Any]:
+        """The exact calibration of this part (what a perfect fit would find), as the
+        calibration contract's JSON (DESIGN.md, contract 2)."""
 
-        def lst(a: Arr) -> list[list[float]]:
-            return [[float(x) for x in row] for row in a]
-
-        def thermal(coeffs: Arr) -> ThermalModel | None:
+        def thermal(coeffs: Arr) -> dict[str, Any]:
             if not len(coeffs) or not np.any(coeffs):
-                return None
-            return ThermalModel(t_ref_c=self.thermal_ref_c, coeffs=lst(coeffs))
+                return {}
+            return {"thermal": {"t_ref_c": self.thermal_ref_c, "coeffs": _matrix_json(coeffs)}}
 
-        return Calibration(
-            accelerometer=SensorCalibration(
-                unit="g",
-                bias=self.acc_bias_g.tolist(),
-                matrix=lst(self.acc_matrix),
-                thermal=thermal(self.acc_thermal_g),
-            ),
-            gyroscope=GyroCalibration(
-                unit="deg/s",
-                bias=self.gyro_bias_dps.tolist(),
-                matrix=lst(self.gyro_matrix),
-                g_sensitivity=lst(self.gyro_g_sensitivity_dps_per_g),
-                thermal=thermal(self.gyro_thermal_dps),
-            ),
-            magnetometer=SensorCalibration(
-                unit="uT", bias=self.mag_bias_uT.tolist(), matrix=lst(self.mag_matrix)
-            ),
-            method="simulator ground truth",
-            noise={
+        return {
+            "format": "imulab-calibration",
+            "version": 1,
+            "accelerometer": {
+                "unit": "g",
+                "bias": self.acc_bias_g.tolist(),
+                "matrix": _matrix_json(self.acc_matrix),
+                **thermal(self.acc_thermal_g),
+            },
+            "gyroscope": {
+                "unit": "deg/s",
+                "bias": self.gyro_bias_dps.tolist(),
+                "matrix": _matrix_json(self.gyro_matrix),
+                "g_sensitivity": _matrix_json(self.gyro_g_sensitivity_dps_per_g),
+                **thermal(self.gyro_thermal_dps),
+            },
+            "magnetometer": {
+                "unit": "uT",
+                "bias": self.mag_bias_uT.tolist(),
+                "matrix": _matrix_json(self.mag_matrix),
+            },
+            "method": "simulator ground truth",
+            "noise": {
                 "acc_g": self.acc_noise_g,
                 "gyro_dps": self.gyro_noise_dps,
                 "mag_uT": self.mag_noise_uT,
             },
-        )
+        }

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from imulab.devices.ax12 import AX12_MODEL_NUMBER, NO_ANSWER, describe_error, rpm_from_speed_unit
 from imulab.devices.faults import ServoFaults
@@ -30,6 +31,10 @@ SIM_SUPPLY_V = 12.0
 SERVO_TO_DIE_HEAT = 4.0  # a servo warms this many times more than the IMU it heats
 # What a late status packet costs the bus: the driver's wait for it, its backoff, the retry.
 LATE_RETRY_S = 0.05
+
+Arr = NDArray[np.float64]
+# (servo id, times (n,)) -> the side (+1/−1) a load pushes the gear play to, NaN: the motion's
+BacklashSide = Callable[[int, Arr], Arr]
 
 
 def speed_units_per_s(speed_unit: int) -> float:
@@ -76,27 +81,32 @@ class _SimServo:
             return s.end_unit
         return s.start_unit + s.direction * s.rate_units_s * (t - s.t_start)
 
-    def link_unit(
-        self, t: float, side: float | None = None, play_deg: float = GEAR_PLAY_DEG
-    ) -> float:
-        """Where the output link really is (what the IMU feels), in units: its gear play
-        rests against the last motion, on `side` (+1/−1) where a load pushes it, or where
-        the move left it (a random stop)."""
+    def pot_units(self, t: Arr) -> Arr:
+        """pot_unit at many instants (n,)."""
         s = self.segment
-        rest = side if side is not None else s.play_side if s.play_side is not None else s.direction
-        unit = self.pot_unit(t) - rest * play_deg / 2 / AX12_DEG_PER_UNIT
-        since_stop = t - s.t_stop
-        if since_stop > 0 and s.end_unit != s.start_unit:
-            ring_deg = RING_DEG_PER_DPS * s.rate_units_s * AX12_DEG_PER_UNIT
-            decay = math.exp(-since_stop / RING_TIME_CONSTANT_S)
-            unit += (
-                s.direction
-                * ring_deg
-                / AX12_DEG_PER_UNIT
-                * decay
-                * math.sin(2 * math.pi * RING_FREQUENCY_HZ * since_stop)
-            )
-        return unit
+        slewed = s.start_unit + s.direction * s.rate_units_s * (t - s.t_start)
+        return np.where(t <= s.t_start, s.start_unit, np.where(t >= s.t_stop, s.end_unit, slewed))
+
+    def link_units(self, t: Arr, side: Arr, play_deg: float = GEAR_PLAY_DEG) -> Arr:
+        """Where the output link really is (what the IMU feels), in units, at instants t (n,):
+        its gear play rests against the last motion, on `side` (+1/−1) where a load pushes
+        it (NaN: none does), or where the move left it (a random stop)."""
+        s = self.segment
+        own = s.play_side if s.play_side is not None else s.direction
+        rest = np.where(np.isnan(side), own, side)
+        unit = self.pot_units(t) - rest * play_deg / 2 / AX12_DEG_PER_UNIT
+        if s.end_unit == s.start_unit:
+            return unit
+        since_stop = np.maximum(t - s.t_stop, 0.0)
+        ring_deg = RING_DEG_PER_DPS * s.rate_units_s * AX12_DEG_PER_UNIT
+        ring = (
+            s.direction
+            * ring_deg
+            / AX12_DEG_PER_UNIT
+            * np.exp(-since_stop / RING_TIME_CONSTANT_S)
+            * np.sin(2 * np.pi * RING_FREQUENCY_HZ * since_stop)
+        )
+        return np.asarray(unit + np.where(t > s.t_stop, ring, 0.0), dtype=np.float64)
 
     def is_quiet(self, t: float) -> bool:
         """True once motion and ringing have died out (no need to differentiate)."""
@@ -111,13 +121,16 @@ class SimServoBus:
         self._rng = rng
         self._servos = {sid: _SimServo(float(u)) for sid, u in start_units.items()}
         self.faults = ServoFaults()  # what an operator rehearses (the Rig page's faults)
-        # (servo id, t) -> the side a load pushes the gear play to, or None: the last motion's
-        self.backlash_side: Callable[[int, float], float | None] = lambda servo_id, t: None
+        # the side a load pushes the gear play to (NaN: the last motion's), per instant
+        self.backlash_side: BacklashSide = lambda servo_id, t: np.full(np.shape(t), np.nan)
         self.gear_play_deg = GEAR_PLAY_DEG
         self.random_play = False  # each stop leaves the play anywhere (drawn per move)
         self.heat_at: Callable[[float], float] = lambda t: 0.0  # the IMU's rise from the servos, °C
         self._retries = {sid: 0 for sid in start_units}
         self._transactions = 0
+        # Bumped by every command that changes the motion ahead: what the IMU computed of
+        # the future from the servos' state is stale once it moves.
+        self.revision = 0
 
     def _servo(self, servo_id: int) -> _SimServo:
         """The servo a bus transaction reaches, or the fault a real bus would report."""
@@ -144,6 +157,7 @@ class SimServoBus:
 
     def set_torque(self, servo_id: int, enabled: bool) -> None:
         self._servo(servo_id).torque = enabled
+        self.revision += 1
 
     def set_moving_speed(self, servo_id: int, speed_unit: int) -> None:
         if not 0 <= speed_unit < AX12_UNITS:
@@ -164,6 +178,7 @@ class SimServoBus:
             servo.segment = _Segment(
                 start, float(goal), t, speed_units_per_s(servo.speed_unit), rest, side
             )
+            self.revision += 1
 
     def present_position(self, servo_id: int) -> int:
         unit = round(self._servo(servo_id).pot_unit(self.clock.now()))
@@ -192,9 +207,12 @@ class SimServoBus:
     # (physics, not bus transactions: faults do not reach them)
     def link_unit(self, servo_id: int, t: float) -> float:
         """True output-link position in units at simulated time t."""
-        return self._servos[servo_id].link_unit(
-            t, self.backlash_side(servo_id, t), self.gear_play_deg
-        )
+        return float(self.link_units(servo_id, np.array([t]))[0])
+
+    def link_units(self, servo_id: int, t: Arr) -> Arr:
+        """True output-link positions in units at simulated times t (n,)."""
+        side = self.backlash_side(servo_id, t)
+        return self._servos[servo_id].link_units(t, side, self.gear_play_deg)
 
     def torque_on(self, servo_id: int) -> bool:
         return self._servos[servo_id].torque
@@ -203,6 +221,15 @@ class SimServoBus:
         """Unrounded potentiometer position in units at simulated time t."""
         return self._servos[servo_id].pot_unit(t)
 
+    def pot_units(self, servo_id: int, t: Arr) -> Arr:
+        """Unrounded potentiometer positions in units at simulated times t (n,)."""
+        return self._servos[servo_id].pot_units(t)
+
     def all_quiet(self, t: float) -> bool:
         """True when no servo moves or rings at time t."""
         return all(s.is_quiet(t) for s in self._servos.values())
+
+    def quiet(self, t: Arr) -> NDArray[np.bool_]:
+        """all_quiet at many instants (n,)."""
+        last_stop = max(s.segment.t_stop for s in self._servos.values())
+        return np.asarray(t >= last_stop + 8 * RING_TIME_CONSTANT_S)

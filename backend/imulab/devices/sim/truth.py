@@ -5,6 +5,9 @@ The full method's common frame is the accelerometer's own (upper-triangular matr
 QR decomposition M_a = Q R of the true matrix gives that matrix (R) and the rotation Q
 from the fit's frame to the IMU box's frame. The rig's build is seen through what the fit
 can tell apart (calibration/rig_model.py).
+
+This is the one module of the simulator that imports the calibration package: scoring
+needs the contract's type. The simulator's physics never does (tests/test_sim_physics.py).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
+from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigGeometry
 from imulab.rig.kinematics import UP_WORLD, level_from_base, rot_x, rot_y, rot_z
@@ -34,6 +38,11 @@ class TruthInFitFrame:
     mag_matrix: Arr
     R_tool_imu: list[Arr]
     Q_box_frame: Arr
+
+
+def truth_calibration(model: ImuErrorModel) -> Calibration:
+    """The exact calibration of a simulated part (what a perfect fit would find)."""
+    return Calibration.model_validate(model.calibration_json())
 
 
 def truth_in_fit_frame(rig: SimRig) -> TruthInFitFrame:
@@ -113,7 +122,7 @@ def base_field_uT(rig: SimRig, torque_checked: bool = False) -> Arr:
     """Everything fixed in the base, as the fit's field B sees it (base frame, µT): the
     Earth's, servo 1's magnets, and servo 2's along servo 1's axis."""
     b = rig.build
-    R_level_base = rig.kinematics.R_level_base
+    R_level_base = rig.chain.R_level_base
     vertical = _servo1_axis_in_link1(rig)
     along = _servo2_field_seen(rig, torque_checked)[1] / vertical[1]
     return R_level_base.T @ rig.field_world_uT + np.asarray(b.servo1_field_uT) + along * UP_WORLD
