@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 import io
-import math
 from dataclasses import fields
 
 import numpy as np
 import pytest
 
-from imulab.acquisition.memory import record, sweep_from_rows
+from imulab.acquisition.memory import as_csv_keeps, record, sweep_from_rows
 from imulab.acquisition.plans import PlanPose, SweepPlan
 from imulab.acquisition.sweep_csv import Row, SweepData, parse_sweep_csv, write_rows
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
-
-CSV_DIGITS = 9  # write_rows keeps 9 significant digits
-CSV_RTOL = 0.51 * 10.0 ** (1 - CSV_DIGITS)  # half a unit in the last digit kept
-
-NAN = math.nan
 
 
 def _through_csv(
@@ -30,8 +24,7 @@ def _through_csv(
 
 
 def _assert_same_sweep(direct: SweepData, via_csv: SweepData) -> None:
-    """Column by column: integers and text exactly, NaN where the CSV's cell is empty, values
-    within the CSV's digits."""
+    """Column by column, value for value: NaN where the CSV's cell is empty."""
     for f in fields(SweepData):
         a, b = getattr(direct, f.name), getattr(via_csv, f.name)
         if f.name == "source":
@@ -43,8 +36,8 @@ def _assert_same_sweep(direct: SweepData, via_csv: SweepData) -> None:
             np.testing.assert_array_equal(a, b, err_msg=f.name)
         else:
             assert a.shape == b.shape, f.name
-            np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f.name)
-            np.testing.assert_allclose(a, b, rtol=CSV_RTOL, equal_nan=True, err_msg=f.name)
+            assert a.dtype == b.dtype, f.name
+            np.testing.assert_array_equal(a, b, err_msg=f.name)  # NaN where NaN
 
 
 def _row(t: float, mount: int, pose: int, torque: float | None, temp: float | None) -> Row:
@@ -97,3 +90,18 @@ def test_a_recorded_sweep_is_its_rows_through_the_csv(rig_config: RigConfig) -> 
     )
     assert stop.exit_status == "success" and len(data) == len(rows) > 10
     _assert_same_sweep(data, _through_csv(rows, source="two"))
+
+
+def test_values_are_rounded_as_the_csv_text_rounds_them() -> None:
+    rng = np.random.default_rng(3)
+    values = np.concatenate(
+        [
+            rng.normal(size=20000) * 10.0 ** rng.integers(-18, 18, 20000),
+            rng.integers(-32768, 32768, 5000) / 16384.0,  # counts over the nominal LSB
+            rng.integers(-(10**9), 10**9, 5000) / 10.0 ** rng.integers(0, 12, 5000) + 5e-10,
+            [0.0, -0.0, 1e300, -5e-324, 999999999.5, 0.99999999995, 1.0000000005, np.nan],
+        ]
+    )
+    expected = [float(f"{v:.9g}") for v in values.tolist()]
+    np.testing.assert_array_equal(as_csv_keeps(values), expected)
+    assert np.signbit(as_csv_keeps(np.array([-0.0])))[0]
