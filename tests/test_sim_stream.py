@@ -81,3 +81,18 @@ def test_a_command_reaches_the_lines_already_made_ahead(rig_config: RigConfig) -
     rest = np.array(still[0].gyro_dps)
     assert all(np.linalg.norm(np.subtract(s.gyro_dps, rest)) < 1.0 for s in still)
     assert max(np.linalg.norm(np.subtract(s.gyro_dps, rest)) for s in moving[2:]) > 100.0
+
+
+def test_a_line_is_the_same_whether_or_not_the_lines_before_it_were_read(
+    rig_config: RigConfig,
+) -> None:
+    """Lines lost while nobody read (the serial buffer's overflow) leave the rest as they
+    were: noise, drift and warming belong to each line's time."""
+    config = _warming_drifting(rig_config)
+    reading, asleep = SimRig(config, seed=3), SimRig(config, seed=3)
+    read_all = {s.t_s: s for s in (reading.imu.read() for _ in range(int(12 * 67.76)))}
+    asleep.clock.sleep(10.0)
+    after_gap = [asleep.imu.read() for _ in range(50)]
+    assert asleep.imu.dropped_lines > 500
+    assert after_gap[0].t_s == pytest.approx(9.0, abs=0.05)  # a second of lines was kept
+    assert all(read_all[s.t_s] == s for s in after_gap)

@@ -64,8 +64,14 @@ class _Draws:
         self._rows: Arr | None = None
 
     def rows(self, start: int, n: int) -> Arr:
-        """The rows of lines start … start + n − 1 (start never goes back)."""
+        """The rows of lines start … start + n − 1 (start never goes back). Blocks nobody
+        reads (lines lost while no one read) are still drawn, in order, but not kept."""
         assert start >= self._base
+        if self._rows is not None and start >= self._base + len(self._rows):
+            self._base, self._rows = self._base + len(self._rows), None
+        while self._rows is None and start >= self._base + DRAW_BLOCK:
+            self._draw(DRAW_BLOCK)
+            self._base += DRAW_BLOCK
         have = 0 if self._rows is None else len(self._rows)
         while self._base + have < start + n:
             block = self._draw(DRAW_BLOCK)
