@@ -70,7 +70,7 @@ class AccMagSolution:
     servo_field_tool: Arr  # (k, 3) servo 2's field in the tool frame, µT
     thermal: ThermalDesign | None  # how the bias's temperature was modelled (None: not)
     acc_thermal: Arr  # (order, 3) the accelerometer bias's temperature coefficients, g/°C^k
-    acc_thermal_slice: slice  # their place in `params`, row-major
+    layout: ParameterLayout  # where each parameter sits in `params` and `cov`
 
     def std(self) -> Arr:
         return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
@@ -119,8 +119,11 @@ class AccMagSolution:
         return np.einsum("kji,kj->ki", R, self.servo_field_tool)
 
 
-class _Layout:
-    """Slices of the parameter vector (the rig's block at its end)."""
+class ParameterLayout:
+    """Where each parameter sits in the fit's vector (`params`, `cov`'s rows): the IMU's
+    block (acc bias g, acc matrix's upper triangle, mag bias µT, mag matrix row-major, the
+    base-fixed field µT, each mount's rotation from nominal as a rotation vector rad, the acc
+    bias's temperature coefficients row-major), then the rig's block from `imu_size` on."""
 
     def __init__(self, n_mounts: int, thermal_order: int = 0) -> None:
         self.acc_bias = slice(0, 3)
@@ -133,6 +136,10 @@ class _Layout:
         self.imu_size = self.acc_thermal.stop
         self.n_mounts = n_mounts
         self.thermal_order = thermal_order
+
+    def mount(self, j: int) -> slice:
+        """The rotation vector of the j-th fitted mount (rad)."""
+        return slice(self.mounts.start + 3 * j, self.mounts.start + 3 * (j + 1))
 
     def names(self, mount_ids: NDArray[np.int64]) -> list[str]:
         tri = [f"acc M[{priors.AXES[i]},{priors.AXES[j]}]" for i, j in zip(*TRIU, strict=True)]
@@ -170,7 +177,7 @@ def fit_acc_mag(
     need fewer `passes` (each re-whitens the poses at the last solution)."""
     config = rig.fit
     n_mounts = len(np.unique(stats.mount))
-    lay = _Layout(n_mounts, thermal.order if thermal is not None else 0)
+    lay = ParameterLayout(n_mounts, thermal.order if thermal is not None else 0)
     powers = thermal.powers(stats.temp_c) if thermal is not None else np.zeros((len(stats), 0))
     model = RigModel(stats, rig, fitted=config.rig_model, previous=rig_prior)
     size = lay.imu_size + model.size
@@ -360,7 +367,7 @@ def fit_acc_mag(
         servo_field_tool=servo_tool,
         thermal=thermal,
         acc_thermal=p[lay.acc_thermal].reshape(lay.thermal_order, 3),
-        acc_thermal_slice=lay.acc_thermal,
+        layout=lay,
     )
 
 
@@ -381,7 +388,7 @@ def _soft_l1(r: Arr, c: float = ROBUST_SCALE) -> Arr:
 def _initial_guess(
     stats: PoseStats,
     model: RigModel,
-    lay: _Layout,
+    lay: ParameterLayout,
     prior_mean: Arr,
     earth_field_uT: float | None,
 ) -> Arr:

@@ -10,7 +10,6 @@ from numpy.typing import NDArray
 
 from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import (
-    MOUNT_ROTATIONS_AT,
     TRIU,
     AccMagSolution,
     fit_acc_mag,
@@ -100,7 +99,7 @@ def _top_order_insignificant(sol: AccMagSolution) -> bool:
     SIGNIFICANT σ of 0)."""
     if sol.thermal is None or sol.thermal.order <= 1:
         return False
-    top = slice(sol.acc_thermal_slice.stop - 3, sol.acc_thermal_slice.stop)
+    top = slice(sol.layout.acc_thermal.stop - 3, sol.layout.acc_thermal.stop)
     return bool(np.max(np.abs(sol.params[top] / sol.std()[top])) < SIGNIFICANT)
 
 
@@ -283,14 +282,12 @@ def fit_full(
     words = _thermal_words(sol, gyro)
     notes += rig_notes + noise_notes + temp_notes + thermal_notes + ([words] if words else [])
 
-    def block(sl: slice) -> Arr:
-        return std[sl]
-
+    lay = sol.layout
     acc_matrix_std = np.zeros((3, 3))
-    acc_matrix_std[TRIU] = block(slice(3, 9))
+    acc_matrix_std[TRIU] = std[lay.acc_T]
     mounts = []
     for j, m in enumerate(sol.rig.mount_ids):
-        sl = slice(MOUNT_ROTATIONS_AT + 3 * j, MOUNT_ROTATIONS_AT + 3 * (j + 1))
+        sl = lay.mount(j)
         mounts.append(
             {
                 "mount": int(m),
@@ -302,16 +299,18 @@ def fit_full(
         )
     field_level = sol.field_level
     dip = float(np.degrees(np.arcsin(-field_level[2] / field)))
-    field_std = np.sqrt(np.diag(sol.R_level_base @ np.diag(std[21:24] ** 2) @ sol.R_level_base.T))
+    field_std = np.sqrt(
+        np.diag(sol.R_level_base @ np.diag(std[lay.field] ** 2) @ sol.R_level_base.T)
+    )
     cal = Calibration(
         accelerometer=SensorCalibration(
             unit="g",
             bias=sol.acc_bias.tolist(),
             matrix=sol.acc_matrix.tolist(),
-            bias_std=block(slice(0, 3)).tolist(),
+            bias_std=std[lay.acc_bias].tolist(),
             matrix_std=acc_matrix_std.tolist(),
             thermal=sol.thermal.model(
-                sol.acc_thermal, std[sol.acc_thermal_slice].reshape(sol.thermal.order, 3)
+                sol.acc_thermal, std[lay.acc_thermal].reshape(sol.thermal.order, 3)
             )
             if sol.thermal is not None
             else None,
@@ -336,8 +335,8 @@ def fit_full(
             unit="uT",
             bias=sol.mag_bias.tolist(),
             matrix=sol.mag_matrix.tolist(),
-            bias_std=block(slice(9, 12)).tolist(),
-            matrix_std=block(slice(12, 21)).reshape(3, 3).tolist(),
+            bias_std=std[lay.mag_bias].tolist(),
+            matrix_std=std[lay.mag_M].reshape(3, 3).tolist(),
         ),
         frame=(
             "the accelerometer's axes: x along its x axis, y in its xy plane "
