@@ -260,9 +260,20 @@ class ThermalReport(_Open):
 
 
 class FitReport(_Open):
-    """What a fit says about itself: residuals, gates, what it left undetermined, notes."""
+    """What a fit says about itself: residuals, gates, what it left undetermined, notes.
+    Each method fills what it computes; the rest stays None (left out of the JSON)."""
 
     poses: int | None = None
+    mounts: int | None = None  # mounts the fit saw (full method)
+    mountings: list[str] | None = None  # how the sweeps' physical mountings were joined
+    chi2_per_dof: float | None = None  # full method
+    gyro_moves_used: int | None = None  # full method: the moves its gyroscope fit used
+    gyro_transitions_used: int | None = None  # ellipsoid: still-to-still turns used
+    gyro_gravity_residual_deg_rms: float | None = None  # ellipsoid: gravity's turn unmatched
+    gyro_determined: bool | None = None  # ellipsoid: could the data determine the gyroscope
+    acc_norm_residual_mg_rms_per_sample: float | None = None  # ellipsoid
+    acc_norm_residual_mg_rms_per_sample_diagonal_model: float | None = None  # ellipsoid
+    dip_deg: float | None = None  # ellipsoid: the field's dip below the horizon
     notes: list[str] = Field(default_factory=list)
     quality: dict[str, GateVerdict] | None = None
     observability: dict[str, SensorObservability] | None = None

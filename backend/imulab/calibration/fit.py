@@ -7,12 +7,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from functools import partial
-from typing import Any
 
 import numpy as np
 
 from imulab import __version__
-from imulab.calibration.contract import Calibration, NoiseModel
+from imulab.calibration.contract import Calibration, FitReport, NoiseModel
 from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.method_names import DEFAULT_METHOD, METHOD_NAMES
 from imulab.calibration.methods.ellipsoid import fit_ellipsoid
@@ -26,10 +25,10 @@ from imulab.data.sweep_csv import SweepData
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, load_rig_config
 
-Method = Callable[[SweepData, PoseStats, RigConfig], tuple[Calibration, dict[str, Any]]]
+Method = Callable[[SweepData, PoseStats, RigConfig], tuple[Calibration, FitReport]]
 
 
-def _seed(data: SweepData, stats: PoseStats, rig: RigConfig) -> tuple[Calibration, dict[str, Any]]:
+def _seed(data: SweepData, stats: PoseStats, rig: RigConfig) -> tuple[Calibration, FitReport]:
     return fit_seed(stats)
 
 
@@ -80,17 +79,17 @@ def fit(
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         # scipy's "residuals are not finite", a singular matrix: data no model can fit
         raise FitError(f"the {method} fit of {data.source} failed numerically: {exc}") from exc
-    if "quality" not in report:
-        report = {**report, **_gates_of(cal, data, report, rig)}
+    if report.quality is None:
+        report = _with_gates(report, cal, data, rig)
     if joined.notes:
-        report = {**report, "mountings": joined.notes}
+        report = report.model_copy(update={"mountings": joined.notes})
     extra = {
         **({"device": device} if device else {}),
         "method": method,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "software": f"imulab {__version__}",
         "sources": list(sources),
-        "report": report,
+        "report": report.model_dump(mode="json", exclude_none=True),
         **({"noise_model": noise_model.model_dump()} if noise_model is not None else {}),
     }
     return Calibration.model_validate({**cal.model_dump(), **extra})
@@ -118,20 +117,24 @@ def with_mountings(rig: RigConfig, nominal: dict[int, int]) -> RigConfig:
     return rig.model_copy(update={"mounts": mounts})
 
 
-def _gates_of(
-    cal: Calibration, data: SweepData, report: dict[str, Any], rig: RigConfig
-) -> dict[str, Any]:
+def _with_gates(report: FitReport, cal: Calibration, data: SweepData, rig: RigConfig) -> FitReport:
     """Residual figures and quality gates over the static poses, for the methods that do
     not compute their own (the gates are the same for every method)."""
     stats = pose_stats(data)
     acc = cal.accelerometer.apply(stats.acc_g, stats.temp_c)
     mag = cal.magnetometer.apply(stats.mag_uT, stats.temp_c) if data.has_magnetometer else None
-    field = report.get("field_magnitude_uT")
+    field = report.field_magnitude_uT
     if mag is not None and field is None:
         field = float(np.median(np.linalg.norm(mag, axis=1)))
     figures = residual_figures(acc, mag, field)
     gyro = gyro_moves(data, cal, rig.fit.joint_noise_deg, rig)
-    return {"residuals": figures, "quality": gates(figures, rig.gates, gyro)}
+    return FitReport.model_validate(
+        {
+            **report.model_dump(exclude_none=True),
+            "residuals": figures,
+            "quality": gates(figures, rig.gates, gyro),
+        }
+    )
 
 
 def _refuse_dead_channels(data: SweepData) -> None:

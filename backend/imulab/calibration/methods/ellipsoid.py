@@ -11,8 +11,6 @@ between them turn gravity (see gyro_gravity).
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import sqrtm
@@ -23,6 +21,7 @@ from imulab.calibration import priors
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
+    FitReport,
     GyroCalibration,
     SensorCalibration,
     uncalibrated_gyroscope,
@@ -157,7 +156,7 @@ def align_to_gravity(acc_cal: Arr, mag_cal: Arr) -> tuple[Arr, float]:
 
 def fit_ellipsoid(
     data: SweepData, stats: PoseStats, rig: RigConfig
-) -> tuple[Calibration, dict[str, Any]]:
+) -> tuple[Calibration, FitReport]:
     notes: list[str] = []
     pose_sigma_g = float(np.mean(stats.mean_sigma(stats.acc_noise_g)))
     b_a, T_a, b_a_std, T_a_std, full = fit_accelerometer(stats.acc_g, pose_sigma_g)
@@ -180,18 +179,18 @@ def fit_ellipsoid(
     static = data.pose >= 0
     acc_static = (data.acc_g[static] - b_a) @ T_a.T
     per_sample = 1000 * np.sqrt(np.mean((np.linalg.norm(acc_static, axis=1) - 1.0) ** 2))
-    report: dict[str, Any] = {
-        "poses": len(stats),
-        "accelerometer_norm_residual_mg_rms": float(
+    report = FitReport(
+        poses=len(stats),
+        accelerometer_norm_residual_mg_rms=float(
             1000
             * np.sqrt(np.mean((np.linalg.norm((stats.acc_g - b_a) @ T_a.T, axis=1) - 1.0) ** 2))
         ),
-        "acc_norm_residual_mg_rms_per_sample": float(per_sample),
-    }
+        acc_norm_residual_mg_rms_per_sample=float(per_sample),
+    )
     if full:  # what ignoring misalignment would cost, on the same intervals
         b_d, T_d, *_ = fit_accelerometer(stats.acc_g, pose_sigma_g, full=False)
         norm_d = np.linalg.norm((data.acc_g[static] - b_d) @ T_d.T, axis=1)
-        report["acc_norm_residual_mg_rms_per_sample_diagonal_model"] = float(
+        report.acc_norm_residual_mg_rms_per_sample_diagonal_model = float(
             1000 * np.sqrt(np.mean((norm_d - 1.0) ** 2))
         )
 
@@ -209,15 +208,9 @@ def fit_ellipsoid(
         R_acc_mag, dip = align_to_gravity((stats.acc_g - b_a) @ T_a.T, mag_cal_poses)
         M_m = R_acc_mag @ M_sym
         mag_all = np.linalg.norm((data.mag_uT - b_m) @ M_m.T, axis=1)
-        report.update(
-            {
-                "magnetometer_norm_residual_uT_rms": float(
-                    np.sqrt(np.mean((mag_all - field) ** 2))
-                ),
-                "field_magnitude_uT": field,
-                "dip_deg": dip,
-            }
-        )
+        report.magnetometer_norm_residual_uT_rms = float(np.sqrt(np.mean((mag_all - field) ** 2)))
+        report.field_magnitude_uT = field
+        report.dip_deg = dip
         magnetometer = SensorCalibration(
             unit="uT",
             bias=b_m.tolist(),
@@ -230,7 +223,7 @@ def fit_ellipsoid(
         magnetometer = SensorCalibration(
             unit="uT", bias=[0.0] * 3, matrix=np.eye(3).tolist(), fitted=False
         )
-    report["notes"] = notes
+    report.notes = notes
     cal = Calibration(
         accelerometer=SensorCalibration(
             unit="g",
@@ -250,7 +243,7 @@ DETERMINED_BELOW_PRIOR = 1.0  # a matrix element σ above the datasheet's spread
 
 
 def _gyroscope(
-    data: SweepData, stats: PoseStats, acc_cal: Arr, notes: list[str], report: dict[str, Any]
+    data: SweepData, stats: PoseStats, acc_cal: Arr, notes: list[str], report: FitReport
 ) -> GyroCalibration:
     """Bias from the still intervals; scale and misalignment from how the moves between
     them turn gravity, when there are enough tilting moves."""
@@ -267,15 +260,15 @@ def _gyroscope(
             "its scale and misalignment; bias only (turns about the vertical do not count)"
         )
     else:
-        report["gyro_transitions_used"] = gyro_fit.transitions
-        report["gyro_gravity_residual_deg_rms"] = gyro_fit.residual_deg
+        report.gyro_transitions_used = gyro_fit.transitions
+        report.gyro_gravity_residual_deg_rms = gyro_fit.residual_deg
         prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
         loose = gyro_fit.matrix_std > DETERMINED_BELOW_PRIOR * prior
         if loose.any():
             # moves that tilt about one or two axes only (a rig's q2, say) leave the rest of
             # the matrix to the solver's whim: say so rather than print it
             g_M, g_M_std = np.eye(3), None
-            report["gyro_determined"] = False
+            report.gyro_determined = False
             worst = float(gyro_fit.matrix_std.max())
             notes.append(
                 f"gyroscope not determined: its {int(loose.sum())} of 9 matrix elements the "
@@ -285,7 +278,7 @@ def _gyroscope(
             )
         else:
             g_M, g_M_std = gyro_fit.matrix, gyro_fit.matrix_std.tolist()
-            report["gyro_determined"] = True
+            report.gyro_determined = True
     return GyroCalibration(
         unit="deg/s",
         bias=g_b.tolist(),

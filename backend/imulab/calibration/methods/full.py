@@ -17,6 +17,7 @@ from imulab.calibration.acc_mag_fit import (
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
+    FitReport,
     GyroCalibration,
     NoiseModel,
     SensorCalibration,
@@ -40,7 +41,6 @@ from imulab.calibration.rig_report import (
     prior_conflict,
     rig_calibration,
     rig_words,
-    summary,
 )
 from imulab.calibration.thermal import (
     SIGNIFICANT,
@@ -177,7 +177,7 @@ def fit_full(
     rig: RigConfig,
     rig_prior: RigCalibration | None = None,
     noise_model: NoiseModel | None = None,
-) -> tuple[Calibration, dict[str, Any]]:
+) -> tuple[Calibration, FitReport]:
     """`rig_prior`: the rig's last calibration, its parameters' prior (else the config's);
     `noise_model`: the IMU's measured noise, the readings' weights (else the sweep's own
     within-pose scatter)."""
@@ -357,29 +357,28 @@ def fit_full(
             "joint_deg": rig.fit.joint_noise_deg,
         },
     )
-    report = {
-        "poses": len(stats),
-        "mounts": len(sol.rig.mount_ids),
-        "gyro_moves_used": gyro.moves_used if gyro is not None else 0,
-        "chi2_per_dof": sol.chi2_per_dof,
-        "residuals": figures,
-        "quality": gates(
-            figures,
-            rig.gates,
-            gyro_moves(data, cal, rig.fit.joint_noise_deg, rig, poses_of)
-            if gyro is not None
-            else None,
-        ),
-        "observability": observability,
-        "notes": notes,
-        # the figures the page and the CLI show for every method
-        "accelerometer_norm_residual_mg_rms": figures["acc_norm_residual_mg_rms"],
-        "magnetometer_norm_residual_uT_rms": figures["mag_fit_error_percent"] * field / 100,
-        "field_magnitude_uT": field,
-    }
-    if rig_cal is not None:
-        report["rig"] = summary(rig_cal)
-    thermal_report = _thermal_report(sol, gyro, stats, acc_cal)
-    if thermal_report is not None:
-        report["thermal"] = thermal_report
+    report = FitReport.model_validate(
+        {
+            "poses": len(stats),
+            "mounts": len(sol.rig.mount_ids),
+            "gyro_moves_used": gyro.moves_used if gyro is not None else 0,
+            "chi2_per_dof": sol.chi2_per_dof,
+            "residuals": figures,
+            "quality": gates(
+                figures,
+                rig.gates,
+                gyro_moves(data, cal, rig.fit.joint_noise_deg, rig, poses_of)
+                if gyro is not None
+                else None,
+            ),
+            "observability": observability,
+            "notes": notes,
+            # the figures the page and the CLI show for every method
+            "accelerometer_norm_residual_mg_rms": figures["acc_norm_residual_mg_rms"],
+            "magnetometer_norm_residual_uT_rms": figures["mag_fit_error_percent"] * field / 100,
+            "field_magnitude_uT": field,
+            "rig": rig_cal,
+            "thermal": _thermal_report(sol, gyro, stats, acc_cal),
+        }
+    )
     return cal, report

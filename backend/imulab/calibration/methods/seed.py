@@ -9,8 +9,6 @@ the mean reading, and the file says so. Gyroscope: bias only, the median of per-
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
@@ -18,6 +16,7 @@ from scipy.optimize import least_squares
 from imulab.calibration.contract import (
     NO_GYROSCOPE_NOTE,
     Calibration,
+    FitReport,
     GyroCalibration,
     SensorCalibration,
     uncalibrated_gyroscope,
@@ -87,7 +86,7 @@ def _diagonal_norm_fit(
     return b, s, b_std, s_std, float(target)
 
 
-def fit_seed(stats: PoseStats) -> tuple[Calibration, dict[str, Any]]:
+def fit_seed(stats: PoseStats) -> tuple[Calibration, FitReport]:
     """The seed calibration and a report (residuals, observability notes)."""
     notes: list[str] = []
     acc_excited = _excited_axes(stats.acc_g, "accelerometer")
@@ -118,17 +117,17 @@ def fit_seed(stats: PoseStats) -> tuple[Calibration, dict[str, Any]]:
 
     acc_cal = (stats.acc_g - a_b) * a_s
     mag_cal = (stats.mag_uT - m_b) * m_s
-    report = {
-        "poses": len(stats),
-        "accelerometer_norm_residual_mg_rms": float(
+    report = FitReport(
+        poses=len(stats),
+        accelerometer_norm_residual_mg_rms=float(
             1000 * np.sqrt(np.mean((np.linalg.norm(acc_cal, axis=1) - 1.0) ** 2))
         ),
-        "magnetometer_norm_residual_uT_rms": float(
+        magnetometer_norm_residual_uT_rms=float(
             np.sqrt(np.mean((np.linalg.norm(mag_cal, axis=1) - field) ** 2))
         ),
-        "field_magnitude_uT": field,
-        "notes": notes,
-    }
+        field_magnitude_uT=field,
+        notes=notes,
+    )
     cal = Calibration(
         accelerometer=SensorCalibration(
             unit="g",
