@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import tracemalloc
 import zipfile
 from collections.abc import Iterator
 from dataclasses import replace
@@ -399,3 +400,88 @@ def test_an_upload_that_is_no_bag_is_a_422_saying_so(client: TestClient) -> None
     answer = client.post("/api/runs/rosbag", content=b"t,mount,pose\n")
     assert answer.status_code == 422
     assert "not a ROS bag" in answer.json()["detail"]
+
+
+def static_capture(n: int, seed: int = 5) -> SweepData:
+    """n samples at 100 Hz held level: white noise on gravity, the field and the gyroscope
+    (no thermometer)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 100.0
+    acc = np.array([0.0, 0.0, 1.0]) + 1e-3 * rng.standard_normal((n, 3))
+    gyro = 0.05 * rng.standard_normal((n, 3))
+    mag = np.array([20.0, 0.0, -40.0]) + 0.2 * rng.standard_normal((n, 3))
+    return SweepData.without_rig(t, np.zeros(n, dtype=np.int64), acc, gyro, "sim", mag)
+
+
+def small_chunks(monkeypatch: pytest.MonkeyPatch) -> int:
+    """The import's chunks, spool buffers and in-memory sorts made small, so a bag of a few
+    thousand samples crosses many chunk borders."""
+    from imulab.interop import rosbag_spool, rosbag_still, rosbag_stream
+
+    monkeypatch.setattr(rosbag_stream, "CHUNK", 256)
+    monkeypatch.setattr(rosbag_spool, "FLUSH", 100)
+    monkeypatch.setattr(rosbag_still, "COLLECT", 64)
+    return 256
+
+
+def test_chunk_borders_change_nothing(
+    monkeypatch: pytest.MonkeyPatch, handheld_csv: Path, tmp_path: Path
+) -> None:
+    # the hand-held sweep (6 150 samples, 14 still intervals), its field on every third
+    # sample 2 ms late, read whole and in 256-sample chunks: the same rows, poses and
+    # magnetometer matching included
+    csv = read_sweep_csv(handheld_csv)
+    source = write_bag(csv, tmp_path, "mcap", mag_every=3, mag_delay_ns=2_000_000)
+    whole = read_rosbag(source)
+    chunk = small_chunks(monkeypatch)
+    chunked = read_rosbag(source)
+    assert len(csv) > 20 * chunk and chunked.notes == whole.notes
+    np.testing.assert_array_equal(chunked.data.pose, whole.data.pose)
+    assert len(set(whole.data.pose[whole.data.pose >= 0])) == 14
+    for column in ("t", "acc_g", "gyro_dps", "mag_uT", "temp_c"):
+        np.testing.assert_array_equal(getattr(chunked.data, column), getattr(whole.data, column))
+
+
+def test_the_bounded_order_statistic_is_numpys_percentile(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from imulab.interop import rosbag_still
+
+    monkeypatch.setattr(rosbag_still, "COLLECT", 16)
+    rng = np.random.default_rng(7)
+    values = np.concatenate([rng.lognormal(size=5000), np.full(300, 2.5), [0.0, 1e9]])
+    rng.shuffle(values)
+
+    def chunks() -> Iterator[np.ndarray]:
+        return iter(np.array_split(values, 13))
+
+    for q in (0.0, 5.0, 50.0, 99.9, 100.0):
+        got = rosbag_still.percentile(chunks, len(values), q)
+        assert got == pytest.approx(np.percentile(values, q), rel=1e-12, abs=0), q
+
+
+def traced_peak(bag: Path, out: Path) -> int:
+    """The bytes the import allocates at its peak above what was allocated before it."""
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        assert main(["import", "rosbag", str(bag), "--out", str(out)]) == 0
+        return tracemalloc.get_traced_memory()[1] - before
+    finally:
+        tracemalloc.stop()
+
+
+def test_the_import_streams_its_memory_does_not_grow_with_the_bag(
+    monkeypatch: pytest.MonkeyPatch, short: SweepData, tmp_path: Path
+) -> None:
+    # sqlite3: rosbags reads it in flat memory (its mcap reader holds a storage chunk, up to
+    # ~6 MB, its ROS 1 reader an index entry a message: either would hide ours)
+    small_chunks(monkeypatch)
+    n = 2000  # ~8 of the import's chunks; the old import held ~1 kB a sample, 6 MB for 3n
+    bags = {k: write_bag(static_capture(k * n), tmp_path / f"x{k}", "sqlite3") for k in (1, 4)}
+    warm = write_bag(short, tmp_path / "warm", "mcap")
+    assert main(["import", "rosbag", str(warm), "--out", str(tmp_path / "warm.csv")]) == 0
+    peaks = {k: traced_peak(bag, tmp_path / f"x{k}.csv") for k, bag in bags.items()}
+    assert len(read_sweep_csv(tmp_path / "x4.csv")) == 4 * n
+    # flat: three times the samples cost under 40 bytes a sample more at the peak
+    assert peaks[4] - peaks[1] < 40 * 3 * n, peaks

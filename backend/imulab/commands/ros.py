@@ -7,17 +7,14 @@ import logging
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
-
 from imulab.acquisition.sweep_csv import Row, SweepData, read_sweep_csv, write_sweep_csv
 from imulab.calibration.contract import load_calibration
 from imulab.commands.calibration import cmd_import
 from imulab.interop.mcap_export import write_run_mcap_file
-from imulab.interop.rosbag import RosbagError, read_rosbag
+from imulab.interop.rosbag import RosbagError, stream_rosbag
 from imulab.rig.config import load_rig_config
 
 log = logging.getLogger("imulab")
-CHUNK_ROWS = 50_000
 
 
 def cmd_import_any(args: argparse.Namespace) -> int:
@@ -32,28 +29,40 @@ def cmd_import_any(args: argparse.Namespace) -> int:
 def import_rosbag(
     bag: str, imu: str | None, mag: str | None, temp: str | None, out: str | Path
 ) -> int:
-    def progress(done: int, total: int) -> None:
-        log.info("reading %s: %3.0f %% (%d of %d messages)", bag, 100 * done / total, done, total)
+    """The bag to a sweep CSV, streamed: the rows are written as they come, to OUT.partial
+    renamed to OUT at the end (a failure leaves nothing under OUT)."""
 
-    imported = read_rosbag(bag, imu, mag, temp, progress)
-    for topic in imported.topics.available:
-        log.info("topic %s", topic.words())
-    for note in imported.notes:
-        log.info("%s", note)
-    data = imported.data
-    n = write_sweep_csv(out, chunked_rows(data))
-    poses = len({int(p) for p in np.unique(data.pose) if p >= 0})
-    log.info("%d rows, %d still intervals written to %s", n, poses, out)
+    said = -1
+
+    def progress(done: int, total: int) -> None:  # every 10 % of the messages
+        nonlocal said
+        if done * 10 // total > said:
+            said = done * 10 // total
+            log.info(
+                "reading %s: %3.0f %% (%d of %d messages)", bag, 100 * done / total, done, total
+            )
+
+    with stream_rosbag(bag, imu, mag, temp, progress) as imported:
+        for topic in imported.topics.available:
+            log.info("topic %s", topic.words())
+        for note in imported.notes:
+            log.info("%s", note)
+        n = write_sweep_csv(out, _rows(imported.chunks(), imported.rows, str(out)))
+    log.info("%d rows, %d still intervals written to %s", n, imported.poses, out)
     return 0
 
 
-def chunked_rows(data: SweepData, chunk: int = CHUNK_ROWS) -> Iterator[Row]:
-    """The sweep's rows, built a chunk at a time (a multi-hour capture never exists as one
-    list of Python tuples)."""
-    for start in range(0, len(data), chunk):
-        keep = np.zeros(len(data), dtype=bool)
-        keep[start : start + chunk] = True
-        yield from data.select(keep).rows()
+def _rows(chunks: Iterator[SweepData], total: int, out: str) -> Iterator[Row]:
+    """The chunks' rows, the progress said every 10 %."""
+    written, said = 0, 0
+    for chunk in chunks:
+        yield from chunk.rows()
+        written += len(chunk)
+        if written * 10 // max(total, 1) > said or written == total:
+            said = written * 10 // max(total, 1)
+            log.info(
+                "writing %s: %3.0f %% (%d of %d rows)", out, 100 * written / total, written, total
+            )
 
 
 def cmd_mcap(args: argparse.Namespace) -> int:

@@ -8,18 +8,21 @@ instead, and the notes say so. The magnetometer and the thermometer are interpol
 IMU's sample times. The still intervals become poses (`static_detection.label_poses`, as the
 imu_tk import does); joint columns stay empty.
 
-The bag is streamed: each message is decoded, reduced to its few numbers (compact float64
-columns) and dropped; rosbags' reading stays flat. What grows is the capture itself, about
-0.6 kB a sample at the peak (the columns, the still-interval detection's windows and the
-SweepData): a 20 min, 100 Hz bag (65 MB) peaks at 230 MB, a 2 min one at 165 MB.
+The bag is streamed, so memory stays flat however long it is: it is read once, each message
+decoded, reduced to its few numbers and appended to its topic's spool file on disk
+(`rosbag_spool`); the clock, the matching and the still intervals are then found from the
+spools a chunk at a time (`rosbag_stream`, `rosbag_still`), and the rows come out a chunk at a
+time (`stream_rosbag`). The spools take about 220 bytes of temporary disk a sample (IMU, magnetometer and
+thermometer at the same rate).
 """
 
 from __future__ import annotations
 
-import array
 import math
+import tempfile
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from contextlib import contextmanager
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -31,15 +34,24 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
 from imulab.acquisition.sweep_csv import SweepCsvError, SweepData
-from imulab.calibration.static_detection import label_poses
 from imulab.interop.rosbag_names import NO_TOPIC
-from imulab.interop.units import G_MPS2, uniform_times
+from imulab.interop.rosbag_spool import Spool
+from imulab.interop.rosbag_stream import (
+    TESLA_TO_UT,
+    Clock,
+    Finished,
+    finish_samples,
+    median_norm,
+    pose_runs,
+    slack_s,
+    sweep_chunks,
+    uniform_grid,
+)
 
 Arr = NDArray[np.float64]
 IMU_TYPE = "sensor_msgs/msg/Imu"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 TEMP_TYPE = "sensor_msgs/msg/Temperature"
-TESLA_TO_UT = 1e6
 MAX_FIELD_UT = 1000.0  # 20× Earth's field: beyond it the values are in another unit
 # What can go wrong inside a damaged bag: rosbags' own errors, and those its storages raise
 # before rosbags wraps them (a cut-off sqlite page, an mcap record past the end).
@@ -156,30 +168,6 @@ def _choose(
     return None
 
 
-class _Stream:
-    """One topic's samples as compact columns: header and bag times (ns) and values."""
-
-    def __init__(self, width: int) -> None:
-        self.stamp_ns = array.array("q")
-        self.bag_ns = array.array("q")
-        self.values = [array.array("d") for _ in range(width)]
-
-    def add(self, stamp_ns: int, bag_ns: int, *values: float) -> None:
-        self.stamp_ns.append(stamp_ns)
-        self.bag_ns.append(bag_ns)
-        for column, value in zip(self.values, values, strict=True):
-            column.append(value)
-
-    def __len__(self) -> int:
-        return len(self.stamp_ns)
-
-    def times(self, header: bool) -> NDArray[np.int64]:
-        return np.frombuffer(self.stamp_ns if header else self.bag_ns, dtype=np.int64)
-
-    def table(self) -> Arr:
-        return np.column_stack([np.frombuffer(c, dtype=np.float64) for c in self.values])
-
-
 def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
@@ -195,6 +183,65 @@ def _messages(
         raise RosbagError(f"{bag} is truncated or damaged: {exc}") from None
 
 
+@dataclass(frozen=True)
+class StreamedBag:
+    """An imported bag whose rows are read a chunk at a time (`chunks()`, while the
+    `stream_rosbag` block is open): the topics taken, the notes, the row and pose counts."""
+
+    topics: Topics
+    notes: list[str]
+    rows: int
+    poses: int
+    _done: Finished
+    _runs: list[tuple[int, int]]
+    _source: str
+
+    def chunks(self) -> Iterator[SweepData]:
+        """The sweep in order, CHUNK rows at a time (poses numbered over the whole bag)."""
+        return sweep_chunks(self._done, self._runs, self._source, self.topics.mag is not None)
+
+
+@contextmanager
+def stream_rosbag(
+    path: str | Path,
+    imu_topic: str | None = None,
+    mag_topic: str | None = None,
+    temp_topic: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[StreamedBag]:
+    """The bag's IMU (and magnetometer, thermometer) as a sweep without a rig, in bounded
+    memory: the bag is read once into spool files in a temporary folder, which the rows are
+    then read from. A topic not named is taken when it is the only one of its type.
+    `progress(read, total)` is called every ~1 % of the messages read."""
+    bag = bag_paths(path)
+    with tempfile.TemporaryDirectory(prefix="imulab-bag-") as folder:
+        spools = {
+            name: Spool(Path(folder) / f"{name}.rec", width)
+            for name, width in (("imu", 7), ("mag", 3), ("temp", 1))
+        }
+        try:
+            with AnyReader([bag]) as reader:
+                topics = list_topics(reader)
+                chosen = Topics(
+                    imu=_choose(topics, IMU_TYPE, imu_topic, "IMU", "--imu-topic", bag) or "",
+                    mag=_choose(topics, MAG_TYPE, mag_topic, "magnetometer", "--mag-topic", bag),
+                    temp=_choose(topics, TEMP_TYPE, temp_topic, "temperature", "--temp-topic", bag),
+                    available=topics,
+                )
+                _spool(reader, chosen, bag, spools, progress)
+        except BAG_ERRORS as exc:
+            raise RosbagError(
+                f"{bag} cannot be read as a ROS bag (truncated or damaged?): {exc}"
+            ) from None
+        finally:
+            for spool in spools.values():
+                spool.close()
+        notes: list[str] = []
+        done = _finish(spools, chosen, str(path), Path(folder) / "samples.rec", notes)
+        runs = pose_runs(done)
+        yield StreamedBag(chosen, notes, done.count, len(runs), done, runs, str(path))
+
+
 def read_rosbag(
     path: str | Path,
     imu_topic: str | None = None,
@@ -202,138 +249,107 @@ def read_rosbag(
     temp_topic: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> ImportedBag:
-    """The bag's IMU (and magnetometer, thermometer) as a sweep without a rig; a topic not
-    named is taken when it is the only one of its type. `progress(read, total)` is called
-    every ~10 % of the messages."""
-    bag = bag_paths(path)
-    try:
-        with AnyReader([bag]) as reader:
-            topics = list_topics(reader)
-            chosen = Topics(
-                imu=_choose(topics, IMU_TYPE, imu_topic, "IMU", "--imu-topic", bag) or "",
-                mag=_choose(topics, MAG_TYPE, mag_topic, "magnetometer", "--mag-topic", bag),
-                temp=_choose(topics, TEMP_TYPE, temp_topic, "temperature", "--temp-topic", bag),
-                available=topics,
-            )
-            streams = _read_streams(reader, chosen, bag, progress)
-    except BAG_ERRORS as exc:
-        raise RosbagError(
-            f"{bag} cannot be read as a ROS bag (truncated or damaged?): {exc}"
-        ) from None
-    return _to_sweep(streams, chosen, str(path))
+    """The bag as one SweepData in memory (for a bag that fits; `stream_rosbag` for one
+    that need not)."""
+    with stream_rosbag(path, imu_topic, mag_topic, temp_topic, progress) as streamed:
+        parts = list(streamed.chunks())
+    joined = {
+        f.name: np.concatenate([getattr(p, f.name) for p in parts])
+        for f in fields(SweepData)
+        if isinstance(getattr(parts[0], f.name), np.ndarray)
+    }
+    data = SweepData(**joined, source=str(path))
+    return ImportedBag(data, streamed.topics, streamed.notes)
 
 
-def _read_streams(
+def _spool(
     reader: AnyReader,
     chosen: Topics,
     bag: Path,
+    spools: dict[str, Spool],
     progress: Callable[[int, int], None] | None,
-) -> dict[str, _Stream]:
+) -> None:
+    """Every chosen message decoded once and appended, as its few numbers, to its spool."""
     names = [n for n in (chosen.imu, chosen.mag, chosen.temp) if n]
     connections = [c for c in reader.connections if c.topic in names]
     total = sum(t.count for t in chosen.available if t.name in names)
-    step = max(total // 10, 1)
-    imu, mag, temp = _Stream(7), _Stream(3), _Stream(1)
+    step = max(total // 100, 1)
+    imu, mag, temp = spools["imu"], spools["mag"], spools["temp"]
     for n, (topic, bag_ns, msg) in enumerate(_messages(reader, connections, bag), start=1):
         if topic == chosen.imu:
             a, w = msg.linear_acceleration, msg.angular_velocity
             no_gyro = float(msg.angular_velocity_covariance[0] == -1.0)
-            imu.add(_stamp_ns(msg), bag_ns, a.x, a.y, a.z, w.x, w.y, w.z, no_gyro)
+            imu.add(_stamp_ns(msg), bag_ns, (a.x, a.y, a.z, w.x, w.y, w.z, no_gyro))
         elif topic == chosen.mag:
             f = msg.magnetic_field
-            mag.add(_stamp_ns(msg), bag_ns, f.x, f.y, f.z)
+            mag.add(_stamp_ns(msg), bag_ns, (f.x, f.y, f.z))
         else:
-            temp.add(_stamp_ns(msg), bag_ns, msg.temperature)
+            temp.add(_stamp_ns(msg), bag_ns, (msg.temperature,))
         if progress is not None and (n % step == 0 or n == total):
             progress(n, total)
     if len(imu) < 2:
         raise RosbagError(f"{bag}: {chosen.imu} holds {len(imu)} message(s); a capture needs more")
-    return {"imu": imu, "mag": mag, "temp": temp}
 
 
-def _header_stamps_usable(stream: _Stream, strictly: bool) -> str | None:
-    """None when the header stamps can time the samples, else why not (in words)."""
-    stamps = stream.times(header=True)
-    if not stamps.any():
-        return "zero"
-    steps = np.diff(stamps)
-    bad = int(np.sum(steps <= 0)) if strictly else int(np.sum(steps < 0))
-    return f"repeated or going back {bad} time(s)" if bad else None
-
-
-def _to_sweep(streams: dict[str, _Stream], chosen: Topics, source: str) -> ImportedBag:
-    imu, mag, temp = streams["imu"], streams["mag"], streams["temp"]
-    notes = [f"IMU from {chosen.imu} ({len(imu)} samples)"]
-    problems = {chosen.imu: _header_stamps_usable(imu, strictly=True)}
-    for stream, name in ((mag, chosen.mag), (temp, chosen.temp)):
-        if name and len(stream):
-            problems[name] = _header_stamps_usable(stream, strictly=False)
+def _finish(
+    spools: dict[str, Spool], chosen: Topics, source: str, path: Path, notes: list[str]
+) -> Finished:
+    """The clock chosen, the other topics checked and matched: the finished samples."""
+    imu = spools["imu"]
+    notes.append(f"IMU from {chosen.imu} ({len(imu)} samples)")
+    others = {k: spools[k] for k, name in (("mag", chosen.mag), ("temp", chosen.temp)) if name}
+    for key, spool in others.items():
+        if len(spool) == 0:
+            raise RosbagError(f"{source}: {getattr(chosen, key)} holds no messages")
+    problems = {chosen.imu: imu.header.problem(strictly=True)}
+    for key, spool in others.items():
+        problems[getattr(chosen, key)] = spool.header.problem(strictly=False)
     bad = {name: why for name, why in problems.items() if why is not None}
-    header = not bad
     if bad:
         said = "; ".join(f"{name}'s are {why}" for name, why in bad.items())
         notes.append(f"header stamps not used ({said}): timed by the bag's receive times")
     else:
         notes.append("timed by the messages' header stamps")
-    t_ns = imu.times(header)
-    t_raw = (t_ns - t_ns[0]).astype(np.float64) / 1e9
-    t, timing = uniform_times(t_raw)
+    stats = imu.stats(header=not bad)
+    try:
+        grid, timing = uniform_grid(stats)
+    except ValueError as exc:
+        raise RosbagError(f"{source}: {exc}") from None
     notes += [timing] if timing else []
-    values = imu.table()
-    acc_g = values[:, 0:3] / G_MPS2
-    gyro_dps = np.degrees(values[:, 3:6])
-    if values[:, 6].all():
-        gyro_dps = np.full_like(gyro_dps, np.nan)
+    clock = Clock(header=not bad, first_ns=stats.first, grid=grid)
+    if "mag" in others:
+        _check_field(others["mag"], chosen.mag or "")
+    slack = slack_s(imu, clock) if others else 0.0
+    spans = {}
+    for key, spool in others.items():
+        times = spool.stats(clock.header)
+        spans[key] = (
+            (times.first - clock.first_ns) / 1e9 - slack,
+            (times.last - clock.first_ns) / 1e9 + slack,
+        )
+    done, dropped = finish_samples(imu, others, clock, spans, path)
+    words = {"mag": "magnetometer", "temp": "thermometer"}
+    for key, n in dropped.items():
+        topic = getattr(chosen, key)
+        if n == len(imu):
+            raise RosbagError(
+                f"{topic}: the {words[key]}'s samples do not overlap the IMU's in time"
+            )
+        if n:
+            notes.append(f"{n} IMU samples outside {topic}'s span dropped")
+    if not done.gyro:
         notes.append("the IMU reports no angular velocity (covariance −1): gyroscope empty")
-    keep = np.ones(len(t), dtype=bool)
-    mag_uT = None
-    if chosen.mag:
-        field = _field_uT(mag, chosen.mag, source)
-        mag_s = (mag.times(header) - t_ns[0]).astype(np.float64) / 1e9
-        keep &= _within(t_raw, mag_s, chosen.mag, "magnetometer", notes)
-        mag_uT = np.column_stack([np.interp(t_raw, mag_s, field[:, i]) for i in range(3)])
-        notes.append(f"magnetometer from {chosen.mag} ({len(mag)} samples, matched by time)")
-    temp_c = np.full(len(t), np.nan)
-    if chosen.temp:
-        temp_s = (temp.times(header) - t_ns[0]).astype(np.float64) / 1e9
-        if len(temp) == 0:
-            raise RosbagError(f"{source}: {chosen.temp} holds no messages")
-        keep &= _within(t_raw, temp_s, chosen.temp, "thermometer", notes)
-        temp_c = np.interp(t_raw, temp_s, temp.table()[:, 0])
-        notes.append(f"temperature from {chosen.temp} ({len(temp)} samples, matched by time)")
-    pose = label_poses(t, acc_g, gyro_dps if np.isfinite(gyro_dps).all() else None)
-    data = SweepData.without_rig(t, pose, acc_g, gyro_dps, source, mag_uT)
-    data = replace(data, temp_c=temp_c)
-    if not keep.all():
-        data = data.select(keep)
-        data = replace(data, pose=label_poses(data.t, data.acc_g, _gyro_or_none(data.gyro_dps)))
-    return ImportedBag(data, chosen, notes)
+    for key, what in (("mag", "magnetometer"), ("temp", "temperature")):
+        if key in others:
+            topic, n = getattr(chosen, key), len(others[key])
+            notes.append(f"{what} from {topic} ({n} samples, matched by time)")
+    return done
 
 
-def _gyro_or_none(gyro_dps: Arr) -> Arr | None:
-    return gyro_dps if np.isfinite(gyro_dps).all() else None
-
-
-def _within(t: Arr, other_s: Arr, topic: str, what: str, notes: list[str]) -> NDArray[np.bool_]:
-    """The IMU samples inside another topic's span (a sample's period of slack at each end)."""
-    if len(other_s) == 0:
-        raise RosbagError(f"{topic} holds no messages")
-    slack = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    inside = (t >= other_s[0] - slack) & (t <= other_s[-1] + slack)
-    if not inside.any():
-        raise RosbagError(f"{topic}: the {what}'s samples do not overlap the IMU's in time")
-    if not inside.all():
-        notes.append(f"{int(np.sum(~inside))} IMU samples outside {topic}'s span dropped")
-    return inside
-
-
-def _field_uT(mag: _Stream, topic: str, source: str) -> Arr:
-    """The field in µT; a field whose norm is no Earth field in tesla is refused (gauss,
-    milligauss or µT written where ROS wants tesla)."""
-    if len(mag) == 0:
-        raise RosbagError(f"{source}: {topic} holds no messages")
-    field = mag.table() * TESLA_TO_UT
-    norm = float(np.median(np.linalg.norm(field, axis=1)))
+def _check_field(mag: Spool, topic: str) -> None:
+    """A field whose median norm is no Earth field in tesla is refused (gauss, milligauss
+    or µT written where ROS wants tesla)."""
+    norm = median_norm(mag, TESLA_TO_UT)
     if not math.isfinite(norm) or norm > MAX_FIELD_UT:
         tesla = norm / TESLA_TO_UT
         guess = (
@@ -349,4 +365,3 @@ def _field_uT(mag: _Stream, topic: str, source: str) -> Arr:
             f"{topic}: the magnetic field's median norm is {tesla:.4g} T, not an Earth field "
             f"(25–65 µT): it looks written in {guess}; sensor_msgs/MagneticField is in tesla"
         )
-    return field

@@ -1,0 +1,144 @@
+"""`imulab import rosbag`'s peak memory against the bag's length (issue 28: flat on a
+multi-hour bag).
+
+A simulated static capture (the IMU held level, its error model drawn, a warming part) is
+written with rosbags' writer as a ROS 2 bag (mcap by default) of sensor_msgs/Imu,
+MagneticField and Temperature, at 1×, 4× and 16× a base length; each is imported by
+`imulab import rosbag` in a fresh process, and that process's peak RSS is printed with the
+growth per sample over the 1× bag's. Flat: the growth per sample is near zero.
+
+Figures, not pass/fail: a shared machine's RSS varies by a few MB between runs.
+
+    python bench/bench_rosbag_memory.py [--base 10000] [--kind mcap|sqlite3|ros1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag1 import Writer as Ros1Writer
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Ros2Writer
+from rosbags.typesys import Stores, get_typestore
+
+from imulab.devices.sim.error_model import ImuErrorModel
+from imulab.devices.sim.handheld import handheld_capture
+from imulab.interop.units import G_MPS2
+
+EPOCH_NS = 1_734_000_000 * 10**9
+RATE_HZ = 100.0
+CHUNK_S = 600.0  # the capture is simulated and written ten minutes at a time
+
+CHILD = """
+import resource, sys, logging
+from imulab.cli import main
+rc = main(["import", "rosbag", sys.argv[1], "--out", sys.argv[2]])
+print(rc, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def write_static_bag(path: Path, samples: int, kind: str, seed: int = 28) -> Path:
+    """`samples` IMU samples at 100 Hz held still, with the magnetometer and thermometer on
+    every sample; returns what `imulab import rosbag` takes."""
+    ts = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
+    T, H = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
+    V, Q = ts.types["geometry_msgs/msg/Vector3"], ts.types["geometry_msgs/msg/Quaternion"]
+    Imu, Mag = ts.types["sensor_msgs/msg/Imu"], ts.types["sensor_msgs/msg/MagneticField"]
+    Temp = ts.types["sensor_msgs/msg/Temperature"]
+    rng = np.random.default_rng(seed)
+    model = ImuErrorModel.draw(rng)
+    writer: Any
+    if kind == "ros1":
+        writer = Ros1Writer(path.with_suffix(".bag"))
+    else:
+        plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
+        writer = Ros2Writer(path, version=9, storage_plugin=plugin)
+
+    def header(ns: int) -> Any:
+        sec, nanosec = divmod(ns, 10**9)
+        if kind == "ros1":
+            return H(seq=0, stamp=T(sec=sec, nanosec=nanosec), frame_id="imu_link")
+        return H(T(sec=sec, nanosec=nanosec), "imu_link")
+
+    def serialize(msg: Any) -> bytes:
+        if kind == "ros1":
+            return bytes(ts.serialize_ros1(msg, msg.__msgtype__))
+        return bytes(ts.serialize_cdr(msg, msg.__msgtype__))
+
+    cov, no_orientation = np.zeros(9), np.array([-1.0, *np.zeros(8)])
+    quat = Q(x=0.0, y=0.0, z=0.0, w=1.0)
+    with writer:
+        imu = writer.add_connection("/imu/data_raw", Imu.__msgtype__, typestore=ts)
+        mag = writer.add_connection("/imu/mag", Mag.__msgtype__, typestore=ts)
+        temp = writer.add_connection("/imu/temperature", Temp.__msgtype__, typestore=ts)
+        done = 0
+        while done < samples:
+            n = min(samples - done, int(CHUNK_S * RATE_HZ))
+            cap = handheld_capture(model, rng, shots=1, hold_s=n / RATE_HZ, rate_hz=RATE_HZ)
+            acc, gyro = cap.acc_g * G_MPS2, np.radians(cap.gyro_dps)
+            field = cap.mag_uT * 1e-6
+            for i in range(min(n, len(cap.t))):
+                k = done + i
+                ns = EPOCH_NS + round(k * 1e9 / RATE_HZ)
+                msg = Imu(header(ns), quat, no_orientation, V(*gyro[i]), cov, V(*acc[i]), cov)
+                writer.write(imu, ns, serialize(msg))
+                writer.write(mag, ns, serialize(Mag(header(ns), V(*field[i]), cov)))
+                celsius = 25.0 + 5.0 * k / samples
+                writer.write(temp, ns, serialize(Temp(header(ns), celsius, 0.0)))
+            done += n
+    if kind == "ros1":
+        return path.with_suffix(".bag")
+    return path
+
+
+def peak_rss_of_import(bag: Path, out: Path) -> tuple[float, float]:
+    """(peak RSS in MB, seconds) of `imulab import rosbag BAG` in a fresh process."""
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-c", CHILD, str(bag), str(out)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    rc, kb = done.stdout.split()
+    if rc != "0":
+        raise SystemExit(f"import failed: {done.stderr}")
+    return int(kb) / 1024, time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--base", type=int, default=10_000, help="1× bag's IMU samples")
+    parser.add_argument("--kind", choices=["mcap", "sqlite3", "ros1"], default="mcap")
+    parser.add_argument("--multiples", default="1,4,16")
+    args = parser.parse_args()
+    multiples = [int(m) for m in args.multiples.split(",")]
+    print(f"{args.kind} bags, 100 Hz, IMU + magnetometer + thermometer on every sample")
+    print(f"{'×':>3} {'samples':>8} {'bag MB':>7} {'peak RSS MB':>11} {'s':>6} {'B/sample':>9}")
+    with tempfile.TemporaryDirectory() as folder:
+        first: tuple[int, float] | None = None
+        for m in multiples:
+            samples = m * args.base
+            bag = write_static_bag(Path(folder) / f"static-{m}", samples, args.kind)
+            size = sum(f.stat().st_size for f in ([bag] if bag.is_file() else bag.iterdir()))
+            rss, seconds = peak_rss_of_import(bag, Path(folder) / f"static-{m}.csv")
+            first = first or (samples, rss)
+            growth = (
+                ""
+                if samples == first[0]
+                else f"{(rss - first[1]) * 2**20 / (samples - first[0]):9.0f}"
+            )
+            print(f"{m:>3} {samples:>8} {size / 1e6:7.1f} {rss:11.1f} {seconds:6.1f} {growth}")
+            for f in [bag] if bag.is_file() else list(bag.iterdir()):
+                f.unlink()
+
+
+if __name__ == "__main__":
+    main()
