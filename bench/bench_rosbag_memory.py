@@ -39,7 +39,7 @@ CHUNK_S = 600.0  # the capture is simulated and written ten minutes at a time
 CHILD = """
 import resource, sys, logging
 from imulab.cli import main
-rc = main(["import", "rosbag", sys.argv[1], "--out", sys.argv[2]])
+rc = main(sys.argv[1:])
 print(rc, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
@@ -98,19 +98,26 @@ def write_static_bag(path: Path, samples: int, kind: str, seed: int = 28) -> Pat
     return path
 
 
-def peak_rss_of_import(bag: Path, out: Path) -> tuple[float, float]:
-    """(peak RSS in MB, seconds) of `imulab import rosbag BAG` in a fresh process."""
+def peak_rss(args: list[str]) -> tuple[float, float]:
+    """(peak RSS in MB, seconds) of `imulab ARGS…` in a fresh process."""
     start = time.perf_counter()
     done = subprocess.run(
-        [sys.executable, "-c", CHILD, str(bag), str(out)],
+        [sys.executable, "-c", CHILD, *args],
         capture_output=True,
         text=True,
         check=True,
     )
     rc, kb = done.stdout.split()
     if rc != "0":
-        raise SystemExit(f"import failed: {done.stderr}")
+        raise SystemExit(f"imulab {' '.join(args)} failed: {done.stderr}")
     return int(kb) / 1024, time.perf_counter() - start
+
+
+def per_sample(rss_mb: float, first_mb: float, samples: int, first: int) -> str:
+    """The growth over the 1× bag's, in bytes per extra sample."""
+    if samples == first:
+        return f"{'':>9}"
+    return f"{(rss_mb - first_mb) * 2**20 / (samples - first):9.0f}"
 
 
 def main() -> None:
@@ -118,24 +125,28 @@ def main() -> None:
     parser.add_argument("--base", type=int, default=10_000, help="1× bag's IMU samples")
     parser.add_argument("--kind", choices=["mcap", "sqlite3", "ros1"], default="mcap")
     parser.add_argument("--multiples", default="1,4,16")
+    parser.add_argument("--noise", action="store_true", help="and `imulab noise` on each CSV")
     args = parser.parse_args()
     multiples = [int(m) for m in args.multiples.split(",")]
     print(f"{args.kind} bags, 100 Hz, IMU + magnetometer + thermometer on every sample")
-    print(f"{'×':>3} {'samples':>8} {'bag MB':>7} {'peak RSS MB':>11} {'s':>6} {'B/sample':>9}")
+    head = f"{'×':>3} {'samples':>8} {'bag MB':>7} {'peak RSS MB':>11} {'s':>6} {'B/sample':>9}"
+    print(head + ("  noise: peak RSS MB, B/sample" if args.noise else ""))
     with tempfile.TemporaryDirectory() as folder:
-        first: tuple[int, float] | None = None
+        first: tuple[int, float, float] | None = None
         for m in multiples:
             samples = m * args.base
             bag = write_static_bag(Path(folder) / f"static-{m}", samples, args.kind)
             size = sum(f.stat().st_size for f in ([bag] if bag.is_file() else bag.iterdir()))
-            rss, seconds = peak_rss_of_import(bag, Path(folder) / f"static-{m}.csv")
-            first = first or (samples, rss)
-            growth = (
-                ""
-                if samples == first[0]
-                else f"{(rss - first[1]) * 2**20 / (samples - first[0]):9.0f}"
-            )
-            print(f"{m:>3} {samples:>8} {size / 1e6:7.1f} {rss:11.1f} {seconds:6.1f} {growth}")
+            csv = Path(folder) / f"static-{m}.csv"
+            rss, seconds = peak_rss(["import", "rosbag", str(bag), "--out", str(csv)])
+            noise_rss = peak_rss(["noise", str(csv)])[0] if args.noise else 0.0
+            first = first or (samples, rss, noise_rss)
+            line = f"{m:>3} {samples:>8} {size / 1e6:7.1f} {rss:11.1f} {seconds:6.1f} "
+            line += per_sample(rss, first[1], samples, first[0])
+            if args.noise:
+                line += f"  {noise_rss:11.1f} {per_sample(noise_rss, first[2], samples, first[0])}"
+            print(line, flush=True)
+            csv.unlink()
             for f in [bag] if bag.is_file() else list(bag.iterdir()):
                 f.unlink()
 

@@ -12,8 +12,9 @@ The bag is streamed, so memory stays flat however long it is: it is read once, e
 decoded, reduced to its few numbers and appended to its topic's spool file on disk
 (`rosbag_spool`); the clock, the matching and the still intervals are then found from the
 spools a chunk at a time (`rosbag_stream`, `rosbag_still`), and the rows come out a chunk at a
-time (`stream_rosbag`). The spools take about 220 bytes of temporary disk a sample (IMU, magnetometer and
-thermometer at the same rate).
+time (`stream_rosbag`). The spools take about 220 bytes of temporary disk a sample (IMU,
+magnetometer and thermometer at one rate). Flat for ROS 2 bags (sqlite3, mcap: rosbags holds
+one storage chunk); rosbags' ROS 1 reader holds an index entry per message (~150 B) from open.
 """
 
 from __future__ import annotations
