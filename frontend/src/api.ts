@@ -1,7 +1,9 @@
-// Typed calls to the imulab REST API; every error carries the server's message. The shapes
-// are generated from the server's OpenAPI schema (api-types.ts, `make api-types`): none is
-// copied by hand, so a changed route fails the type check here instead of in the browser.
-import type { components } from "./api-types";
+// Typed calls to the imulab REST API; every error carries the server's message. Paths, path and
+// query parameters, request bodies and responses all come from the server's OpenAPI schema
+// (api-types.ts, `make api-types`) through openapi-fetch: none is written by hand, so a changed
+// route fails the type check here instead of in the browser.
+import createClient from "openapi-fetch";
+import type { components, paths } from "./api-types";
 
 type Schemas = components["schemas"];
 
@@ -28,6 +30,7 @@ export type ServoHealth = Schemas["JointHealth"];
 export type PortInfo = Schemas["PortView"];
 export type RigInfo = Schemas["RigDescription"];
 export type Rigs = Schemas["Rigs"];
+export type RigConfig = Schemas["RigConfig"];
 export type InstalledMount = Schemas["InstalledMount"];
 export type Faults = Schemas["Faults"];
 export type RigHealth = Schemas["RigHealth"];
@@ -42,17 +45,7 @@ export interface Truth {
   calibration: { accelerometer: SensorCal; gyroscope: SensorCal; magnetometer: SensorCal };
 }
 
-async function call<T>(method: string, path: string, body?: unknown): Promise<T> {
-  const response = await fetch(path, {
-    method,
-    headers: body === undefined ? {} : { "Content-Type": "application/json" },
-    body: body === undefined ? undefined : JSON.stringify(body),
-  });
-  const text = await response.text();
-  const data = text ? JSON.parse(text) : null;
-  if (!response.ok) throw new ApiError(response.status, detailText(data?.detail ?? text));
-  return data as T;
-}
+const client = createClient<paths>();
 
 /** The server's refusal in words; `status` keeps the HTTP code for code that needs it. */
 export class ApiError extends Error {
@@ -62,6 +55,25 @@ export class ApiError extends Error {
   ) {
     super(message);
   }
+}
+
+/** A request body as the route declares it. */
+type Body<P extends keyof paths, M extends keyof paths[P]> = paths[P][M] extends { requestBody?: { content: { "application/json": infer B } } } ? B : never;
+
+/** A body that leaves out what the server defaults: the generated schema (one per model, for
+ *  requests and answers alike) lists a defaulted field as required. `K`: the fields that are. */
+type Defaulted<B, K extends keyof B = never> = Partial<B> & Pick<B, K>;
+const defaulted = <B, K extends keyof B = never>(body: Defaulted<B, K>): B => body as B;
+
+/** A call's data (as the route's named schema `T`: openapi-fetch's own data type widens
+ *  tuples to arrays), or its refusal thrown as an ApiError naming the server's reason. */
+async function unwrap<T>(call: Promise<{ data?: unknown; error?: unknown; response: Response }>): Promise<T> {
+  const { data, error, response } = await call;
+  if (!response.ok) {
+    const detail = typeof error === "object" && error !== null && "detail" in error ? error.detail : error;
+    throw new ApiError(response.status, detailText(detail ?? response.statusText));
+  }
+  return data as T;
 }
 
 const FIELD_WORDS: Record<string, string> = { start_deg: "start", stop_deg: "stop", step_deg: "step", samples_per_pose: "samples per pose", settle_s: "settle", speed_rpm: "speed", hold_s: "hold" };
@@ -84,56 +96,71 @@ function detailText(detail: unknown): string {
     .join("; ");
 }
 
+const run = (run_id: string) => ({ params: { path: { run_id } } });
+const job = (job_id: string) => ({ params: { path: { job_id } } });
+const cal = (cal_id: string) => ({ params: { path: { cal_id } } });
+
+type Viz = { port: number | null; path: string | null };
+type Pose = [number, number, number, number];
+type OptimizeBody = Body<"/api/plans/optimize", "post">;
+type SweepBody = Body<"/api/sweeps", "post">;
+type FitBody = Body<"/api/runs/{run_id}/fit", "post">;
+type Adaptive = NonNullable<SweepBody["adaptive"]>;
+export type TrainBody = Defaulted<Body<"/api/runs/{run_id}/train", "post">, "arch" | "inputs">;
+
 export const api = {
-  rigs: () => call<Rigs>("GET", "/api/rigs"),
-  ports: () => call<PortInfo[]>("GET", "/api/ports"),
-  connect: (body: Partial<ConnectRequest>) => call<RigInfo>("POST", "/api/rig/connect", body),
-  disconnect: () => call<unknown>("POST", "/api/rig/disconnect"),
-  health: () => call<Schemas["ServoHealth"]>("GET", "/api/rig/health"),
-  jog: (q1_deg: number, q2_deg: number) => call<unknown>("POST", "/api/rig/jog", { q1_deg, q2_deg }),
-  torque: (enabled: boolean) => call<unknown>("POST", "/api/rig/torque", { enabled }),
-  mount: () => call<InstalledMount>("GET", "/api/rig/mount"),
-  declareMount: (mount: number) => call<InstalledMount>("POST", "/api/rig/mount", { mount }),
-  faults: () => call<Faults>("GET", "/api/rig/faults"),
-  rigCalibration: () => call<RigHealth>("GET", "/api/rig/calibration"),
-  injectFault: (fault: string) => call<Faults>("POST", "/api/rig/faults", { fault }),
-  clearFaults: () => call<Faults>("DELETE", "/api/rig/faults"),
-  plans: () => call<Record<string, PlanInfo>>("GET", "/api/plans"),
-  preview: (plan: SweepPlan) => call<PlanPreview>("POST", "/api/plans/preview", { plan }),
-  clearPreview: () => call<unknown>("DELETE", "/api/plans/preview"),
-  optimize: (request: { budget_s?: number; target_deg?: number; mounts?: number }) => call<Optimization>("POST", "/api/plans/optimize", request),
-  optimization: (id: string) => call<Optimization>("GET", `/api/plans/optimize/${id}`),
-  methods: () => call<string[]>("GET", "/api/methods"),
-  viz: () => call<{ port: number | null; path: string | null }>("GET", "/api/viz"),
-  startSweep: (plan: string | SweepPlan, mounts: number) => call<Job>("POST", "/api/sweeps", { plan, mounts }),
-  startAdaptive: (adaptive: { budget_s: number; target_deg: number | null }, mounts: number) => call<Job>("POST", "/api/sweeps", { adaptive, mounts }),
-  sweeps: () => call<Job[]>("GET", "/api/sweeps"),
-  sweep: (id: string) => call<Job>("GET", `/api/sweeps/${id}`),
-  sweepPoses: (id: string) => call<[number, number, number, number][]>("GET", `/api/sweeps/${id}/poses`),
-  pause: (id: string) => call<Job>("POST", `/api/sweeps/${id}/pause`),
-  resume: (id: string) => call<Job>("POST", `/api/sweeps/${id}/resume`),
-  abort: (id: string) => call<Job>("DELETE", `/api/sweeps/${id}`),
-  remounted: (id: string) => call<Job>("POST", `/api/sweeps/${id}/remounted`),
+  rigs: () => unwrap<Rigs>(client.GET("/api/rigs")),
+  ports: () => unwrap<PortInfo[]>(client.GET("/api/ports")),
+  connect: (body: Defaulted<ConnectRequest>) => unwrap<RigInfo>(client.POST("/api/rig/connect", { body: defaulted(body) })),
+  disconnect: () => unwrap<unknown>(client.POST("/api/rig/disconnect")),
+  health: () => unwrap<Schemas["ServoHealth"]>(client.GET("/api/rig/health")),
+  jog: (q1_deg: number, q2_deg: number) => unwrap<unknown>(client.POST("/api/rig/jog", { body: { q1_deg, q2_deg } })),
+  torque: (enabled: boolean) => unwrap<unknown>(client.POST("/api/rig/torque", { body: { enabled } })),
+  mount: () => unwrap<InstalledMount>(client.GET("/api/rig/mount")),
+  declareMount: (mount: number) => unwrap<InstalledMount>(client.POST("/api/rig/mount", { body: { mount } })),
+  faults: () => unwrap<Faults>(client.GET("/api/rig/faults")),
+  rigCalibration: () => unwrap<RigHealth>(client.GET("/api/rig/calibration")),
+  injectFault: (fault: string) => unwrap<Faults>(client.POST("/api/rig/faults", { body: { fault } })),
+  clearFaults: () => unwrap<Faults>(client.DELETE("/api/rig/faults")),
+  plans: () => unwrap<Record<string, PlanInfo>>(client.GET("/api/plans")),
+  preview: (plan: SweepPlan) => unwrap<PlanPreview>(client.POST("/api/plans/preview", { body: { plan } })),
+  clearPreview: () => unwrap<unknown>(client.DELETE("/api/plans/preview")),
+  optimize: (request: Defaulted<OptimizeBody>) => unwrap<Optimization>(client.POST("/api/plans/optimize", { body: defaulted(request) })),
+  optimization: (id: string) => unwrap<Optimization>(client.GET("/api/plans/optimize/{job_id}", job(id))),
+  methods: () => unwrap<string[]>(client.GET("/api/methods")),
+  viz: () => unwrap<Viz>(client.GET("/api/viz")),
+  startSweep: (plan: string | SweepPlan, mounts: number) =>
+    unwrap<Job>(client.POST("/api/sweeps", { body: defaulted<SweepBody>({ plan, mounts }) })),
+  startAdaptive: (adaptive: Defaulted<Adaptive, "budget_s">, mounts: number) =>
+    unwrap<Job>(client.POST("/api/sweeps", { body: defaulted<SweepBody>({ adaptive: defaulted(adaptive), mounts }) })),
+  sweeps: () => unwrap<Job[]>(client.GET("/api/sweeps")),
+  sweep: (id: string) => unwrap<Job>(client.GET("/api/sweeps/{job_id}", job(id))),
+  sweepPoses: (id: string) => unwrap<Pose[]>(client.GET("/api/sweeps/{job_id}/poses", job(id))),
+  pause: (id: string) => unwrap<Job>(client.POST("/api/sweeps/{job_id}/pause", job(id))),
+  resume: (id: string) => unwrap<Job>(client.POST("/api/sweeps/{job_id}/resume", job(id))),
+  abort: (id: string) => unwrap<Job>(client.DELETE("/api/sweeps/{job_id}", job(id))),
+  remounted: (id: string) => unwrap<Job>(client.POST("/api/sweeps/{job_id}/remounted", job(id))),
   runs: (filter: { rig?: string; device?: string } = {}) => {
-    const query = new URLSearchParams(Object.entries(filter).filter(([, v]) => v) as [string, string][]).toString();
-    return call<Run[]>("GET", query ? `/api/runs?${query}` : "/api/runs");
+    const query = Object.fromEntries(Object.entries(filter).filter(([, v]) => v));
+    return unwrap<Run[]>(client.GET("/api/runs", { params: { query } }));
   },
-  truth: (runId: string) => call<Truth>("GET", `/api/runs/${runId}/truth`),
-  noise: (runId: string) => call<NoiseReport>("GET", `/api/runs/${runId}/noise`),
+  truth: (runId: string) => unwrap<Truth>(client.GET("/api/runs/{run_id}/truth", run(runId))),
+  noise: (runId: string) => unwrap<NoiseReport>(client.GET("/api/runs/{run_id}/noise", run(runId))),
   calibrations: (runId?: string) =>
-    call<CalibrationRow[]>("GET", runId ? `/api/calibrations?run_id=${encodeURIComponent(runId)}` : "/api/calibrations"),
-  calibration: (id: string) => call<Calibration>("GET", `/api/calibrations/${id}`),
-  diagnostics: (id: string) => call<Diagnostics>("GET", `/api/calibrations/${id}/diagnostics`),
-  fit: (runId: string, method: string, joint: { with_runs?: string[]; mounts?: "auto" | "same" | "new" } = {}) =>
-    call<FitResult>("POST", `/api/runs/${runId}/fit`, { method, ...joint }),
-  activate: (calId: string) => call<{ id: string }>("POST", `/api/calibrations/${calId}/activate`),
-  train: (runId: string, body: Partial<TrainRequest>) => call<Training>("POST", `/api/runs/${runId}/train`, body),
-  trainAdvice: (runId: string, arch: string, inputs: string) =>
-    call<TrainingAdvice>("GET", `/api/runs/${runId}/train/advice?arch=${encodeURIComponent(arch)}&inputs=${encodeURIComponent(inputs)}`),
-  trainings: () => call<Training[]>("GET", "/api/trainings"),
-  training: (id: string) => call<Training>("GET", `/api/trainings/${id}`),
-  cancelTraining: (id: string) => call<Training>("DELETE", `/api/trainings/${id}`),
-  history: () => call<History>("GET", "/api/history"),
+    unwrap<CalibrationRow[]>(client.GET("/api/calibrations", { params: { query: runId ? { run_id: runId } : {} } })),
+  calibration: (id: string) => unwrap<Calibration>(client.GET("/api/calibrations/{cal_id}", cal(id))),
+  diagnostics: (id: string) => unwrap<Diagnostics>(client.GET("/api/calibrations/{cal_id}/diagnostics", cal(id))),
+  fit: (runId: string, method: string, joint: Pick<Partial<FitBody>, "with_runs" | "mounts"> = {}) =>
+    unwrap<FitResult>(client.POST("/api/runs/{run_id}/fit", { ...run(runId), body: defaulted<FitBody, "method">({ method, ...joint }) })),
+  activate: (calId: string) => unwrap<{ id: string }>(client.POST("/api/calibrations/{cal_id}/activate", cal(calId))),
+  train: (runId: string, body: TrainBody) =>
+    unwrap<Training>(client.POST("/api/runs/{run_id}/train", { ...run(runId), body: defaulted<Body<"/api/runs/{run_id}/train", "post">, "arch" | "inputs">(body) })),
+  trainAdvice: (runId: string, arch: TrainRequest["arch"], inputs: TrainRequest["inputs"]) =>
+    unwrap<TrainingAdvice>(client.GET("/api/runs/{run_id}/train/advice", { params: { path: { run_id: runId }, query: { arch, inputs } } })),
+  trainings: () => unwrap<Training[]>(client.GET("/api/trainings")),
+  training: (id: string) => unwrap<Training>(client.GET("/api/trainings/{job_id}", job(id))),
+  cancelTraining: (id: string) => unwrap<Training>(client.DELETE("/api/trainings/{job_id}", job(id))),
+  history: () => unwrap<History>(client.GET("/api/history")),
 };
 
 export function wsUrl(path: string): string {

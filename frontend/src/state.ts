@@ -1,10 +1,8 @@
 // What the pages share: the rig's config and connection, the sweep in hand, and events.
-import type { Job, PlanInfo, RigInfo, SweepPlan } from "./api";
+import type { Job, PlanInfo, RigConfig, RigInfo, SweepPlan } from "./api";
 
-export interface RigConfigView {
-  joints: { name: string; min_deg: number; max_deg: number }[];
-  mounts: { name: string }[];
-}
+/** What the pages read of the rig's config (GET /api/rigs): its joints' ranges, its mounts. */
+export type RigConfigView = Pick<RigConfig, "joints" | "mounts">;
 
 type Listener = () => void;
 

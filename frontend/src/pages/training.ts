@@ -99,7 +99,8 @@ async function refreshAdvice(): Promise<void> {
     box.hidden = true;
     return;
   }
-  const advice = await api.trainAdvice(run, $<HTMLSelectElement>("train-arch").value, $<HTMLSelectElement>("train-inputs").value);
+  const arch = $<HTMLSelectElement>("train-arch").value as TrainRequest["arch"];
+  const advice = await api.trainAdvice(run, arch, $<HTMLSelectElement>("train-inputs").value as TrainRequest["inputs"]);
   const lines: string[] = [];
   if (advice.warning) lines.push(`Warning: ${advice.warning}.`);
   if (advice.needs_calibration && !$<HTMLSelectElement>("train-cal").value) lines.push("No calibration chosen: one will be fitted from the run with the full method and stored with it.");
