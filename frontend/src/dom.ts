@@ -12,6 +12,20 @@ export function setStatus(id: string, text: string, kind: "ok" | "error" | "" = 
   el.dataset.kind = kind;
 }
 
+/** An element with its class and data attributes, its children as nodes or text (text never
+ *  parsed as HTML: server strings go in as text nodes). */
+export function el<K extends keyof HTMLElementTagNameMap>(
+  tag: K,
+  props: { className?: string; data?: Record<string, string> } | null,
+  ...children: (Node | string)[]
+): HTMLElementTagNameMap[K] {
+  const element = document.createElement(tag);
+  if (props?.className) element.className = props.className;
+  Object.assign(element.dataset, props?.data ?? {});
+  element.append(...children);
+  return element;
+}
+
 export function errorText(err: unknown): string {
   return err instanceof Error ? err.message : String(err);
 }

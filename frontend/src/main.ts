@@ -1,6 +1,7 @@
 // The operator console: one page per step of the job, the 3D view beside the rig pages.
 import { api, wsUrl, type Job } from "./api";
 import { $ } from "./dom";
+import { isLiveBatch, isRunDocument, parseMessage, type RunDocument } from "./messages";
 import { enterHistoryPage, initHistoryPage } from "./pages/history";
 import { initLivePage, onLive, resetLive } from "./pages/live";
 import { initPlanPage } from "./pages/plan";
@@ -36,13 +37,17 @@ function route(): void {
   if (page === "history") void enterHistoryPage();
 }
 
-function openSocket(path: string, onMessage: (data: unknown) => void): void {
+/** A websocket whose messages reach `onMessage` once they pass `guard`; reopened when closed. */
+function openSocket<T>(path: string, guard: (v: unknown) => v is T, onMessage: (message: T) => void): void {
   const ws = new WebSocket(wsUrl(path));
-  ws.onmessage = (event) => onMessage(JSON.parse(event.data as string));
-  ws.onclose = () => setTimeout(() => openSocket(path, onMessage), 1000);
+  ws.onmessage = (event) => {
+    const message = parseMessage(path, event.data, guard);
+    if (message !== undefined) onMessage(message);
+  };
+  ws.onclose = () => setTimeout(() => openSocket(path, guard, onMessage), 1000);
 }
 
-function onDocument(doc: { kind: string; run_id?: string; job_id?: string }): void {
+function onDocument(doc: RunDocument): void {
   if (doc.kind === "train" || doc.kind === "train_stop") onTrainingDocument(doc);
   else if (shared.job && doc.run_id === shared.job.id) void refreshJob();
 }
@@ -75,8 +80,8 @@ async function init(): Promise<void> {
 
   window.addEventListener("hashchange", route);
   route();
-  openSocket("/ws/live?max_hz=100", (d) => onLive(d as Parameters<typeof onLive>[0]));
-  openSocket("/ws/documents", (d) => onDocument(d as { kind: string; run_id?: string; job_id?: string }));
+  openSocket("/ws/live?max_hz=100", isLiveBatch, onLive);
+  openSocket("/ws/documents", isRunDocument, onDocument);
   setInterval(() => void refreshJob(), 1000);
   document.body.dataset.ready = "true";
 }

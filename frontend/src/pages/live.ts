@@ -1,28 +1,7 @@
 // Live page: acc / gyro / mag over a time window, raw or calibrated, and the fused orientation.
 import { $ } from "../dom";
+import type { Fused, LiveBatch } from "../messages";
 import { LivePlot } from "../plots";
-
-interface LiveBatch {
-  samples: number[][];
-  q: [number, number] | null;
-  skipped: number;
-  calibration?: string;
-  calibrated?: number[][];
-  temp_c?: number;
-  fused?: Fused;
-}
-
-/** The fused orientation as the live stream sends it (server/live_fusion.py). */
-interface Fused {
-  wxyz?: number[];
-  error_deg?: number;
-  sigma_deg?: number | null;
-  sigma_inclination_deg?: number;
-  sigma_heading_deg?: number | null;
-  filter?: string;
-  note?: string | null;
-  flags?: { rest: boolean; gravity_used: boolean; field_used: boolean; field_disturbed: boolean; heading_free: boolean };
-}
 
 const FLAG_WORDS: [keyof NonNullable<Fused["flags"]>, string][] = [
   ["rest", "at rest"],

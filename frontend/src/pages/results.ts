@@ -4,7 +4,7 @@ import { api, type Calibration, type CalibrationRow, type Diagnostics, type Run,
 import { fillFitWith, jointFit } from "./fit-with";
 import { initNoisePanel, noiseRun } from "./noise";
 import { biasAt, initThermalPanel, showThermal } from "./thermal";
-import { $, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
+import { $, el, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
 import { LineChart, ScatterChart } from "../plots";
 import { shared } from "../state";
 
@@ -27,68 +27,58 @@ const SENSORS = [
   ["magnetometer", "Magnetometer"],
 ] as const;
 
-function valueWithStd(v: number, s: number | undefined): string {
-  return s === undefined || s === 0 ? fmt(v) : `${fmt(v)}<span class="std"> ± ${s.toPrecision(2)}</span>`;
+function valueWithStd(v: number, s: number | undefined): (Node | string)[] {
+  return s === undefined || s === 0 ? [fmt(v)] : [fmt(v), el("span", { className: "std" }, ` ± ${s.toPrecision(2)}`)];
 }
 
-function sensorTable(name: string, cal: SensorCal, truth?: SensorCal): string {
+function sensorTable(name: string, cal: SensorCal, truth?: SensorCal): HTMLTableElement {
   // the truth's bias where the fit put its own: at the fit's reference temperature
   const trueBias = truth && cal.thermal ? biasAt(truth, cal.thermal.t_ref_c) : truth?.bias;
-  const rows = ["x", "y", "z"]
-    .map((axis, i) => {
-      let truthCell = "";
-      if (truth && trueBias) {
-        const err = cal.bias[i] - trueBias[i];
-        const sigma = cal.bias_std?.[i];
-        const z = sigma ? Math.abs(err) / sigma : null;
-        truthCell = `<td class="${z !== null && z > 3 ? "fail-text" : ""}">${fmt(trueBias[i])}${z !== null ? ` <span class="std">(${z.toFixed(1)}σ)</span>` : ""}</td>`;
-      }
-      return (
-        `<tr><th>${axis}</th><td>${valueWithStd(cal.bias[i], cal.bias_std?.[i])}</td>${truthCell}` +
-        cal.matrix[i].map((v, j) => `<td>${valueWithStd(v, cal.matrix_std?.[i][j])}</td>`).join("") +
-        "</tr>"
-      );
-    })
-    .join("");
+  const rows = ["x", "y", "z"].map((axis, i) => {
+    const tr = el("tr", null, el("th", null, axis), el("td", null, ...valueWithStd(cal.bias[i], cal.bias_std?.[i])));
+    if (truth && trueBias) {
+      const err = cal.bias[i] - trueBias[i];
+      const sigma = cal.bias_std?.[i];
+      const z = sigma ? Math.abs(err) / sigma : null;
+      const zText = z !== null ? [" ", el("span", { className: "std" }, `(${z.toFixed(1)}σ)`)] : [];
+      tr.append(el("td", { className: z !== null && z > 3 ? "fail-text" : "" }, fmt(trueBias[i]), ...zText));
+    }
+    tr.append(...cal.matrix[i].map((v, j) => el("td", null, ...valueWithStd(v, cal.matrix_std?.[i][j]))));
+    return tr;
+  });
   const at = cal.thermal ? ` at ${cal.thermal.t_ref_c.toFixed(1)} °C` : "";
-  return `<table class="params"><caption>${name} (${cal.unit}${at})</caption>
-    <thead><tr><th></th><th>b</th>${truth ? "<th>true b</th>" : ""}<th>M[·,x]</th><th>M[·,y]</th><th>M[·,z]</th></tr></thead><tbody>${rows}</tbody></table>`;
+  const heads = ["", "b", ...(truth ? ["true b"] : []), "M[·,x]", "M[·,y]", "M[·,z]"].map((h) => el("th", null, h));
+  return el("table", { className: "params" }, el("caption", null, `${name} (${cal.unit}${at})`), el("thead", null, el("tr", null, ...heads)), el("tbody", null, ...rows));
 }
 
-function qualityBadges(cal: Calibration): string {
+function qualityBadges(cal: Calibration): HTMLElement[] {
   const quality = cal.report?.quality;
-  if (!quality) return "";
-  return Object.entries(quality)
-    .map(([sensor, q]) => {
-      const checks = Object.entries(q.checks)
-        .map(([name, c]) => `<li class="${c.pass ? "pass" : "fail"}">${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})</li>`)
-        .join("");
-      // the gyroscope's gate: how many moves it integrated, against the rig or gravity
-      const moves = typeof q.moves === "number" ? ` (${q.moves} moves vs the ${q.reference === "gravity" ? "gravity" : "rig"})` : "";
-      return `<div class="gate ${q.pass ? "pass" : "fail"}" data-sensor="${sensor}"><strong>${sensor}: ${q.pass ? "PASS" : "FAIL"}${moves}</strong><ul>${checks}</ul></div>`;
-    })
-    .join("");
+  if (!quality) return [];
+  return Object.entries(quality).map(([sensor, q]) => {
+    const checks = Object.entries(q.checks).map(([name, c]) =>
+      el("li", { className: c.pass ? "pass" : "fail" }, `${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})`),
+    );
+    // the gyroscope's gate: how many moves it integrated, against the rig or gravity
+    const moves = typeof q.moves === "number" ? ` (${q.moves} moves vs the ${q.reference === "gravity" ? "gravity" : "rig"})` : "";
+    const title = el("strong", null, `${sensor}: ${q.pass ? "PASS" : "FAIL"}${moves}`);
+    return el("div", { className: `gate ${q.pass ? "pass" : "fail"}`, data: { sensor } }, title, el("ul", null, ...checks));
+  });
 }
 
-function calibrationColumn(title: string, cal: Calibration, truth?: Truth): string {
+function calibrationColumn(title: string, cal: Calibration, truth?: Truth): HTMLElement {
   const report = cal.report;
   const mountings = ((report as Record<string, unknown> | null | undefined)?.mountings as string[] | undefined) ?? [];
-  const notes = [...mountings, ...(report?.notes ?? [])].map((n) => `<li>${n}</li>`).join("");
+  const notes = [...mountings, ...(report?.notes ?? [])].map((n) => el("li", null, n));
   const accMg = report?.accelerometer_norm_residual_mg_rms;
   const magUt = report?.magnetometer_norm_residual_uT_rms;
-  const residuals =
-    report && accMg != null
-      ? `<p>Residuals over ${report.poses} poses: accelerometer norm ${fmt(accMg, 2)} mg RMS` +
-        (magUt != null ? `, magnetometer ${fmt(magUt, 3)} µT RMS; field ${fmt(report.field_magnitude_uT ?? 0, 2)} µT` : "") +
-        ".</p>"
-      : "";
-  return (
-    `<div class="cal-column"><h3>${title}</h3><div class="gates">${qualityBadges(cal)}</div>` +
-    SENSORS.map(([key, name]) => sensorTable(name, cal[key], truth?.calibration[key])).join("") +
-    residuals +
-    (notes ? `<ul class="notes">${notes}</ul>` : "") +
-    "</div>"
-  );
+  const column = el("div", { className: "cal-column" }, el("h3", null, title), el("div", { className: "gates" }, ...qualityBadges(cal)));
+  column.append(...SENSORS.map(([key, name]) => sensorTable(name, cal[key], truth?.calibration[key])));
+  if (report && accMg != null) {
+    const mag = magUt != null ? `, magnetometer ${fmt(magUt, 3)} µT RMS; field ${fmt(report.field_magnitude_uT ?? 0, 2)} µT` : "";
+    column.append(el("p", null, `Residuals over ${report.poses} poses: accelerometer norm ${fmt(accMg, 2)} mg RMS${mag}.`));
+  }
+  if (notes.length) column.append(el("ul", { className: "notes" }, ...notes));
+  return column;
 }
 
 async function truthOf(runId: string): Promise<Truth | undefined> {
@@ -112,13 +102,16 @@ async function showCalibration(): Promise<void> {
     const truth = await truthOf(selectedRun);
     const cal = await api.calibration(id);
     $("download-px4").hidden = cal.accelerometer.thermal == null && cal.gyroscope.thermal == null;
-    let html = calibrationColumn(`${cal.method ?? ""} · ${id}`, cal, truth);
+    const columns = [calibrationColumn(`${cal.method ?? ""} · ${id}`, cal, truth)];
     if (compareId) {
       const other = await api.calibration(compareId);
-      html += calibrationColumn(`${other.method ?? ""} · ${compareId}`, other, truth);
+      columns.push(calibrationColumn(`${other.method ?? ""} · ${compareId}`, other, truth));
     }
-    if (truth) html += `<p class="hint cal-note">“true b”: the simulator's bias, with the fitted bias's error in its own σ (red past 3σ). The matrices are in each method's own frame, so only the biases compare directly.</p>`;
-    $("fit-result").innerHTML = html;
+    if (truth) {
+      const note = "“true b”: the simulator's bias, with the fitted bias's error in its own σ (red past 3σ). The matrices are in each method's own frame, so only the biases compare directly.";
+      columns.push(el("p", { className: "hint cal-note" }, note));
+    }
+    $("fit-result").replaceChildren(...columns);
     $("fit-result").classList.toggle("two", Boolean(compareId));
     showThermal(cal);
     await showDiagnostics(id);

@@ -1,0 +1,77 @@
+// The websockets' messages (not in the OpenAPI schema): their shapes and a guard for each, so a
+// malformed message is dropped and logged instead of throwing inside a page's handler.
+
+/** The fused orientation as the live stream sends it (server/live_fusion.py). */
+export interface Fused {
+  wxyz?: number[];
+  error_deg?: number;
+  sigma_deg?: number | null;
+  sigma_inclination_deg?: number;
+  sigma_heading_deg?: number | null;
+  filter?: string;
+  note?: string | null;
+  flags?: { rest: boolean; gravity_used: boolean; field_used: boolean; field_disturbed: boolean; heading_free: boolean };
+}
+
+/** A batch on /ws/live (server/streams.py): rows [t, ax, ay, az, gx, gy, gz, mx, my, mz]. */
+export interface LiveBatch {
+  samples: number[][];
+  q: [number, number] | null;
+  skipped: number;
+  calibration?: string;
+  calibrated?: number[][];
+  temp_c?: number;
+  fused?: Fused;
+}
+
+/** A run or job document on /ws/documents (without its sample rows). */
+export interface RunDocument {
+  kind: string;
+  run_id?: string;
+  job_id?: string;
+}
+
+type Fields = Record<string, unknown>;
+
+const isObject = (v: unknown): v is Fields => typeof v === "object" && v !== null && !Array.isArray(v);
+const isNumber = (v: unknown): v is number => typeof v === "number";
+const isRows = (v: unknown, width: number): v is number[][] =>
+  Array.isArray(v) && v.every((row) => Array.isArray(row) && row.length >= width && row.every(isNumber));
+const optional = (o: Fields, key: string, is: (v: unknown) => boolean): boolean => o[key] === undefined || is(o[key]);
+const orNull = (is: (v: unknown) => boolean) => (v: unknown) => v === null || is(v);
+
+function isFused(v: unknown): v is Fused {
+  if (!isObject(v)) return false;
+  const numbers = ["error_deg", "sigma_inclination_deg"].every((k) => optional(v, k, isNumber));
+  const nullable = ["sigma_deg", "sigma_heading_deg"].every((k) => optional(v, k, orNull(isNumber)));
+  const words = optional(v, "filter", (x) => typeof x === "string") && optional(v, "note", orNull((x) => typeof x === "string"));
+  const wxyz = optional(v, "wxyz", (x) => Array.isArray(x) && x.length === 4 && x.every(isNumber));
+  const flags = optional(v, "flags", (x) => isObject(x) && Object.values(x).every((f) => typeof f === "boolean"));
+  return numbers && nullable && words && wxyz && flags;
+}
+
+export function isLiveBatch(v: unknown): v is LiveBatch {
+  if (!isObject(v) || !isRows(v.samples, 10) || !isNumber(v.skipped)) return false;
+  const q = v.q === null || (Array.isArray(v.q) && v.q.length === 2 && v.q.every(isNumber));
+  const calibrated = optional(v, "calibrated", (x) => isRows(x, 9) && (x as unknown[]).length === (v.samples as unknown[]).length);
+  return q && calibrated && optional(v, "calibration", (x) => typeof x === "string") && optional(v, "temp_c", isNumber) && optional(v, "fused", isFused);
+}
+
+export function isRunDocument(v: unknown): v is RunDocument {
+  return isObject(v) && typeof v.kind === "string" && optional(v, "run_id", (x) => typeof x === "string") && optional(v, "job_id", (x) => typeof x === "string");
+}
+
+/** The message's JSON if it parses and passes `guard`; otherwise undefined, and the console says
+ *  why (the page carries on with the next message). */
+export function parseMessage<T>(path: string, text: unknown, guard: (v: unknown) => v is T): T | undefined {
+  let value: unknown;
+  try {
+    value = JSON.parse(String(text));
+  } catch (err) {
+    console.warn(`${path}: a message that is not JSON was dropped (${String(err)})`);
+    return undefined;
+  }
+  if (guard(value)) return value;
+  console.warn(`${path}: a malformed message was dropped`, value);
+  return undefined;
+}
