@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from playwright.sync_api import Browser, Page, WebSocket, expect, sync_playwright
+from playwright.sync_api import Browser, Page, WebSocket, WebSocketRoute, expect, sync_playwright
 
 from imulab.calibration.contract import parse_calibration
 
@@ -660,3 +660,24 @@ def test_a_warming_imus_biases_against_temperature_on_the_results_page(
             page.click("#download-px4")
         assert "TC_A0_X1_0" in Path(px4.value.path()).read_text()
         panel.screenshot(path=str(ARTIFACTS / "panel-thermal.png"))
+
+
+def test_a_malformed_websocket_message_is_dropped_and_logged(server: str, page: Page) -> None:
+    # the live socket answered by the test instead of the server: two bad messages, then a good
+    # one, which the page still shows
+    routes: list[WebSocketRoute] = []
+    page.route_web_socket(re.compile(r"/ws/live"), routes.append)
+    warnings: list[str] = []
+    page.on("console", lambda m: warnings.append(m.text) if m.type == "warning" else None)
+    open_page(page, server, "live")
+    deadline = time.monotonic() + HANG_S
+    while not routes and time.monotonic() < deadline:
+        page.wait_for_timeout(50)  # the page opens the socket after it is ready
+    assert routes, "the page opened no live socket"
+    routes[0].send("{not json")
+    routes[0].send(json.dumps({"samples": "none", "q": None, "skipped": 0}))
+    row = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 20.0, 0.0, -40.0]
+    routes[0].send(json.dumps({"samples": [row], "q": [12.5, 34.0], "skipped": 0}))
+    expect(page.locator("#q-readout")).to_have_text("q1 = 12.5°, q2 = 34.0°")
+    dropped = [w for w in warnings if "/ws/live" in w and "dropped" in w]
+    assert len(dropped) == 2 and "not JSON" in dropped[0] and "malformed" in dropped[1], warnings
