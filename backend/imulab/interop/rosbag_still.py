@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,7 +116,3 @@ def labels(runs: list[tuple[int, int]], first: int, n: int) -> NDArray[np.int64]
         if a < b:
             pose[a - first : b - first] = i
     return pose
-
-
-def spool_path(folder: Path, name: str) -> Path:
-    return folder / f"{name}.f8"
