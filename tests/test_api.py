@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -312,3 +313,19 @@ def test_an_adaptive_sweep_through_the_api(client: TestClient) -> None:
     assert [j["id"] for j in listed] == [too_short["id"]]
     neither = client.post("/api/plans/optimize", json={"mounts": 2})
     assert neither.status_code == 422 and "one of them" in neither.text
+
+
+def test_a_live_row_without_a_magnetometer_is_strict_json_with_nulls() -> None:
+    """A 6-axis IMU's missing readings go out as null, not NaN (no JSON parser but Python's
+    takes NaN; the console's would drop the whole batch)."""
+    from imulab.devices.interfaces import ImuSample
+    from imulab.server.live_view import LiveSample
+
+    nan = float("nan")
+    sample = ImuSample(1.5, (0.0, 0.0, 1.0), (0.1, 0.2, 0.3), (nan, nan, nan), 25.0)
+    row = json.loads(LiveSample(sample, None).row_json, parse_constant=_no_constant)
+    assert row == [1.5, 0.0, 0.0, 1.0, 0.1, 0.2, 0.3, None, None, None]
+
+
+def _no_constant(name: str) -> None:
+    raise AssertionError(f"{name} is not JSON")

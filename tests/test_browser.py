@@ -24,7 +24,7 @@ from playwright.sync_api import Browser, Page, WebSocket, WebSocketRoute, expect
 
 from imulab.calibration.contract import parse_calibration
 
-from .conftest import ARTIFACTS, REPO, free_port, served_imulab
+from .conftest import ARTIFACTS, HUNG_S, REPO, free_port, served_imulab
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = [
@@ -38,7 +38,9 @@ CHROMIUM_FLAGS = [
 pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("browser")]  # one browser, one worker
 # Chromium renders the 3D view in software here, in the same process as the page: on two
 # loaded cores that can hold the page's script up for seconds, so allow for it.
-expect.set_options(timeout=20_000)
+# An expectation gives up only after HUNG_S: met, it returns at once; on a loaded CI machine
+# the page is slower, never wrong.
+expect.set_options(timeout=HUNG_S * 1000)
 HANG_S = 120.0  # a limit for a hang in the fixtures' API loops, not a pace
 SEED, SPEED = 5, 20
 # the Plan page's two-mount grid: q1 0–270° in 90° steps, q2 0–300° in 75°: 20 poses a mount
@@ -88,7 +90,7 @@ def call(url: str, method: str = "GET", body: Any = None) -> Any:
     request = urllib.request.Request(
         url, data=data, method=method, headers={"Content-Type": "application/json"}
     )
-    with urllib.request.urlopen(request, timeout=60) as response:
+    with urllib.request.urlopen(request, timeout=HUNG_S) as response:
         text = response.read()
     return json.loads(text) if text else None
 
@@ -238,9 +240,9 @@ def test_the_3d_view_comes_through_the_apps_own_port(page: Page, tmp_path: Path)
 
         page.on("websocket", watch)
         open_page(page, url, "rig")
-        expect(page.frame_locator("#viser").locator("canvas").first).to_be_attached(timeout=60_000)
+        expect(page.frame_locator("#viser").locator("canvas").first).to_be_attached()
         assert page.locator("#viser").get_attribute("src") == "/viser/"
-        expect(page.locator("#rig-status")).to_contain_text("sim rig", timeout=60_000)
+        expect(page.locator("#rig-status")).to_contain_text("sim rig")
         assert url.replace("http", "ws") + "/viser" in viser_frames
         shot(page, "page-rig-3d")
 
@@ -303,7 +305,7 @@ def test_sweep_page_runs_the_plan_through_a_remount_and_fills_the_pose_grid(
     page.click("#start")
     cells = page.locator("#pose-grid .cell")
     expect(cells).to_have_count(40)
-    expect(page.locator("#remount")).to_be_visible(timeout=60_000)
+    expect(page.locator("#remount")).to_be_visible()
     # the sweep waits for the remount: a reloaded page shows it, its mounts and the prompt
     open_page(page, server, "sweep")
     expect(page.locator("#remount")).to_be_visible()
@@ -313,7 +315,7 @@ def test_sweep_page_runs_the_plan_through_a_remount_and_fills_the_pose_grid(
     expect(page.locator("#pose-grid .cell.done")).to_have_count(20)
     shot(page, "page-sweep-remount")
     page.click("#remounted")
-    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=60_000)
+    expect(page.locator("#sweep-status")).to_contain_text("success")
     expect(page.locator("#sweep-status")).to_contain_text("40 / 40")
     expect(page.locator("#pose-grid .cell.done")).to_have_count(40)
 
@@ -353,7 +355,7 @@ def test_sweep_page_runs_the_plan_through_a_remount_and_fills_the_pose_grid(
 
 def test_live_page_plots_the_stream_with_the_imus_temperature(rig: str, page: Page) -> None:
     open_page(page, rig, "live")
-    expect(page.locator("#live-rate")).not_to_have_text(re.compile("^0 samples"), timeout=10_000)
+    expect(page.locator("#live-rate")).not_to_have_text(re.compile("^0 samples"))
     expect(page.locator("#q-readout")).to_contain_text("q1 =")
     expect(page.locator("#temp-readout")).to_contain_text(re.compile(r"IMU \d+\.\d °C"))
     for plot in ("acc", "gyro", "mag"):
@@ -379,7 +381,7 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     page.locator(f"#runs tbody tr[data-key='{run_id}']").click()
     expect(page.locator("#noise-analyse")).to_be_disabled()  # a grid sweep is no noise capture
     page.click("#fit-compare")
-    expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=30_000)
+    expect(page.locator("#fit-status")).to_contain_text("calibration cal-")
     columns = page.locator("#fit-result .cal-column")
     expect(columns).to_have_count(2)
     expect(columns.nth(0)).to_contain_text("full")
@@ -414,10 +416,10 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     call(f"{server}/api/rig/connect", "POST", {"kind": "sim", "seed": SEED, "speed": SPEED})
     page.click("#activate-live")
     open_page(page, server, "live")
-    expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-", timeout=10_000)
+    expect(page.locator("#live-mode")).to_contain_text("calibrated, cal-")
     # on the mount the server knows the IMU is on, the fused orientation agrees with the rig
     expect(page.locator("#fused-readout")).to_contain_text(
-        re.compile(r"fused orientation [01]\.\d\d° from the rig's"), timeout=30_000
+        re.compile(r"fused orientation [01]\.\d\d° from the rig's")
     )
     detail = page.locator("#fused-detail")
     expect(detail).to_contain_text(re.compile(r"roll -?\d+\.\d°, pitch -?\d+\.\d°, yaw"))
@@ -427,8 +429,8 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     calibrations = get_json(f"{server}/api/runs/{run_id}")["calibrations"]
     seed_cal = next(c["id"] for c in calibrations if c["method"] == "seed")
     call(f"{server}/api/calibrations/{seed_cal}/activate", "POST", None)
-    expect(page.locator("#fused-readout")).to_contain_text("no rig comparison", timeout=30_000)
-    expect(detail).to_contain_text("gravity used", timeout=30_000)
+    expect(page.locator("#fused-readout")).to_contain_text("no rig comparison")
+    expect(detail).to_contain_text("gravity used")
     expect(detail).to_contain_text(re.compile(r"1σ inclination \d+\.\d\d°"))
     shot(page, "page-live-hand-held")
 
@@ -445,7 +447,7 @@ def test_results_page_fits_two_sweeps_of_one_mounting_together_and_says_so(
     page.select_option("#fit-with", [second])
     page.select_option("#method", "full")
     page.click("#fit")
-    expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=30_000)
+    expect(page.locator("#fit-status")).to_contain_text("calibration cal-")
     notes = page.locator("#fit-result .cal-column .notes")
     expect(notes).to_contain_text(
         "joined as one mounting (their mounting names agree: the IMU stayed put): "
@@ -472,7 +474,7 @@ def test_training_page_trains_and_plots_predicted_against_true(
     expect(page.locator("#train-advice")).to_contain_text("too few for the sincos route")
     page.fill("#train-epochs", "200")
     page.click("#train-start")
-    expect(page.locator("#train-status")).to_contain_text("completed", timeout=60_000)
+    expect(page.locator("#train-status")).to_contain_text("completed")
     expect(page.locator("#train-status")).to_contain_text("too few")  # stays with the job
     expect(page.locator("#plot-loss canvas")).to_have_count(1)
     expect(page.locator("#plot-pred-q1 canvas")).to_have_count(1)
@@ -548,13 +550,14 @@ def test_a_static_hold_from_the_sweep_page_and_its_noise_on_the_results_page(
     )
     page.fill("#hold-min", "2")
     page.click("#start")
-    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=180_000)
+    # this hold's own end (an earlier sweep's "success" may still be on the page)
     expect(page.locator("#sweep-status")).to_contain_text("2.0 of 2 min held")
+    expect(page.locator("#sweep-status")).to_contain_text("success")
     open_page(page, server, "results")
     held = page.locator("#runs tbody tr").first  # the newest run
     held.click()
     page.click("#noise-analyse")
-    expect(page.locator("#noise-status")).to_contain_text("h at 67.76 Hz", timeout=30_000)
+    expect(page.locator("#noise-status")).to_contain_text("h at 67.76 Hz")
     expect(page.locator("#noise-table tbody tr")).to_have_count(9)  # three sensors × x, y, z
     # two minutes determine no random walk: the bound they allow and the capture it needs
     expect(page.locator("#noise-table")).to_contain_text(
@@ -575,7 +578,7 @@ def test_the_plan_page_optimizes_and_the_sweep_page_runs_an_adaptive_sweep(
     page.fill("#opt-minutes", "1")
     page.click("#opt-budget")
     status = page.locator("#plan-status")
-    expect(status).to_contain_text("poses chosen by imulab", timeout=60_000)
+    expect(status).to_contain_text("poses chosen by imulab")
     summary = page.locator("#plan-summary")
     expect(summary).to_contain_text("predicted held-out orientation error")
     expect(summary).to_contain_text("the seed grid: 1736 poses")
@@ -590,7 +593,7 @@ def test_the_plan_page_optimizes_and_the_sweep_page_runs_an_adaptive_sweep(
     shot(page, "page-plan-optimized", full_page=True)
     page.fill("#opt-minutes", "0.05")  # 3 s: too short, the shortest that would do is named
     page.click("#opt-budget")
-    expect(status).to_contain_text("shortest budget", timeout=60_000)
+    expect(status).to_contain_text("shortest budget")
     # the adaptive sweep on the Sweep page: its refits' predicted error and why it stopped
     call(f"{server}/api/rig/connect", "POST", {"kind": "sim", "seed": SEED, "speed": 50})
     open_page(page, server, "sweep")
@@ -600,7 +603,7 @@ def test_the_plan_page_optimizes_and_the_sweep_page_runs_an_adaptive_sweep(
     page.fill("#adaptive-budget", "0.5")
     page.fill("#adaptive-target", "0")
     page.click("#start")
-    expect(page.locator("#sweep-status")).to_contain_text("success", timeout=120_000)
+    expect(page.locator("#sweep-status")).to_contain_text("success")
     expect(page.locator("#panel-adaptive")).to_be_visible()
     expect(page.locator("#adaptive-summary")).to_contain_text("stopped: budget spent")
     expect(page.locator("#plot-adaptive canvas")).to_have_count(1)
@@ -647,7 +650,7 @@ def test_a_warming_imus_biases_against_temperature_on_the_results_page(
         page.locator("#runs tbody tr").first.click()
         page.select_option("#method", "full")
         page.click("#fit")
-        expect(page.locator("#fit-status")).to_contain_text("calibration cal-", timeout=60_000)
+        expect(page.locator("#fit-status")).to_contain_text("calibration cal-")
         panel = page.locator("#panel-thermal")
         expect(panel).to_be_visible()
         expect(page.locator("#thermal-summary")).to_contain_text("polynomials about")

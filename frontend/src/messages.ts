@@ -13,13 +13,16 @@ export interface Fused {
   flags?: { rest: boolean; gravity_used: boolean; field_used: boolean; field_disturbed: boolean; heading_free: boolean };
 }
 
+/** A reading a sensor did not give (a 6-axis IMU's magnetometer): null, a gap in the plot. */
+export type Reading = number | null;
+
 /** A batch on /ws/live (server/streams.py): rows [t, ax, ay, az, gx, gy, gz, mx, my, mz]. */
 export interface LiveBatch {
-  samples: number[][];
+  samples: [number, ...Reading[]][];
   q: [number, number] | null;
   skipped: number;
   calibration?: string;
-  calibrated?: number[][];
+  calibrated?: Reading[][];
   temp_c?: number;
   fused?: Fused;
 }
@@ -35,8 +38,10 @@ type Fields = Record<string, unknown>;
 
 const isObject = (v: unknown): v is Fields => typeof v === "object" && v !== null && !Array.isArray(v);
 const isNumber = (v: unknown): v is number => typeof v === "number";
-const isRows = (v: unknown, width: number): v is number[][] =>
-  Array.isArray(v) && v.every((row) => Array.isArray(row) && row.length >= width && row.every(isNumber));
+const isReading = (v: unknown): v is Reading => v === null || isNumber(v);
+const isRows = (v: unknown, width: number, first: (v: unknown) => boolean = isReading): boolean =>
+  Array.isArray(v) &&
+  v.every((row) => Array.isArray(row) && row.length >= width && first(row[0]) && row.every(isReading));
 const optional = (o: Fields, key: string, is: (v: unknown) => boolean): boolean => o[key] === undefined || is(o[key]);
 const orNull = (is: (v: unknown) => boolean) => (v: unknown) => v === null || is(v);
 
@@ -51,7 +56,7 @@ function isFused(v: unknown): v is Fused {
 }
 
 export function isLiveBatch(v: unknown): v is LiveBatch {
-  if (!isObject(v) || !isRows(v.samples, 10) || !isNumber(v.skipped)) return false;
+  if (!isObject(v) || !isRows(v.samples, 10, isNumber) || !isNumber(v.skipped)) return false;
   const q = v.q === null || (Array.isArray(v.q) && v.q.length === 2 && v.q.every(isNumber));
   const calibrated = optional(v, "calibrated", (x) => isRows(x, 9) && (x as unknown[]).length === (v.samples as unknown[]).length);
   return q && calibrated && optional(v, "calibration", (x) => typeof x === "string") && optional(v, "temp_c", isNumber) && optional(v, "fused", isFused);

@@ -40,7 +40,7 @@ function tickLabels(u: uPlot, ticks: number[]): string[] {
 export class LivePlot {
   private readonly plot: uPlot;
   private readonly t: number[] = [];
-  private readonly axes: [number[], number[], number[]] = [[], [], []];
+  private readonly axes: [(number | null)[], (number | null)[], (number | null)[]] = [[], [], []];
   windowS = 10;
 
   constructor(container: HTMLElement, title: string, unit: string, labels: [string, string, string]) {
@@ -61,7 +61,7 @@ export class LivePlot {
     fitToContainer(this.plot, container, LIVE_HEIGHT, false);
   }
 
-  push(t: number, values: [number, number, number]): void {
+  push(t: number, values: [number | null, number | null, number | null]): void {
     this.t.push(t);
     values.forEach((v, i) => this.axes[i].push(v));
     const cutoff = t - this.windowS;

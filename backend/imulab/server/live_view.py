@@ -5,6 +5,7 @@ each document goes to the document stream; a remount moves the IMU box in the sc
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -34,7 +35,8 @@ class LiveSample:
     def row_json(self) -> str:
         """The raw sample as the live stream's JSON row, encoded once for every client."""
         s = self.sample
-        return json.dumps([s.t_s, *s.acc_g, *s.gyro_dps, *s.mag_uT])
+        values = [s.t_s, *s.acc_g, *s.gyro_dps, *s.mag_uT]
+        return json.dumps([v if math.isfinite(v) else None for v in values])  # JSON has no NaN
 
 
 class LiveView:

@@ -96,7 +96,10 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
             temp = np.array([i.sample.temp_c for i in picked], dtype=float)
             acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], temp)
             message["calibration"] = active[0]
-            message["calibrated"] = np.hstack([acc, gyro, mag]).tolist()
+            calibrated = np.hstack([acc, gyro, mag]).tolist()
+            message["calibrated"] = [  # JSON has no NaN: a sensor the IMU lacks is null
+                [v if math.isfinite(v) else None for v in row] for row in calibrated
+            ]
         # Each sample's row is encoded once (in the hub), not once per client.
         head = json.dumps(message)
         return [f'{head[:-1]}, "samples": [{", ".join(i.row_json for i in picked)}]}}']
