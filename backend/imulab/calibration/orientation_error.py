@@ -10,6 +10,9 @@ order) the orientation error of orientation k is G_k δp, so over orientations
 
 with Σ the fit's covariance of those parameters. G is taken at a nominal part (identity
 matrices, zero biases) in the field the planner assumes.
+
+That is TRIAD's error, the accelerometer's and the magnetometer's alone; `fused_error_deg`
+adds the gyroscope's and the rig reference's, as the operator sees the fused orientation.
 """
 
 from __future__ import annotations
@@ -66,3 +69,32 @@ def predicted_orientation_error_deg(cov: Arr, sensitivity: Arr) -> float:
     parameters (cov may be the whole fit's covariance: its leading block is taken)."""
     block = cov[:IMU_PARAMETERS, :IMU_PARAMETERS]
     return float(np.sqrt(max(float(np.trace(sensitivity @ block)), 0.0)))
+
+
+# What the operator sees is the fused orientation (gyroscope included) against the rig's, on
+# held-out motion (bench_time_to_accuracy.py's HELD_OUT: moves of 54–75°, a few seconds).
+HELD_OUT_MOVE_DEG = 60.0
+HELD_OUT_MOVE_S = 2.0
+
+
+def gyro_moving_terms_deg(matrix_std: Arr, bias_std_dps: Arr) -> Arr:
+    """What each gyroscope parameter's σ adds to the fused orientation's RMS while moving:
+    (12,) the matrix's nine elements (row-major), then the bias's three axes, degrees.
+
+    A move of θ about a random axis u leaves δM θ u + δb T at its end, growing from zero
+    along it: its RMS over the move is 1/√3 of that, and E|δM u|² = Σ σᵢⱼ² / 3."""
+    M = np.asarray(matrix_std, dtype=float).ravel()
+    b = np.broadcast_to(np.asarray(bias_std_dps, dtype=float), (3,))
+    return np.concatenate([HELD_OUT_MOVE_DEG * M / 3.0, HELD_OUT_MOVE_S * b / np.sqrt(3.0)])
+
+
+def fused_error_deg(
+    triad_deg: float, matrix_std: Arr, bias_std_dps: Arr, joint_noise_deg: float
+) -> dict[str, float]:
+    """The fused orientation's predicted RMS against the rig's on held-out motion, static and
+    moving (degrees): at rest the filter holds what gravity and the field say (TRIAD's
+    error), the rig's own reference is off by its joints' noise, and while moving the
+    gyroscope's calibration adds `gyro_moving_terms_deg`."""
+    static = float(np.hypot(triad_deg, joint_noise_deg))
+    gyro = float(np.linalg.norm(gyro_moving_terms_deg(matrix_std, bias_std_dps)))
+    return {"static": static, "moving": float(np.hypot(static, gyro))}

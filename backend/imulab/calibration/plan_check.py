@@ -30,6 +30,8 @@ from imulab.calibration.observability import (
     sensor_observability,
 )
 from imulab.calibration.orientation_error import (
+    fused_error_deg,
+    gyro_moving_terms_deg,
     orientation_sensitivity,
     predicted_orientation_error_deg,
 )
@@ -191,6 +193,27 @@ def gyro_note(observability: dict[str, Any]) -> str | None:
     )
 
 
+GYRO_BUDGET_SHARE = 0.25  # of the seed grid's predicted fused error while moving, a parameter
+GYRO_TERM_NAMES = [*GYRO_NAMES, "gyro bias x", "gyro bias y", "gyro bias z"]
+
+
+def gyro_beyond_budget(report: dict[str, Any], grid: dict[str, Any]) -> list[str]:
+    """The gyroscope's parameters a plan (its check, `report`) leaves worse than the seed
+    grid (`grid`, its check on as many mounts) by more than the error budget allows: each
+    one's part of the fused orientation's error while moving (`gyro_moving_terms_deg`) may
+    exceed the grid's by GYRO_BUDGET_SHARE of the grid's whole predicted moving error (in
+    quadrature), no more."""
+
+    def terms(r: dict[str, Any]) -> Arr:
+        g = r["gyroscope"]
+        return gyro_moving_terms_deg(np.asarray(g["matrix_std"]), np.full(3, g["bias_std_dps"]))
+
+    mine, seed = terms(report), terms(grid)
+    allowed = GYRO_BUDGET_SHARE * float(grid["fused_error_deg"]["moving"])
+    excess = np.sqrt(np.clip(mine**2 - seed**2, 0.0, None))
+    return [n for n, e in zip(GYRO_TERM_NAMES, excess, strict=True) if e > allowed]
+
+
 def pose_times_s(plan: SweepPlan, rig: RigConfig) -> Arr:
     """When each pose's samples are taken (s from the start, at mid-sampling): moves at the
     plan's speed, settling, samples at the line rate; remounts not counted."""
@@ -301,6 +324,7 @@ def check_plan(
             "gyro_thermal_std_dps": _gyro_thermal_std(stats, thermal) if thermal else [],
         }
     notes += thermal_notes
+    triad = predicted_error_deg(sol.cov, rig)
     return {
         "plan": plan.name,
         "poses": len(stats),
@@ -317,7 +341,10 @@ def check_plan(
             else f"measured ({noise_model.source or 'a static capture'})"
         ),
         "std": {name: float(s) for name, s in zip(sol.names, std, strict=True)},
-        "orientation_error_deg": predicted_error_deg(sol.cov, rig),
+        "orientation_error_deg": triad,
+        "fused_error_deg": fused_error_deg(
+            triad, gyro_matrix_std, np.full(3, gyro_bias_std), rig.fit.joint_noise_deg
+        ),
         "gyroscope": {
             "bias_std_dps": float(gyro_bias_std),
             "matrix_std": gyro_matrix_std.tolist(),

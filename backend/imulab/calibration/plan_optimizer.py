@@ -23,13 +23,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imulab.acquisition.plans import PlanError, PlannedPose, PlanPose, SweepPlan
-from imulab.calibration import priors
 from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.orientation_error import IMU_PARAMETERS
 from imulab.calibration.plan_check import (
-    GYRO_DETERMINED,
     check_plan,
+    gyro_beyond_budget,
     nominal_stats,
     planner_field,
     planner_sensitivity,
@@ -48,6 +47,7 @@ SPEED_RPM = 30.0
 SETTLE_S = 0.3
 MIN_ROWS = 2  # rows of equal q1 per mount: q1-only moves at several q2 (the gyro's matrix)
 MAX_POSES = 400
+GYRO_REPAIRS = 3  # rows added per mount, one more a try, where the gyroscope is out of budget
 
 
 @dataclass(frozen=True)
@@ -217,14 +217,39 @@ def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
     return out
 
 
+def _extra_row(
+    rows: dict[float, dict[float, int]], lo: float, hi: float, q2s: Arr
+) -> tuple[float, float] | None:
+    """Where a row added for the gyroscope goes. A second: a q1 step from the first towards
+    the middle of [lo, hi], at its lowest q2 (the q1 move's end). Beyond: the unused q1 a
+    step from a row (nearest the middle), at the candidates' q2 farthest from every q2 the
+    rows hold, so that its q1 move turns the IMU about another axis in its frame."""
+    middle = (lo + hi) / 2
+    if len(rows) == 1:
+        q1_existing, row = next(iter(rows.items()))
+        return q1_existing + Q1_STEP_DEG * (1 if q1_existing < middle else -1), min(row)
+    steps = np.arange(-(hi - lo), hi - lo + 1e-9, Q1_STEP_DEG)
+    options = {float(r + d) for r in rows for d in steps if lo <= r + d <= hi} - set(rows)
+    if not options:
+        return None
+    q1 = min(options, key=lambda q: (min(abs(q - r) for r in rows), abs(q - middle)))
+    held = np.array([q2 for row in rows.values() for q2 in row])
+    q2 = float(q2s[np.argmax(np.min(np.abs(q2s[:, None] - held[None, :]), axis=1))])
+    return q1, q2
+
+
 def route(
-    cands: Candidates, chosen: list[int], q1_range: tuple[float, float] | None = None
+    cands: Candidates,
+    chosen: list[int],
+    q1_range: tuple[float, float] | None = None,
+    min_rows: int = MIN_ROWS,
 ) -> list[PlanPose]:
     """The chosen poses visited mount by mount in rows of equal q1 (q1-only moves between
     rows, q2-only moves within), each row entered where the last ended (a pose added there
-    where none was chosen, at the fewest samples). A mount with one row gets a second, a
-    q1 step towards the middle of `q1_range` (joint 1's limits; default the candidates')."""
+    where none was chosen, at the fewest samples). A mount with fewer than `min_rows` rows
+    gets more (`_extra_row`, within `q1_range`: joint 1's limits; default the candidates')."""
     lo, hi = q1_range or (float(cands.q_deg[:, 0].min()), float(cands.q_deg[:, 0].max()))
+    q2_grid = np.unique(cands.q_deg[:, 1])
     out: list[PlanPose] = []
     for m in sorted({int(cands.mount[i]) for i in chosen}):
         mine = [i for i in chosen if cands.mount[i] == m]
@@ -232,11 +257,11 @@ def route(
         for i in mine:
             q1, q2 = (float(v) for v in cands.q_deg[i])
             rows.setdefault(q1, {})[q2] = int(cands.samples[i])
-        if len(rows) < MIN_ROWS:  # a second row: q1 moves for the gyroscope's matrix
-            q1_existing, row = next(iter(rows.items()))
-            middle = (lo + hi) / 2  # towards the middle: inside the range
-            q1_next = q1_existing + Q1_STEP_DEG * (1 if q1_existing < middle else -1)
-            rows[q1_next] = {min(row): SAMPLE_OPTIONS[0]}
+        while len(rows) < min_rows:
+            extra = _extra_row(rows, lo, hi, q2_grid)  # q1 moves for the gyroscope
+            if extra is None:
+                break
+            rows[extra[0]] = {extra[1]: SAMPLE_OPTIONS[0]}
         q2_now: float | None = None
         for q1 in sorted(rows):
             row = rows[q1]
@@ -345,24 +370,32 @@ class _Search:
         """The optimized plan, or None and what it leaves undetermined."""
         rate = self.rig.imu.sample_rate_hz
         design = greedy(cands, rate, budget_s, target_deg, self.speed_rpm, self.settle_s)
-        chosen = list(design.chosen)
-        missing = self._unvisited(cands, chosen)
-        if missing:
-            return None, missing
-        plan = self._plan(cands, chosen)
-        duration = _duration(plan, rate)
-        while budget_s is not None and duration > budget_s:
-            chosen.pop()  # the route's extra moves and row entries did not fit: drop the last
+        beyond: list[str] = []
+        for extra in range(GYRO_REPAIRS + 1):  # more rows, until the gyroscope is in budget
+            chosen = list(design.chosen)
             missing = self._unvisited(cands, chosen)
             if missing:
                 return None, missing
-            plan = self._plan(cands, chosen)
+            plan = self._plan(cands, chosen, MIN_ROWS + extra)
             duration = _duration(plan, rate)
-        report = check_plan(plan, self.rig, self.noise_model)
-        missing = self._left_undetermined(report)
-        if missing:
-            return None, missing
-        return Optimized(plan, float(report["orientation_error_deg"]), duration), []
+            while budget_s is not None and duration > budget_s:
+                chosen.pop()  # the route's extra moves and row entries did not fit: drop the last
+                missing = self._unvisited(cands, chosen)
+                if missing:
+                    return None, missing
+                plan = self._plan(cands, chosen, MIN_ROWS + extra)
+                duration = _duration(plan, rate)
+            report = check_plan(plan, self.rig, self.noise_model)
+            missing = self._left_undetermined(report)
+            if missing:
+                return None, missing
+            beyond = gyro_beyond_budget(report, self.grid)
+            if not beyond:
+                return Optimized(plan, float(report["orientation_error_deg"]), duration), []
+        return None, [
+            f"the gyroscope's {', '.join(beyond)} (worse than the seed grid's by more than "
+            "the error budget allows)"
+        ]
 
     def _unvisited(self, cands: Candidates, chosen: list[int]) -> list[str]:
         visited = set(cands.mount[chosen].tolist())
@@ -370,10 +403,11 @@ class _Search:
             f"anything on mount {m} (no pose fits)" for m in range(self.mounts) if m not in visited
         ]
 
-    def _plan(self, cands: Candidates, chosen: list[int]) -> SweepPlan:
+    def _plan(self, cands: Candidates, chosen: list[int], min_rows: int = MIN_ROWS) -> SweepPlan:
+        q1_range = (self.rig.joints[0].min_deg, self.rig.joints[0].max_deg)
         return SweepPlan(
             name=self.name,
-            poses=route(cands, chosen, (self.rig.joints[0].min_deg, self.rig.joints[0].max_deg)),
+            poses=route(cands, chosen, q1_range, min_rows),
             samples_per_pose=20,  # the default of poses that do not say (none here)
             speed_rpm=self.speed_rpm,
             settle_s=self.settle_s,
@@ -381,19 +415,18 @@ class _Search:
         )
 
     def _left_undetermined(self, report: dict[str, Any]) -> list[str]:
-        """What the seed grid on these mounts determines and this plan does not: the IMU's
-        parameters (the rig's may stay at their prior, its last calibration's)."""
+        """What the seed grid on these mounts determines and this plan does not: the
+        accelerometer's and the magnetometer's parameters (the rig's may stay at their
+        prior, its last calibration's; the gyroscope's: `gyro_beyond_budget`, which more
+        rows mend)."""
         grid = self.grid["observability"]
         missing = [
             name
             for sensor, obs in report["observability"].items()
-            if sensor not in ("rig", "gyroscope")  # the gyroscope's: below, on its diagonal
+            if sensor not in ("rig", "gyroscope")
             for name in obs["undetermined"]
             if name not in grid.get(sensor, {}).get("undetermined", [])
         ]
-        gyro = np.diag(np.array(report["gyroscope"]["matrix_std"]))
-        if np.any(gyro > GYRO_DETERMINED * priors.GYRO_SCALE_SIGMA):
-            missing.append("the gyroscope's matrix (too few single-joint moves)")
         return missing
 
     def shortest_budget(

@@ -71,9 +71,22 @@ def plan_lines(report: dict[str, Any]) -> list[str]:
     """The CLI's text of a plan check (the Plan page shows the same rows)."""
     said = plan_words(report)
     error = report.get("orientation_error_deg")
+    fused = report.get("fused_error_deg")
     lines = [
         f"plan {report['plan']}: {report['poses']} poses, {said['duration_words']}",
-        *([f"predicted held-out orientation error {error:.4f}°"] if error is not None else []),
+        *(
+            [f"predicted held-out orientation error {error:.4f}° (TRIAD)"]
+            if error is not None
+            else []
+        ),
+        *(
+            [
+                f"predicted fused orientation error {fused['static']:.3f}° static, "
+                f"{fused['moving']:.3f}° moving (gyroscope and the rig's joints included)"
+            ]
+            if fused is not None
+            else []
+        ),
         f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report['noise_source']}):",
     ]
     for row in said["rows"]:
