@@ -15,7 +15,8 @@ from imulab.calibration.fit import fit
 from imulab.calibration.gyro_fit import unwrapped_rotvec_deg
 from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.plan_check import check_plan
-from imulab.calibration.plan_optimizer import candidates, optimize, route
+from imulab.calibration.plan_optimizer import candidates, optimize
+from imulab.calibration.plan_route import route
 from imulab.calibration.quality import describe_gates
 from imulab.devices.sim.rig import SimRig
 from imulab.devices.sim.truth import truth_in_fit_frame

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from imulab.acquisition.plans import PlanError, PlanPose, SweepPlan, resolve_plan
-from imulab.calibration import plan_optimizer
+from imulab.calibration import plan_optimizer, plan_route
 from imulab.calibration.plan_check import check_plan, gyro_beyond_budget
 from imulab.calibration.plan_optimizer import optimize
 from imulab.rig.config import RigConfig
@@ -62,17 +62,17 @@ def test_the_plan_check_predicts_the_fused_error_and_a_q1_only_plan_is_beyond_bu
 def test_the_optimizer_repairs_a_plan_whose_moves_leave_the_gyroscope_out_of_budget(
     rig_config: RigConfig, grid: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    real = plan_optimizer.route
+    real = plan_route.route
     tries: list[int] = []
 
     def first_try_diagonal(*args: Any) -> list[PlanPose]:
         poses = real(*args)
         tries.append(args[-1])
-        return _diagonal(poses) if args[-1] == plan_optimizer.MIN_ROWS else poses
+        return _diagonal(poses) if args[-1] == plan_route.MIN_ROWS else poses
 
     monkeypatch.setattr(plan_optimizer, "route", first_try_diagonal)
     result = optimize(rig_config, budget_s=BUDGET_S, mounts=1)
-    assert max(tries) > plan_optimizer.MIN_ROWS  # the first plan was refused, rows were added
+    assert max(tries) > plan_route.MIN_ROWS  # the first plan was refused, rows were added
     report = check_plan(result.plan, rig_config)
     assert gyro_beyond_budget(report, grid) == []
     assert result.duration_s <= BUDGET_S
@@ -83,7 +83,8 @@ def test_the_optimizer_repairs_a_plan_whose_moves_leave_the_gyroscope_out_of_bud
 def test_the_optimizer_refuses_a_plan_it_cannot_repair_naming_the_gyroscope(
     rig_config: RigConfig, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    real = plan_optimizer.route
+    real = plan_route.route
     monkeypatch.setattr(plan_optimizer, "route", lambda *args: _diagonal(real(*args)))
+    monkeypatch.setattr(plan_optimizer, "TARGET_TIGHTENINGS", 1)  # more poses do not mend it
     with pytest.raises(PlanError, match=r"gyroscope's gyro M\[.*error budget"):
         optimize(rig_config, target_deg=1.2, mounts=1)  # a target: no search for a budget

@@ -26,7 +26,8 @@ from imulab.acquisition.sweep_csv import COLUMNS, Row, SweepData, sweep_from_col
 from imulab.calibration.acc_mag_fit import MOUNT_ROTATIONS_AT, fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.plan_check import predicted_error_deg
-from imulab.calibration.plan_optimizer import Candidates, candidates, greedy, route
+from imulab.calibration.plan_optimizer import Candidates, candidates, greedy
+from imulab.calibration.plan_route import route
 from imulab.calibration.poses import FitError, pose_stats
 from imulab.rig.config import RigConfig
 

@@ -11,6 +11,14 @@ information lowers the figure most per second of rig time it costs (Woodbury's i
 every candidate's gain from the current Σ at once), then routes the chosen poses so that every
 move turns one joint (the gyroscope's matrix is fitted from such moves): rows of equal q1,
 each entered by a q1-only move and swept in q2.
+
+What the operator sees is the fused orientation, the gyroscope included: the routed plan's
+check predicts it (plan_check's `fused_error_deg`), and no plan is proposed whose gyroscope
+parameters are worse than the seed grid's by more than the error budget allows
+(`gyro_beyond_budget`): such a plan gets more rows of q1 moves, a target's more poses
+(the joints' gains, the gyroscope matrix's diagonal floor, are seen only in more), or it is
+refused naming them. The greedy's own figure stays TRIAD's (the gyroscope's σ depends on the
+route, not on the poses alone).
 """
 
 from __future__ import annotations
@@ -34,20 +42,21 @@ from imulab.calibration.plan_check import (
     planner_sensitivity,
     pose_end_times_s,
 )
+from imulab.calibration.plan_route import MIN_ROWS, Q1_STEP_DEG, SAMPLE_OPTIONS, route
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
-Q1_STEP_DEG = 45.0  # the candidate grid; FINE_* where a budget could use up every pose
+# the candidate grid (Q1_STEP_DEG, from the route, and Q2_STEP_DEG); FINE_* where a budget
+# could use up every pose
 Q2_STEP_DEG = 30.0
 FINE_Q1_STEP_DEG = 30.0
 FINE_Q2_STEP_DEG = 20.0
 FINE_ABOVE_S = 200.0
-SAMPLE_OPTIONS = (3, 5, 10, 20, 40, 80)
 SPEED_RPM = 30.0
 SETTLE_S = 0.3
-MIN_ROWS = 2  # rows of equal q1 per mount: q1-only moves at several q2 (the gyro's matrix)
 MAX_POSES = 400
 GYRO_REPAIRS = 3  # rows added per mount, one more a try, where the gyroscope is out of budget
+TARGET_TIGHTENINGS, TIGHTEN = 6, 0.8  # a target's plan whose gyroscope is out of budget
 
 
 @dataclass(frozen=True)
@@ -127,6 +136,15 @@ class Design:
 
     chosen: list[int]
     predicted_deg: float
+    figures: tuple[float, ...] = ()  # the predicted figure after each pose added
+
+    def until(self, target_deg: float) -> Design:
+        """Its shortest start that meets `target_deg` (all of it where none does): the
+        greedy's choice for that target, each pose chosen as it was."""
+        n = next((i + 1 for i, f in enumerate(self.figures) if f <= target_deg), None)
+        if n is None:
+            return self
+        return Design(self.chosen[:n], self.figures[n - 1], self.figures[:n])
 
 
 def _figure(cov: Arr, A: Arr) -> float:
@@ -150,6 +168,7 @@ def greedy(
     taken = np.zeros(len(J), dtype=bool)
     pose_key = _pose_keys(cands)
     chosen: list[int] = []
+    figures: list[float] = []
     spent = 0.0
     while len(chosen) < MAX_POSES:
         figure = _figure(cov, A)
@@ -177,7 +196,8 @@ def greedy(
         Jb = J[best]
         info += Jb.T @ Jb
         cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
-    return Design(chosen, _figure(cov, A))
+        figures.append(_figure(cov, A))
+    return Design(chosen, _figure(cov, A), tuple(figures))
 
 
 def _pose_keys(cands: Candidates) -> NDArray[np.int64]:
@@ -214,73 +234,6 @@ def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
             continue
         dq = np.abs(cands.q_deg[rows][:, None, :] - cands.q_deg[mine][None, :, :])
         out[rows] = np.min(np.min(dq, axis=2), axis=1) / speed_dps  # the single joint's turn
-    return out
-
-
-def _extra_row(
-    rows: dict[float, dict[float, int]], lo: float, hi: float, q2s: Arr
-) -> tuple[float, float] | None:
-    """Where a row added for the gyroscope goes. A second: a q1 step from the first towards
-    the middle of [lo, hi], at its lowest q2 (the q1 move's end). Beyond: the unused q1 a
-    step from a row (nearest the middle), at the candidates' q2 farthest from every q2 the
-    rows hold, so that its q1 move turns the IMU about another axis in its frame."""
-    middle = (lo + hi) / 2
-    if len(rows) == 1:
-        q1_existing, row = next(iter(rows.items()))
-        return q1_existing + Q1_STEP_DEG * (1 if q1_existing < middle else -1), min(row)
-    steps = np.arange(-(hi - lo), hi - lo + 1e-9, Q1_STEP_DEG)
-    options = {float(r + d) for r in rows for d in steps if lo <= r + d <= hi} - set(rows)
-    if not options:
-        return None
-    q1 = min(options, key=lambda q: (min(abs(q - r) for r in rows), abs(q - middle)))
-    held = np.array([q2 for row in rows.values() for q2 in row])
-    q2 = float(q2s[np.argmax(np.min(np.abs(q2s[:, None] - held[None, :]), axis=1))])
-    return q1, q2
-
-
-def route(
-    cands: Candidates,
-    chosen: list[int],
-    q1_range: tuple[float, float] | None = None,
-    min_rows: int = MIN_ROWS,
-) -> list[PlanPose]:
-    """The chosen poses visited mount by mount in rows of equal q1 (q1-only moves between
-    rows, q2-only moves within), each row entered where the last ended (a pose added there
-    where none was chosen, at the fewest samples). A mount with fewer than `min_rows` rows
-    gets more (`_extra_row`, within `q1_range`: joint 1's limits; default the candidates')."""
-    lo, hi = q1_range or (float(cands.q_deg[:, 0].min()), float(cands.q_deg[:, 0].max()))
-    q2_grid = np.unique(cands.q_deg[:, 1])
-    out: list[PlanPose] = []
-    for m in sorted({int(cands.mount[i]) for i in chosen}):
-        mine = [i for i in chosen if cands.mount[i] == m]
-        rows: dict[float, dict[float, int]] = {}
-        for i in mine:
-            q1, q2 = (float(v) for v in cands.q_deg[i])
-            rows.setdefault(q1, {})[q2] = int(cands.samples[i])
-        while len(rows) < min_rows:
-            extra = _extra_row(rows, lo, hi, q2_grid)  # q1 moves for the gyroscope
-            if extra is None:
-                break
-            rows[extra[0]] = {extra[1]: SAMPLE_OPTIONS[0]}
-        q2_now: float | None = None
-        for q1 in sorted(rows):
-            row = rows[q1]
-            if q2_now is not None and q2_now not in row:
-                row[q2_now] = SAMPLE_OPTIONS[0]  # the q1-only move's end, measured too
-            q2s = sorted(row)
-            if q2_now is not None:
-                # from where the row is entered, to the nearer end, then across to the other
-                lower = [q for q in q2s if q <= q2_now][::-1]
-                upper = [q for q in q2s if q > q2_now]
-                if q2_now - q2s[0] <= q2s[-1] - q2_now:
-                    q2s = lower + upper
-                else:
-                    upper = [q for q in q2s if q >= q2_now]
-                    lower = [q for q in q2s if q < q2_now][::-1]
-                    q2s = upper + lower
-            for q2 in q2s:
-                out.append(PlanPose(mount=m, q1_deg=q1, q2_deg=q2, samples=row[q2]))
-            q2_now = q2s[-1]
     return out
 
 
@@ -370,32 +323,61 @@ class _Search:
         """The optimized plan, or None and what it leaves undetermined."""
         rate = self.rig.imu.sample_rate_hz
         design = greedy(cands, rate, budget_s, target_deg, self.speed_rpm, self.settle_s)
+        result, missing, beyond = self._routed(cands, design, budget_s)
+        if result is None and not missing and target_deg is not None:
+            # the target met by the accelerometer and magnetometer alone, the gyroscope's σ
+            # out of budget (the joints' gains, seen only in more poses): aim lower, on one
+            # greedy sequence (a lower target's choice starts as a higher one's)
+            lowest = target_deg * TIGHTEN**TARGET_TIGHTENINGS
+            full = greedy(cands, rate, budget_s, lowest, self.speed_rpm, self.settle_s)
+            tried = len(design.chosen)
+            for k in range(1, TARGET_TIGHTENINGS + 1):
+                design = full.until(target_deg * TIGHTEN**k)
+                if len(design.chosen) == tried:
+                    continue  # no more poses than the last try: the same plan
+                tried = len(design.chosen)
+                result, missing, beyond = self._routed(cands, design, budget_s)
+                if result is not None or missing:
+                    break
+        if result is not None or missing:
+            return result, missing
+        return None, [
+            f"the gyroscope's {', '.join(beyond)} (worse than the seed grid's by more than "
+            "the error budget allows)"
+        ]
+
+    def _routed(
+        self, cands: Candidates, design: Design, budget_s: float | None
+    ) -> tuple[Optimized | None, list[str], list[str]]:
+        """The design routed within the budget, with more rows of q1 moves where the
+        gyroscope is out of budget: the plan, else what it leaves undetermined (the
+        accelerometer's, the magnetometer's, a mount's) or the gyroscope's parameters
+        beyond the budget."""
+        rate = self.rig.imu.sample_rate_hz
         beyond: list[str] = []
-        for extra in range(GYRO_REPAIRS + 1):  # more rows, until the gyroscope is in budget
+        for extra in range(GYRO_REPAIRS + 1):
             chosen = list(design.chosen)
             missing = self._unvisited(cands, chosen)
             if missing:
-                return None, missing
+                return None, missing, []
             plan = self._plan(cands, chosen, MIN_ROWS + extra)
             duration = _duration(plan, rate)
             while budget_s is not None and duration > budget_s:
                 chosen.pop()  # the route's extra moves and row entries did not fit: drop the last
                 missing = self._unvisited(cands, chosen)
                 if missing:
-                    return None, missing
+                    return None, missing, []
                 plan = self._plan(cands, chosen, MIN_ROWS + extra)
                 duration = _duration(plan, rate)
             report = check_plan(plan, self.rig, self.noise_model)
             missing = self._left_undetermined(report)
             if missing:
-                return None, missing
+                return None, missing, []
             beyond = gyro_beyond_budget(report, self.grid)
             if not beyond:
-                return Optimized(plan, float(report["orientation_error_deg"]), duration), []
-        return None, [
-            f"the gyroscope's {', '.join(beyond)} (worse than the seed grid's by more than "
-            "the error budget allows)"
-        ]
+                predicted = float(report["orientation_error_deg"])
+                return Optimized(plan, predicted, duration), [], []
+        return None, [], beyond
 
     def _unvisited(self, cands: Candidates, chosen: list[int]) -> list[str]:
         visited = set(cands.mount[chosen].tolist())
