@@ -13,11 +13,17 @@ Beside TRIAD, what the operator sees (issue 24): the fused orientation (the rig 
 filter, gyroscope included) on held-out motion, a second sweep of the same part on poses and
 moves the plan never visited, static and moving RMS against the rig's. Parts are judged on
 draws they were not designed on: each part's error draw across the datasheet's ranges (the
-simulator's seeds) and its noise 0.5–2× the datasheet's (log-uniform); per plan the median
-and 90th percentile over the parts, and the 90th percentile of each part's ratio to the
-seed grid's error on the same part.
+simulator's seeds: scale ±3 %, cross-axis ±2 %, offsets), its accelerometer's and
+gyroscope's noise 0.5–2× the datasheet's (log-uniform) and its magnetometer's 0.3 µT or
+0.6 µT (alternate parts); per plan the median and 90th percentile over the parts, the worst
+part's fused figures against the goal (0.3° static, 1.0° moving), and the 90th percentile of
+each part's ratio to the seed grid's error on the same part (goal ≤ 2×).
 
     PYTHONPATH=backend python bench/bench_time_to_accuracy.py [parts] [plan names, comma]
+        [parts of the seed grid]
+
+The seed grid (2 × 868 poses) is the costly sweep: its last argument runs it on the first
+few parts only (the ratios are then over those), the other plans on every part.
 
 Figures, not pass/fail; the machine is shared (timings are the best of 3).
 """
@@ -29,6 +35,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import dataclasses
 import sys
 import time
 from dataclasses import replace
@@ -69,18 +76,32 @@ HELD_OUT = SweepPlan(
 )
 
 
-def part(rig: RigConfig, seed: int) -> tuple[RigConfig, SimRig]:
-    """A part off the design's: its own error draw and noise 0.5–2× the datasheet's."""
+MAG_NOISE_UT = (0.3, 0.6)  # the magnetometer's per-sample noise, alternate parts
+
+
+def _with_mag_noise(sim: SimRig, mag_uT: float) -> SimRig:
+    """The simulated part with its magnetometer's noise at `mag_uT` (its other sensors' as
+    drawn): the simulator scales all three alike, so the bench sets this one itself."""
+    model = dataclasses.replace(sim.error_model, mag_noise_uT=mag_uT)
+    sim.error_model = model
+    sim.imu.error_model = model
+    return sim
+
+
+def part(rig: RigConfig, seed: int, run_seed: int | None = None) -> tuple[RigConfig, SimRig]:
+    """A part off the design's: its own error draw, its accelerometer's and gyroscope's noise
+    0.5–2× the datasheet's, its magnetometer's 0.3 or 0.6 µT."""
     scale = float(np.exp(np.random.default_rng([seed, 9]).uniform(np.log(0.5), np.log(2.0))))
     config = rig.model_copy(
         update={"simulator": rig.simulator.model_copy(update={"noise_scale": scale})}
     )
-    return config, SimRig(config, seed=seed)
+    sim = SimRig(config, seed=seed, run_seed=run_seed)
+    return config, _with_mag_noise(sim, MAG_NOISE_UT[seed % 2])
 
 
 def fused_deg(config: RigConfig, seed: int, cal: Calibration) -> tuple[float, float]:
     """(static, moving) RMS of the fused orientation on held-out motion of the same part."""
-    sim = SimRig(config, seed=seed, run_seed=seed + 1000)
+    _, sim = part(config, seed, run_seed=seed + 1000)
     _, held = record(sim, config, HELD_OUT, "held out")
     result = score({"cal": cal}, cal, held, config)["cal"]
     return float(result["static"]["rms_deg"]), float(result["moving"]["rms_deg"])
@@ -90,7 +111,7 @@ def _pct(values: list[float]) -> str:
     return f"{np.median(values):7.3f} {np.percentile(values, 90):7.3f}"
 
 
-def main(parts: int = 3, only: set[str] | None = None) -> None:
+def main(parts: int = 10, only: set[str] | None = None, seed_parts: int | None = None) -> None:
     rig = load_rig_config()
     plans: list[tuple[str, SweepPlan | None, float | None, float | None]] = [
         ("seed grid", resolve_plan("seed", 2), None, None),
@@ -111,7 +132,8 @@ def main(parts: int = 3, only: set[str] | None = None) -> None:
             plan = optimize(rig, budget_s=budget).plan
         errors, times, predicted, poses = [], [], [], []
         static, moving = [], []
-        for seed in range(71, 71 + parts):
+        count = min(parts, seed_parts or parts) if name == "seed grid" else parts
+        for seed in range(71, 71 + count):
             config, sim = part(rig, seed)
             docs: list[Document] = []
             run = plan if plan is not None else adaptive_plan(rig, budget or 0.0, target)
@@ -135,7 +157,8 @@ def main(parts: int = 3, only: set[str] | None = None) -> None:
         print(
             f"{name:18s} {np.mean(poses):6.0f} {np.mean(times):8.0f}s {np.mean(predicted):9.4f}° "
             f"{_pct(errors)} {_pct(static)} {_pct(moving)}  fused worst "
-            f"{max(static):.3f}/{max(moving):.3f}°"
+            f"{max(static):.3f}/{max(moving):.3f}° ({len(errors)} parts; goal 0.3/1.0° met on "
+            f"{sum(a <= 0.3 and b <= 1.0 for a, b in zip(static, moving, strict=True))})"
         )
         sys.stdout.flush()
     if "seed grid" in per_part:
@@ -143,10 +166,12 @@ def main(parts: int = 3, only: set[str] | None = None) -> None:
         for name, figures in per_part.items():
             if name == "seed grid":
                 continue
-            p90 = np.percentile(np.array(figures) / base, 90, axis=0)
+            n = min(len(base), len(figures))
+            p90 = np.percentile(np.array(figures[:n]) / base[:n], 90, axis=0)
             print(
                 f"  {name:18s} 90th percentile of its error / the seed grid's on the same "
-                f"part: TRIAD {p90[0]:.2f}×, fused static {p90[1]:.2f}×, moving {p90[2]:.2f}×"
+                f"part ({n} parts): TRIAD {p90[0]:.2f}×, fused static {p90[1]:.2f}×, "
+                f"moving {p90[2]:.2f}× (goal ≤ 2×)"
             )
     if only is not None:
         return
@@ -192,5 +217,6 @@ def main(parts: int = 3, only: set[str] | None = None) -> None:
 if __name__ == "__main__":
     main(
         int(sys.argv[1]) if len(sys.argv) > 1 else 10,
-        set(sys.argv[2].split(",")) if len(sys.argv) > 2 else None,
+        set(sys.argv[2].split(",")) if len(sys.argv) > 2 and sys.argv[2] else None,
+        int(sys.argv[3]) if len(sys.argv) > 3 else None,
     )
