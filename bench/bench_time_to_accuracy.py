@@ -16,7 +16,9 @@ draws they were not designed on: each part's error draw across the datasheet's r
 simulator's seeds: scale ±3 %, cross-axis ±2 %, offsets), its accelerometer's and
 gyroscope's noise 0.5–2× the datasheet's (log-uniform) and its magnetometer's 0.3 µT or
 0.6 µT (alternate parts); per plan the median and 90th percentile over the parts, the worst
-part's fused figures against the goal (0.3° static, 1.0° moving), and the 90th percentile of
+part's fused figures against the goal (0.3° static, 1.0° moving), the same through the ESKF
+on a line of its own (the default robust filter loses its heading on some parts' held-out
+motion: 8–12° where the ESKF is at 0.16°, issue 24's notes), and the 90th percentile of
 each part's ratio to the seed grid's error on the same part (goal ≤ 2×).
 
     PYTHONPATH=backend python bench/bench_time_to_accuracy.py [parts] [plan names, comma]
@@ -99,12 +101,19 @@ def part(rig: RigConfig, seed: int, run_seed: int | None = None) -> tuple[RigCon
     return config, _with_mag_noise(sim, MAG_NOISE_UT[seed % 2])
 
 
-def fused_deg(config: RigConfig, seed: int, cal: Calibration) -> tuple[float, float]:
-    """(static, moving) RMS of the fused orientation on held-out motion of the same part."""
+def fused_deg(config: RigConfig, seed: int, cal: Calibration) -> tuple[float, float, float, float]:
+    """(static, moving) RMS of the fused orientation on held-out motion of the same part,
+    through the rig config's filter (the robust one by default), then through the ESKF."""
     _, sim = part(config, seed, run_seed=seed + 1000)
     _, held = record(sim, config, HELD_OUT, "held out")
     result = score({"cal": cal}, cal, held, config)["cal"]
-    return float(result["static"]["rms_deg"]), float(result["moving"]["rms_deg"])
+    eskf = score({"cal": cal}, cal, held, config, kind="eskf")["cal"]
+    return (
+        float(result["static"]["rms_deg"]),
+        float(result["moving"]["rms_deg"]),
+        float(eskf["static"]["rms_deg"]),
+        float(eskf["moving"]["rms_deg"]),
+    )
 
 
 def _pct(values: list[float]) -> str:
@@ -131,7 +140,7 @@ def main(parts: int = 10, only: set[str] | None = None, seed_parts: int | None =
         if plan is None and name.startswith("optimized"):
             plan = optimize(rig, budget_s=budget).plan
         errors, times, predicted, poses = [], [], [], []
-        static, moving = [], []
+        static, moving, eskf_static, eskf_moving = [], [], [], []
         count = min(parts, seed_parts or parts) if name == "seed grid" else parts
         for seed in range(71, 71 + count):
             config, sim = part(rig, seed)
@@ -140,9 +149,11 @@ def main(parts: int = 10, only: set[str] | None = None, seed_parts: int | None =
             _, data = record(sim, config, run, "bench", on_document=docs.append)
             cal = fit([data], "full", rig=rig)
             errors.append(float(np.sqrt(np.mean(held_out_orientation_errors_deg(sim, cal) ** 2))))
-            s_deg, m_deg = fused_deg(config, seed, cal)
+            s_deg, m_deg, es_deg, em_deg = fused_deg(config, seed, cal)
             static.append(s_deg)
             moving.append(m_deg)
+            eskf_static.append(es_deg)
+            eskf_moving.append(em_deg)
             times.append(float(data.t[data.pose >= 0].max()))
             replans = [d for d in docs if isinstance(d, Replan)]
             predicted.append(
@@ -159,6 +170,10 @@ def main(parts: int = 10, only: set[str] | None = None, seed_parts: int | None =
             f"{_pct(errors)} {_pct(static)} {_pct(moving)}  fused worst "
             f"{max(static):.3f}/{max(moving):.3f}° ({len(errors)} parts; goal 0.3/1.0° met on "
             f"{sum(a <= 0.3 and b <= 1.0 for a, b in zip(static, moving, strict=True))})"
+        )
+        print(
+            f"{'  (ESKF)':18s} {'':6s} {'':9s} {'':10s} {'':15s} {_pct(eskf_static)} "
+            f"{_pct(eskf_moving)}  fused worst {max(eskf_static):.3f}/{max(eskf_moving):.3f}°"
         )
         sys.stdout.flush()
     if "seed grid" in per_part:
