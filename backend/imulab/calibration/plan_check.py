@@ -3,7 +3,9 @@
 The uncertainties are the Cramér–Rao bound of the full method for this plan: the fit's
 information (with the same priors) evaluated at a nominal part (datasheet values), the
 datasheet noise and the rig's joint noise. The duration is the physical limit: every move at
-the plan's speed, the settle time, and each pose's samples at the serial line's rate.
+the plan's speed, the settle time, and each pose's samples at the serial line's rate. Beside
+TRIAD's held-out error the check predicts what the operator sees, the fused orientation's
+(`fused_error_deg`: static and moving, the gyroscope and the rig's joints included).
 """
 
 from __future__ import annotations
