@@ -13,7 +13,8 @@ from imulab.calibration.fit import fit
 from imulab.calibration.gyro_fit import unwrapped_rotvec_deg
 from imulab.calibration.gyro_gate import gyro_moves
 from imulab.calibration.plan_check import check_plan
-from imulab.calibration.plan_optimizer import candidates, optimize, route
+from imulab.calibration.plan_optimizer import candidates, optimize
+from imulab.calibration.plan_route import route
 from imulab.calibration.quality import describe_gates
 from imulab.data.plans import PlanError, PlanPose, SweepPlan, resolve_plan
 from imulab.data.sweep_csv import SweepData
