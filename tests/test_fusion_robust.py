@@ -124,6 +124,19 @@ def test_a_new_field_ends_the_rejection() -> None:
     assert (track.flags[_window(m, 85, 87)] & FIELD_USED).all()
 
 
+def test_a_jolt_in_the_first_sample_neither_tilts_the_start_nor_locks_the_field_out() -> None:
+    """A servo's first step, a tap as the recording starts: 3 g sideways in sample 0. The first
+    seconds' mean leaves it out and the field's reference is learned over them, so the field
+    is used from the start (it was rejected for the whole recording: 14–20° off on the rig)."""
+    m = disturbed_motion(np.random.default_rng(5), Disturbances(), duration_s=20.0)
+    acc = m.acc_g.copy()
+    acc[0] = [3.0, 0.0, 0.0]
+    track, _, _ = fuse_readings(m.t, m.gyro_dps, acc, m.mag_uT)
+    total, _, _ = errors_deg(track.q, m.q_world_imu)
+    assert np.mean(track.flags & FIELD_DISTURBED > 0) < 0.01
+    assert float(np.sqrt(np.mean(total[m.t > 2.0] ** 2))) < 1.0
+
+
 def test_no_magnetometer_gives_inclination_only(motion: DisturbedMotion) -> None:
     track, _, _, inclination, note = _errors(motion, mag=False)
     assert note is not None and "heading is free" in note

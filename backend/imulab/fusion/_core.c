@@ -20,6 +20,10 @@
 
 #define N_PARAMS 25
 
+/* a start's samples count as gravity within this of 1 g (0.2 g): a jolt or a tap beyond it
+ * neither tilts the first seconds' mean nor starts the rest detector's low-pass */
+#define START_ACC_TOL_MPS2 2.0
+
 typedef struct {
     double tau_acc_s;          /* the acceleration low-pass's time constant */
     double tau_mag_s;          /* the heading correction's time constant */
@@ -57,10 +61,11 @@ typedef struct {
     double acc_time, acc_n; /* the first tau_acc_s: a plain mean in I (no start-up transient) */
     /* rest detection */
     double rest_gyr_lp[3], rest_acc_lp[3], rest_time;
-    int rest;
+    int rest, rest_lp_set; /* rest_lp_set: its acceleration low-pass started from a near-g sample */
     /* the field */
     double norm_lp, dip_lp, ref_norm, ref_dip, cand_norm, cand_dip, cand_time, reject_time;
     double mag_time; /* seconds since the reference was (re)set: the fast start */
+    double ref_time; /* seconds of the first reference's learning (its mean, mag_init_s long) */
     /* sigma (rad; rad/s) */
     double sig_inc, sig_head, sig_bias, lin_dev2;
 } state_t;
@@ -154,6 +159,11 @@ static void strapdown(state_t *s, const double w[3], double dt) {
 static void rest_detect(state_t *s, const params_t *p, const double gyr[3], const double acc[3],
                         double dt) {
     double k = gain(dt, p->rest_lp_tau_s), dg = 0, da = 0;
+    if (!s->rest_lp_set && fabs(norm3(acc) - 9.80665) <= START_ACC_TOL_MPS2) {
+        /* started by a jolt: the low-pass starts again from the first sample near gravity */
+        for (int i = 0; i < 3; i++) s->rest_acc_lp[i] = acc[i];
+        s->rest_lp_set = 1;
+    }
     for (int i = 0; i < 3; i++) {
         s->rest_gyr_lp[i] += k * (gyr[i] - s->rest_gyr_lp[i]);
         s->rest_acc_lp[i] += k * (acc[i] - s->rest_acc_lp[i]);
@@ -192,8 +202,13 @@ static int inclination(state_t *s, const params_t *p, const double acc[3], doubl
     if (used) {
         if (fabs(dt - s->lp_dt) > 1e-3 * s->lp_dt) lp_coefficients(s, p, dt);
         if (s->acc_time < p->tau_acc_s) {
-            s->acc_n += 1;
-            for (int i = 0; i < 3; i++) s->acc_lp[i] += (a_I[i] - s->acc_lp[i]) / s->acc_n;
+            /* The first seconds' mean takes only what is near gravity: a jolt or a tap in the
+             * first samples would otherwise tilt the start (the low-pass after it does not
+             * need this: it attenuates a jolt by its own bandwidth). */
+            if (fabs(g - 9.80665) <= START_ACC_TOL_MPS2 || s->acc_time + dt >= p->tau_acc_s) {
+                s->acc_n += 1;
+                for (int i = 0; i < 3; i++) s->acc_lp[i] += (a_I[i] - s->acc_lp[i]) / s->acc_n;
+            }
             s->acc_time += dt;
             if (s->acc_time >= p->tau_acc_s) lp_steady(s, s->acc_lp);
         } else {
@@ -234,10 +249,23 @@ static int field_check(state_t *s, const params_t *p, const double m_E[3], doubl
         s->norm_lp = norm; s->dip_lp = dip;
         s->cand_norm = norm; s->cand_dip = dip;
         s->ref_norm = norm; s->ref_dip = dip;
-        s->ref_set = 1; s->mag_valid = 1; s->mag_time = 0; s->reject_time = 0;
+        s->ref_set = 1; s->mag_valid = 1; s->mag_time = 0; s->reject_time = 0; s->ref_time = 0;
     } else {
         s->norm_lp += k * (norm - s->norm_lp);
         s->dip_lp += k * (dip - s->dip_lp);
+    }
+    if (s->ref_time < p->mag_init_s) {
+        /* The first reference is the mean over the first mag_init_s, not the first sample: the
+         * dip is measured against the inclination, which is still settling then (a recording
+         * that starts with a jolt, a tap, a servo's first step would otherwise fix a dip that
+         * is off by more than the tolerance, and reject the field for the whole recording). */
+        s->ref_time += dt;
+        double k0 = dt / s->ref_time;
+        s->ref_norm += k0 * (s->norm_lp - s->ref_norm);
+        s->ref_dip += k0 * (s->dip_lp - s->ref_dip);
+        s->cand_norm = s->ref_norm; s->cand_dip = s->ref_dip;
+        *disturbed = 0;
+        return 1;
     }
     int ok = fabs(s->norm_lp - s->ref_norm) <= p->mag_norm_tol * s->ref_norm
              && fabs(s->dip_lp - s->ref_dip) <= p->mag_dip_tol_rad;
@@ -298,6 +326,7 @@ static void start(state_t *s, const params_t *p, const double acc[3], double dt)
     tilt_to_up(a, s->q_acc);
     for (int i = 0; i < 3; i++) s->acc_lp[i] = acc[i];
     for (int i = 0; i < 3; i++) s->rest_acc_lp[i] = acc[i];
+    s->rest_lp_set = fabs(n - 9.80665) <= START_ACC_TOL_MPS2;
     s->sig_inc = p->sig_inc0_rad;
     s->sig_head = M_PI / 2; /* no heading before the first field sample */
     s->sig_bias = p->sig_bias0_rad_s;
