@@ -1410,14 +1410,35 @@ export interface components {
         /**
          * FitReport
          * @description What a fit says about itself: residuals, gates, what it left undetermined, notes.
+         *     Each method fills what it computes; the rest stays None (left out of the JSON).
          */
         FitReport: {
+            /** Acc Norm Residual Mg Rms Per Sample */
+            acc_norm_residual_mg_rms_per_sample?: number | null;
+            /** Acc Norm Residual Mg Rms Per Sample Diagonal Model */
+            acc_norm_residual_mg_rms_per_sample_diagonal_model?: number | null;
             /** Accelerometer Norm Residual Mg Rms */
             accelerometer_norm_residual_mg_rms?: number | null;
+            /** Chi2 Per Dof */
+            chi2_per_dof?: number | null;
+            /** Dip Deg */
+            dip_deg?: number | null;
             /** Field Magnitude Ut */
             field_magnitude_uT?: number | null;
+            /** Gyro Determined */
+            gyro_determined?: boolean | null;
+            /** Gyro Gravity Residual Deg Rms */
+            gyro_gravity_residual_deg_rms?: number | null;
+            /** Gyro Moves Used */
+            gyro_moves_used?: number | null;
+            /** Gyro Transitions Used */
+            gyro_transitions_used?: number | null;
             /** Magnetometer Norm Residual Ut Rms */
             magnetometer_norm_residual_uT_rms?: number | null;
+            /** Mountings */
+            mountings?: string[] | null;
+            /** Mounts */
+            mounts?: number | null;
             /** Notes */
             notes?: string[];
             /** Observability */
