@@ -18,7 +18,7 @@ from imulab.calibration.fit import fit
 from imulab.data.plans import PRESETS, GridAxis
 from imulab.data.sweep_csv import SweepData
 from imulab.devices.dynamixel import DynamixelBus
-from imulab.devices.emulated import EmulatedRig
+from imulab.devices.emulated import EMULATOR_LATENCY_MS, EMULATOR_STALL_S, EmulatedRig
 from imulab.devices.emulators.ax12_emulator import Ax12Emulator
 from imulab.devices.imu_protocol import CountsLine, LineError, decode, encode
 from imulab.devices.interfaces import DeviceError
@@ -239,7 +239,7 @@ def test_a_fault_pauses_the_sweep_and_resume_finishes_it(
     assert kept >= 3  # every completed pose is stored
     clear(rig)
     client.post(f"/api/sweeps/{job['id']}/resume")
-    done = _wait(client, job["id"], lambda j: j["exit_status"] is not None, timeout=60)
+    done = _wait(client, job["id"], lambda j: j["exit_status"] is not None)
     assert done["exit_status"] == "success" and done["poses_done"] == 24
     csv = client.get(f"/api/runs/{job['id']}/csv").text
     poses = {int(line.split(",")[2]) for line in csv.splitlines()[1:]} - {-1}
@@ -258,7 +258,15 @@ def test_the_real_backend_runs_on_the_ports_the_rig_config_names(rig_config: Rig
     servo_emulator = Ax12Emulator(physics.servos, [1, 2])
     imu_emulator = ImuEmulator(physics.imu)
     config = rig_config.model_copy(
-        update={"ports": PortsConfig(servos=servo_emulator.path, imu=imu_emulator.path)}
+        update={
+            "ports": PortsConfig(
+                servos=servo_emulator.path,
+                imu=imu_emulator.path,
+                # the emulators are threads of this process: the emulated rig's allowances
+                servo_latency_ms=EMULATOR_LATENCY_MS,
+                imu_stall_s=EMULATOR_STALL_S,
+            )
+        }
     )
     rig = RealRig(config)
     try:
@@ -267,7 +275,9 @@ def test_the_real_backend_runs_on_the_ports_the_rig_config_names(rig_config: Rig
         stop = SweepExecutor(
             rig, config, PRESETS["quick"], "real", docs.append, SweepControl()
         ).run()
-        assert stop.exit_status == "success" and stop.poses_done == 24
+        assert stop.exit_status == "success" and stop.poses_done == 24, stop.reason
+        assert rig.servos.latency_ms == EMULATOR_LATENCY_MS  # the config reached the driver
+        assert rig.imu.stall_s == EMULATOR_STALL_S
     finally:
         rig.close()
         imu_emulator.close()

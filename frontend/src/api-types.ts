@@ -2113,10 +2113,20 @@ export interface components {
             /** Imu */
             imu?: string | null;
             /**
+             * Imu Stall S
+             * @default 1
+             */
+            imu_stall_s: number;
+            /**
              * Servo Baud
              * @default 1000000
              */
             servo_baud: number;
+            /**
+             * Servo Latency Ms
+             * @default 16
+             */
+            servo_latency_ms: number;
             /** Servos */
             servos?: string | null;
         };

@@ -58,6 +58,7 @@ class DynamixelBus:
         self, port: str, baud: int = 1_000_000, latency_ms: float = dxl.port_handler.LATENCY_TIMER
     ) -> None:
         self.port_name = port
+        self.latency_ms = latency_ms
         self._port = _PortHandler(port, latency_ms)
         self._packets = dxl.PacketHandler(1.0)
         self._lock = threading.Lock()

@@ -28,6 +28,9 @@ class WallClock:
 
 
 EMULATOR_LATENCY_MS = 100.0
+# The IMU emulator is a thread of this process too: on a loaded machine it can be starved
+# for a second, which a Teensy's own processor never is.
+EMULATOR_STALL_S = 5.0
 
 
 class EmulatedRig:
@@ -52,7 +55,11 @@ class EmulatedRig:
         self.servos = DynamixelBus(self.servo_emulator.path, latency_ms=EMULATOR_LATENCY_MS)
         # the lines' timestamps are the physics' time: their rate there is the link's
         self.imu = SerialImu(
-            self.imu_emulator.path, config.imu.baud, config.imu.sample_rate_hz, line_delay_s=0.0
+            self.imu_emulator.path,
+            config.imu.baud,
+            config.imu.sample_rate_hz,
+            stall_s=EMULATOR_STALL_S,
+            line_delay_s=0.0,
         )
         self.speed = speed
 

@@ -51,6 +51,10 @@ class SerialImu:
         return self._rate
 
     @property
+    def stall_s(self) -> float:
+        return self._stall_s
+
+    @property
     def line_delay_s(self) -> float:
         return self._line_delay_s
 

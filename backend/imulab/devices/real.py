@@ -22,10 +22,15 @@ class RealRig:
             raise DeviceError("the rig config names no [ports] servos / imu: see `imulab ports`")
         self.config = config
         self.clock = WallClock()
-        self.servos = DynamixelBus(resolve_port(ports.servos), ports.servo_baud)
+        self.servos = DynamixelBus(
+            resolve_port(ports.servos), ports.servo_baud, latency_ms=ports.servo_latency_ms
+        )
         try:
             self.imu = SerialImu(
-                resolve_port(ports.imu), config.imu.baud, config.imu.sample_rate_hz
+                resolve_port(ports.imu),
+                config.imu.baud,
+                config.imu.sample_rate_hz,
+                stall_s=ports.imu_stall_s,
             )
         except DeviceError:
             self.servos.close()

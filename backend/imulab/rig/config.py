@@ -228,7 +228,12 @@ class PortsConfig(_Strict):
 
     servos: str | None = None
     servo_baud: Annotated[int, Field(gt=0)] = 1_000_000
+    # How late a status packet may come beyond its transfer time, halved: an FTDI adapter's
+    # latency timer (16 ms by default; 1 ms once set low, more for a slow hub).
+    servo_latency_ms: Annotated[float, Field(gt=0, le=1000)] = 16.0
     imu: str | None = None
+    # No complete IMU line for this long is a stalled stream (unplugged, or the Teensy stopped).
+    imu_stall_s: Annotated[float, Field(gt=0, le=60)] = 1.0
 
 
 class RigConfig(_Strict):
