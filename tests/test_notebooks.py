@@ -15,6 +15,12 @@ from .conftest import REPO, SHARED_DATA
 
 NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
 NEEDS_SHARED_DATA = {"3_real_sensors.ipynb"}
+# What the suite runs in place of each notebook's "parameters" cell (papermill's convention):
+# the same code on a plan a tenth the size and networks trained briefly, so the suite stays fast.
+TEST_PARAMETERS = {
+    "1_seed_geometric.ipynb": 'PLAN = "quick"',
+    "2_neural_routes.ipynb": 'PLAN = "quick"\nMAX_EPOCHS = 40',
+}
 
 
 def test_there_are_the_three_notebooks() -> None:
@@ -61,6 +67,10 @@ def test_notebook_runs(path: Path) -> None:
     if path.name in NEEDS_SHARED_DATA and not SHARED_DATA.is_dir():
         pytest.skip(f"real-sensor data folder {SHARED_DATA} is absent (only beside the repo)")
     nb = nbformat.read(path, as_version=4)
+    tagged = [i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", [])]
+    if path.name in TEST_PARAMETERS:
+        assert len(tagged) == 1, f"{path.name}: one cell must be tagged parameters"
+        nb.cells.insert(tagged[0] + 1, nbformat.v4.new_code_cell(TEST_PARAMETERS[path.name]))
     client = NotebookClient(
         nb,
         timeout=600,
@@ -70,3 +80,5 @@ def test_notebook_runs(path: Path) -> None:
     client.execute()  # raises CellExecutionError, naming the cell, on any error
     printed = "".join(out.get("text", "") for cell in nb.cells for out in cell.get("outputs", []))
     assert "Traceback" not in printed
+    if path.name == "1_seed_geometric.ipynb":  # the parameters reached the code
+        assert "24 poses" in printed, printed[:500]
