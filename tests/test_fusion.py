@@ -111,12 +111,14 @@ def test_bad_input(
                 str(tmp_path / "full.json"),
                 "--compare",
                 str(tmp_path / "seed.json"),
+                "--filter",  # the Python filters take a minute here; test_kalman scores "all"
+                "robust",
             ]
         )
         == 0
     )
     table = capsys.readouterr().out
-    assert "raw" in table and "seed" in table and "full" in table
+    assert "raw" in table and "seed" in table and "full" in table and "(robust)" in table
 
 
 def test_a_calibration_of_another_imu_is_refused(

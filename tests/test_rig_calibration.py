@@ -96,7 +96,8 @@ def test_the_rigs_geometry_and_magnets_are_recovered_within_three_sigma(
 def test_the_imu_on_a_bent_rig_is_as_good_as_on_a_perfect_one(bracket: RigConfig) -> None:
     perfect_config = load_rig_config()
     perfect, bent, nominal = [], [], []
-    for seed in (71, 72, 73):  # three parts, each on a perfect rig and on the bracket rig
+    # two parts, each on a perfect rig and on the bracket rig (bench/bench_rig.py: more parts)
+    for seed in (71, 72):
         rig, data = run_sim_sweep(perfect_config, TWO_MOUNTS, seed=seed)
         perfect.append(held_out_orientation_errors_deg(rig, fit([data], rig=perfect_config)))
         rig, data = run_sim_sweep(bracket, TWO_MOUNTS, seed=seed)
