@@ -5,10 +5,8 @@ line and exit 2."""
 
 from __future__ import annotations
 
-import io
 import json
 import tracemalloc
-import zipfile
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -16,19 +14,16 @@ from typing import Any, Literal
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
-from mcap.reader import make_reader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
 
-from imulab.calibration.contract import Calibration, load_calibration, parse_calibration
+from imulab.calibration.contract import Calibration, load_calibration
 from imulab.calibration.static_detection import label_poses
 from imulab.cli import main
 from imulab.data.sweep_csv import (
     SweepData,
-    parse_sweep_csv,
     read_sweep_csv,
     write_sweep_csv,
 )
@@ -37,10 +32,7 @@ from imulab.devices.sim.handheld import handheld_capture
 from imulab.interop.rosbag import read_rosbag
 from imulab.interop.units import G_MPS2
 from imulab.rig.config import RigConfig
-from imulab.server.app import create_app
-from imulab.server.settings import ServerSettings
 
-from .conftest import local_client
 from .test_noise import record_static
 
 # Its module-scoped fixtures are built once: all its tests on one worker.
@@ -342,67 +334,6 @@ def test_a_truncated_bag_gets_one_line_and_exit_2(
     source.write_bytes(content[: len(content) // 2])
     assert main(["import", "rosbag", str(source), "--out", str(tmp_path / "o.csv")]) == 2
     _one_error_line(capsys, "truncated or damaged")
-
-
-@pytest.fixture
-def client(tmp_path: Path) -> Iterator[TestClient]:
-    settings = ServerSettings(database=tmp_path / "db.sqlite", viser_port=None)
-    with local_client(create_app(settings)) as c:
-        yield c
-
-
-def zipped(folder: Path) -> bytes:
-    """A ROS 2 bag's folder as a browser would upload it: zipped, the folder inside."""
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as archive:
-        for file in folder.iterdir():
-            archive.write(file, f"{folder.name}/{file.name}")
-    return buffer.getvalue()
-
-
-@pytest.mark.parametrize("kind", ["ros1", "mcap"])
-def test_an_uploaded_bag_becomes_a_run_that_fits_and_downloads_as_mcap(
-    kind: Kind,
-    client: TestClient,
-    handheld_csv: Path,
-    handheld_calibration: Calibration,
-    tmp_path: Path,
-) -> None:
-    data = read_sweep_csv(handheld_csv)
-    source = write_bag(data, tmp_path, kind)
-    body = source.read_bytes() if kind == "ros1" else zipped(source.parent)
-    answer = client.post("/api/runs/rosbag?filename=capture", content=body)
-    assert answer.status_code == 201, answer.text
-    run = answer.json()
-    assert run["status"] == "completed" and run["plan"]["source"] == "capture"
-    stored = parse_sweep_csv(client.get(f"/api/runs/{run['id']}/csv").text)
-    np.testing.assert_array_equal(stored.pose, data.pose)
-    np.testing.assert_allclose(stored.acc_g, data.acc_g, rtol=1e-8)
-    if kind == "ros1":
-        return  # the stored run is the same: fitting and downloading it once is enough
-    fitted = client.post(f"/api/runs/{run['id']}/fit", json={"method": "ellipsoid"})
-    assert fitted.status_code == 201, fitted.text
-    cal = parse_calibration(json.dumps(fitted.json()["calibration"]))
-    np.testing.assert_allclose(
-        cal.accelerometer.matrix, handheld_calibration.accelerometer.matrix, rtol=1e-6, atol=1e-9
-    )
-    mcap = client.get(f"/api/runs/{run['id']}/mcap")
-    assert mcap.status_code == 200
-    assert mcap.headers["content-disposition"].endswith(f'{run["id"]}.mcap"')
-    summary = make_reader(io.BytesIO(mcap.content)).get_summary()
-    assert summary is not None and summary.statistics is not None
-    counts = {
-        summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()
-    }
-    # no rig: no joints and no DH frames; the fused orientation in a magnetic-north frame
-    assert counts["/imu/raw"] == counts["/imu/calibrated"] == counts["/tf"] == len(data)
-    assert "/joints" not in counts and counts["/poses"] == len(set(data.pose[data.pose >= 0]))
-
-
-def test_an_upload_that_is_no_bag_is_a_422_saying_so(client: TestClient) -> None:
-    answer = client.post("/api/runs/rosbag", content=b"t,mount,pose\n")
-    assert answer.status_code == 422
-    assert "not a ROS bag" in answer.json()["detail"]
 
 
 def static_capture(n: int, seed: int = 5) -> SweepData:

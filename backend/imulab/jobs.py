@@ -1,5 +1,5 @@
 """Long actions as one kind of resource (labthings-fastapi's invocations): sweeps, fits,
-trainings and plan optimizations are Jobs with a status, progress, a typed detail,
+trainings, plan optimizations and bag imports are Jobs with a status, progress, a typed detail,
 documents and a cancel.
 
 A job lives in memory while this server runs it (`JobRegistry`), where its state is
@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from imulab.data.states import JobStatus
 from imulab.storage import NotFound, Storage
 
-JobKind = Literal["sweep", "fit", "train", "optimize"]
+JobKind = Literal["sweep", "fit", "train", "optimize", "import"]
 
 
 class JobEnded(RuntimeError):

@@ -19,6 +19,7 @@ from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
 from imulab.jobs import JobEnded, JobNotHere
 from imulab.noise.capture import NoiseError
+from imulab.server.bag_import import NotABag
 from imulab.server.state import ConnectFailed, NotConnectedError
 from imulab.service.session import BusyError
 from imulab.storage import NotFound
@@ -42,6 +43,7 @@ STATUS: dict[type[Exception], int] = {
     NoiseError: 422,
     CalibrationError: 422,
     BadUpload: 422,
+    NotABag: 422,
     PortNotOffered: 422,
     UnknownFault: 422,
     NotInjectable: 409,

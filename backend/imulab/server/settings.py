@@ -26,6 +26,7 @@ class ServerSettings:
     foxglove_port: int | None = None  # the live stream for Foxglove (loopback); None: none
     token: str | None = None
     max_upload_bytes: int = 64 * 1024 * 1024
+    max_bag_bytes: int = 8 * 1024**3  # a ROS bag upload (streamed to disk, imported as a job)
     connect_rig: str | None = None  # a rig back-end to connect at start-up
     sim_seed: int = 0
     sim_speed: float = 1.0

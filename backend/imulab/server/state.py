@@ -11,6 +11,7 @@ from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
 from imulab.jobs import JobRegistry
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, RigGeometry, load_rig_config
+from imulab.server.bag_import import BagImporter
 from imulab.server.fitting import Fitter
 from imulab.server.foxglove_live import FoxgloveLive
 from imulab.server.hubs import Hub
@@ -68,6 +69,9 @@ class AppState:
         self.jobs = JobRegistry(self.storage, self.documents.publish)
         self.fitter = Fitter(self.storage, self.jobs, self.rig_config, self._rig_calibrated)
         self.planner = Planner(self.jobs)
+        self.importer = BagImporter(
+            self.storage, self.jobs, self.rig_config.model_dump(), settings.max_bag_bytes
+        )
         self.scene = (
             # viser has no access token of its own: it stays on this machine whatever the
             # API binds to (a remote 3D view needs the proxy under the token-guarded app).
@@ -167,6 +171,7 @@ class AppState:
         self.disconnect()
         self.fitter.close()
         self.planner.close()
+        self.importer.close()
         if self.scene is not None:
             self.scene.close()
         if self.foxglove is not None:

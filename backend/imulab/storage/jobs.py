@@ -28,7 +28,8 @@ class JobTables(Database):
         detail: dict[str, Any],
         progress: tuple[int, int] = (0, 0),
     ) -> None:
-        """Insert or update a job's status, progress (done, total) and detail."""
+        """Insert or update a job's status, progress (done, total) and detail (and its run,
+        for a job whose run is known only once it ends: a bag import's)."""
         if status not in set(JobStatus):
             raise ValueError(f"unknown job status {status!r}")
         now = time.time()
@@ -39,9 +40,10 @@ class JobTables(Database):
             "progress_done": progress[0],
             "progress_total": progress[1],
         }
+        update = {**values, "run_id": run_id} if run_id is not None else values
         with self._write_lock, self._writer.begin() as conn:
             done = conn.execute(
-                jobs_table.update().where(jobs_table.c.id == job_id).values(**values)
+                jobs_table.update().where(jobs_table.c.id == job_id).values(**update)
             )
             if done.rowcount == 0:
                 conn.execute(

@@ -141,6 +141,16 @@ class RunTables(Database):
                 )
             )
 
+    def delete_run(self, run_id: str) -> None:
+        """Remove a run that never finished being stored (an import that failed or was
+        cancelled part way): its samples, documents and row, in one transaction."""
+        with self._write_lock, self._writer.begin() as conn:
+            for table in (samples_table, documents_table):
+                conn.execute(table.delete().where(table.c.run_id == run_id))
+            conn.execute(runs_table.delete().where(runs_table.c.id == run_id))
+        self._seq.pop(run_id, None)
+        self._run_rig_key.pop(run_id, None)
+
     def _note_mounting(
         self, conn: Connection, run_id: str, kind: str | None, mount: int | None
     ) -> None:

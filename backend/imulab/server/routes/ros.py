@@ -1,12 +1,10 @@
 """ROS and Foxglove: a stored run as MCAP (GET /api/runs/{id}/mcap), and a ROS bag uploaded
-as a new run (POST /api/runs/rosbag: a ROS 1 `.bag`, or a ROS 2 bag's folder as a zip)."""
+as a new run (POST /api/runs/rosbag: a ROS 1 `.bag`, or a ROS 2 bag's folder as a zip),
+streamed to disk and imported as a job (`server.bag_import`)."""
 
 from __future__ import annotations
 
 import io
-import tempfile
-import zipfile
-from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
@@ -14,23 +12,14 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
 from imulab.calibration.contract import parse_calibration
-from imulab.data.documents import PoseDone, RunStart, RunStop
-from imulab.data.states import ExitStatus
-from imulab.data.sweep_csv import Row, SweepData
 from imulab.interop.mcap_export import write_run_mcap
-from imulab.interop.rosbag import ImportedBag, read_rosbag
-from imulab.server.errors import BadUpload
-from imulab.server.responses import RunView
+from imulab.server.bag_import import MAGIC_BYTES, ImportDetail, Upload, bag_kind, zip_members
+from imulab.server.errors import UploadTooLarge
 from imulab.server.routes.common import app_state, run_rig
-from imulab.server.routes.uploads import read_limited
-from imulab.server.state import AppState
-from imulab.storage.store import new_id
+from imulab.storage import NotFound
 
 router = APIRouter(prefix="/api")
 Topic = Annotated[str | None, Query(max_length=200)]
-ROS1_MAGIC = b"#ROSBAG V2.0"
-ZIP_MAGIC = b"PK\x03\x04"
-ROWS_PER_DOCUMENT = 20_000  # a long still interval is stored in pieces of this many rows
 
 
 @router.get("/runs/{run_id}/mcap", response_class=Response)
@@ -53,88 +42,60 @@ def run_mcap(
     )
 
 
-def _import(body: bytes, topics: tuple[str | None, str | None, str | None]) -> ImportedBag:
-    """The uploaded bag, written to a temporary folder and imported (off the event loop)."""
-    with tempfile.TemporaryDirectory(prefix="imulab-bag-") as folder:
-        root = Path(folder)
-        if body.startswith(ROS1_MAGIC):
-            bag = root / "upload.bag"
-            bag.write_bytes(body)
-        elif body.startswith(ZIP_MAGIC):
-            bag = _unzip_ros2(body, root)
-        else:
-            raise BadUpload(
-                "the upload is not a ROS bag: send a ROS 1 .bag, or a ROS 2 bag's folder "
-                "(metadata.yaml and its .db3 or .mcap) as a zip"
-            )
-        return read_rosbag(bag, *topics)
+async def _receive(request: Request, upload: Upload, limit: int) -> None:
+    """The request body written to `upload.body` as it streams, a chunk at a time: refused
+    (413) once it passes `limit` bytes, at once when its declared length is over; refused
+    (422) once its first bytes show it is no bag."""
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > limit:
+        raise UploadTooLarge(f"bag upload of {int(declared)} bytes exceeds the {limit}-byte limit")
+    head = b""
+    with upload.body.open("wb") as out:
+        async for chunk in request.stream():
+            upload.size += len(chunk)
+            if upload.size > limit:
+                raise UploadTooLarge(f"bag upload exceeds the {limit}-byte limit")
+            if len(head) < MAGIC_BYTES:
+                head += chunk[:MAGIC_BYTES]
+                if len(head) >= MAGIC_BYTES:
+                    bag_kind(head)
+            out.write(chunk)
+    if bag_kind(head) == "zip":
+        await run_in_threadpool(zip_members, upload.body, limit)
 
 
-def _unzip_ros2(body: bytes, root: Path) -> Path:
-    """The ROS 2 bag folder inside a zip: the folder holding metadata.yaml. Members are
-    written by their base names only (no path from the archive reaches the disk)."""
-    try:
-        archive = zipfile.ZipFile(io.BytesIO(body))
-    except zipfile.BadZipFile as exc:
-        raise BadUpload(f"the zip is damaged: {exc}") from None
-    with archive:
-        names = [n for n in archive.namelist() if not n.endswith("/")]
-        metas = [n for n in names if Path(n).name == "metadata.yaml"]
-        if len(metas) != 1:
-            raise BadUpload(f"the zip holds {len(metas)} metadata.yaml; a ROS 2 bag has one")
-        parent = Path(metas[0]).parent
-        bag = root / "bag"
-        bag.mkdir()
-        for name in names:
-            if Path(name).parent == parent:
-                (bag / Path(name).name).write_bytes(archive.read(name))
-    return bag
-
-
-def _store(state: AppState, imported: ImportedBag, filename: str) -> str:
-    """The imported capture as a stored run: a start, its rows in pieces (one per still
-    interval, cut at ROWS_PER_DOCUMENT), a stop."""
-    data, run_id = imported.data, new_id("bag")
-    poses = int(data.pose.max()) + 1 if (data.pose >= 0).any() else 0
-    plan = {"name": "rosbag import", "source": filename, "notes": imported.notes}
-    rig = {"kind": "rosbag", "topics": {"imu": imported.topics.imu, "mag": imported.topics.mag}}
-    storage = state.storage
-    storage(RunStart(run_id, plan, rig, poses, rig_config=state.rig_config.model_dump()))
-    done = 0
-    for rows, pose in _pieces(data):
-        done = max(done, pose + 1)
-        nan = (float("nan"), float("nan"))
-        storage(PoseDone(run_id, pose, 0, nan, nan, done, poses, rows))
-    storage(RunStop(run_id, ExitStatus.SUCCESS, f"imported from {filename}", done))
-    return run_id
-
-
-def _pieces(data: SweepData) -> list[tuple[list[Row], int]]:
-    """(rows, last pose in them) ending at each still interval's end, or every
-    ROWS_PER_DOCUMENT rows."""
-    rows = data.rows()
-    pieces, start, last = [], 0, -1
-    for i, pose in enumerate(data.pose.tolist()):
-        last = max(last, pose)
-        ends = i + 1 == len(rows) or (pose >= 0 and data.pose[i + 1] != pose)
-        if ends or i + 1 - start >= ROWS_PER_DOCUMENT:
-            pieces.append((rows[start : i + 1], last))
-            start = i + 1
-    return pieces
-
-
-@router.post("/runs/rosbag", status_code=201)
+@router.post("/runs/rosbag", status_code=202, response_model_exclude_none=True)
 async def import_rosbag(
     request: Request,
     filename: Annotated[str, Query(max_length=200)] = "upload.bag",
     imu_topic: Topic = None,
     mag_topic: Topic = None,
     temp_topic: Topic = None,
-) -> RunView:
-    """A ROS bag (the request body) imported as a new run, as `imulab import rosbag` does:
-    its IMU, magnetometer and thermometer topics (the only one of each type unless named)."""
+) -> ImportDetail:
+    """A ROS bag (the request body: a ROS 1 .bag, or a ROS 2 bag's folder as a zip) imported
+    as a new run, as `imulab import rosbag` does: its IMU, magnetometer and thermometer topics
+    (the only one of each type unless named). The body streams to disk (413 past the bag
+    limit, 422 once it is plainly no bag); the answer is the import job, at once: GET
+    /api/jobs/{id} gives its progress and, once completed, `detail.run_id`, or `detail.error`
+    (a truncated bag); DELETE /api/jobs/{id} cancels it. A failed or cancelled import stores
+    nothing. 409 while two imports are already queued or running."""
     state = app_state(request)
-    body = await read_limited(request, state.settings.max_upload_bytes)
-    imported = await run_in_threadpool(_import, body, (imu_topic, mag_topic, temp_topic))
-    run_id = await run_in_threadpool(_store, state, imported, filename)
-    return RunView.model_validate(state.storage.run(run_id).as_dict())
+    importer = state.importer
+    importer.room()
+    upload = importer.receive(filename, (imu_topic, mag_topic, temp_topic))
+    try:
+        await _receive(request, upload, state.settings.max_bag_bytes)
+    except BaseException:
+        upload.discard()
+        raise
+    job, _ = importer.submit(upload)
+    return ImportDetail.model_validate(job.detail())
+
+
+@router.get("/runs/rosbag/{job_id}", response_model_exclude_none=True)
+def rosbag_import(job_id: str, request: Request) -> ImportDetail:
+    """A bag import job: its status, progress and phase, then its run or its error."""
+    view = app_state(request).jobs.view(job_id)
+    if view.kind != "import":
+        raise NotFound(f"job {job_id} is a {view.kind}, not a bag import")
+    return ImportDetail.model_validate(view.detail)
