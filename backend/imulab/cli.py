@@ -375,6 +375,12 @@ def _add_serve(sub: Subparsers) -> None:
         "--max-upload-mb", type=float, default=64.0, help="largest sweep CSV an upload may be"
     )
     serve.add_argument(
+        "--max-bag-mb",
+        type=float,
+        default=8192.0,
+        help="largest ROS bag an upload may be (streamed to a temporary file, imported as a job)",
+    )
+    serve.add_argument(
         "--rig-name",
         help="this rig's name on a database several servers share (default: the host's "
         "name and the rig config's; or IMULAB_RIG_NAME)",

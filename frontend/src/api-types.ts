@@ -600,10 +600,35 @@ export interface paths {
         put?: never;
         /**
          * Import Rosbag
-         * @description A ROS bag (the request body) imported as a new run, as `imulab import rosbag` does:
-         *     its IMU, magnetometer and thermometer topics (the only one of each type unless named).
+         * @description A ROS bag (the request body: a ROS 1 .bag, or a ROS 2 bag's folder as a zip) imported
+         *     as a new run, as `imulab import rosbag` does: its IMU, magnetometer and thermometer topics
+         *     (the only one of each type unless named). The body streams to disk (413 past the bag
+         *     limit, 422 once it is plainly no bag); the answer is the import job, at once: GET
+         *     /api/jobs/{id} gives its progress and, once completed, `detail.run_id`, or `detail.error`
+         *     (a truncated bag); DELETE /api/jobs/{id} cancels it. A failed or cancelled import stores
+         *     nothing. 409 while two imports are already queued or running.
          */
         post: operations["import_rosbag_api_runs_rosbag_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/runs/rosbag/{job_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Rosbag Import
+         * @description A bag import job: its status, progress and phase, then its run or its error.
+         */
+        get: operations["rosbag_import_api_runs_rosbag__job_id__get"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -1659,6 +1684,39 @@ export interface components {
             thermal: boolean;
         };
         /**
+         * ImportDetail
+         * @description A bag import job's own fields: its request, its phase, then its run or its error.
+         */
+        ImportDetail: {
+            /** Bytes */
+            bytes: number;
+            /** Error */
+            error: string | null;
+            /** Filename */
+            filename: string;
+            /** Id */
+            id: string;
+            /**
+             * Kind
+             * @default import
+             */
+            kind: string;
+            /**
+             * Notes
+             * @default []
+             */
+            notes: string[];
+            /**
+             * Phase
+             * @default
+             */
+            phase: string;
+            progress: components["schemas"]["Progress"];
+            /** Run Id */
+            run_id: string | null;
+            status: components["schemas"]["JobStatus"];
+        };
+        /**
          * ImuLinkConfig
          * @description The IMU's serial link; its line rate caps the sample rate.
          */
@@ -1708,7 +1766,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "sweep" | "fit" | "train" | "optimize";
+            kind: "sweep" | "fit" | "train" | "optimize" | "import";
             progress: components["schemas"]["Progress"];
             /** Rig */
             rig: string | null;
@@ -3325,7 +3383,7 @@ export interface operations {
     list_jobs_api_jobs_get: {
         parameters: {
             query?: {
-                kind?: ("sweep" | "fit" | "train" | "optimize") | null;
+                kind?: ("sweep" | "fit" | "train" | "optimize" | "import") | null;
                 run_id?: string | null;
                 status?: components["schemas"]["JobStatus"] | null;
                 rig?: string | null;
@@ -4027,12 +4085,43 @@ export interface operations {
         requestBody?: never;
         responses: {
             /** @description Successful Response */
-            201: {
+            202: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["RunView"];
+                    "application/json": components["schemas"]["ImportDetail"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    rosbag_import_api_runs_rosbag__job_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ImportDetail"];
                 };
             };
             /** @description Validation Error */

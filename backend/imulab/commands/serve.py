@@ -46,6 +46,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     allowed = [*args.allowed_host, *os.environ.get("IMULAB_ALLOWED_HOSTS", "").split(",")]
     if not args.max_upload_mb > 0:
         raise SettingsError(f"--max-upload-mb must be positive, got {args.max_upload_mb}")
+    if not args.max_bag_mb > 0:
+        raise SettingsError(f"--max-bag-mb must be positive, got {args.max_bag_mb}")
     settings = ServerSettings(
         host=args.host,
         port=args.port,
@@ -57,6 +59,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         token=read_token(args),
         allowed_hosts=tuple(h.strip() for h in allowed if h.strip()),
         max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
+        max_bag_bytes=int(args.max_bag_mb * 1024 * 1024),
         rig_name=args.rig_name or os.environ.get("IMULAB_RIG_NAME") or None,
         connect_rig=args.rig or None,
         sim_seed=args.seed,

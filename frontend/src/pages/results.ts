@@ -1,6 +1,6 @@
 // Results page: runs, fits (seed vs full side by side, truth where simulated), per-pose plots,
 // downloads.
-import { api, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
+import { api, type BagImport, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
 import { fillFitWith, jointFit } from "./fit-with";
 import { initNoisePanel, noiseRun } from "./noise";
 import { biasAt, initThermalPanel, showThermal } from "./thermal";
@@ -238,18 +238,42 @@ async function fitRun(methods: string[]): Promise<void> {
   }
 }
 
-/** A ROS bag (a ROS 1 .bag or a zipped ROS 2 bag folder) imported as a new run. */
+const IMPORT_POLL_MS = 500;
+
+/** The import job followed to its end, its progress shown; Cancel stops it. */
+async function awaitImport(job: BagImport): Promise<BagImport> {
+  const cancel = $<HTMLButtonElement>("cancel-import");
+  cancel.hidden = false;
+  cancel.onclick = () => void api.cancelJob(job.id).catch((err: Error) => setStatus("fit-status", errorText(err), "error"));
+  try {
+    while (job.status === "queued" || job.status === "running") {
+      const phase = job.status === "queued" ? "waiting for another import" : job.phase;
+      setStatus("fit-status", `importing ${job.filename}… ${job.progress.done}% (${phase})`);
+      await new Promise((resolve) => setTimeout(resolve, IMPORT_POLL_MS));
+      job = await api.bagImport(job.id);
+    }
+    return job;
+  } finally {
+    cancel.hidden = true;
+    cancel.onclick = null;
+  }
+}
+
+/** A ROS bag (a ROS 1 .bag or a zipped ROS 2 bag folder) imported as a new run: the upload
+ *  streams to the server, which imports it as a job. */
 async function importBag(input: HTMLInputElement): Promise<void> {
   const file = input.files?.[0];
   input.value = "";
   if (!file) return;
-  setStatus("fit-status", `importing ${file.name}…`);
+  setStatus("fit-status", `uploading ${file.name}…`);
   try {
     const response = await fetch(`/api/runs/rosbag?filename=${encodeURIComponent(file.name)}`, { method: "POST", body: file });
     const data = await response.json();
     if (!response.ok) throw new Error(`${response.status}: ${typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)}`);
-    setStatus("fit-status", `${file.name} imported as run ${(data as Run).id}`, "ok");
-    await refreshRuns((data as Run).id);
+    const job = await awaitImport(data as BagImport);
+    if (job.status !== "completed" || !job.run_id) throw new Error(job.error ?? `the import of ${file.name} was ${job.status}`);
+    setStatus("fit-status", `${file.name} imported as run ${job.run_id}`, "ok");
+    await refreshRuns(job.run_id);
   } catch (err) {
     setStatus("fit-status", errorText(err), "error");
   }
