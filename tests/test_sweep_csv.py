@@ -113,3 +113,64 @@ def test_write_rows_leaves_empty_cells_for_none() -> None:
     out = io.StringIO()
     write_rows(out, [(0.0, 0, -1, None, None, None, None, *([0.0] * 9), None)])
     assert out.getvalue().splitlines()[1].startswith("0,0,-1,,,,,")
+
+
+def static_rows(n: int) -> str:
+    """n rows of a rig-less capture (joints and torque empty), as CSV text with a header."""
+    rng = np.random.default_rng(3)
+    cells = rng.standard_normal((n, 10))
+    body = "".join(
+        f"{i / 100:.9g},0,0,,,,,{c[0]:.6g},{c[1]:.6g},{1 + c[2] * 1e-3:.6g},"
+        f"{c[3]:.6g},{c[4]:.6g},{c[5]:.6g},{20 + c[6]:.6g},{c[7]:.6g},{-40 + c[8]:.6g},\n"
+        for i, c in enumerate(cells)
+    )
+    return HEADER + "\n" + body
+
+
+def test_chunk_borders_change_neither_the_values_nor_the_line_an_error_names(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from imulab.data import sweep_csv
+
+    text = static_rows(1000)
+    whole = parse_sweep_csv(text)
+    monkeypatch.setattr(sweep_csv, "CHUNK_ROWS", 7)
+    chunked = parse_sweep_csv(text)
+    assert len(chunked) == 1000 and np.isnan(chunked.q_deg).all()
+    for name in ("t", "mount", "pose", "acc_g", "gyro_dps", "mag_uT", "temp_c"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+    lines = text.splitlines()
+    bad = lines[500].split(",")
+    bad[COLUMNS.index("gy")] = "1e9"  # line 501 of the file: past many chunk borders
+    lines[500] = ",".join(bad)
+    with pytest.raises(SweepCsvError, match="line 501: column gy holds 1e9, beyond"):
+        parse_sweep_csv("\n".join(lines))
+    lines[502] = "1,2,3"  # a short row later in the same chunk: the bad cell is named first
+    with pytest.raises(SweepCsvError, match="line 501: column gy"):
+        parse_sweep_csv("\n".join(lines))
+    lines[500] = lines[499]
+    with pytest.raises(SweepCsvError, match="line 503: 3 fields"):
+        parse_sweep_csv("\n".join(lines))
+
+
+def test_a_long_csv_is_read_in_memory_that_grows_by_its_arrays_alone(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import tracemalloc
+
+    from imulab.data import sweep_csv
+
+    monkeypatch.setattr(sweep_csv, "CHUNK_ROWS", 256)
+    peaks = {}
+    for k in (1, 4):
+        path = tmp_path / f"x{k}.csv"
+        path.write_text(static_rows(5000 * k))
+        tracemalloc.start()
+        try:
+            before = tracemalloc.get_traced_memory()[0]
+            assert len(read_sweep_csv(path)) == 5000 * k
+            peaks[k] = tracemalloc.get_traced_memory()[1] - before
+        finally:
+            tracemalloc.stop()
+    # the sweep's arrays are ~150 bytes a sample; the text-and-lists reader took ~1.5 kB
+    assert peaks[4] - peaks[1] < 300 * 3 * 5000, peaks

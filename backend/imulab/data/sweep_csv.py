@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 Arr = NDArray[np.float64]
+CHUNK_ROWS = 4096  # rows read as text before they become arrays
 
 
 class Row(NamedTuple):
@@ -220,8 +221,8 @@ def write_sweep_csv(
     return n
 
 
-def _parse(text: str, source: str) -> SweepData:
-    reader = csv.reader(io.StringIO(text))
+def _parse(stream: TextIO, source: str) -> SweepData:
+    reader = csv.reader(stream)
     try:
         return _parse_rows(reader, source)
     except csv.Error as exc:  # a field over csv's size limit, a NUL byte, a stray quote
@@ -229,6 +230,8 @@ def _parse(text: str, source: str) -> SweepData:
 
 
 def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
+    """The rows read CHUNK_ROWS at a time, each chunk's columns converted to float64
+    arrays at once (memory: the arrays, ~150 bytes a sample, and one chunk's text)."""
     try:
         header = [h.strip() for h in next(reader)]
     except StopIteration:
@@ -237,42 +240,41 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
     if missing:
         raise SweepCsvError(f"{source} is missing column(s): {', '.join(missing)}")
     index = {name: header.index(name) for name in COLUMNS if name in header}
-    values: dict[str, list[float]] = {name: [] for name in COLUMNS}
+    pieces: dict[str, list[Arr]] = {name: [] for name in COLUMNS}
     at_mounting = header.index("mounting") if "mounting" in header else None
-    mounting: list[str] = []
+    mounting: list[NDArray[np.str_]] = []
+    chunk: list[list[str]] = []
+    lines: list[int] = []
+
+    def convert() -> None:
+        columns = _chunk_columns(chunk, lines, index, source)
+        for name in COLUMNS:
+            pieces[name].append(columns[name])
+        if at_mounting is not None:
+            mounting.append(np.asarray([row[at_mounting].strip() for row in chunk], dtype=str))
+        chunk.clear()
+        lines.clear()
+
     for line_no, row in enumerate(reader, start=2):
-        if not row or all(not c.strip() for c in row):
+        if not row or not "".join(row).strip():
             continue
         if len(row) < len(header):
+            if chunk:
+                convert()  # a refused cell on an earlier line is named first
             raise SweepCsvError(
                 f"{source} line {line_no}: {len(row)} fields, the header has {len(header)}"
             )
-        if at_mounting is not None:
-            mounting.append(row[at_mounting].strip())
-        for name in COLUMNS:
-            cell = row[index[name]].strip() if name in index else ""
-            if cell == "":
-                if name not in OPTIONAL_VALUE_COLUMNS:
-                    raise SweepCsvError(f"{source} line {line_no}: column {name} is empty")
-                values[name].append(math.nan)
-                continue
-            try:
-                v = float(cell)
-            except ValueError:
-                raise SweepCsvError(
-                    f"{source} line {line_no}: column {name} holds {cell!r}, not a number"
-                ) from None
-            if not math.isfinite(v):
-                raise SweepCsvError(f"{source} line {line_no}: column {name} is {cell}")
-            if abs(v) > PLAUSIBLE_ABS[name]:
-                raise SweepCsvError(
-                    f"{source} line {line_no}: column {name} holds {cell[:30]}, beyond "
-                    f"±{PLAUSIBLE_ABS[name]:g}: not a reading in the sweep CSV's units"
-                )
-            values[name].append(v)
-    if not values["t"]:
+        chunk.append(row)
+        lines.append(line_no)
+        if len(chunk) >= CHUNK_ROWS:
+            convert()
+    if chunk:
+        convert()
+    if not pieces["t"]:
         raise SweepCsvError(f"{source} has a header but no samples")
-    col = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+    col: dict[str, Arr] = {}
+    for name in COLUMNS:  # joined a column at a time, each column's pieces freed as it goes
+        col[name] = np.concatenate(pieces.pop(name))
     for sensor, columns, device in (
         ("magnetometer", MAG_COLUMNS, "a 6-axis IMU"),
         ("gyroscope", GYRO_COLUMNS, "an accelerometer + magnetometer part"),
@@ -287,42 +289,108 @@ def _parse_rows(reader: Iterator[list[str]], source: str) -> SweepData:
     for name in ("mount", "pose"):
         if not np.all(col[name] == np.round(col[name])):
             raise SweepCsvError(f"{source}: column {name} must hold whole numbers")
-    data = sweep_from_columns(col, source, has_torque="torque" in index)
+    data = sweep_from_columns(col, source, has_torque="torque" in index, consume=True)
     if at_mounting is None:
         return data
-    return replace(data, mounting=np.asarray(mounting, dtype=str))
+    return replace(data, mounting=np.concatenate(mounting))
 
 
-def sweep_from_columns(col: dict[str, Arr], source: str, has_torque: bool = True) -> SweepData:
+def _chunk_columns(
+    chunk: list[list[str]], lines: list[int], index: dict[str, int], source: str
+) -> dict[str, Arr]:
+    """A chunk of rows as one float64 array per column (NaN for an empty cell). A chunk
+    with any cell the contract refuses is checked again cell by cell, in the file's order,
+    so the error names the first such line and column."""
+    columns: dict[str, Arr] = {}
+    for name in COLUMNS:
+        if name not in index:
+            columns[name] = np.full(len(chunk), math.nan)
+            continue
+        cells = [r[index[name]] for r in chunk]
+        try:  # numpy parses as float() does, in C; an empty cell makes it give up
+            values = np.array(cells, dtype=np.float64)
+        except ValueError:
+            try:
+                values = np.array([float(c) if c.strip() else math.nan for c in cells])
+            except ValueError:
+                _check_cells(chunk, lines, index, source)
+                raise  # pragma: no cover - the cell check raises first
+        empty = np.isnan(values)
+        bad = ~np.isfinite(values) | (np.abs(values) > PLAUSIBLE_ABS[name])
+        if name not in OPTIONAL_VALUE_COLUMNS and empty.any():
+            bad |= empty
+        elif empty.any():  # an empty cell is NaN; a cell that says "nan" is refused
+            bad &= ~np.array([not c.strip() for c in cells])
+        if bad.any():
+            _check_cells(chunk, lines, index, source)
+        columns[name] = values
+    return columns
+
+
+def _check_cells(
+    chunk: list[list[str]], lines: list[int], index: dict[str, int], source: str
+) -> None:
+    """The contract's checks cell by cell: SweepCsvError for the first cell it refuses."""
+    for line_no, row in zip(lines, chunk, strict=True):
+        for name in COLUMNS:
+            cell = row[index[name]].strip() if name in index else ""
+            if cell == "":
+                if name not in OPTIONAL_VALUE_COLUMNS:
+                    raise SweepCsvError(f"{source} line {line_no}: column {name} is empty")
+                continue
+            try:
+                v = float(cell)
+            except ValueError:
+                raise SweepCsvError(
+                    f"{source} line {line_no}: column {name} holds {cell!r}, not a number"
+                ) from None
+            if not math.isfinite(v):
+                raise SweepCsvError(f"{source} line {line_no}: column {name} is {cell}")
+            if abs(v) > PLAUSIBLE_ABS[name]:
+                raise SweepCsvError(
+                    f"{source} line {line_no}: column {name} holds {cell[:30]}, beyond "
+                    f"±{PLAUSIBLE_ABS[name]:g}: not a reading in the sweep CSV's units"
+                )
+
+
+def sweep_from_columns(
+    col: dict[str, Arr], source: str, has_torque: bool = True, consume: bool = False
+) -> SweepData:
     """A sweep from its contract columns by name; `has_torque` False: the table had no
-    torque column (servo 2 held throughout)."""
+    torque column (servo 2 held throughout). `consume`: each column is taken out of `col`
+    once stacked, so a long capture is not held twice."""
+    take = col.pop if consume else col.__getitem__
+
+    def stack(*names: str) -> Arr:
+        return np.column_stack([take(n) for n in names])
+
     return SweepData(
-        t=col["t"],
-        mount=col["mount"].astype(np.int64),
-        pose=col["pose"].astype(np.int64),
-        q_cmd_deg=np.column_stack([col["q1_cmd"], col["q2_cmd"]]),
-        q_deg=np.column_stack([col["q1"], col["q2"]]),
-        acc_g=np.column_stack([col["ax"], col["ay"], col["az"]]),
-        gyro_dps=np.column_stack([col["gx"], col["gy"], col["gz"]]),
-        mag_uT=np.column_stack([col["mx"], col["my"], col["mz"]]),
-        temp_c=col["temp"],
+        t=take("t"),
+        mount=take("mount").astype(np.int64),
+        pose=take("pose").astype(np.int64),
+        q_cmd_deg=stack("q1_cmd", "q2_cmd"),
+        q_deg=stack("q1", "q2"),
+        acc_g=stack("ax", "ay", "az"),
+        gyro_dps=stack("gx", "gy", "gz"),
+        mag_uT=stack("mx", "my", "mz"),
+        temp_c=take("temp"),
         source=source,
-        torque=col["torque"] if has_torque else None,
+        torque=take("torque") if has_torque else None,
     )
 
 
 def parse_sweep_csv(text: str, source: str = "sweep CSV") -> SweepData:
     """Parse sweep CSV text, with errors that name the line and column."""
-    return _parse(text, source)
+    return _parse(io.StringIO(text), source)
 
 
 def read_sweep_csv(path: str | Path) -> SweepData:
-    """Read a sweep CSV file."""
+    """Read a sweep CSV file, streamed: memory holds its columns as arrays, not its text."""
     try:
-        text = Path(path).read_text()
+        with Path(path).open(newline="") as stream:
+            return _parse(stream, str(path))
     except OSError as exc:
         raise SweepCsvError(f"cannot read {path}: {exc.strerror}") from exc
-    return _parse(text, str(path))
 
 
 def concat(sweeps: Sequence[SweepData]) -> SweepData:
