@@ -376,6 +376,28 @@ def test_chunk_borders_change_nothing(
         np.testing.assert_array_equal(getattr(chunked.data, column), getattr(whole.data, column))
 
 
+@pytest.mark.parametrize("gyro", [True, False])
+def test_the_streaming_still_detection_finds_label_poses_poses(
+    gyro: bool, monkeypatch: pytest.MonkeyPatch, handheld_csv: Path, tmp_path: Path
+) -> None:
+    # one rule (static_detection's), two ways to run it: on arrays in memory, and over a
+    # spool of samples a 256-sample chunk at a time
+    from imulab.interop.rosbag_still import labels
+    from imulab.interop.rosbag_stream import SAMPLE, Finished, pose_runs
+
+    data = read_sweep_csv(handheld_csv)
+    samples = np.empty(len(data), dtype=SAMPLE)
+    samples["t"], samples["acc_g"], samples["gyro_dps"] = data.t, data.acc_g, data.gyro_dps
+    samples["mag_uT"], samples["temp_c"] = data.mag_uT, data.temp_c
+    samples.tofile(tmp_path / "samples.rec")
+    done = Finished(tmp_path / "samples.rec", len(data), data.t[0], data.t[-1], gyro)
+    chunk = small_chunks(monkeypatch)
+    runs = pose_runs(done)
+    batch = label_poses(data.t, data.acc_g, data.gyro_dps if gyro else None)
+    assert len(data) > 20 * chunk and len(runs) == len(set(batch[batch >= 0])) >= 12
+    np.testing.assert_array_equal(labels(runs, 0, len(data)), batch)
+
+
 def test_the_bounded_order_statistic_is_numpys_percentile(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -1,12 +1,13 @@
 """Still intervals of a capture too long to hold in memory, read a chunk at a time.
 
-The rule is `calibration.static_detection`'s, with its constants: a sample is still when the
-spread of the accelerometer (and gyroscope) over a WINDOW_S window around it is below
-THRESHOLD_FACTOR × the capture's 5th-percentile spread; runs are trimmed by half a window at
-each end and kept from MIN_STILL_S. Here the windowed spreads are computed per chunk (with a
-window's overlap on each side, so a capture that fits in one chunk gives bit for bit the same
-poses as `label_poses`), the percentile is found exactly by narrowing histograms over the
-spreads' spool file, and the runs are followed across chunks: memory stays flat.
+The rule is `calibration.static_detection`'s, built from its pieces (its window, spread,
+threshold and run trimming; only the streaming is here): a sample is still when the spread of
+the accelerometer (and gyroscope) over a window around it is below a few times the capture's
+5th-percentile spread; runs are trimmed by half a window at each end and kept from a minimum
+length. Here the windowed spreads are computed per chunk (with a window's overlap on each
+side, so the poses are bit for bit those of `label_poses`), the percentile is found exactly
+by narrowing histograms over the spreads, and the runs are followed across chunks: memory
+stays flat.
 """
 
 from __future__ import annotations
@@ -16,9 +17,8 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import uniform_filter1d
 
-from imulab.calibration.static_detection import MIN_STILL_S, WINDOW_S
+from imulab.calibration.static_detection import kept_run, spread
 
 Arr = NDArray[np.float64]
 Chunks = Callable[[], Iterator[Arr]]  # a fresh pass over some values, a chunk at a time
@@ -62,35 +62,27 @@ def percentile(chunks: Chunks, n: int, q: float) -> float:
     return a + (b - a) * (pos - k)
 
 
-def window_samples(n: int, t_first: float, t_last: float) -> int:
-    """The spread's window in samples, as static_detection sizes it."""
-    dt = (t_last - t_first) / (n - 1)  # not the median step: stamps may repeat
-    return max(3, round(WINDOW_S / dt))
-
-
 def spreads(blocks: Iterator[tuple[Arr, int, int]], w: int) -> Iterator[Arr]:
     """Each sample's windowed spread (√Σ variance over the axes), from blocks of samples
     (values, samples of overlap before, after) whose overlap is ≥ a window where the capture
     goes on."""
     for values, before, after in blocks:
-        mean = uniform_filter1d(values, w, axis=0, mode="nearest")
-        mean_sq = uniform_filter1d(values**2, w, axis=0, mode="nearest")
-        spread = np.sqrt(np.clip(mean_sq - mean**2, 0.0, None).sum(axis=1))
-        yield spread[before : len(spread) - after]
+        s = spread(values, w)
+        yield s[before : len(s) - after]
 
 
 def still_runs(
     quiet: Iterator[NDArray[np.bool_]], w: int, t_at: Callable[[int], float]
 ) -> list[tuple[int, int]]:
     """(start, stop) of the kept still runs, from the still flags a chunk at a time:
-    trimmed by half a window at each end, at least MIN_STILL_S long."""
+    trimmed and kept as `static_detection.kept_run` says."""
     runs: list[tuple[int, int]] = []
     start, offset, previous = 0, 0, False
 
     def close(begin: int, end: int) -> None:
-        begin, end = begin + w // 2, end - w // 2
-        if end - begin >= 2 and t_at(end - 1) - t_at(begin) >= MIN_STILL_S:
-            runs.append((begin, end))
+        kept = kept_run(begin, end, w, t_at)
+        if kept is not None:
+            runs.append(kept)
 
     for flags in quiet:
         if not len(flags):

@@ -20,16 +20,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.static_detection import THRESHOLD_FACTOR
+from imulab.calibration.static_detection import threshold, window_samples
 from imulab.data.sweep_csv import SweepData
 from imulab.interop.rosbag_spool import Spool, TimeStats
-from imulab.interop.rosbag_still import (
-    labels,
-    percentile,
-    spreads,
-    still_runs,
-    window_samples,
-)
+from imulab.interop.rosbag_still import labels, percentile, spreads, still_runs
 from imulab.interop.units import G_MPS2
 
 Arr = NDArray[np.float64]
@@ -217,7 +211,7 @@ def pose_runs(done: Finished) -> list[tuple[int, int]]:
     for column in columns:
         spread_chunks = lambda column=column: spreads(blocks(column), w)  # noqa: E731
         fifth = percentile(spread_chunks, done.count, 5.0)
-        thresholds[column] = THRESHOLD_FACTOR * max(fifth, 1e-12)
+        thresholds[column] = threshold(fifth)
 
     def quiet() -> Iterator[NDArray[np.bool_]]:
         per_column = [spreads(blocks(c), w) for c in columns]
