@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import sqlalchemy as sa
+from numpy.typing import NDArray
 from sqlalchemy.engine import Connection
 
 from imulab.data.documents import Document, PoseDone, Remounted, Replan, RunStart, RunStop, summary
@@ -25,6 +26,8 @@ from imulab.rig.config import RigConfig
 from imulab.storage.database import ACTIVE_RUN, Database, NotFound
 from imulab.storage.instances import Owner
 from imulab.storage.schema import documents_table, rig_state_table, runs_table, samples_table
+
+SAMPLES_PAGE = 20_000  # samples fetched from the database at a time
 
 
 @dataclass(frozen=True)
@@ -278,11 +281,21 @@ class RunTables(Database):
         return iter(rows)
 
     def sweep_data(self, run_id: str) -> SweepData:
-        """The run's samples as a sweep, straight from the database (no CSV in between)."""
-        rows = list(self.rows(run_id))
-        table = np.array(
-            [[np.nan if v is None else v for v in r] for r in rows], dtype=float
-        ).reshape(len(rows), len(COLUMNS))
+        """The run's samples as a sweep, straight from the database (no CSV in between),
+        fetched a page at a time into float64 (None, an empty cell, becomes NaN)."""
+        self.run(run_id)
+        query = (
+            sa.select(*(samples_table.c[name] for name in COLUMNS))
+            .where(samples_table.c.run_id == run_id)
+            .order_by(samples_table.c.key)
+        )
+        pages: list[NDArray[np.float64]] = []
+        with self.engine.connect() as conn:
+            result = conn.execution_options(yield_per=SAMPLES_PAGE).execute(query)
+            for page in result.partitions():
+                values = [tuple(r) for r in page]  # a Row makes numpy probe it key by key
+                pages.append(np.array(values, dtype=np.float64).reshape(len(page), len(COLUMNS)))
+        table = np.concatenate(pages) if pages else np.empty((0, len(COLUMNS)))
         col = {name: table[:, i] for i, name in enumerate(COLUMNS)}
         data = sweep_from_columns(col, f"run {run_id}")
         names = self.mountings(run_id)
