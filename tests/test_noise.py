@@ -30,6 +30,7 @@ from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 
 from .conftest import local_client
+from .test_api import wait_for_job
 from .test_operator_flow import sweep_through_remounts
 
 # Its module-scoped fixtures are built once: all its tests on one worker.
@@ -364,10 +365,19 @@ def test_the_server_holds_a_pose_and_analyses_its_noise(tmp_path: Path) -> None:
         assert len(report["sensors"]["accelerometer"]["allan"][2]["tau_s"]) > 5
         kalibr = yaml.safe_load(client.get(f"/api/runs/{run_id}/noise/imu.yaml").text)
         assert kalibr["update_rate"] == pytest.approx(rate, rel=1e-3)
-        # a sweep is not a static capture: a 422 that says so
+        # the same analysis as a job (issue 25.2: a long hold holds no request)
+        started = client.post(f"/api/runs/{run_id}/noise")
+        assert started.status_code == 202 and started.json()["kind"] == "noise"
+        assert wait_for_job(client, started.json()["id"])["status"] == "completed"
+        done = client.get(f"/api/noise/{started.json()['id']}").json()
+        assert done["progress"] == {"done": 3, "total": 3} and done["report"] == report
+        # a sweep is not a static capture: a 422 that says so, or a failed job
         sweep_id, _ = sweep_through_remounts(client, {"plan": "quick"})
         refused = client.get(f"/api/runs/{sweep_id}/noise")
         assert refused.status_code == 422 and "is not static" in refused.json()["detail"]
+        failed = wait_for_job(client, client.post(f"/api/runs/{sweep_id}/noise").json()["id"])
+        assert failed["status"] == "failed" and "is not static" in failed["detail"]["error"]
+        assert client.post("/api/runs/no-such-run/noise").status_code == 404
         # a hold is one pose on one mount
         bad = {**hold, "mounts": 2}
         assert client.post("/api/sweeps", json={"plan": bad}).status_code == 422

@@ -1,6 +1,6 @@
 """Long actions as one kind of resource (labthings-fastapi's invocations): sweeps, fits,
-trainings, plan optimizations and bag imports are Jobs with a status, progress, a typed detail,
-documents and a cancel.
+trainings, plan optimizations, bag imports and noise analyses are Jobs with a status,
+progress, a typed detail, documents and a cancel.
 
 A job lives in memory while this server runs it (`JobRegistry`), where its state is
 freshest, and is stored as it goes (status, progress, detail, documents), so it outlives
@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from imulab.data.states import JobStatus
 from imulab.storage import NotFound, Storage
 
-JobKind = Literal["sweep", "fit", "train", "optimize", "import"]
+JobKind = Literal["sweep", "fit", "train", "optimize", "import", "noise"]
 
 
 class JobEnded(RuntimeError):

@@ -257,6 +257,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/noise/{job_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Noise Job
+         * @description A noise job: its status and phase, then its report or its error.
+         */
+        get: operations["noise_job_api_noise__job_id__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/plans": {
         parameters: {
             query?: never;
@@ -747,11 +767,18 @@ export interface paths {
          * Run Noise
          * @description A static hold's noise (imulab noise): per axis the fitted white noise, bias
          *     instability and random walk with σ, the Allan curves, and the datasheet's densities; a
-         *     run that is not a static capture is a 422 saying why.
+         *     run that is not a static capture is a 422 saying why. Answered at once after its noise
+         *     job (POST) has run; for an hours-long hold, start that job rather than wait here.
          */
         get: operations["run_noise_api_runs__run_id__noise_get"];
         put?: never;
-        post?: never;
+        /**
+         * Start Noise
+         * @description Analyse a static hold's noise as a job, at once: GET /api/noise/{job_id} gives its
+         *     phase and, once completed, `report` (or `error`: a run that is no static capture);
+         *     DELETE /api/jobs/{id} cancels it. 409 while two analyses are queued or running.
+         */
+        post: operations["start_noise_api_runs__run_id__noise_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -1766,7 +1793,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "sweep" | "fit" | "train" | "optimize" | "import";
+            kind: "sweep" | "fit" | "train" | "optimize" | "import" | "noise";
             progress: components["schemas"]["Progress"];
             /** Rig */
             rig: string | null;
@@ -1888,6 +1915,32 @@ export interface components {
         MountRequest: {
             /** Mount */
             mount: number;
+        };
+        /**
+         * NoiseDetail
+         * @description A noise job's own fields: its run, its phase, then its report (as GET
+         *     /api/runs/{id}/noise gives it) or its error.
+         */
+        NoiseDetail: {
+            /** Error */
+            error: string | null;
+            /** Id */
+            id: string;
+            /**
+             * Kind
+             * @default noise
+             */
+            kind: string;
+            /**
+             * Phase
+             * @default queued
+             */
+            phase: string;
+            progress: components["schemas"]["Progress"];
+            report: components["schemas"]["NoiseReportView"] | null;
+            /** Run Id */
+            run_id: string;
+            status: components["schemas"]["JobStatus"];
         };
         /**
          * NoiseFigures
@@ -3383,7 +3436,7 @@ export interface operations {
     list_jobs_api_jobs_get: {
         parameters: {
             query?: {
-                kind?: ("sweep" | "fit" | "train" | "optimize" | "import") | null;
+                kind?: ("sweep" | "fit" | "train" | "optimize" | "import" | "noise") | null;
                 run_id?: string | null;
                 status?: components["schemas"]["JobStatus"] | null;
                 rig?: string | null;
@@ -3525,6 +3578,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": string[];
+                };
+            };
+        };
+    };
+    noise_job_api_noise__job_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NoiseDetail"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
                 };
             };
         };
@@ -4321,6 +4405,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["NoiseReportView"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    start_noise_api_runs__run_id__noise_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                run_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NoiseDetail"];
                 };
             };
             /** @description Validation Error */

@@ -36,6 +36,7 @@ export type InstalledMount = Schemas["InstalledMount"];
 export type Faults = Schemas["Faults"];
 export type RigHealth = Schemas["RigHealth"];
 export type NoiseReport = Schemas["NoiseReportView"];
+export type NoiseJob = Schemas["NoiseDetail"];
 export type RigGeometry = Schemas["RigGeometry"];
 export type TrainingAdvice = Schemas["TrainingAdviceView"];
 export type ConnectRequest = Schemas["ConnectRequest"];
@@ -149,6 +150,8 @@ export const api = {
   },
   truth: (runId: string) => unwrap<Truth>(client.GET("/api/runs/{run_id}/truth", run(runId))),
   noise: (runId: string) => unwrap<NoiseReport>(client.GET("/api/runs/{run_id}/noise", run(runId))),
+  startNoise: (runId: string) => unwrap<NoiseJob>(client.POST("/api/runs/{run_id}/noise", run(runId))),
+  noiseJob: (id: string) => unwrap<NoiseJob>(client.GET("/api/noise/{job_id}", job(id))),
   calibrations: (runId?: string) =>
     unwrap<CalibrationRow[]>(client.GET("/api/calibrations", { params: { query: runId ? { run_id: runId } : {} } })),
   calibration: (id: string) => unwrap<Calibration>(client.GET("/api/calibrations/{cal_id}", cal(id))),

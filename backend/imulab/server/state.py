@@ -17,6 +17,7 @@ from imulab.server.foxglove_live import FoxgloveLive
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
 from imulab.server.live_view import LiveSample, LiveView
+from imulab.server.noise_jobs import NoiseAnalyst
 from imulab.server.planning import Planner
 from imulab.server.scene import RigScene
 from imulab.server.settings import ServerSettings
@@ -69,6 +70,7 @@ class AppState:
         self.jobs = JobRegistry(self.storage, self.documents.publish)
         self.fitter = Fitter(self.storage, self.jobs, self.rig_config, self._rig_calibrated)
         self.planner = Planner(self.jobs)
+        self.noise = NoiseAnalyst(self.storage, self.jobs)
         self.importer = BagImporter(
             self.storage, self.jobs, self.rig_config.model_dump(), settings.max_bag_bytes
         )
@@ -172,6 +174,7 @@ class AppState:
         self.fitter.close()
         self.planner.close()
         self.importer.close()
+        self.noise.close()
         if self.scene is not None:
             self.scene.close()
         if self.foxglove is not None:

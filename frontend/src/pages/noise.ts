@@ -1,6 +1,6 @@
 // Results page, "Noise": a static hold's Allan deviation, its fitted noise terms and the
 // datasheet's white noise, per axis; Kalibr's imu.yaml to download.
-import { api, type NoiseReport } from "../api";
+import { api, type NoiseJob, type NoiseReport } from "../api";
 import { $, errorText, fillTable, setLink, setStatus } from "../dom";
 import { LineChart, type LineSeries } from "../plots";
 
@@ -55,12 +55,25 @@ function show(report: NoiseReport): void {
   setStatus("noise-status", `${(report.duration_s / 3600).toFixed(2)} h at ${report.rate_hz.toFixed(2)} Hz, ${report.samples} samples${words}`, report.warnings.length ? "" : "ok");
 }
 
+const NOISE_POLL_MS = 500;
+
+/** The analysis runs as a job on the server (an hours-long hold takes a while to load). */
+async function awaitNoise(job: NoiseJob): Promise<NoiseReport> {
+  while (job.status === "queued" || job.status === "running") {
+    setStatus("noise-status", `analysing ${job.run_id}… (${job.phase})`);
+    await new Promise((resolve) => setTimeout(resolve, NOISE_POLL_MS));
+    job = await api.noiseJob(job.id);
+  }
+  if (job.status !== "completed" || !job.report) throw new Error(job.error ?? `the noise analysis was ${job.status}`);
+  return job.report;
+}
+
 async function analyse(): Promise<void> {
   const run = runFor;
   if (!run) return;
   setStatus("noise-status", `analysing ${run}…`);
   try {
-    show(await api.noise(run));
+    show(await awaitNoise(await api.startNoise(run)));
     setLink("download-imu-yaml", `/api/runs/${run}/noise/imu.yaml`, `${run}-imu.yaml`);
   } catch (err) {
     setStatus("noise-status", errorText(err), "error");

@@ -15,9 +15,10 @@ from imulab.calibration.contract import parse_calibration
 from imulab.calibration.method_names import DEFAULT_METHOD
 from imulab.data.mountings import MountPolicy
 from imulab.data.sweep_csv import write_rows
-from imulab.interop.kalibr import imu_yaml, report_json
+from imulab.interop.kalibr import imu_yaml
 from imulab.jobs import JobView
-from imulab.noise.capture import DATASHEET_DENSITY, NoiseReport, analyse_capture
+from imulab.noise.capture import NoiseReport
+from imulab.server.noise_jobs import NoiseDetail, report_view
 from imulab.server.responses import (
     CalibrationRow,
     FitResult,
@@ -111,17 +112,36 @@ async def fit_run(run_id: str, body: FitRequest, request: Request) -> FitResult:
 
 
 def _noise_of(run_id: str, request: Request) -> NoiseReport:
-    """The run's noise report (a sync route: FastAPI runs it off the event loop)."""
-    return analyse_capture(app_state(request).storage.sweep_data(run_id))
+    """The run's noise report: kept from its noise job, else analysed here (a sync route:
+    FastAPI runs it off the event loop; a long hold's belongs in a job, POST below)."""
+    return app_state(request).noise.report(run_id)
 
 
 @router.get("/runs/{run_id}/noise")
 def run_noise(run_id: str, request: Request) -> NoiseReportView:
     """A static hold's noise (imulab noise): per axis the fitted white noise, bias
     instability and random walk with σ, the Allan curves, and the datasheet's densities; a
-    run that is not a static capture is a 422 saying why."""
-    report = report_json(_noise_of(run_id, request))
-    return NoiseReportView.model_validate({**report, "datasheet": DATASHEET_DENSITY})
+    run that is not a static capture is a 422 saying why. Answered at once after its noise
+    job (POST) has run; for an hours-long hold, start that job rather than wait here."""
+    return NoiseReportView.model_validate(report_view(_noise_of(run_id, request)))
+
+
+@router.post("/runs/{run_id}/noise", status_code=202, response_model_exclude_none=True)
+def start_noise(run_id: str, request: Request) -> NoiseDetail:
+    """Analyse a static hold's noise as a job, at once: GET /api/noise/{job_id} gives its
+    phase and, once completed, `report` (or `error`: a run that is no static capture);
+    DELETE /api/jobs/{id} cancels it. 409 while two analyses are queued or running."""
+    job, _ = app_state(request).noise.submit(run_id)
+    return NoiseDetail.model_validate(job.detail())
+
+
+@router.get("/noise/{job_id}", response_model_exclude_none=True)
+def noise_job(job_id: str, request: Request) -> NoiseDetail:
+    """A noise job: its status and phase, then its report or its error."""
+    view = app_state(request).jobs.view(job_id)
+    if view.kind != "noise":
+        raise NotFound(f"job {job_id} is a {view.kind}, not a noise analysis")
+    return NoiseDetail.model_validate(view.detail)
 
 
 @router.get("/runs/{run_id}/noise/imu.yaml", response_class=Response)
