@@ -127,7 +127,7 @@ class NoiseAnalyst:
         return self._analyse(run_id)
 
     def _analyse(self, run_id: str, job: NoiseJob | None = None) -> NoiseReport:
-        finished = self.storage.run(run_id).status != RunStatus.RUNNING
+        finished = self.storage.run(run_id).status not in (RunStatus.RUNNING, RunStatus.PAUSED)
         data = self.storage.sweep_data(run_id)
         if job is not None:
             job.advance(2)
