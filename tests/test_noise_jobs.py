@@ -68,15 +68,17 @@ def test_noise_jobs_queue_refuse_a_third_and_cancel_before_the_next_step(
         return real(run_id)
 
     monkeypatch.setattr(storage, "sweep_data", held)
-    first, first_done = a.submit("hold")
-    assert started.wait(HUNG_S)
-    assert jobs.view(first.id).detail["phase"] == "loading the samples"
-    second, second_done = a.submit("hold")
-    assert jobs.view(second.id).status == JobStatus.QUEUED
-    with pytest.raises(BusyError, match="already queued or running"):
-        a.submit("hold")
-    jobs.cancel(first.id)
-    release.set()
+    try:
+        first, first_done = a.submit("hold")
+        assert started.wait(HUNG_S)
+        assert jobs.view(first.id).detail["phase"] == "loading the samples"
+        second, second_done = a.submit("hold")
+        assert jobs.view(second.id).status == JobStatus.QUEUED
+        with pytest.raises(BusyError, match="already queued or running"):
+            a.submit("hold")
+        jobs.cancel(first.id)
+    finally:
+        release.set()  # a failed assertion above must not leave the worker held
     with pytest.raises(NoiseCancelled):
         first_done.result(HUNG_S)
     assert jobs.view(first.id).status == JobStatus.CANCELLED

@@ -166,17 +166,20 @@ def test_a_cancelled_import_stores_nothing_and_a_third_waits_no_longer_than_a_40
     kept = imported(client, body, "kept")["run_id"]
     before = run_ids(client)
     held = Held(monkeypatch, phase)
-    first = upload(client, body, "first")
-    assert held.reached.wait(HUNG_S)
-    if phase.startswith("storing"):  # its run is half stored now
-        assert len(run_ids(client)) == len(before) + 1
-    second = upload(client, body, "second")  # waits for the worker
-    assert client.get(f"/api/jobs/{second['id']}").json()["status"] == "queued"
-    refused = client.post("/api/runs/rosbag", content=body)
-    assert refused.status_code == 409 and "already queued or running" in refused.json()["detail"]
-    cancelled = client.delete(f"/api/jobs/{first['id']}")
-    assert cancelled.status_code == 200 and cancelled.json()["status"] == "running"
-    held.release.set()
+    try:
+        first = upload(client, body, "first")
+        assert held.reached.wait(HUNG_S)
+        if phase.startswith("storing"):  # its run is half stored now
+            assert len(run_ids(client)) == len(before) + 1
+        second = upload(client, body, "second")  # waits for the worker
+        assert client.get(f"/api/jobs/{second['id']}").json()["status"] == "queued"
+        refused = client.post("/api/runs/rosbag", content=body)
+        assert refused.status_code == 409
+        assert "already queued or running" in refused.json()["detail"]
+        cancelled = client.delete(f"/api/jobs/{first['id']}")
+        assert cancelled.status_code == 200 and cancelled.json()["status"] == "running"
+    finally:
+        held.release.set()  # a failed assertion above must not leave the worker held
     ended = wait_for_job(client, first["id"])
     assert ended["status"] == "cancelled" and ended["run_id"] is None
     done = wait_for_job(client, second["id"])
