@@ -85,4 +85,4 @@ def test_noise_jobs_queue_refuse_a_third_and_cancel_before_the_next_step(
     report = second_done.result(HUNG_S)
     done = jobs.view(second.id)
     assert done.status == JobStatus.COMPLETED and done.detail["report"]["samples"] == 12000
-    assert report.samples == 12000 and a.report("hold") is report  # kept: answered at once
+    assert report.samples == 12000 and a.kept("hold") is report  # kept: answered at once

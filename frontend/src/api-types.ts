@@ -767,8 +767,9 @@ export interface paths {
          * Run Noise
          * @description A static hold's noise (imulab noise): per axis the fitted white noise, bias
          *     instability and random walk with σ, the Allan curves, and the datasheet's densities; a
-         *     run that is not a static capture is a 422 saying why. Answered at once after its noise
-         *     job (POST) has run; for an hours-long hold, start that job rather than wait here.
+         *     run that is not a static capture is a 422 saying why. Answered at once after an
+         *     analysis of the run; else it is analysed as a noise job, which this request awaits (POST
+         *     starts one and answers at once).
          */
         get: operations["run_noise_api_runs__run_id__noise_get"];
         put?: never;

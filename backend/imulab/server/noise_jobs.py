@@ -4,7 +4,8 @@ database and fitting its Allan deviations takes seconds to a minute, so POST
 completed, the report; DELETE /api/jobs/{id} cancels it between its steps.
 
 One worker; at most MAX_PENDING wait or run at once (409 beyond). The reports of the last
-few finished runs are kept, so the report and its imu.yaml are answered at once afterwards.
+few finished runs are kept, so the report and its imu.yaml are answered at once afterwards;
+the GET routes otherwise start a job and wait for it on no thread of the server's.
 """
 
 from __future__ import annotations
@@ -117,20 +118,15 @@ class NoiseAnalyst:
             self.jobs.add(job)
         return job, self._pool.submit(self._run, job)
 
-    def report(self, run_id: str) -> NoiseReport:
-        """The run's report: kept from a finished analysis, else analysed here and now (a
-        short capture's; a long one's is a job)."""
+    def kept(self, run_id: str) -> NoiseReport | None:
+        """The finished run's report, if one of the last analyses was of it."""
         with self._lock:
-            kept = self._reports.get(run_id)
-        if kept is not None:
-            return kept
-        return self._analyse(run_id)
+            return self._reports.get(run_id)
 
-    def _analyse(self, run_id: str, job: NoiseJob | None = None) -> NoiseReport:
+    def _analyse(self, run_id: str, job: NoiseJob) -> NoiseReport:
         finished = self.storage.run(run_id).status not in (RunStatus.RUNNING, RunStatus.PAUSED)
         data = self.storage.sweep_data(run_id)
-        if job is not None:
-            job.advance(2)
+        job.advance(2)
         report = analyse_capture(data)
         if finished:  # a hold still recording grows: its report is not kept
             with self._lock:

@@ -111,19 +111,25 @@ async def fit_run(run_id: str, body: FitRequest, request: Request) -> FitResult:
     return FitResult(id=cal_id, job_id=job.id, run_id=run_id, method=body.method, calibration=cal)
 
 
-def _noise_of(run_id: str, request: Request) -> NoiseReport:
-    """The run's noise report: kept from its noise job, else analysed here (a sync route:
-    FastAPI runs it off the event loop; a long hold's belongs in a job, POST below)."""
-    return app_state(request).noise.report(run_id)
+async def _noise_of(run_id: str, request: Request) -> NoiseReport:
+    """The run's noise report: kept from its last analysis, else analysed as a job that the
+    request awaits holding no server thread (one noise worker; 409 past two queued)."""
+    noise = app_state(request).noise
+    kept = noise.kept(run_id)
+    if kept is not None:
+        return kept
+    _, future = noise.submit(run_id)
+    return await asyncio.wrap_future(future)  # a NoiseError here is the route's 422
 
 
 @router.get("/runs/{run_id}/noise")
-def run_noise(run_id: str, request: Request) -> NoiseReportView:
+async def run_noise(run_id: str, request: Request) -> NoiseReportView:
     """A static hold's noise (imulab noise): per axis the fitted white noise, bias
     instability and random walk with σ, the Allan curves, and the datasheet's densities; a
-    run that is not a static capture is a 422 saying why. Answered at once after its noise
-    job (POST) has run; for an hours-long hold, start that job rather than wait here."""
-    return NoiseReportView.model_validate(report_view(_noise_of(run_id, request)))
+    run that is not a static capture is a 422 saying why. Answered at once after an
+    analysis of the run; else it is analysed as a noise job, which this request awaits (POST
+    starts one and answers at once)."""
+    return NoiseReportView.model_validate(report_view(await _noise_of(run_id, request)))
 
 
 @router.post("/runs/{run_id}/noise", status_code=202, response_model_exclude_none=True)
@@ -145,7 +151,7 @@ def noise_job(job_id: str, request: Request) -> NoiseDetail:
 
 
 @router.get("/runs/{run_id}/noise/imu.yaml", response_class=Response)
-def run_noise_yaml(run_id: str, request: Request, rostopic: Filter = None) -> Response:
+async def run_noise_yaml(run_id: str, request: Request, rostopic: Filter = None) -> Response:
     """Kalibr's imu.yaml of a static hold."""
-    text = imu_yaml(_noise_of(run_id, request), rostopic or "/imu0")
+    text = imu_yaml(await _noise_of(run_id, request), rostopic or "/imu0")
     return attachment(text, "application/yaml", f"{run_id}-imu.yaml")
