@@ -257,6 +257,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/noise/{job_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Noise Job
+         * @description A noise job: its status and phase, then its report or its error.
+         */
+        get: operations["noise_job_api_noise__job_id__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/plans": {
         parameters: {
             query?: never;
@@ -600,10 +620,35 @@ export interface paths {
         put?: never;
         /**
          * Import Rosbag
-         * @description A ROS bag (the request body) imported as a new run, as `imulab import rosbag` does:
-         *     its IMU, magnetometer and thermometer topics (the only one of each type unless named).
+         * @description A ROS bag (the request body: a ROS 1 .bag, or a ROS 2 bag's folder as a zip) imported
+         *     as a new run, as `imulab import rosbag` does: its IMU, magnetometer and thermometer topics
+         *     (the only one of each type unless named). The body streams to disk (413 past the bag
+         *     limit, 422 once it is plainly no bag); the answer is the import job, at once: GET
+         *     /api/jobs/{id} gives its progress and, once completed, `detail.run_id`, or `detail.error`
+         *     (a truncated bag); DELETE /api/jobs/{id} cancels it. A failed or cancelled import stores
+         *     nothing. 409 while two imports are already queued or running.
          */
         post: operations["import_rosbag_api_runs_rosbag_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/runs/rosbag/{job_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Rosbag Import
+         * @description A bag import job: its status, progress and phase, then its run or its error.
+         */
+        get: operations["rosbag_import_api_runs_rosbag__job_id__get"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -722,11 +767,19 @@ export interface paths {
          * Run Noise
          * @description A static hold's noise (imulab noise): per axis the fitted white noise, bias
          *     instability and random walk with σ, the Allan curves, and the datasheet's densities; a
-         *     run that is not a static capture is a 422 saying why.
+         *     run that is not a static capture is a 422 saying why. Answered at once after an
+         *     analysis of the run; else it is analysed as a noise job, which this request awaits (POST
+         *     starts one and answers at once).
          */
         get: operations["run_noise_api_runs__run_id__noise_get"];
         put?: never;
-        post?: never;
+        /**
+         * Start Noise
+         * @description Analyse a static hold's noise as a job, at once: GET /api/noise/{job_id} gives its
+         *     phase and, once completed, `report` (or `error`: a run that is no static capture);
+         *     DELETE /api/jobs/{id} cancels it. 409 while two analyses are queued or running.
+         */
+        post: operations["start_noise_api_runs__run_id__noise_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -1659,6 +1712,39 @@ export interface components {
             thermal: boolean;
         };
         /**
+         * ImportDetail
+         * @description A bag import job's own fields: its request, its phase, then its run or its error.
+         */
+        ImportDetail: {
+            /** Bytes */
+            bytes: number;
+            /** Error */
+            error: string | null;
+            /** Filename */
+            filename: string;
+            /** Id */
+            id: string;
+            /**
+             * Kind
+             * @default import
+             */
+            kind: string;
+            /**
+             * Notes
+             * @default []
+             */
+            notes: string[];
+            /**
+             * Phase
+             * @default
+             */
+            phase: string;
+            progress: components["schemas"]["Progress"];
+            /** Run Id */
+            run_id: string | null;
+            status: components["schemas"]["JobStatus"];
+        };
+        /**
          * ImuLinkConfig
          * @description The IMU's serial link; its line rate caps the sample rate.
          */
@@ -1708,7 +1794,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "sweep" | "fit" | "train" | "optimize";
+            kind: "sweep" | "fit" | "train" | "optimize" | "import" | "noise";
             progress: components["schemas"]["Progress"];
             /** Rig */
             rig: string | null;
@@ -1830,6 +1916,32 @@ export interface components {
         MountRequest: {
             /** Mount */
             mount: number;
+        };
+        /**
+         * NoiseDetail
+         * @description A noise job's own fields: its run, its phase, then its report (as GET
+         *     /api/runs/{id}/noise gives it) or its error.
+         */
+        NoiseDetail: {
+            /** Error */
+            error: string | null;
+            /** Id */
+            id: string;
+            /**
+             * Kind
+             * @default noise
+             */
+            kind: string;
+            /**
+             * Phase
+             * @default queued
+             */
+            phase: string;
+            progress: components["schemas"]["Progress"];
+            report: components["schemas"]["NoiseReportView"] | null;
+            /** Run Id */
+            run_id: string;
+            status: components["schemas"]["JobStatus"];
         };
         /**
          * NoiseFigures
@@ -3335,7 +3447,7 @@ export interface operations {
     list_jobs_api_jobs_get: {
         parameters: {
             query?: {
-                kind?: ("sweep" | "fit" | "train" | "optimize") | null;
+                kind?: ("sweep" | "fit" | "train" | "optimize" | "import" | "noise") | null;
                 run_id?: string | null;
                 status?: components["schemas"]["JobStatus"] | null;
                 rig?: string | null;
@@ -3477,6 +3589,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": string[];
+                };
+            };
+        };
+    };
+    noise_job_api_noise__job_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NoiseDetail"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
                 };
             };
         };
@@ -4037,12 +4180,43 @@ export interface operations {
         requestBody?: never;
         responses: {
             /** @description Successful Response */
-            201: {
+            202: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["RunView"];
+                    "application/json": components["schemas"]["ImportDetail"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    rosbag_import_api_runs_rosbag__job_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ImportDetail"];
                 };
             };
             /** @description Validation Error */
@@ -4242,6 +4416,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["NoiseReportView"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    start_noise_api_runs__run_id__noise_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                run_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NoiseDetail"];
                 };
             };
             /** @description Validation Error */
