@@ -68,7 +68,8 @@ def test_gyro_bias_is_tracked() -> None:
 def test_a_magnetic_disturbance_is_rejected(
     session: tuple[SweepData, Calibration, Calibration], rig_config: RigConfig
 ) -> None:
-    data, full, _ = session
+    whole, full, _ = session
+    data = whole.select(whole.t < 40)  # the Python filter runs 20 s either side of the tool
     mounts, field = full.rig_frame("the test")
     kin = RigKinematics(rig_config, full.rig_geometry())
     mag = data.mag_uT.copy()

@@ -84,3 +84,29 @@ def test_quaternion_of_a_rotation_is_unit_and_faithful(rpy: list[float]) -> None
     np.testing.assert_allclose(matrix_from_wxyz([w, x, y, z]), R, atol=1e-12)
     stacked = wxyz_from_matrix(np.stack([R, R.T]))  # vectorised, scalar first
     assert stacked.shape == (2, 4) and abs(stacked[1, 0]) == pytest.approx(abs(w))  # R.T: w, -v
+
+
+def test_the_vectorized_chain_is_the_per_pose_one_on_a_bent_rig(rig_config: RigConfig) -> None:
+    """What scoring evaluates for every row at once equals the per-pose chain, with every
+    build error and field the geometry can hold."""
+    from imulab.rig.config import RigGeometry
+
+    bent = RigGeometry(
+        base_tilt_deg=[0.8, -0.5],
+        servo2_axis_deg=[1.2, 0.7],
+        joint_zero_deg=[2.0, -1.5],
+        pot_gain=[1.01, 0.99],
+        pot_harmonics_deg=[[0.3, -0.2, 0.1, 0.05], [-0.25, 0.15, 0.0, 0.1]],
+        servo2_field_uT=[3.0, -2.0, 5.0],
+        holding_field_uT=[0.5, 1.0, -0.7],
+    )
+    kin = RigKinematics(rig_config, bent)
+    rng = np.random.default_rng(3)
+    q = np.column_stack([rng.uniform(0, 270, 50), rng.uniform(0, 300, 50)])
+    holding = rng.random(50) < 0.5
+    R_level_tools = kin.R_level_tools(q)
+    fields = kin.servo_fields_tool(q, holding)
+    for k, (q1, q2) in enumerate(q):
+        np.testing.assert_allclose(R_level_tools[k], kin.R_level_tool(q1, q2), atol=1e-12)
+        field = kin.servo_field_tool(q1, q2, bool(holding[k]))
+        np.testing.assert_allclose(fields[k], field, atol=1e-12)

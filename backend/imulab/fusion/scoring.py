@@ -55,12 +55,16 @@ def servo_field_imu(data: SweepData, mounts: dict[int, Arr], kinematics: RigKine
     g = kinematics.geometry
     if not (any(g.servo2_field_uT) or any(g.holding_field_uT)):
         return np.zeros((len(data), 3))
-    return np.array(
-        [
-            mounts[int(m)].T @ kinematics.servo_field_tool(q1, q2, bool(held))
-            for (q1, q2), m, held in zip(data.q_deg, data.mount, data.torque_on, strict=True)
-        ]
-    )
+    field_tool = kinematics.servo_fields_tool(data.q_deg, data.torque_on.astype(bool))
+    return np.einsum("kji,kj->ki", _mount_rotations(mounts, data.mount), field_tool)
+
+
+def _mount_rotations(mounts: dict[int, Arr], mount: Arr) -> Arr:
+    """(n, 3, 3) R_tool_imu of every row's mount."""
+    out = np.empty((len(mount), 3, 3))
+    for m in np.unique(mount):
+        out[mount == m] = mounts[int(m)]
+    return out
 
 
 def fuse(
@@ -125,12 +129,7 @@ def orientation_errors(
     fused: Arr, data: SweepData, mounts: dict[int, Arr], kinematics: RigKinematics
 ) -> Arr:
     """Angle (deg) between fused and the rig's orientation (level frame) per row."""
-    reference = np.array(
-        [
-            kinematics.R_level_tool(q1, q2) @ mounts[int(m)]
-            for (q1, q2), m in zip(data.q_deg, data.mount, strict=True)
-        ]
-    )
+    reference = kinematics.R_level_tools(data.q_deg) @ _mount_rotations(mounts, data.mount)
     relative = np.einsum("kji,kjl->kil", fused, reference)
     return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1))
 

@@ -137,6 +137,27 @@ class RigKinematics:
         T1, T_tool = self.link_transforms(q1_deg, q2_deg)
         return T_tool[:3, :3].T @ T1[:3, :3] @ field
 
+    # --- the same, vectorized over rows of measured joint angles q_deg (k, 2) -------------
+    def rotations(self, q_deg: Mat) -> tuple[Mat, Mat]:
+        """(R_base_link1, R_base_tool), each (k, 3, 3), for measured angles (k, 2) in deg."""
+        q = np.asarray(q_deg, dtype=float).reshape(-1, 2)
+        q_true = true_joints_rad(q, self._zero, self._gain, self._harmonics)
+        return chain_rotations(q_true, self.links, self._axis)
+
+    def R_level_tools(self, q_deg: Mat) -> Mat:
+        """(k, 3, 3) R_level_tool for every row of q_deg."""
+        return self.R_level_base @ self.rotations(q_deg)[1]
+
+    def servo_fields_tool(self, q_deg: Mat, holding: NDArray[np.bool_]) -> Mat:
+        """(k, 3) servo_field_tool for every row of q_deg, holding or not per row."""
+        g = self.geometry
+        magnets = np.asarray(g.servo2_field_uT, dtype=float)
+        coils = np.asarray(g.holding_field_uT, dtype=float)
+        field_link1 = magnets + np.asarray(holding, dtype=float)[:, None] * coils
+        R_base_1, R_base_tool = self.rotations(q_deg)
+        R_tool_1 = np.einsum("kji,kjl->kil", R_base_tool, R_base_1)
+        return np.einsum("kij,kj->ki", R_tool_1, field_link1)
+
     def up_in_imu(self, q1_deg: float, q2_deg: float, R_tool_imu: Mat) -> Mat:
         """Gravity's 'up' (what a still accelerometer reads, in g) in the IMU frame."""
         R_level_imu = self.R_level_base @ self.T_world_tool(q1_deg, q2_deg)[:3, :3] @ R_tool_imu
