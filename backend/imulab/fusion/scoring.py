@@ -56,10 +56,12 @@ def servo_field_imu(data: SweepData, mounts: dict[int, Arr], kinematics: RigKine
     if not (any(g.servo2_field_uT) or any(g.holding_field_uT)):
         return np.zeros((len(data), 3))
     field_tool = kinematics.servo_fields_tool(data.q_deg, data.torque_on.astype(bool))
-    return np.einsum("kji,kj->ki", _mount_rotations(mounts, data.mount), field_tool)
+    R_tool_imu = _mount_rotations(mounts, data.mount)
+    out: Arr = np.einsum("kji,kj->ki", R_tool_imu, field_tool)
+    return out
 
 
-def _mount_rotations(mounts: dict[int, Arr], mount: Arr) -> Arr:
+def _mount_rotations(mounts: dict[int, Arr], mount: NDArray[np.integer[Any]]) -> Arr:
     """(n, 3, 3) R_tool_imu of every row's mount."""
     out = np.empty((len(mount), 3, 3))
     for m in np.unique(mount):
@@ -129,7 +131,9 @@ def orientation_errors(
     fused: Arr, data: SweepData, mounts: dict[int, Arr], kinematics: RigKinematics
 ) -> Arr:
     """Angle (deg) between fused and the rig's orientation (level frame) per row."""
-    reference = kinematics.R_level_tools(data.q_deg) @ _mount_rotations(mounts, data.mount)
+    reference = np.matmul(
+        kinematics.R_level_tools(data.q_deg), _mount_rotations(mounts, data.mount)
+    )
     relative = np.einsum("kji,kjl->kil", fused, reference)
     return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1))
 
