@@ -16,7 +16,8 @@ Measured joint angles are noisy, so each pose's 6 residuals are whitened with th
 covariance: the sensors' noise over the pose's samples plus the joint noise pushed
 through the kinematics (J Σ_q Jᵀ). Datasheet priors keep what a sweep cannot see (one
 mount leaves the accelerometer's out-of-plane axis) at the datasheet value, with its
-uncertainty. A soft-L1 loss limits what a corrupted pose can do.
+uncertainty. A soft-L1 loss limits what a corrupted pose can do. The model's functions (the
+residuals, the whitening, the Jacobian) are calibration/acc_mag_model.py's.
 """
 
 from __future__ import annotations
@@ -26,21 +27,26 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
-from imulab.calibration import priors
+from imulab.calibration.acc_mag_model import (
+    TRIU,
+    ParameterLayout,
+    acc_mag_problem,
+    data_residuals,
+    jacobian,
+    residuals,
+    unpack,
+    whitening,
+)
 from imulab.calibration.poses import FitError, PoseStats
 from imulab.calibration.rig_model import RigModel
-from imulab.calibration.thermal import ACC_LINEAR_SIGMA_G_PER_C, ThermalDesign, bias_at
+from imulab.calibration.thermal import ThermalDesign, bias_at
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import level_from_base
 
+__all__ = ["TRIU", "AccMagSolution", "ParameterLayout", "fit_acc_mag"]
 Arr = NDArray[np.float64]
-TRIU = np.triu_indices(3)
-FD_STEP = float(np.finfo(float).eps) ** 0.5  # forward differences' relative step, as scipy's
-MOUNT_ROTATIONS_AT = 24  # the parameters' index of the first mount's rotation
-ROBUST_SCALE = 3.0  # whitened residuals beyond ~3σ count less than quadratically
 
 
 @dataclass(frozen=True)
@@ -119,45 +125,6 @@ class AccMagSolution:
         return np.einsum("kji,kj->ki", R, self.servo_field_tool)
 
 
-class ParameterLayout:
-    """Where each parameter sits in the fit's vector (`params`, `cov`'s rows): the IMU's
-    block (acc bias g, acc matrix's upper triangle, mag bias µT, mag matrix row-major, the
-    base-fixed field µT, each mount's rotation from nominal as a rotation vector rad, the acc
-    bias's temperature coefficients row-major), then the rig's block from `imu_size` on."""
-
-    def __init__(self, n_mounts: int, thermal_order: int = 0) -> None:
-        self.acc_bias = slice(0, 3)
-        self.acc_T = slice(3, 9)
-        self.mag_bias = slice(9, 12)
-        self.mag_M = slice(12, 21)
-        self.field = slice(21, 24)
-        self.mounts = slice(MOUNT_ROTATIONS_AT, MOUNT_ROTATIONS_AT + 3 * n_mounts)
-        self.acc_thermal = slice(self.mounts.stop, self.mounts.stop + 3 * thermal_order)
-        self.imu_size = self.acc_thermal.stop
-        self.n_mounts = n_mounts
-        self.thermal_order = thermal_order
-
-    def mount(self, j: int) -> slice:
-        """The rotation vector of the j-th fitted mount (rad)."""
-        return slice(self.mounts.start + 3 * j, self.mounts.start + 3 * (j + 1))
-
-    def names(self, mount_ids: NDArray[np.int64]) -> list[str]:
-        tri = [f"acc M[{priors.AXES[i]},{priors.AXES[j]}]" for i, j in zip(*TRIU, strict=True)]
-        mounts = [f"mount {m} rotation {a}" for m in mount_ids for a in priors.AXES]
-        thermal = [
-            f"acc thermal c{k + 1} {a}" for k in range(self.thermal_order) for a in priors.AXES
-        ]
-        return [
-            *priors.vector_names("acc bias"),
-            *tri,
-            *priors.vector_names("mag bias"),
-            *priors.matrix_names("mag"),
-            *priors.vector_names("field"),
-            *mounts,
-            *thermal,
-        ]
-
-
 def fit_acc_mag(
     stats: PoseStats,
     rig: RigConfig,
@@ -175,153 +142,20 @@ def fit_acc_mag(
     bias as a polynomial in the poses' temperatures; `start` warm-starts the solver from a
     previous fit's parameters (of the same layout; an adaptive sweep's refits), which then
     need fewer `passes` (each re-whitens the poses at the last solution)."""
-    config = rig.fit
-    n_mounts = len(np.unique(stats.mount))
-    lay = ParameterLayout(n_mounts, thermal.order if thermal is not None else 0)
-    powers = thermal.powers(stats.temp_c) if thermal is not None else np.zeros((len(stats), 0))
-    model = RigModel(stats, rig, fitted=config.rig_model, previous=rig_prior)
-    size = lay.imu_size + model.size
-    a, m = stats.acc_g, stats.mag_uT
-    sigma_q = np.radians(config.joint_noise_deg)
-
-    prior_mean = np.zeros(size)
-    prior_sigma = np.zeros(size)
-    prior_mean[lay.acc_T] = np.eye(3)[TRIU]
-    prior_sigma[lay.acc_bias] = priors.ACC_BIAS_SIGMA_G
-    prior_sigma[lay.acc_T] = np.where(
-        TRIU[0] == TRIU[1], priors.ACC_SCALE_SIGMA, priors.ACC_CROSS_SIGMA
-    )
-    prior_sigma[lay.mag_bias] = priors.MAG_BIAS_SIGMA_UT
-    prior_mean[lay.mag_M] = np.eye(3).ravel()
-    prior_sigma[lay.mag_M] = priors.MAG_MATRIX_SIGMA
-    prior_sigma[lay.field] = priors.FIELD_SIGMA_UT
-    prior_sigma[lay.mounts] = np.radians(config.mount_uncertainty_deg)
-    if thermal is not None:
-        prior_sigma[lay.acc_thermal] = np.repeat(thermal.prior_sigma(ACC_LINEAR_SIGMA_G_PER_C), 3)
-    rig_mean, rig_sigma = model.prior()
-    prior_mean[lay.imu_size :], prior_sigma[lay.imu_size :] = rig_mean, rig_sigma
-
-    def unpack(p: Arr) -> tuple[Arr, Arr, Arr, Arr, Arr, Arr]:
-        T = np.zeros((3, 3))
-        T[TRIU] = p[lay.acc_T]
-        deltas = Rotation.from_rotvec(p[lay.mounts].reshape(n_mounts, 3)).as_matrix()
-        R_tool_imu = model.R_tool_imu_nominal @ deltas
-        return (
-            p[lay.acc_bias],
-            T,
-            p[lay.mag_bias],
-            p[lay.mag_M].reshape(3, 3),
-            p[lay.field],
-            R_tool_imu,
-        )
-
-    def in_sensor(p: Arr, frames: tuple[Arr, Arr, Arr]) -> tuple[Arr, Arr]:
-        """Gravity (g) and the field (µT) each pose should show in the calibrated frame."""
-        _, _, _, _, B, R_ti = unpack(p)
-        R_base_tool, up_tool, servo_tool = frames
-        R_pose = R_ti[model.mount_index]  # (k, 3, 3) R_tool_imu of each pose
-        up = np.einsum("kji,kj->ki", R_pose, up_tool)
-        field_tool = np.einsum("kji,j->ki", R_base_tool, B) + servo_tool
-        return up, np.einsum("kji,kj->ki", R_pose, field_tool)
-
-    def raw_predictions(p: Arr, frames: tuple[Arr, Arr, Arr] | None = None) -> tuple[Arr, Arr]:
-        """What each pose's raw accelerometer and magnetometer should read (`frames`: the
-        rig's at p, where already known).
-
-        Residuals live in the raw readings' space, where the noise does not depend on the
-        unknowns: compared after calibration, shrinking a matrix would shrink the noise
-        with it, and the fit would shrink what the data cannot pin down.
-        """
-        b_a, T, b_m, M, _, _ = unpack(p)
-        up, field = in_sensor(p, model.frames(p[lay.imu_size :]) if frames is None else frames)
-        b_a_poses = b_a + powers @ p[lay.acc_thermal].reshape(lay.thermal_order, 3)
-        return np.linalg.solve(T, up.T).T + b_a_poses, np.linalg.solve(M, field.T).T + b_m
-
-    def whitening(p: Arr) -> Arr:
-        """Per-pose 6×6 inverse Cholesky factor of the raw residuals' covariance."""
-        _, T, _, M, _, _ = unpack(p)
-        rig_p = p[lay.imu_size :]
-        dR, dup, dservo = model.dq_frames(rig_p)
-        cols = []
-        for j in range(2):  # the raw readings' derivative per radian of each joint
-            up, field = in_sensor(p, (dR[:, j], dup[:, j], dservo[:, j]))
-            cols.append(np.hstack([up @ np.linalg.inv(T).T, field @ np.linalg.inv(M).T]))
-        J = np.stack(cols, axis=2)  # (k, 6, 2)
-        C = sigma_q**2 * J @ J.transpose(0, 2, 1)
-        diag = np.column_stack(
-            [
-                np.repeat(stats.mean_sigma(acc_noise)[:, None] ** 2, 3, axis=1),
-                np.repeat(stats.mean_sigma(mag_noise)[:, None] ** 2, 3, axis=1),
-            ]
-        )
-        C += np.einsum("ki,ij->kij", diag, np.eye(6))
-        return np.linalg.inv(np.linalg.cholesky(C))
-
-    def gauge_residual(p: Arr) -> Arr:
-        if config.earth_field_uT is not None:
-            field = np.linalg.norm(p[lay.field])
-            return np.array([(field - config.earth_field_uT) / (1e-4 * config.earth_field_uT)])
-        return np.array([np.log(abs(np.linalg.det(p[lay.mag_M].reshape(3, 3)))) / 1e-4])
-
-    def data_residuals(p: Arr, W: Arr, frames: tuple[Arr, Arr, Arr] | None = None) -> Arr:
-        a_pred, m_pred = raw_predictions(p, frames)
-        r = np.concatenate([a - a_pred, m - m_pred], axis=1)
-        return np.einsum("kij,kj->ki", W, r).ravel()
-
-    def all_residuals(p: Arr, W: Arr) -> Arr:
-        # The robust loss acts on the data only: priors and the gauge stay quadratic.
-        return np.concatenate(
-            [_soft_l1(data_residuals(p, W)), (p - prior_mean) / prior_sigma, gauge_residual(p)]
-        )
-
-    def jacobian(p: Arr, W: Arr) -> Arr:
-        """all_residuals' Jacobian by forward differences, as scipy's "2-point" would take
-        it but cheaper: the IMU's columns reuse the rig's frames, and the pots' gain and
-        harmonics follow from one step of each true joint angle (the chain rule)."""
-        frames = model.frames(p[lay.imu_size :])
-        e0 = data_residuals(p, W, frames)
-        J = np.zeros((e0.size, size))
-        through_joints = model.joint_columns()
-        chained = {lay.imu_size + c for cols, _ in through_joints for c in cols}
-        for i in range(size):
-            if i in chained:
-                continue
-            step = FD_STEP * max(1.0, abs(p[i]))
-            p1 = p.copy()
-            p1[i] += step
-            own = frames if i < lay.imu_size else None
-            J[:, i] = (data_residuals(p1, W, own) - e0) / (p1[i] - p[i])
-        n_poses = len(stats)
-        for j, (cols, dq_dcol) in enumerate(through_joints):
-            dq = np.zeros((n_poses, 2))
-            dq[:, j] = FD_STEP
-            moved = model.frames(p[lay.imu_size :], dq_true_rad=dq)
-            de_dq = (data_residuals(p, W, moved) - e0).reshape(n_poses, 6) / FD_STEP
-            J[:, lay.imu_size + cols] = (de_dq[:, :, None] * dq_dcol[:, None, :]).reshape(
-                e0.size, len(cols)
-            )
-        J *= _soft_l1_slope(e0)[:, None]
-        g0 = gauge_residual(p)
-        J_gauge = np.zeros((1, size))
-        gauged = lay.field if config.earth_field_uT is not None else lay.mag_M
-        for i in range(*gauged.indices(size)):
-            step = FD_STEP * max(1.0, abs(p[i]))
-            p1 = p.copy()
-            p1[i] += step
-            J_gauge[0, i] = (gauge_residual(p1)[0] - g0[0]) / (p1[i] - p[i])
-        return np.vstack([J, np.diag(1.0 / prior_sigma), J_gauge])
-
+    problem = acc_mag_problem(stats, rig, acc_noise, mag_noise, rig_prior, thermal)
+    lay, model, prior_mean = problem.layout, problem.model, problem.prior_mean
+    size = problem.size
     if start is not None and start.shape == prior_mean.shape and np.isfinite(start).all():
         p = start.copy()
     else:
-        p = _initial_guess(stats, model, lay, prior_mean, config.earth_field_uT)
+        p = _initial_guess(stats, model, lay, prior_mean, rig.fit.earth_field_uT)
     nfev = 0
     for _ in range(passes):  # the whitening depends (weakly) on the mounts and the field
-        W = whitening(p)
+        W = whitening(problem, p)
         result = least_squares(
-            all_residuals,
+            lambda x, W: residuals(problem, x, W),
             p,
-            jac=jacobian,
+            jac=lambda x, W: jacobian(problem, x, W),
             args=(W,),
             method="trf",
             x_scale="jac",
@@ -335,11 +169,11 @@ def fit_acc_mag(
     n_data = 6 * len(stats)
     J = result.jac
     J_data = J[:n_data]
-    r_data = data_residuals(p, W)
+    r_data = data_residuals(problem, p, W)
     dof = max(1, n_data - size)
     chi2 = float(r_data @ r_data) / dof
     cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2)
-    b_a, T, b_m, M, B, R_ti = unpack(p)
+    b_a, T, b_m, M, B, R_ti = unpack(problem, p)
     R_base_tool, up_tool, servo_tool = model.frames(p[lay.imu_size :])
     return AccMagSolution(
         acc_bias=b_a,
@@ -355,7 +189,7 @@ def fit_acc_mag(
         prior_information=J[n_data:].T @ J[n_data:],
         names=lay.names(model.mount_ids) + model.layout.names(),
         prior_mean=prior_mean,
-        prior_sigma=prior_sigma,
+        prior_sigma=problem.prior_sigma,
         chi2_per_dof=chi2,
         nfev=nfev,
         converged=converged,
@@ -369,20 +203,6 @@ def fit_acc_mag(
         acc_thermal=p[lay.acc_thermal].reshape(lay.thermal_order, 3),
         layout=lay,
     )
-
-
-def _soft_l1_slope(r: Arr, c: float = ROBUST_SCALE) -> Arr:
-    """d _soft_l1(r) / dr = √((1 + u)/2) / u with u = √(1 + (r/c)²)."""
-    u = np.sqrt(1.0 + (r / c) ** 2)
-    return np.sqrt((1.0 + u) / 2.0) / u
-
-
-def _soft_l1(r: Arr, c: float = ROBUST_SCALE) -> Arr:
-    """Residuals whose squares are the soft-L1 cost 2c²(√(1 + (r/c)²) − 1): ≈ r near 0,
-    growing as √|r| past c. Written as r·√(2 / (1 + √(1 + (r/c)²))), which keeps its
-    precision for tiny r (the plan check's noise-free residuals; the textbook form rounds
-    them, and their derivatives, to zero)."""
-    return r * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + (r / c) ** 2)))
 
 
 def _initial_guess(

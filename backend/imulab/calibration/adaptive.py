@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.acc_mag_fit import MOUNT_ROTATIONS_AT, fit_acc_mag
+from imulab.calibration.acc_mag_fit import ParameterLayout, fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.plan_check import predicted_error_deg
 from imulab.calibration.plan_optimizer import Candidates, candidates, greedy
@@ -99,7 +99,7 @@ class AdaptivePlanner:
             return None
         refit_s = time.perf_counter() - t0
         mount = doc.mount
-        every_mount = len({r[1] for r in st.rows}) == self.mounts
+        every_mount = len({r.mount for r in st.rows}) == self.mounts
         target = self.spec.target_deg
         stop_reason = None
         if target is not None and every_mount and predicted <= target:
@@ -160,7 +160,7 @@ class AdaptivePlanner:
         mounts_now = len(np.unique(stats.mount))
         if start is not None and mounts_now == self.state.mounts + 1:
             # a new mount: its rotation joins the layout after the others' (at its nominal)
-            at = MOUNT_ROTATIONS_AT + 3 * self.state.mounts
+            at = ParameterLayout(self.state.mounts).mounts.stop
             start = np.concatenate([start[:at], np.zeros(3), start[at:]])
         warm = start is not None and mounts_now >= self.state.mounts
         sol = fit_acc_mag(stats, self.rig, acc, mag, start=start, passes=1 if warm else 2)
@@ -180,9 +180,9 @@ class AdaptivePlanner:
             st.cands = candidates(self.rig, self.mounts, self.noise_model, field_world=field_base)
         cands = st.cands
         recorded = [
-            (float(r[1] or 0), float(r[3]), float(r[4]))
+            (float(r.mount), r.q1_cmd, r.q2_cmd)
             for r in st.rows
-            if r[2] is not None and r[2] >= 0 and r[3] is not None and r[4] is not None
+            if r.pose >= 0 and r.q1_cmd is not None and r.q2_cmd is not None
         ]
         done = np.unique(np.array(recorded), axis=0)  # (mount, q1_cmd, q2_cmd) of each pose
         info = cands.prior_information.copy()
@@ -218,5 +218,5 @@ class AdaptivePlanner:
 
 def _pose_time(rows: list[Row]) -> float:
     """A pose's rig time: from its first row (the move's) to its last sample, s."""
-    times = [float(r[0]) for r in rows if r[0] is not None]
+    times = [r.t for r in rows]
     return (max(times) - min(times)) if len(times) > 1 else 0.0
