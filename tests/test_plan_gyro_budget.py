@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from imulab.calibration import plan_optimizer, plan_route
-from imulab.calibration.plan_check import check_plan, gyro_beyond_budget
+from imulab.calibration.plan_check import assess_plan, gyro_beyond_budget
 from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.plan_report import PlanReport
 from imulab.data.plans import PlanError, PlanPose, SweepPlan, resolve_plan
 from imulab.rig.config import RigConfig
 
@@ -20,8 +21,8 @@ BUDGET_S = 40.0  # one mount: a small plan, a quick search
 
 
 @pytest.fixture(scope="module")
-def grid(rig_config: RigConfig) -> dict[str, Any]:
-    return check_plan(resolve_plan("seed", 1), rig_config)
+def grid(rig_config: RigConfig) -> PlanReport:
+    return assess_plan(resolve_plan("seed", 1), rig_config)
 
 
 def _diagonal(poses: list[PlanPose]) -> list[PlanPose]:
@@ -40,7 +41,7 @@ def _diagonal(poses: list[PlanPose]) -> list[PlanPose]:
 
 
 def test_the_plan_check_predicts_the_fused_error_and_a_q1_only_plan_is_beyond_budget(
-    rig_config: RigConfig, grid: dict[str, Any]
+    rig_config: RigConfig, grid: PlanReport
 ) -> None:
     q1_only = SweepPlan(
         name="q1 only",
@@ -48,11 +49,12 @@ def test_the_plan_check_predicts_the_fused_error_and_a_q1_only_plan_is_beyond_bu
         samples_per_pose=20,
         mounts=1,
     )
-    report = check_plan(q1_only, rig_config)
-    fused = report["fused_error_deg"]
+    report = assess_plan(q1_only, rig_config)
+    fused = report.fused_error_deg
+    assert fused is not None and report.orientation_error_deg is not None
     # at rest the filter is TRIAD's (and the rig's joints'); moving, the gyroscope's adds
-    assert fused["static"] >= report["orientation_error_deg"]
-    assert fused["moving"] > fused["static"]
+    assert fused.static >= report.orientation_error_deg
+    assert fused.moving > fused.static
     beyond = gyro_beyond_budget(report, grid)
     # one axis in the IMU's frame: the matrix's columns about the others stay at the prior
     assert {"gyro M[x,x]", "gyro M[y,y]", "gyro M[z,z]"} & set(beyond), beyond
@@ -60,7 +62,7 @@ def test_the_plan_check_predicts_the_fused_error_and_a_q1_only_plan_is_beyond_bu
 
 
 def test_the_optimizer_repairs_a_plan_whose_moves_leave_the_gyroscope_out_of_budget(
-    rig_config: RigConfig, grid: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+    rig_config: RigConfig, grid: PlanReport, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     real = plan_route.route
     tries: list[int] = []
@@ -73,11 +75,11 @@ def test_the_optimizer_repairs_a_plan_whose_moves_leave_the_gyroscope_out_of_bud
     monkeypatch.setattr(plan_optimizer, "route", first_try_diagonal)
     result = optimize(rig_config, budget_s=BUDGET_S, mounts=1)
     assert max(tries) > plan_route.MIN_ROWS  # the first plan was refused, rows were added
-    report = check_plan(result.plan, rig_config)
+    report = assess_plan(result.plan, rig_config)
     assert gyro_beyond_budget(report, grid) == []
     assert result.duration_s <= BUDGET_S
-    matrix_std = np.array(report["gyroscope"]["matrix_std"])
-    assert np.all(matrix_std < np.array(grid["gyroscope"]["matrix_std"]) + 0.01)
+    matrix_std = np.array(report.gyroscope.matrix_std)
+    assert np.all(matrix_std < np.array(grid.gyroscope.matrix_std) + 0.01)
 
 
 def test_the_optimizer_refuses_a_plan_it_cannot_repair_naming_the_gyroscope(

@@ -1502,6 +1502,16 @@ export interface components {
             run_id: string;
         };
         /**
+         * FusedError
+         * @description The fused orientation's predicted error (RMS, deg), still and while moving.
+         */
+        FusedError: {
+            /** Moving */
+            moving: number;
+            /** Static */
+            static: number;
+        };
+        /**
          * FusionConfig
          * @description The live orientation filter: which (an error-state Kalman filter driven by the
          *     calibration's noise, or Mahony's with fixed gains), Mahony's gains, and the tolerances.
@@ -1832,6 +1842,20 @@ export interface components {
             mount: number;
         };
         /**
+         * NoiseAssumed
+         * @description The per-sample noise (1σ) the prediction assumes, at the rig's line rate.
+         */
+        NoiseAssumed: {
+            /** Acc G */
+            acc_g: number;
+            /** Gyro Dps */
+            gyro_dps: number;
+            /** Joint Deg */
+            joint_deg: number;
+            /** Mag Ut */
+            mag_uT: number;
+        };
+        /**
          * NoiseFigures
          * @description Per-sample noise (1σ) the fit measured and used; None where a sensor is absent.
          */
@@ -1986,7 +2010,7 @@ export interface components {
         /**
          * PlanCheck
          * @description A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
-         *     leaves undetermined, and its duration.
+         *     leaves undetermined, and its duration: calibration/plan_words.py's `PlanWords`.
          */
         PlanCheck: {
             /** Duration S */
@@ -1997,11 +2021,10 @@ export interface components {
              * @default
              */
             duration_words: string;
+            /** @description the fused orientation's predicted error (gyroscope, joints included) */
+            fused_error_deg: components["schemas"]["FusedError"] | null;
             gyroscope: components["schemas"]["GyroPrediction"];
-            /** Noise Assumed */
-            noise_assumed: {
-                [key: string]: number;
-            };
+            noise_assumed: components["schemas"]["NoiseAssumed"];
             /**
              * Noise Source
              * @description datasheet, or the measured noise model's source
@@ -2033,8 +2056,6 @@ export interface components {
             };
             /** @description with an expected warm-up: the temperature model the plan allows */
             thermal: components["schemas"]["ThermalPrediction"] | null;
-        } & {
-            [key: string]: unknown;
         };
         /**
          * PlanPose

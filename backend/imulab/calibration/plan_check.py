@@ -2,8 +2,9 @@
 
 The uncertainties are the Cramér–Rao bound of the full method for this plan: the fit's
 information (with the same priors) evaluated at a nominal part (datasheet values), the
-datasheet noise and the rig's joint noise. The duration is the physical limit: every move at
-the plan's speed, the settle time, and each pose's samples at the serial line's rate. Beside
+datasheet noise and the rig's joint noise, from the fit's Jacobian there (no fit is run:
+calibration/nominal_information.py). The duration is the physical limit: every move at the
+plan's speed, the settle time, and each pose's samples at the serial line's rate. Beside
 TRIAD's held-out error the check predicts what the operator sees, the fused orientation's
 (`fused_error_deg`: static and moving, the gyroscope and the rig's joints included).
 """
@@ -19,9 +20,9 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab.calibration import priors
-from imulab.calibration.acc_mag_fit import fit_acc_mag
-from imulab.calibration.contract import NoiseModel
+from imulab.calibration.contract import NoiseModel, SensorObservability
 from imulab.calibration.gyro_fit import MAX_OTHER_JOINT_DEG, MIN_MOVE_DEG
+from imulab.calibration.nominal_information import nominal_information
 from imulab.calibration.observability import (
     MAG_ADVICE,
     RIG_ADVICE,
@@ -35,6 +36,13 @@ from imulab.calibration.orientation_error import (
     gyro_moving_terms_deg,
     orientation_sensitivity,
     predicted_orientation_error_deg,
+)
+from imulab.calibration.plan_report import (
+    FusedError,
+    GyroPrediction,
+    NoiseAssumed,
+    PlanReport,
+    ThermalPrediction,
 )
 from imulab.calibration.poses import PoseStats
 from imulab.calibration.thermal import GYRO_LINEAR_SIGMA_DPS_PER_C, ThermalDesign, plan_thermal
@@ -102,13 +110,19 @@ def plan_duration_s(plan: SweepPlan, rig: RigConfig) -> float:
 def nominal_stats(
     plan: SweepPlan, rig: RigConfig, field_world: Arr, noise_model: NoiseModel | None = None
 ) -> PoseStats:
+    """A nominal part's noise-free readings at the plan's poses, in `field_world` (µT)."""
     kin = RigKinematics(rig)
     poses = expand(plan)
+    mounts = [mount_transform(m) for m in rig.mounts]
+    R_world_imu: dict[tuple[int, float, float], Arr] = {}  # a pose at several sample counts
     acc, mag = [], []
     for p in poses:
-        T = kin.T_world_imu(p.q1_deg, p.q2_deg, mount_transform(rig.mounts[p.mount]))
-        acc.append(T[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
-        mag.append(T[:3, :3].T @ field_world)
+        key = (p.mount, p.q1_deg, p.q2_deg)
+        if key not in R_world_imu:
+            R_world_imu[key] = kin.T_world_imu(p.q1_deg, p.q2_deg, mounts[p.mount])[:3, :3]
+        R = R_world_imu[key]
+        acc.append(R.T @ np.array([0.0, 0.0, 1.0]))
+        mag.append(R.T @ field_world)
     k = len(poses)
     return PoseStats(
         pose=np.arange(k),
@@ -137,26 +151,23 @@ def _gyro_matrix_std(
 ) -> Arr:
     """σ of the gyroscope matrix from the plan's single-joint moves (linear model θ = M w),
     with the fit's floors: the joints' noise off the diagonal, their gains' σ on it."""
-    W = []
-    for a, b in zip(range(len(stats) - 1), range(1, len(stats)), strict=True):
-        dq = np.abs(stats.q_deg[b] - stats.q_deg[a])
-        if (
-            stats.mount[a] != stats.mount[b]
-            or min(dq) > MAX_OTHER_JOINT_DEG
-            or max(dq) < MIN_MOVE_DEG
-        ):
-            continue
-        theta = np.degrees(Rotation.from_matrix(R_world_imu[a].T @ R_world_imu[b]).as_rotvec())
-        angle = float(np.linalg.norm(theta))
-        if angle > 0 and max(dq) > 180.0:
-            # a turn past 180° reads as the shorter one the other way: the joint turned
-            # max(dq), so the rotation vector is the same axis, 360° − angle the other way
-            theta = theta * (angle - 360.0) / angle
-        W.append(theta)
+    dq = np.abs(np.diff(stats.q_deg, axis=0))
+    single = (
+        (stats.mount[1:] == stats.mount[:-1])
+        & (dq.min(axis=1) <= MAX_OTHER_JOINT_DEG)
+        & (dq.max(axis=1) >= MIN_MOVE_DEG)
+    )
+    a = np.flatnonzero(single)
     prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
-    if not W:
+    if not len(a):
         return prior
-    Wm = np.array(W)
+    turns = R_world_imu[a].transpose(0, 2, 1) @ R_world_imu[a + 1]
+    Wm = np.degrees(Rotation.from_matrix(turns).as_rotvec())
+    angle = np.linalg.norm(Wm, axis=1)
+    # a turn past 180° reads as the shorter one the other way: the joint turned max(dq), so
+    # the rotation vector is the same axis, 360° − angle the other way
+    past = (angle > 0) & (dq[a].max(axis=1) > 180.0)
+    Wm[past] *= ((angle[past] - 360.0) / angle[past])[:, None]
     sigma_move = np.sqrt(2) * rig.fit.joint_noise_deg
     std = np.array(
         [
@@ -173,18 +184,18 @@ GYRO_UNDETERMINED = 0.5  # ... and one above this share of its prior is not dete
 GYRO_NAMES = [f"gyro M[{r},{c}]" for r in "xyz" for c in "xyz"]
 
 
-def gyro_observability(matrix_std: Arr) -> dict[str, Any]:
+def gyro_observability(matrix_std: Arr) -> SensorObservability:
     """The gyroscope matrix's elements the plan's single-joint moves leave undetermined (σ
     above GYRO_UNDETERMINED of the datasheet's spread), in observability's shape."""
     prior = np.where(np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA)
     loose = (np.asarray(matrix_std) > GYRO_UNDETERMINED * prior).ravel()
     undetermined = [n for n, bad in zip(GYRO_NAMES, loose, strict=True) if bad]
-    return {"parameters": 9, "rank": 9 - len(undetermined), "undetermined": undetermined}
+    return SensorObservability(parameters=9, rank=9 - len(undetermined), undetermined=undetermined)
 
 
-def gyro_note(observability: dict[str, Any]) -> str | None:
+def gyro_note(observability: SensorObservability) -> str | None:
     """A warning where the plan's moves leave part of the gyroscope's matrix undetermined."""
-    missing = observability["undetermined"]
+    missing = observability.undetermined
     if not missing:
         return None
     return (
@@ -199,19 +210,21 @@ GYRO_BUDGET_SHARE = 0.25  # of the seed grid's predicted fused error while movin
 GYRO_TERM_NAMES = [*GYRO_NAMES, "gyro bias x", "gyro bias y", "gyro bias z"]
 
 
-def gyro_beyond_budget(report: dict[str, Any], grid: dict[str, Any]) -> list[str]:
+def gyro_beyond_budget(report: PlanReport, grid: PlanReport) -> list[str]:
     """The gyroscope's parameters a plan (its check, `report`) leaves worse than the seed
     grid (`grid`, its check on as many mounts) by more than the error budget allows: each
     one's part of the fused orientation's error while moving (`gyro_moving_terms_deg`) may
     exceed the grid's by GYRO_BUDGET_SHARE of the grid's whole predicted moving error (in
     quadrature), no more."""
 
-    def terms(r: dict[str, Any]) -> Arr:
-        g = r["gyroscope"]
-        return gyro_moving_terms_deg(np.asarray(g["matrix_std"]), np.full(3, g["bias_std_dps"]))
+    def terms(r: PlanReport) -> Arr:
+        g = r.gyroscope
+        return gyro_moving_terms_deg(np.asarray(g.matrix_std), np.full(3, g.bias_std_dps))
 
     mine, seed = terms(report), terms(grid)
-    allowed = GYRO_BUDGET_SHARE * float(grid["fused_error_deg"]["moving"])
+    if grid.fused_error_deg is None:
+        raise ValueError(f"the plan check of {grid.plan!r} predicts no fused error")
+    allowed = GYRO_BUDGET_SHARE * grid.fused_error_deg.moving
     excess = np.sqrt(np.clip(mine**2 - seed**2, 0.0, None))
     return [n for n, e in zip(GYRO_TERM_NAMES, excess, strict=True) if e > allowed]
 
@@ -248,6 +261,18 @@ def check_plan(
     warmup_c: float | None = None,
     warmup_tau_s: float = DEFAULT_WARMUP_TAU_S,
 ) -> dict[str, Any]:
+    """`assess_plan`'s report as a dict, for callers that still index it by key (new code
+    reads `assess_plan`'s attributes)."""
+    return assess_plan(plan, rig, noise_model, warmup_c, warmup_tau_s).model_dump()
+
+
+def assess_plan(
+    plan: SweepPlan,
+    rig: RigConfig,
+    noise_model: NoiseModel | None = None,
+    warmup_c: float | None = None,
+    warmup_tau_s: float = DEFAULT_WARMUP_TAU_S,
+) -> PlanReport:
     """Predicted σ per parameter, observability in words, and the sweep's duration; the
     noise is the measured model's where given, else the datasheet's (the report says which).
     `warmup_c`: the die is expected to warm this much from the sweep's start (first order,
@@ -264,13 +289,13 @@ def check_plan(
         temps = WARMUP_START_C + warmup_c * (1.0 - np.exp(-times / warmup_tau_s))
         stats = replace(stats, temp_c=temps)
         thermal, thermal_notes = plan_thermal(stats, "auto")
-    sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT, thermal=thermal)
+    sol = nominal_information(stats, rig, field_world, thermal)
     if thermal is not None:
         # Temperature aliased with orientation (a grid whose temperature follows its pose
         # order) would make the accelerometer's matrix and the mounts less certain once the
         # biases may drift; the biases' own σ at T₀ grow anyway (they are interpolated).
-        watched = np.r_[3:9, 24 : 24 + 3 * len(sol.rig.mount_ids)]
-        constant = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT).std()
+        watched = np.r_[sol.layout.acc_T, sol.layout.mounts]
+        constant = nominal_information(stats, rig, field_world).std()
         inflation = float(np.max(sol.std()[watched] / constant[watched]))
         if inflation > ALIASED:
             thermal_notes.append(
@@ -281,25 +306,24 @@ def check_plan(
             )
     std = sol.std()
     R_world_imu = sol.R_base_imu
-    observability = {
-        "accelerometer": sensor_observability(
-            sol.names, sol.fisher_data, sol.prior_sigma, std, "acc "
-        ),
-        "magnetometer": sensor_observability(
-            sol.names, sol.fisher_data, sol.prior_sigma, std, "mag "
-        ),
-    }
+
+    def observed(prefix: str) -> SensorObservability:
+        return SensorObservability.model_validate(
+            sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, prefix)
+        )
+
+    observability = {"accelerometer": observed("acc "), "magnetometer": observed("mag ")}
     notes = [
         describe(
-            "accelerometer", observability["accelerometer"], remount_advice(rig, sol.rig.mount_ids)
+            "accelerometer",
+            observability["accelerometer"].model_dump(),
+            remount_advice(rig, sol.rig.mount_ids),
         ),
-        describe("magnetometer", observability["magnetometer"], MAG_ADVICE),
+        describe("magnetometer", observability["magnetometer"].model_dump(), MAG_ADVICE),
     ]
     if sol.rig.size:
-        observability["rig"] = sensor_observability(
-            sol.names, sol.fisher_data, sol.prior_sigma, std, "rig "
-        )
-        notes.append(describe("the rig", observability["rig"], RIG_ADVICE, RIG_PRIOR))
+        observability["rig"] = observed("rig ")
+        notes.append(describe("the rig", observability["rig"].model_dump(), RIG_ADVICE, RIG_PRIOR))
         if not plan.torque_check:
             notes.append(
                 "the rig: without torque-check poses the field of servo 2's holding current "
@@ -317,76 +341,76 @@ def check_plan(
     notes.append(gyro_note(observability["gyroscope"]))
     thermal_report = None
     if warmup_c:
-        thermal_report = {
-            "warmup_c": warmup_c,
-            "warmup_tau_s": warmup_tau_s,
-            "span_c": float(np.ptp(stats.temp_c)),
-            "order": thermal.order if thermal is not None else 0,
-            "determined": bool(thermal is not None and thermal.determined),
-            "gyro_thermal_std_dps": _gyro_thermal_std(stats, thermal) if thermal else [],
-        }
+        thermal_report = ThermalPrediction(
+            warmup_c=warmup_c,
+            warmup_tau_s=warmup_tau_s,
+            span_c=float(np.ptp(stats.temp_c)),
+            order=thermal.order if thermal is not None else 0,
+            determined=bool(thermal is not None and thermal.determined),
+            gyro_thermal_std_dps=_gyro_thermal_std(stats, thermal) if thermal else [],
+        )
     notes += thermal_notes
     triad = predicted_error_deg(sol.cov, rig)
-    return {
-        "plan": plan.name,
-        "poses": len(stats),
-        "duration_s": plan_duration_s(plan, rig),
-        "noise_assumed": {
-            "acc_g": stats.acc_noise_g,
-            "mag_uT": stats.mag_noise_uT,
-            "gyro_dps": stats.gyro_noise_dps,
-            "joint_deg": rig.fit.joint_noise_deg,
-        },
-        "noise_source": (
+    fused = fused_error_deg(
+        triad, gyro_matrix_std, np.full(3, gyro_bias_std), rig.fit.joint_noise_deg
+    )
+    return PlanReport(
+        plan=plan.name,
+        poses=len(stats),
+        duration_s=plan_duration_s(plan, rig),
+        noise_assumed=NoiseAssumed(
+            acc_g=stats.acc_noise_g,
+            mag_uT=stats.mag_noise_uT,
+            gyro_dps=stats.gyro_noise_dps,
+            joint_deg=rig.fit.joint_noise_deg,
+        ),
+        noise_source=(
             "datasheet (MPU-9250)"
             if noise_model is None
             else f"measured ({noise_model.source or 'a static capture'})"
         ),
-        "std": {name: float(s) for name, s in zip(sol.names, std, strict=True)},
-        "orientation_error_deg": triad,
-        "fused_error_deg": fused_error_deg(
-            triad, gyro_matrix_std, np.full(3, gyro_bias_std), rig.fit.joint_noise_deg
+        std={name: float(s) for name, s in zip(sol.names, std, strict=True)},
+        orientation_error_deg=triad,
+        fused_error_deg=FusedError(**fused),
+        gyroscope=GyroPrediction(
+            bias_std_dps=float(gyro_bias_std), matrix_std=gyro_matrix_std.tolist()
         ),
-        "gyroscope": {
-            "bias_std_dps": float(gyro_bias_std),
-            "matrix_std": gyro_matrix_std.tolist(),
-        },
-        "observability": observability,
-        "notes": [n for n in notes if n is not None],
-        "thermal": thermal_report,
-    }
+        observability=observability,
+        notes=[n for n in notes if n is not None],
+        thermal=thermal_report,
+    )
 
 
-def _hold_check(plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None) -> dict[str, Any]:
+def _hold_check(plan: SweepPlan, rig: RigConfig, noise_model: NoiseModel | None) -> PlanReport:
     """A static hold calibrates nothing: its check is its duration, the gyro bias it pins
     down, and what to do with it."""
     rate = rig.imu.sample_rate_hz
     hold_h = (plan.hold_s or 0.0) / 3600
     samples = plan.hold_chunks(rate) * plan.samples_per_pose
     gyro = _sigma(noise_model, "gyroscope", rig, priors.DATASHEET_GYRO_NOISE_DPS)
-    return {
-        "plan": plan.name,
-        "poses": 1,
-        "duration_s": plan_duration_s(plan, rig),
-        "noise_assumed": {
-            "acc_g": _sigma(noise_model, "accelerometer", rig, priors.DATASHEET_ACC_NOISE_G),
-            "mag_uT": _sigma(noise_model, "magnetometer", rig, priors.DATASHEET_MAG_NOISE_UT),
-            "gyro_dps": gyro,
-            "joint_deg": rig.fit.joint_noise_deg,
-        },
-        "noise_source": "datasheet (MPU-9250)" if noise_model is None else "measured",
-        "std": {},
-        "gyroscope": {
-            "bias_std_dps": gyro / float(np.sqrt(samples)),
-            "matrix_std": np.where(
+    return PlanReport(
+        plan=plan.name,
+        poses=1,
+        duration_s=plan_duration_s(plan, rig),
+        noise_assumed=NoiseAssumed(
+            acc_g=_sigma(noise_model, "accelerometer", rig, priors.DATASHEET_ACC_NOISE_G),
+            mag_uT=_sigma(noise_model, "magnetometer", rig, priors.DATASHEET_MAG_NOISE_UT),
+            gyro_dps=gyro,
+            joint_deg=rig.fit.joint_noise_deg,
+        ),
+        noise_source="datasheet (MPU-9250)" if noise_model is None else "measured",
+        std={},
+        gyroscope=GyroPrediction(
+            bias_std_dps=gyro / float(np.sqrt(samples)),
+            matrix_std=np.where(
                 np.eye(3) == 1, priors.GYRO_SCALE_SIGMA, priors.GYRO_CROSS_SIGMA
             ).tolist(),
-        },
-        "observability": {},
-        "notes": [
+        ),
+        observability={},
+        notes=[
             f"a static hold of {hold_h:.2f} h at one pose: it measures the IMU's "
             "noise (imulab noise: Allan deviation, Kalibr's imu.yaml), not a calibration. "
             "The bias random walk shows at τ beyond a tenth of the hold: an MPU-9250's needs "
             "two hours or more"
         ],
-    }
+    )

@@ -25,22 +25,22 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.contract import NoiseModel
+from imulab.calibration.nominal_information import nominal_information
 from imulab.calibration.orientation_error import IMU_PARAMETERS
 from imulab.calibration.plan_check import (
-    check_plan,
+    assess_plan,
     gyro_beyond_budget,
     nominal_stats,
     planner_field,
     planner_sensitivity,
     pose_end_times_s,
 )
+from imulab.calibration.plan_report import PlanReport
 from imulab.calibration.plan_route import MIN_ROWS, Q1_STEP_DEG, SAMPLE_OPTIONS, route
 from imulab.data.plans import PlanError, PlannedPose, PlanPose, SweepPlan
 from imulab.rig.config import RigConfig
@@ -116,7 +116,7 @@ def candidates(
     )
     field = planner_field(rig) if field_world is None else field_world
     stats = nominal_stats(plan, rig, field, noise_model)
-    sol = fit_acc_mag(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
+    sol = nominal_information(stats, rig, field)
     size = len(sol.params)
     A = np.zeros((size, size))
     A[:IMU_PARAMETERS, :IMU_PARAMETERS] = planner_sensitivity(rig)
@@ -124,7 +124,7 @@ def candidates(
         mount=stats.mount,
         q_deg=stats.q_deg,
         samples=stats.n_samples,
-        jacobian=sol.data_jacobian.reshape(len(stats), 6, size),
+        jacobian=sol.pose_jacobians,
         prior_information=sol.prior_information,
         sensitivity=A,
     )
@@ -314,7 +314,7 @@ class _Search:
 
         self.rig, self.mounts, self.noise_model = rig, mounts, noise_model
         self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
-        self.grid = check_plan(resolve_plan("seed", mounts), rig, noise_model)
+        self.grid = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
         self._coarse: Candidates | None = None
 
     def run(
@@ -369,14 +369,14 @@ class _Search:
                     return None, missing, []
                 plan = self._plan(cands, chosen, MIN_ROWS + extra)
                 duration = _duration(plan, rate)
-            report = check_plan(plan, self.rig, self.noise_model)
+            report = assess_plan(plan, self.rig, self.noise_model)
             missing = self._left_undetermined(report)
             if missing:
                 return None, missing, []
             beyond = gyro_beyond_budget(report, self.grid)
             if not beyond:
-                predicted = float(report["orientation_error_deg"])
-                return Optimized(plan, predicted, duration), [], []
+                assert report.orientation_error_deg is not None  # a grid's check predicts it
+                return Optimized(plan, report.orientation_error_deg, duration), [], []
         return None, [], beyond
 
     def _unvisited(self, cands: Candidates, chosen: list[int]) -> list[str]:
@@ -396,18 +396,18 @@ class _Search:
             mounts=self.mounts,
         )
 
-    def _left_undetermined(self, report: dict[str, Any]) -> list[str]:
+    def _left_undetermined(self, report: PlanReport) -> list[str]:
         """What the seed grid on these mounts determines and this plan does not: the
         accelerometer's and the magnetometer's parameters (the rig's may stay at their
         prior, its last calibration's; the gyroscope's: `gyro_beyond_budget`, which more
         rows mend)."""
-        grid = self.grid["observability"]
+        grid = self.grid.observability
         missing = [
             name
-            for sensor, obs in report["observability"].items()
+            for sensor, obs in report.observability.items()
             if sensor not in ("rig", "gyroscope")
-            for name in obs["undetermined"]
-            if name not in grid.get(sensor, {}).get("undetermined", [])
+            for name in obs.undetermined
+            if sensor not in grid or name not in grid[sensor].undetermined
         ]
         return missing
 

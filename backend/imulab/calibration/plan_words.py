@@ -4,7 +4,9 @@ the duration in words, the predicted orientation error, and one row per paramete
 
 from __future__ import annotations
 
-from typing import Any
+from pydantic import Field
+
+from imulab.calibration.plan_report import PlanReport, ReportModel
 
 # A parameter's unit by the start of its name (the full fit's layout; first match wins).
 UNITS = (
@@ -34,46 +36,57 @@ def duration_words(seconds: float) -> str:
     return f"{span} at least (moves, settling and samples at the line rate; remounts not counted)"
 
 
-def plan_rows(report: dict[str, Any]) -> list[dict[str, Any]]:
+class PlanRow(ReportModel):
+    """One parameter's predicted σ, in its unit, and whether the plan determines it."""
+
+    name: str
+    std: float
+    unit: str
+    determined: bool
+
+
+class PlanWords(PlanReport):
+    """A plan check with its words (the server's answer, the CLI's --json)."""
+
+    duration_words: str = Field("", description="the duration as the CLI says it too")
+    rows: list[PlanRow] = Field(
+        default_factory=list, description="every parameter's σ with its unit (the CLI's rows)"
+    )
+
+
+def plan_rows(report: PlanReport) -> list[PlanRow]:
     """Every parameter's predicted σ with its unit and whether the plan determines it
     (undetermined: the prior only), then the gyroscope's bias (and thermal terms)."""
-    undetermined = {n for o in report["observability"].values() for n in o["undetermined"]}
+    undetermined = {n for o in report.observability.values() for n in o.undetermined}
     rows = [
-        {"name": name, "std": std, "unit": unit_of(name), "determined": name not in undetermined}
-        for name, std in report["std"].items()
+        PlanRow(name=name, std=std, unit=unit_of(name), determined=name not in undetermined)
+        for name, std in report.std.items()
     ]
     rows.append(
-        {
-            "name": "gyro bias",
-            "std": report["gyroscope"]["bias_std_dps"],
-            "unit": "°/s",
-            "determined": True,
-        }
+        PlanRow(name="gyro bias", std=report.gyroscope.bias_std_dps, unit="°/s", determined=True)
     )
-    thermal = report.get("thermal") or {}
-    for k, std in enumerate(thermal.get("gyro_thermal_std_dps", [])):
+    thermal = report.thermal.gyro_thermal_std_dps if report.thermal is not None else []
+    for k, std in enumerate(thermal):
         rows.append(
-            {"name": f"gyro thermal c{k + 1}", "std": std, "unit": "°/s/°Cᵏ", "determined": True}
+            PlanRow(name=f"gyro thermal c{k + 1}", std=std, unit="°/s/°Cᵏ", determined=True)
         )
     return rows
 
 
-def plan_words(report: dict[str, Any]) -> dict[str, Any]:
+def plan_words(report: PlanReport) -> PlanWords:
     """The report with its words: `duration_words` and `rows`."""
-    return {
-        **report,
-        "duration_words": duration_words(report["duration_s"]),
-        "rows": plan_rows(report),
-    }
+    return PlanWords(
+        **dict(report), duration_words=duration_words(report.duration_s), rows=plan_rows(report)
+    )
 
 
-def plan_lines(report: dict[str, Any]) -> list[str]:
+def plan_lines(report: PlanReport) -> list[str]:
     """The CLI's text of a plan check (the Plan page shows the same rows)."""
     said = plan_words(report)
-    error = report.get("orientation_error_deg")
-    fused = report.get("fused_error_deg")
+    error = report.orientation_error_deg
+    fused = report.fused_error_deg
     lines = [
-        f"plan {report['plan']}: {report['poses']} poses, {said['duration_words']}",
+        f"plan {report.plan}: {report.poses} poses, {said.duration_words}",
         *(
             [f"predicted held-out orientation error {error:.4f}° (TRIAD)"]
             if error is not None
@@ -81,15 +94,15 @@ def plan_lines(report: dict[str, Any]) -> list[str]:
         ),
         *(
             [
-                f"predicted fused orientation error {fused['static']:.3f}° static, "
-                f"{fused['moving']:.3f}° moving (gyroscope and the rig's joints included)"
+                f"predicted fused orientation error {fused.static:.3f}° static, "
+                f"{fused.moving:.3f}° moving (gyroscope and the rig's joints included)"
             ]
             if fused is not None
             else []
         ),
-        f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report['noise_source']}):",
+        f"predicted 1σ (Cramér–Rao bound of the full method; noise: {report.noise_source}):",
     ]
-    for row in said["rows"]:
-        flag = "" if row["determined"] else "  not determined: prior only"
-        lines.append(f"  {row['name']:24s} {row['std']:.3g} {row['unit']}{flag}")
-    return lines + [f"note: {n}" for n in report["notes"]]
+    for row in said.rows:
+        flag = "" if row.determined else "  not determined: prior only"
+        lines.append(f"  {row.name:24s} {row.std:.3g} {row.unit}{flag}")
+    return lines + [f"note: {n}" for n in report.notes]

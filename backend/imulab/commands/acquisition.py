@@ -15,7 +15,7 @@ from imulab import __version__
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import load_noise_model
-from imulab.calibration.plan_check import check_plan, plan_duration_s
+from imulab.calibration.plan_check import assess_plan, plan_duration_s
 from imulab.calibration.plan_optimizer import optimize
 from imulab.calibration.plan_words import plan_lines, plan_words
 from imulab.data.documents import (
@@ -237,7 +237,7 @@ def _fault(spec: str, rig: RigBackend) -> tuple[int, Callable[[], None]]:
 def cmd_plan_check(args: argparse.Namespace) -> int:
     config = load_rig_config(args.rig_config)
     noise_model = load_noise_model(args.noise) if args.noise else None
-    report = check_plan(
+    report = assess_plan(
         resolve_plan(args.plan, args.mounts),
         config,
         noise_model,
@@ -245,7 +245,7 @@ def cmd_plan_check(args: argparse.Namespace) -> int:
         warmup_tau_s=args.warmup_tau,
     )
     if args.json:
-        sys.stdout.write(json.dumps(plan_words(report), indent=2) + "\n")
+        sys.stdout.write(json.dumps(plan_words(report).model_dump(), indent=2) + "\n")
         return 0
     lines = plan_lines(report)
     sys.stdout.write("\n".join(lines) + "\n")
@@ -303,37 +303,40 @@ def cmd_plan_optimize(args: argparse.Namespace) -> int:
         config, budget_s=budget, target_deg=args.target_deg, mounts=args.mounts,
         noise_model=noise_model,
     )  # fmt: skip
-    report = check_plan(result.plan, config, noise_model)
-    grid = check_plan(resolve_plan("seed", args.mounts), config, noise_model)
+    report = assess_plan(result.plan, config, noise_model)
+    grid = assess_plan(resolve_plan("seed", args.mounts), config, noise_model)
+    grid_error = grid.orientation_error_deg or float("nan")  # a grid's check predicts it
     if args.out:
         Path(args.out).write_text(plan_toml(result.plan))
     if args.json:
-        out = {"plan": result.plan.model_dump(exclude_none=True), "check": report, "seed": grid}
+        out = {
+            "plan": result.plan.model_dump(exclude_none=True),
+            "check": report.model_dump(),
+            "seed": grid.model_dump(),
+        }
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
         return 0
     lines = [
         f"optimized plan: {result.plan.total_poses()} poses on {result.plan.mounts} mount(s), "
-        f"{report['duration_s']:.0f} s of rig time; predicted held-out orientation error "
-        f"{report['orientation_error_deg']:.4f}° (noise: {report['noise_source']})",
-        f"seed grid:      {grid['poses']} poses, {grid['duration_s']:.0f} s; predicted "
-        f"{grid['orientation_error_deg']:.4f}° "
-        f"(the optimized plan: {result.predicted_deg / grid['orientation_error_deg']:.2f}× the "
-        f"error in {report['duration_s'] / grid['duration_s']:.1%} of the time)",
+        f"{report.duration_s:.0f} s of rig time; predicted held-out orientation error "
+        f"{result.predicted_deg:.4f}° (noise: {report.noise_source})",
+        f"seed grid:      {grid.poses} poses, {grid.duration_s:.0f} s; predicted "
+        f"{grid_error:.4f}° "
+        f"(the optimized plan: {result.predicted_deg / grid_error:.2f}× the "
+        f"error in {report.duration_s / grid.duration_s:.1%} of the time)",
         f"{'parameter':26s} {'optimized σ':>12s} {'seed grid σ':>12s}",
     ]
-    for name, std in report["std"].items():
+    for name, std in report.std.items():
         if not name.startswith(("mount", "field")):
-            lines.append(f"  {name:24s} {std:12.3g} {grid['std'].get(name, float('nan')):12.3g}")
-    gyro, gyro_grid = report["gyroscope"], grid["gyroscope"]
-    lines.append(
-        f"  {'gyro bias':24s} {gyro['bias_std_dps']:12.3g} {gyro_grid['bias_std_dps']:12.3g}"
-    )
+            lines.append(f"  {name:24s} {std:12.3g} {grid.std.get(name, float('nan')):12.3g}")
+    gyro, gyro_grid = report.gyroscope, grid.gyroscope
+    lines.append(f"  {'gyro bias':24s} {gyro.bias_std_dps:12.3g} {gyro_grid.bias_std_dps:12.3g}")
     for i, axis in enumerate("xyz"):
         lines.append(
-            f"  {'gyro M[' + axis + ',' + axis + ']':24s} {gyro['matrix_std'][i][i]:12.3g} "
-            f"{gyro_grid['matrix_std'][i][i]:12.3g}"
+            f"  {'gyro M[' + axis + ',' + axis + ']':24s} {gyro.matrix_std[i][i]:12.3g} "
+            f"{gyro_grid.matrix_std[i][i]:12.3g}"
         )
-    lines += [f"note: {n}" for n in report["notes"] if n]
+    lines += [f"note: {n}" for n in report.notes if n]
     if args.out:
         lines.append(f"written to {args.out} (imulab sweep --plan {args.out})")
     sys.stdout.write("\n".join(lines) + "\n")

@@ -16,9 +16,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 
-from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import optimize
-from imulab.calibration.plan_words import plan_words
 from imulab.data.plans import expand, resolve_plan
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
@@ -102,7 +101,7 @@ def _seed_grid_check(rig_json: str, mounts: int) -> PlanCheck:
     """The seed grid's check on `mounts` mounts (the figures an optimized plan is shown
     beside): the same for every optimization on this rig, so computed once."""
     rig = RigConfig.model_validate_json(rig_json)
-    return PlanCheck.model_validate(plan_words(check_plan(resolve_plan("seed", mounts), rig)))
+    return PlanCheck.of(assess_plan(resolve_plan("seed", mounts), rig))
 
 
 def seed_grid_check(rig: RigConfig, mounts: int) -> PlanCheck:
@@ -159,7 +158,7 @@ class Planner:
             job.result = OptimizedPlan(
                 plan=best.plan,
                 poses=[(p.mount, p.q1_deg, p.q2_deg) for p in expand(best.plan)],
-                check=PlanCheck.model_validate(plan_words(check_plan(best.plan, rig))),
+                check=PlanCheck.of(assess_plan(best.plan, rig)),
                 seed_grid=seed_grid_check(rig, job.mounts),
             )
             if found is not None:

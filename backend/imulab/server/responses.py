@@ -11,7 +11,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from imulab.calibration.contract import AxisNoise, Calibration, SensorObservability
+from imulab.calibration.contract import AxisNoise, Calibration
+from imulab.calibration.plan_report import PlanReport
+from imulab.calibration.plan_words import PlanWords, plan_words
 from imulab.data.plans import GridAxis, SweepPlan
 from imulab.data.states import RunStatus
 from imulab.rig.calibration import RigCalibration
@@ -58,52 +60,14 @@ class PresetPlan(Out):
     poses: int
 
 
-class GyroPrediction(Out):
-    bias_std_dps: float
-    matrix_std: list[list[float]]
-
-
-class ThermalPrediction(Out):
-    warmup_c: float
-    warmup_tau_s: float
-    span_c: float = Field(description="the poses' predicted temperature span, °C")
-    order: int
-    determined: bool
-    gyro_thermal_std_dps: list[float] = Field(description="σ of each order's coefficient")
-
-
-class PlanRow(Out):
-    """One parameter's predicted σ, in its unit, and whether the plan determines it."""
-
-    name: str
-    std: float
-    unit: str
-    determined: bool
-
-
-class PlanCheck(Open):
+class PlanCheck(PlanWords, Out):
     """A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
-    leaves undetermined, and its duration."""
+    leaves undetermined, and its duration: calibration/plan_words.py's `PlanWords`."""
 
-    plan: str
-    poses: int
-    duration_s: float
-    noise_assumed: dict[str, float]
-    noise_source: str = Field(description="datasheet, or the measured noise model's source")
-    std: dict[str, float]
-    gyroscope: GyroPrediction
-    observability: dict[str, SensorObservability]
-    notes: list[str]
-    orientation_error_deg: float | None = Field(
-        None, description="predicted held-out orientation error (RMS, TRIAD), degrees"
-    )
-    thermal: ThermalPrediction | None = Field(
-        None, description="with an expected warm-up: the temperature model the plan allows"
-    )
-    duration_words: str = Field("", description="the duration as the CLI says it too")
-    rows: list[PlanRow] = Field(
-        default_factory=list, description="every parameter's σ with its unit (the CLI's rows)"
-    )
+    @classmethod
+    def of(cls, report: PlanReport) -> PlanCheck:
+        """A plan check's report with its words."""
+        return cls.model_validate(dict(plan_words(report)))
 
 
 class PlanPreview(Out):

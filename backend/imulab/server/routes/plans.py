@@ -8,8 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Request
 from pydantic import Field
 
-from imulab.calibration.plan_check import check_plan
-from imulab.calibration.plan_words import plan_words
+from imulab.calibration.plan_check import assess_plan
 from imulab.data.plans import (
     PRESETS,
     PlanError,
@@ -81,7 +80,7 @@ def plan_check(body: PlanRequest, request: Request) -> PlanCheck:
     plan = plan_of(body.plan, body.mounts)
     plan.check_against(rig)
     bounded(plan)
-    return PlanCheck.model_validate(plan_words(check_plan(plan, rig)))
+    return PlanCheck.of(assess_plan(plan, rig))
 
 
 @router.post("/plans/preview")
@@ -98,7 +97,7 @@ def plan_preview(body: PlanRequest, request: Request) -> PlanPreview:
     return PlanPreview(
         plan=plan,
         poses=[(p.mount, p.q1_deg, p.q2_deg) for p in poses],
-        check=PlanCheck.model_validate(plan_words(check_plan(plan, state.rig_config))),
+        check=PlanCheck.of(assess_plan(plan, state.rig_config)),
     )
 
 
