@@ -174,11 +174,13 @@ def greedy(
         figure = _figure(cov, A)
         if target_deg is not None and figure <= target_deg:
             break
-        # Woodbury: Σ' = Σ − Σ Jᵀ (I + J Σ Jᵀ)⁻¹ J Σ for every candidate at once
+        # Woodbury: Σ' = Σ − Σ Jᵀ (I + J Σ Jᵀ)⁻¹ J Σ for every candidate at once, so the
+        # figure's square drops by trace(A Σ Jᵀ S⁻¹ J Σ) = trace(S⁻¹ B A Bᵀ), B = J Σ: 6×6
+        # solves per candidate
         B = J @ cov  # (c, 6, p)
+        Bt = B.transpose(0, 2, 1)
         S = np.eye(6) + B @ J.transpose(0, 2, 1)
-        BA = B @ A
-        gain = np.einsum("cij,cji->c", np.linalg.solve(S, BA), B.transpose(0, 2, 1))
+        gain = np.trace(np.linalg.solve(S, B @ A @ Bt), axis1=1, axis2=2)
         cost = settle_s + cands.samples / rate_hz + _move_cost(cands, chosen, speed_dps)
         score = np.where(taken, -np.inf, gain / cost)
         best = int(np.argmax(score))
