@@ -44,22 +44,24 @@ def test_diagnostics_show_the_ellipsoid_become_a_sphere_and_the_gyro_bias(
     rig, data = two_mount_quick
     cal = fit([data], "full", rig=rig_config)
     found = diagnostics(data, cal)
-    summary = found["summary"]
-    assert len(found["poses"]) == 48 and set(found["mount"]) == {0, 1}
+    summary = found.summary
+    assert len(found.poses) == 48 and set(found.mount) == {0, 1}
     # raw: hard and soft iron make the field's magnitude swing; calibrated: a sphere
-    assert summary["mag_raw_roundness"] > 10 * summary["mag_cal_roundness"]
-    assert summary["mag_cal_roundness"] < 0.005
+    assert summary.mag_raw_roundness is not None and summary.mag_cal_roundness is not None
+    assert summary.mag_raw_roundness > 10 * summary.mag_cal_roundness
+    assert summary.mag_cal_roundness < 0.005
     # the per-pose acc norm residual is what the fit reports
     assert cal.report is not None
-    assert summary["acc_norm_residual_mg_rms"] == pytest.approx(
+    assert summary.acc_norm_residual_mg_rms == pytest.approx(
         cal.report.accelerometer_norm_residual_mg_rms, rel=0.25
     )
     # the raw gyro per static pose is the true bias (plus g-sensitivity, small); calibrated ≈ 0
     true_bias = rig.error_model.gyro_bias_dps
-    gyro_raw = np.array(found["gyro_raw_dps"])
+    gyro_raw = np.array(found.gyro_raw_dps)
     np.testing.assert_allclose(np.median(gyro_raw, axis=0), true_bias, atol=0.05)
-    assert summary["gyro_cal_rms_dps"] < 0.05 < np.abs(true_bias).max()
-    assert 0 < found["coverage"]["share_of_sphere"] < 1
+    assert summary.gyro_cal_rms_dps is not None
+    assert summary.gyro_cal_rms_dps < 0.05 < np.abs(true_bias).max()
+    assert 0 < found.coverage.share_of_sphere < 1
 
 
 def test_history_groups_by_device_and_flags_drift_in_sigmas(rig_config: RigConfig) -> None:

@@ -1224,7 +1224,10 @@ export interface components {
             poses: number;
             /** Radius Deg */
             radius_deg: number;
-            /** Share Of Sphere */
+            /**
+             * Share Of Sphere
+             * @description within radius_deg of a pose's gravity
+             */
             share_of_sphere: number;
         };
         /**
@@ -1271,8 +1274,8 @@ export interface components {
         };
         /**
          * Diagnostics
-         * @description Per pose of one calibration's run: raw and calibrated clouds, norm residuals, the
-         *     gyroscope at rest (None without one), the gravity directions covered.
+         * @description Per pose of one calibration's run (calibration/diagnostics.py's `PoseDiagnostics`),
+         *     with the calibration it is of.
          */
         Diagnostics: {
             /** Acc Cal G */
@@ -1308,12 +1311,25 @@ export interface components {
             q_deg: number[][] | null;
             /** Run Id */
             run_id: string;
-            /** Summary */
-            summary: {
-                [key: string]: unknown;
-            };
-        } & {
-            [key: string]: unknown;
+            summary: components["schemas"]["DiagnosticsSummary"];
+        };
+        /** DiagnosticsSummary */
+        DiagnosticsSummary: {
+            /** Acc Norm Residual Mg Rms */
+            acc_norm_residual_mg_rms: number;
+            /** Gyro Cal Rms Dps */
+            gyro_cal_rms_dps: number | null;
+            /** Gyro Raw Mean Dps */
+            gyro_raw_mean_dps: number[] | null;
+            /** Mag Cal Roundness */
+            mag_cal_roundness: number | null;
+            /** Mag Norm Residual Ut Rms */
+            mag_norm_residual_uT_rms: number | null;
+            /**
+             * Mag Raw Roundness
+             * @description the raw field magnitude's spread as a share of its mean
+             */
+            mag_raw_roundness: number | null;
         };
         /** Disconnected */
         Disconnected: {

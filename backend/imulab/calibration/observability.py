@@ -8,11 +8,11 @@ the posterior uncertainty is still most of the prior's, the sweep did not determ
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from imulab.calibration.contract import SensorObservability
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import mount_transform
 
@@ -22,7 +22,7 @@ UNDETERMINED_RATIO = 0.7  # posterior σ above this share of the prior σ: the p
 
 def sensor_observability(
     names: Sequence[str], fisher_data: Arr, prior_sigma: Arr, posterior_std: Arr, prefix: str
-) -> dict[str, Any]:
+) -> SensorObservability:
     """Rank, conditioning and the undetermined parameters of one sensor's block."""
     idx = [i for i, n in enumerate(names) if n.startswith(prefix)]
     D = np.diag(prior_sigma[idx])
@@ -31,21 +31,18 @@ def sensor_observability(
     rank = int(np.sum(eig > 1.0))
     condition = float(np.sqrt(eig.max() / eig.min())) if eig.min() > 0 else float("inf")
     undetermined = [names[i] for i in idx if posterior_std[i] > UNDETERMINED_RATIO * prior_sigma[i]]
-    return {
-        "parameters": len(idx),
-        "rank": rank,
-        "condition": condition,
-        "undetermined": undetermined,
-    }
+    return SensorObservability(
+        parameters=len(idx), rank=rank, condition=condition, undetermined=undetermined
+    )
 
 
 def describe(
-    sensor: str, block: dict[str, Any], advice: str, prior: str = "the datasheet prior"
+    sensor: str, block: SensorObservability, advice: str, prior: str = "the datasheet prior"
 ) -> str | None:
     """A sentence for the operator, or None when the sweep determined everything."""
-    if not block["undetermined"]:
+    if not block.undetermined:
         return None
-    listed = ", ".join(n.split(" ", 1)[1] for n in block["undetermined"])
+    listed = ", ".join(n.split(" ", 1)[1] for n in block.undetermined)
     return (
         f"{sensor}: this sweep does not determine {listed}; those stay at {prior}, "
         f"with its uncertainty. {advice}"

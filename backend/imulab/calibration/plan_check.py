@@ -308,22 +308,20 @@ def assess_plan(
     R_world_imu = sol.R_base_imu
 
     def observed(prefix: str) -> SensorObservability:
-        return SensorObservability.model_validate(
-            sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, prefix)
-        )
+        return sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, prefix)
 
     observability = {"accelerometer": observed("acc "), "magnetometer": observed("mag ")}
     notes = [
         describe(
             "accelerometer",
-            observability["accelerometer"].model_dump(),
+            observability["accelerometer"],
             remount_advice(rig, sol.rig.mount_ids),
         ),
-        describe("magnetometer", observability["magnetometer"].model_dump(), MAG_ADVICE),
+        describe("magnetometer", observability["magnetometer"], MAG_ADVICE),
     ]
     if sol.rig.size:
         observability["rig"] = observed("rig ")
-        notes.append(describe("the rig", observability["rig"].model_dump(), RIG_ADVICE, RIG_PRIOR))
+        notes.append(describe("the rig", observability["rig"], RIG_ADVICE, RIG_PRIOR))
         if not plan.torque_check:
             notes.append(
                 "the rig: without torque-check poses the field of servo 2's holding current "

@@ -141,7 +141,7 @@ def rig_calibration(sol: AccMagSolution, rig_name: str | None) -> RigCalibration
     std = sol.std()
     block = sol.rig_block
     obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "rig ")
-    undetermined = list(obs["undetermined"])
+    undetermined = list(obs.undetermined)
     if not sol.rig.axial_fitted:
         undetermined.append("rig servo 2 field z")  # held (one mount): not this sweep's
     names = sol.names[block]

@@ -12,6 +12,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.calibration.contract import AxisNoise, Calibration
+from imulab.calibration.diagnostics import PoseDiagnostics
 from imulab.calibration.plan_report import PlanReport
 from imulab.calibration.plan_words import PlanWords, plan_words
 from imulab.data.plans import GridAxis, SweepPlan
@@ -131,34 +132,13 @@ class ActiveCalibration(Out):
     id: str | None
 
 
-class Coverage(Out):
-    share_of_sphere: float
-    radius_deg: float
-    poses: int
-
-
-class Diagnostics(Open):
-    """Per pose of one calibration's run: raw and calibrated clouds, norm residuals, the
-    gyroscope at rest (None without one), the gravity directions covered."""
+class Diagnostics(PoseDiagnostics, Out):
+    """Per pose of one calibration's run (calibration/diagnostics.py's `PoseDiagnostics`),
+    with the calibration it is of."""
 
     id: str
     run_id: str
     method: str
-    poses: list[int]
-    mount: list[int]
-    q_deg: list[list[float]] | None
-    acc_raw_g: list[list[float]]
-    acc_cal_g: list[list[float]]
-    acc_norm_residual_mg: list[float]
-    gyro_raw_dps: list[list[float]] | None
-    gyro_cal_dps: list[list[float]] | None
-    gravity_direction: list[list[float]]
-    coverage: Coverage
-    summary: dict[str, Any]
-    mag_raw_uT: list[list[float]] | None = None
-    mag_cal_uT: list[list[float]] | None = None
-    field_uT: float | None = None
-    mag_norm_residual_uT: list[float] | None = None
 
 
 class ParameterPoint(Out):

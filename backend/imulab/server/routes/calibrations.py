@@ -80,8 +80,8 @@ def calibration_diagnostics(cal_id: str, request: Request) -> Diagnostics:
     cal = parse_calibration(storage.calibration_json(cal_id), cal_id)
     row = storage.calibration(cal_id)
     data = storage.sweep_data(row["run_id"])
-    return Diagnostics.model_validate(
-        {"id": cal_id, "run_id": row["run_id"], "method": row["method"], **diagnostics(data, cal)}
+    return Diagnostics(
+        id=cal_id, run_id=row["run_id"], method=row["method"], **dict(diagnostics(data, cal))
     )
 
 
