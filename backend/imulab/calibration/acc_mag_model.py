@@ -49,7 +49,7 @@ class ParameterLayout:
         self.mag_bias = slice(9, 12)
         self.mag_M = slice(12, 21)
         self.field = slice(21, 24)
-        self.mounts = slice(24, 24 + 3 * n_mounts)
+        self.mounts = slice(self.field.stop, self.field.stop + 3 * n_mounts)
         self.acc_thermal = slice(self.mounts.stop, self.mounts.stop + 3 * thermal_order)
         self.imu_size = self.acc_thermal.stop
         self.n_mounts = n_mounts
