@@ -7,8 +7,6 @@ the rig (a fit's report carries it too, for provenance).
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -159,8 +157,3 @@ def rig_calibration(sol: AccMagSolution, rig_name: str | None) -> RigCalibration
     )
     cal.words = rig_words(cal)
     return cal
-
-
-def summary(cal: RigCalibration) -> dict[str, Any]:
-    """JSON-ready, for a fit's report."""
-    return cal.model_dump(mode="json")
