@@ -3,8 +3,6 @@ with a standard deviation for every parameter, observability words and quality g
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -21,6 +19,8 @@ from imulab.calibration.contract import (
     GyroCalibration,
     NoiseModel,
     SensorCalibration,
+    ThermalPoints,
+    ThermalReport,
     uncalibrated_gyroscope,
 )
 from imulab.calibration.gyro_fit import GyroSolution, fit_gyro
@@ -105,7 +105,7 @@ def _top_order_insignificant(sol: AccMagSolution) -> bool:
 
 def _thermal_report(
     sol: AccMagSolution, gyro: GyroSolution | None, stats: PoseStats, acc_cal: Arr
-) -> dict[str, Any] | None:
+) -> ThermalReport | None:
     """The span, the orders, and each bias's apparent value per temperature bin (what the
     Results page plots against the fitted curve); acc_cal: the poses' calibrated
     accelerometer (g), as the fit computed it."""
@@ -115,33 +115,28 @@ def _thermal_report(
         if not np.isfinite(temps).all():
             return None
         lo, hi = float(temps.min()), float(temps.max())
-        return {  # the die held its temperature: the biases are the span's
-            "t_ref_c": round((lo + hi) / 2, 2),
-            "span_c": [lo, hi],
-            "determined": False,
-            "modelled": False,
-        }
+        # the die held its temperature: the biases are the span's
+        return ThermalReport(
+            t_ref_c=round((lo + hi) / 2, 2), span_c=[lo, hi], determined=False, modelled=False
+        )
     # each pose's accelerometer reading less what gravity explains: its bias at that temperature
     acc_apparent = stats.acc_g - np.linalg.solve(sol.acc_matrix, sol.up_imu.T).T
-    out: dict[str, Any] = {
-        "t_ref_c": design.t_ref_c,
-        "span_c": [design.t_min_c, design.t_max_c],
-        "determined": design.determined,
-        "modelled": True,
-    }
-    sensors: list[tuple[str, ThermalDesign | None, Arr]] = [
-        ("accelerometer", sol.thermal, acc_apparent)
-    ]
+    out = ThermalReport(
+        t_ref_c=design.t_ref_c,
+        span_c=[design.t_min_c, design.t_max_c],
+        determined=design.determined,
+        modelled=True,
+    )
+
+    def points(thermal: ThermalDesign | None, apparent: Arr) -> ThermalPoints:
+        t, v = binned(stats.temp_c, apparent)
+        order = thermal.order if thermal is not None else 0
+        return ThermalPoints(order=order, temp_c=t.tolist(), bias=v.tolist())
+
+    out.accelerometer = points(sol.thermal, acc_apparent)
     if gyro is not None:
         K = np.linalg.solve(gyro.matrix, gyro.g_sensitivity)
-        sensors.append(("gyroscope", gyro.thermal, stats.gyro_dps - acc_cal @ K.T))
-    for name, thermal, apparent in sensors:
-        t, v = binned(stats.temp_c, apparent)
-        out[name] = {
-            "order": thermal.order if thermal is not None else 0,
-            "temp_c": t.tolist(),
-            "bias": v.tolist(),
-        }
+        out.gyroscope = points(gyro.thermal, stats.gyro_dps - acc_cal @ K.T)
     return out
 
 
