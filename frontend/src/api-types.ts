@@ -1277,7 +1277,10 @@ export interface components {
             poses: number;
             /** Radius Deg */
             radius_deg: number;
-            /** Share Of Sphere */
+            /**
+             * Share Of Sphere
+             * @description within radius_deg of a pose's gravity
+             */
             share_of_sphere: number;
         };
         /**
@@ -1324,8 +1327,8 @@ export interface components {
         };
         /**
          * Diagnostics
-         * @description Per pose of one calibration's run: raw and calibrated clouds, norm residuals, the
-         *     gyroscope at rest (None without one), the gravity directions covered.
+         * @description Per pose of one calibration's run (calibration/diagnostics.py's `PoseDiagnostics`),
+         *     with the calibration it is of.
          */
         Diagnostics: {
             /** Acc Cal G */
@@ -1361,12 +1364,25 @@ export interface components {
             q_deg: number[][] | null;
             /** Run Id */
             run_id: string;
-            /** Summary */
-            summary: {
-                [key: string]: unknown;
-            };
-        } & {
-            [key: string]: unknown;
+            summary: components["schemas"]["DiagnosticsSummary"];
+        };
+        /** DiagnosticsSummary */
+        DiagnosticsSummary: {
+            /** Acc Norm Residual Mg Rms */
+            acc_norm_residual_mg_rms: number;
+            /** Gyro Cal Rms Dps */
+            gyro_cal_rms_dps: number | null;
+            /** Gyro Raw Mean Dps */
+            gyro_raw_mean_dps: number[] | null;
+            /** Mag Cal Roundness */
+            mag_cal_roundness: number | null;
+            /** Mag Norm Residual Ut Rms */
+            mag_norm_residual_uT_rms: number | null;
+            /**
+             * Mag Raw Roundness
+             * @description the raw field magnitude's spread as a share of its mean
+             */
+            mag_raw_roundness: number | null;
         };
         /** Disconnected */
         Disconnected: {
@@ -1553,6 +1569,16 @@ export interface components {
             method: string;
             /** Run Id */
             run_id: string;
+        };
+        /**
+         * FusedError
+         * @description The fused orientation's predicted error (RMS, deg), still and while moving.
+         */
+        FusedError: {
+            /** Moving */
+            moving: number;
+            /** Static */
+            static: number;
         };
         /**
          * FusionConfig
@@ -1918,6 +1944,20 @@ export interface components {
             mount: number;
         };
         /**
+         * NoiseAssumed
+         * @description The per-sample noise (1σ) the prediction assumes, at the rig's line rate.
+         */
+        NoiseAssumed: {
+            /** Acc G */
+            acc_g: number;
+            /** Gyro Dps */
+            gyro_dps: number;
+            /** Joint Deg */
+            joint_deg: number;
+            /** Mag Ut */
+            mag_uT: number;
+        };
+        /**
          * NoiseDetail
          * @description A noise job's own fields: its run, its phase, then its report (as GET
          *     /api/runs/{id}/noise gives it) or its error.
@@ -2098,7 +2138,7 @@ export interface components {
         /**
          * PlanCheck
          * @description A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
-         *     leaves undetermined, and its duration.
+         *     leaves undetermined, and its duration: calibration/plan_words.py's `PlanWords`.
          */
         PlanCheck: {
             /** Duration S */
@@ -2109,11 +2149,10 @@ export interface components {
              * @default
              */
             duration_words: string;
+            /** @description the fused orientation's predicted error (gyroscope, joints included) */
+            fused_error_deg: components["schemas"]["FusedError"] | null;
             gyroscope: components["schemas"]["GyroPrediction"];
-            /** Noise Assumed */
-            noise_assumed: {
-                [key: string]: number;
-            };
+            noise_assumed: components["schemas"]["NoiseAssumed"];
             /**
              * Noise Source
              * @description datasheet, or the measured noise model's source
@@ -2145,8 +2184,6 @@ export interface components {
             };
             /** @description with an expected warm-up: the temperature model the plan allows */
             thermal: components["schemas"]["ThermalPrediction"] | null;
-        } & {
-            [key: string]: unknown;
         };
         /**
          * PlanPose

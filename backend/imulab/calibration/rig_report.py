@@ -7,8 +7,6 @@ the rig (a fit's report carries it too, for provenance).
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -141,7 +139,7 @@ def rig_calibration(sol: AccMagSolution, rig_name: str | None) -> RigCalibration
     std = sol.std()
     block = sol.rig_block
     obs = sensor_observability(sol.names, sol.fisher_data, sol.prior_sigma, std, "rig ")
-    undetermined = list(obs["undetermined"])
+    undetermined = list(obs.undetermined)
     if not sol.rig.axial_fitted:
         undetermined.append("rig servo 2 field z")  # held (one mount): not this sweep's
     names = sol.names[block]
@@ -159,8 +157,3 @@ def rig_calibration(sol: AccMagSolution, rig_name: str | None) -> RigCalibration
     )
     cal.words = rig_words(cal)
     return cal
-
-
-def summary(cal: RigCalibration) -> dict[str, Any]:
-    """JSON-ready, for a fit's report."""
-    return cal.model_dump(mode="json")

@@ -11,7 +11,10 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from imulab.calibration.contract import AxisNoise, Calibration, SensorObservability
+from imulab.calibration.contract import AxisNoise, Calibration
+from imulab.calibration.diagnostics import PoseDiagnostics
+from imulab.calibration.plan_report import PlanReport
+from imulab.calibration.plan_words import PlanWords, plan_words
 from imulab.data.plans import GridAxis, SweepPlan
 from imulab.data.states import RunStatus
 from imulab.rig.calibration import RigCalibration
@@ -58,52 +61,14 @@ class PresetPlan(Out):
     poses: int
 
 
-class GyroPrediction(Out):
-    bias_std_dps: float
-    matrix_std: list[list[float]]
-
-
-class ThermalPrediction(Out):
-    warmup_c: float
-    warmup_tau_s: float
-    span_c: float = Field(description="the poses' predicted temperature span, °C")
-    order: int
-    determined: bool
-    gyro_thermal_std_dps: list[float] = Field(description="σ of each order's coefficient")
-
-
-class PlanRow(Out):
-    """One parameter's predicted σ, in its unit, and whether the plan determines it."""
-
-    name: str
-    std: float
-    unit: str
-    determined: bool
-
-
-class PlanCheck(Open):
+class PlanCheck(PlanWords, Out):
     """A plan's predicted σ per parameter (the full method's Cramér–Rao bound), what it
-    leaves undetermined, and its duration."""
+    leaves undetermined, and its duration: calibration/plan_words.py's `PlanWords`."""
 
-    plan: str
-    poses: int
-    duration_s: float
-    noise_assumed: dict[str, float]
-    noise_source: str = Field(description="datasheet, or the measured noise model's source")
-    std: dict[str, float]
-    gyroscope: GyroPrediction
-    observability: dict[str, SensorObservability]
-    notes: list[str]
-    orientation_error_deg: float | None = Field(
-        None, description="predicted held-out orientation error (RMS, TRIAD), degrees"
-    )
-    thermal: ThermalPrediction | None = Field(
-        None, description="with an expected warm-up: the temperature model the plan allows"
-    )
-    duration_words: str = Field("", description="the duration as the CLI says it too")
-    rows: list[PlanRow] = Field(
-        default_factory=list, description="every parameter's σ with its unit (the CLI's rows)"
-    )
+    @classmethod
+    def of(cls, report: PlanReport) -> PlanCheck:
+        """A plan check's report with its words."""
+        return cls.model_validate(dict(plan_words(report)))
 
 
 class PlanPreview(Out):
@@ -167,34 +132,13 @@ class ActiveCalibration(Out):
     id: str | None
 
 
-class Coverage(Out):
-    share_of_sphere: float
-    radius_deg: float
-    poses: int
-
-
-class Diagnostics(Open):
-    """Per pose of one calibration's run: raw and calibrated clouds, norm residuals, the
-    gyroscope at rest (None without one), the gravity directions covered."""
+class Diagnostics(PoseDiagnostics, Out):
+    """Per pose of one calibration's run (calibration/diagnostics.py's `PoseDiagnostics`),
+    with the calibration it is of."""
 
     id: str
     run_id: str
     method: str
-    poses: list[int]
-    mount: list[int]
-    q_deg: list[list[float]] | None
-    acc_raw_g: list[list[float]]
-    acc_cal_g: list[list[float]]
-    acc_norm_residual_mg: list[float]
-    gyro_raw_dps: list[list[float]] | None
-    gyro_cal_dps: list[list[float]] | None
-    gravity_direction: list[list[float]]
-    coverage: Coverage
-    summary: dict[str, Any]
-    mag_raw_uT: list[list[float]] | None = None
-    mag_cal_uT: list[list[float]] | None = None
-    field_uT: float | None = None
-    mag_norm_residual_uT: list[float] | None = None
 
 
 class ParameterPoint(Out):
