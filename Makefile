@@ -55,7 +55,7 @@ lint: $(VENV)/.installed frontend/node_modules/.installed
 # module-scoped fixtures (a served app, the browser) marks itself one xdist_group, so those
 # are built once, on one worker.
 pytest: install chromium postgres
-	$(BIN)/pytest -n 2 --dist loadgroup
+	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -n 2 --dist loadgroup
 
 test: install chromium postgres lint pytest
 

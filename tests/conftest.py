@@ -18,6 +18,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urljoin
 
+# One OpenBLAS thread, as the `imulab` command runs (see cli.py), set before numpy loads: two
+# xdist workers with a thread per core each spin against one another (`make pytest` sets it too)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 from fastapi import FastAPI

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from typing import TypeAlias
@@ -16,6 +17,12 @@ from imulab.commands.ros_arguments import add_mcap_parser, add_rosbag_options
 from imulab.devices.faults import FAULTS
 from imulab.devices.registry import rig_kinds
 from imulab.interop.unit_choices import UNIT_CHOICES, CountsToUnits
+
+# numpy's OpenBLAS runs a thread per core in every matrix product. imulab's matrices are
+# small (a fit's Jacobian is ~2000 × 45): one thread is faster even on an idle machine, and
+# on a busy one the threads spin against every other process (a fit: 0.9 s with one thread,
+# 11.7 s with two on a loaded 2-core machine). Set before numpy loads; the user's wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 log = logging.getLogger("imulab")
 Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
