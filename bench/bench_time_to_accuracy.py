@@ -50,7 +50,7 @@ from imulab.calibration.acc_mag_fit import fit_acc_mag
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
-from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.calibration.poses import PoseStats, pose_stats
 from imulab.data.documents import Document, Replan
@@ -159,7 +159,7 @@ def main(parts: int = 10, only: set[str] | None = None, seed_parts: int | None =
             predicted.append(
                 replans[-1].predicted_deg
                 if replans
-                else check_plan(run, rig)["orientation_error_deg"]
+                else assess_plan(run, rig).orientation_error_deg
             )
             poses.append(len(np.unique(data.pose[data.pose >= 0])))
         per_part[name] = list(zip(errors, static, moving, strict=True))

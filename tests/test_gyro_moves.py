@@ -12,7 +12,7 @@ from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.gyro_fit import unwrapped_rotvec_deg
 from imulab.calibration.gyro_gate import gyro_moves
-from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import candidates, optimize
 from imulab.calibration.plan_route import route
 from imulab.calibration.quality import describe_gates
@@ -116,14 +116,12 @@ def test_a_q1_only_plan_is_warned_about_before_it_runs(rig_config: RigConfig) ->
         samples_per_pose=10,
         mounts=2,
     )
-    report = check_plan(plan, rig_config)
-    missing = report["observability"]["gyroscope"]["undetermined"]
+    report = assess_plan(plan, rig_config)
+    missing = report.observability["gyroscope"].undetermined
     assert "gyro M[x,x]" in missing or "gyro M[y,y]" in missing or "gyro M[z,z]" in missing
-    assert any(
-        n.startswith("warning: the gyroscope's") and missing[0] in n for n in report["notes"]
-    )
-    grid = check_plan(resolve_plan("quick", 2), rig_config)
-    assert grid["observability"]["gyroscope"]["undetermined"] == []
+    assert any(n.startswith("warning: the gyroscope's") and missing[0] in n for n in report.notes)
+    grid = assess_plan(resolve_plan("quick", 2), rig_config)
+    assert grid.observability["gyroscope"].undetermined == []
 
 
 def _narrow(rig_config: RigConfig) -> RigConfig:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from imulab.calibration.fit import fit
-from imulab.calibration.plan_check import check_plan, plan_duration_s
+from imulab.calibration.plan_check import assess_plan, plan_duration_s
 from imulab.cli import main
 from imulab.data.plans import PRESETS, GridAxis, PlanError, resolve_plan
 from imulab.rig.config import RigConfig
@@ -34,7 +34,7 @@ def test_predicted_uncertainty_matches_the_fit_of_a_simulated_sweep(
     rig_config: RigConfig,
 ) -> None:
     plan = MEDIUM.model_copy(update={"mounts": 2})
-    predicted = check_plan(plan, rig_config)["std"]
+    predicted = assess_plan(plan, rig_config).std
     _, data = run_sim_sweep(rig_config, plan, seed=33)
     cal = fit([data], "full", rig=rig_config).model_dump()
     reported = {
@@ -57,32 +57,32 @@ def test_predicted_uncertainty_matches_the_fit_of_a_simulated_sweep(
 
 
 def test_one_mount_plan_is_warned_about_before_it_runs(rig_config: RigConfig) -> None:
-    report = check_plan(PRESETS["seed"], rig_config)
-    assert report["std"]["acc M[z,z]"] == pytest.approx(0.03 / np.sqrt(3), rel=0.02)
-    assert "Remount the IMU as mount 1" in report["notes"][0]
-    two = check_plan(resolve_plan("seed", mounts=2), rig_config)
-    sensors = [n for n in two["notes"] if not n.startswith("the rig")]
-    assert sensors == [] and two["std"]["acc M[z,z]"] < 1e-4
+    report = assess_plan(PRESETS["seed"], rig_config)
+    assert report.std["acc M[z,z]"] == pytest.approx(0.03 / np.sqrt(3), rel=0.02)
+    assert "Remount the IMU as mount 1" in report.notes[0]
+    two = assess_plan(resolve_plan("seed", mounts=2), rig_config)
+    sensors = [n for n in two.notes if not n.startswith("the rig")]
+    assert sensors == [] and two.std["acc M[z,z]"] < 1e-4
 
 
 def test_a_plan_that_cannot_see_the_rig_says_so(rig_config: RigConfig) -> None:
     still_q1 = resolve_plan("quick", mounts=2).model_copy(
         update={"q1": GridAxis(start_deg=90, stop_deg=90, step_deg=1)}
     )
-    report = check_plan(still_q1, rig_config)
-    rig_note = next(n for n in report["notes"] if n.startswith("the rig: this sweep does not"))
+    report = assess_plan(still_q1, rig_config)
+    rig_note = next(n for n in report.notes if n.startswith("the rig: this sweep does not"))
     assert "q1 gain" in rig_note and "q2 gain" not in rig_note
-    assert "rig q1 gain" in report["observability"]["rig"]["undetermined"]
-    assert any("torque-check" in n for n in report["notes"])
-    with_check = check_plan(still_q1.model_copy(update={"torque_check": True}), rig_config)
-    assert not any("torque-check" in n for n in with_check["notes"])
-    assert "rig holding field x" in with_check["std"]
+    assert "rig q1 gain" in report.observability["rig"].undetermined
+    assert any("torque-check" in n for n in report.notes)
+    with_check = assess_plan(still_q1.model_copy(update={"torque_check": True}), rig_config)
+    assert not any("torque-check" in n for n in with_check.notes)
+    assert "rig holding field x" in with_check.std
     nominal = rig_config.model_copy(
         update={"fit": rig_config.fit.model_copy(update={"rig_model": False})}
     )
-    exact = check_plan(resolve_plan("quick", mounts=2), nominal)
-    assert not any(name.startswith("rig ") for name in exact["std"])
-    assert any("nominal chain as exact" in n for n in exact["notes"])
+    exact = assess_plan(resolve_plan("quick", mounts=2), nominal)
+    assert not any(name.startswith("rig ") for name in exact.std)
+    assert any("nominal chain as exact" in n for n in exact.notes)
 
 
 def test_plan_check_from_the_cli_and_the_api(
@@ -104,4 +104,4 @@ def test_plan_check_from_the_cli_and_the_api(
         bad = client.post("/api/plans/check", json={"plan": wide})
         assert bad.status_code == 422 and "outside the joint's limits" in bad.json()["detail"]
     with pytest.raises(PlanError, match="asks for 3 mounts"):
-        check_plan(resolve_plan("quick", mounts=3), rig_config)
+        assess_plan(resolve_plan("quick", mounts=3), rig_config)

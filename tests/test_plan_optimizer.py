@@ -12,7 +12,7 @@ import pytest
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.fit import fit
-from imulab.calibration.plan_check import check_plan
+from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.cli import main
 from imulab.data.documents import Replan
@@ -104,8 +104,8 @@ def test_an_explicit_plan_reads_expands_and_runs(tmp_path: Path, rig_config: Rig
     assert counts == [30, 12, 5]
     assert np.all(np.unique(data.mount) == [0, 1])
     # the plan check and the duration take it too
-    report = check_plan(plan, rig_config)
-    assert report["poses"] == 3 and report["duration_s"] > 0
+    report = assess_plan(plan, rig_config)
+    assert report.poses == 3 and report.duration_s > 0
 
 
 def test_bad_explicit_plans_are_refused_naming_the_problem(
@@ -143,24 +143,22 @@ def test_the_optimizer_keeps_to_its_budget_and_determines_what_the_grid_does(
     rig_config: RigConfig,
 ) -> None:
     result = optimize(rig_config, budget_s=150)
-    report = check_plan(result.plan, rig_config)
-    grid = check_plan(resolve_plan("seed", 2), rig_config)
-    assert report["duration_s"] <= 150.0 and result.duration_s == pytest.approx(
-        report["duration_s"]
-    )
+    report = assess_plan(result.plan, rig_config)
+    grid = assess_plan(resolve_plan("seed", 2), rig_config)
+    assert report.duration_s <= 150.0 and result.duration_s == pytest.approx(report.duration_s)
     for sensor in ("accelerometer", "magnetometer"):
-        assert report["observability"][sensor]["undetermined"] == []
-        assert grid["observability"][sensor]["undetermined"] == []
-    gyro = np.diag(np.array(report["gyroscope"]["matrix_std"]))
+        assert report.observability[sensor].undetermined == []
+        assert grid.observability[sensor].undetermined == []
+    gyro = np.diag(np.array(report.gyroscope.matrix_std))
     assert np.all(gyro < 0.005)  # the gyroscope's matrix from its single-joint moves
     poses = expand(result.plan)
     for a, b in itertools.pairwise(poses):
         if a.mount == b.mount:
             assert (a.q1_deg != b.q1_deg) + (a.q2_deg != b.q2_deg) <= 1, (a, b)
     # a tenth of the grid's time, at most ~2.5× its predicted error (datasheet noise)
-    ratio = report["orientation_error_deg"] / grid["orientation_error_deg"]
+    ratio = report.orientation_error_deg / grid.orientation_error_deg
     assert ratio < 2.7, ratio
-    assert report["orientation_error_deg"] == pytest.approx(result.predicted_deg)
+    assert report.orientation_error_deg == pytest.approx(result.predicted_deg)
 
 
 def test_the_optimizer_for_a_target_and_its_bad_input(rig_config: RigConfig) -> None:
@@ -200,7 +198,7 @@ def test_the_predicted_orientation_error_is_honest(rig_config: RigConfig, which:
         plan = resolve_plan("quick", 2)
     else:
         plan = optimize(rig, budget_s=float(which.split()[1]), noise_model=noise).plan
-    predicted = check_plan(plan, rig, noise)["orientation_error_deg"]
+    predicted = assess_plan(plan, rig, noise).orientation_error_deg
     measured = []
     for seed in range(3):
         sim = SimRig(rig_config, seed=40 + seed)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -252,18 +251,6 @@ def _gyro_thermal_std(stats: PoseStats, design: ThermalDesign) -> list[float]:
     )
     cov = np.linalg.inv((X.T * w) @ X + np.diag(1.0 / prior**2))
     return [float(v) for v in np.sqrt(np.diag(cov))[4:]]
-
-
-def check_plan(
-    plan: SweepPlan,
-    rig: RigConfig,
-    noise_model: NoiseModel | None = None,
-    warmup_c: float | None = None,
-    warmup_tau_s: float = DEFAULT_WARMUP_TAU_S,
-) -> dict[str, Any]:
-    """`assess_plan`'s report as a dict, for callers that still index it by key (new code
-    reads `assess_plan`'s attributes)."""
-    return assess_plan(plan, rig, noise_model, warmup_c, warmup_tau_s).model_dump()
 
 
 def assess_plan(
