@@ -76,10 +76,10 @@ def main(parts: int = 3, budget_s: float = 150.0) -> None:
             triad.append(float(np.sqrt(np.mean(held_out_orientation_errors_deg(sim, cal) ** 2))))
             _, held = record(at_site(config, seed, seed + 1000), config, HELD_OUT, "held out")
             result = score({"cal": cal}, cal, held, config)["cal"]
-            static.append(float(result["static"]["rms_deg"]))
-            moving.append(float(result["moving"]["rms_deg"]))
+            static.append(float(result.static.rms_deg))
+            moving.append(float(result.moving.rms_deg))
             by_eskf = score({"cal": cal}, cal, held, config, kind="eskf")["cal"]
-            eskf.append((float(by_eskf["static"]["rms_deg"]), float(by_eskf["moving"]["rms_deg"])))
+            eskf.append((float(by_eskf.static.rms_deg), float(by_eskf.moving.rms_deg)))
             poses = len(np.unique(data.pose[data.pose >= 0]))
             print(
                 f"{name:16s} {poses:5d} {float(data.t[data.pose >= 0].max()):6.0f} "

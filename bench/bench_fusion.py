@@ -13,7 +13,7 @@ from imulab.calibration.fit import fit
 from imulab.data.plans import resolve_plan
 from imulab.devices.sim.rig import SimRig
 from imulab.fusion.filters import FILTERS
-from imulab.fusion.scoring import fuse, score
+from imulab.fusion.scoring import OrientationScore, fuse, score
 from imulab.rig.config import load_rig_config
 
 
@@ -43,10 +43,10 @@ def main() -> None:
         print(f"quick plan, {kind:6s} full  " + figures(parts))
 
 
-def figures(parts: dict[str, dict[str, float]]) -> str:
+def figures(parts: OrientationScore) -> str:
     return (
-        f"static RMS {parts['static']['rms_deg']:.3f}° max {parts['static']['max_deg']:.2f}° | "
-        f"moving RMS {parts['moving']['rms_deg']:.3f}° max {parts['moving']['max_deg']:.2f}°"
+        f"static RMS {parts.static.rms_deg:.3f}° max {parts.static.max_deg:.2f}° | "
+        f"moving RMS {parts.moving.rms_deg:.3f}° max {parts.moving.max_deg:.2f}°"
     )
 
 

@@ -109,10 +109,10 @@ def fused_deg(config: RigConfig, seed: int, cal: Calibration) -> tuple[float, fl
     result = score({"cal": cal}, cal, held, config)["cal"]
     eskf = score({"cal": cal}, cal, held, config, kind="eskf")["cal"]
     return (
-        float(result["static"]["rms_deg"]),
-        float(result["moving"]["rms_deg"]),
-        float(eskf["static"]["rms_deg"]),
-        float(eskf["moving"]["rms_deg"]),
+        float(result.static.rms_deg),
+        float(result.moving.rms_deg),
+        float(eskf.static.rms_deg),
+        float(eskf.moving.rms_deg),
     )
 
 

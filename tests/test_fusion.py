@@ -42,13 +42,13 @@ def test_fused_orientation_is_near_the_rigs_and_calibration_is_what_gets_it_ther
     # the floor: the rig reference itself (0.12° joint noise, 0.07° gear play) and, static,
     # the magnetometer's heading noise averaged by the gyro; the robust filter (the default)
     # trades some of the Kalman filter's precision on clean motion (0.12°) for robustness
-    assert report["full"]["static"]["rms_deg"] < 0.5
-    assert report["full"]["moving"]["rms_deg"] < 1.5
+    assert report["full"].static.rms_deg < 0.5
+    assert report["full"].moving.rms_deg < 1.5
     # its heading converges over its first seconds (9 s time constant) after each start
-    assert report["full"]["static"]["max_deg"] < 3.0
+    assert report["full"].static.max_deg < 3.0
     for part in ("static", "moving"):
-        assert report["full"][part]["rms_deg"] < report["seed"][part]["rms_deg"]
-        assert report["seed"][part]["rms_deg"] < report["raw"][part]["rms_deg"]
+        full, seed, raw = (getattr(report[name], part).rms_deg for name in ("full", "seed", "raw"))
+        assert full < seed < raw, (part, full, seed, raw)
 
 
 def test_gyro_bias_is_tracked() -> None:

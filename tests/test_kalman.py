@@ -52,9 +52,9 @@ def test_the_kalman_filter_meets_the_targets_where_mahony_did_not(
     for data, full in sweeps:
         eskf = score({"full": full}, full, data, rig_config, kind="eskf")["full"]
         mahony = score({"full": full}, full, data, rig_config, kind="mahony")["full"]
-        assert eskf["static"]["rms_deg"] <= 0.2 and eskf["moving"]["rms_deg"] <= 1.0, eskf
-        assert eskf["static"]["rms_deg"] < 0.5 * mahony["static"]["rms_deg"], (eskf, mahony)
-        assert eskf["moving"]["rms_deg"] < mahony["moving"]["rms_deg"]
+        assert eskf.static.rms_deg <= 0.2 and eskf.moving.rms_deg <= 1.0, eskf
+        assert eskf.static.rms_deg < 0.5 * mahony.static.rms_deg, (eskf, mahony)
+        assert eskf.moving.rms_deg < mahony.moving.rms_deg
     # the rig config's filter is the Kalman filter by default
     assert rig_config.fusion.filter == "eskf"
 

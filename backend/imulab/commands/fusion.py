@@ -55,7 +55,10 @@ def cmd_orientation(args: argparse.Namespace) -> int:
     if args.json:  # each name's figures through the first filter, and per filter beside them
         first = report[kinds[0]]
         out = {
-            name: {**parts, "filters": {kind: report[kind][name] for kind in kinds}}
+            name: {
+                **parts.model_dump(),
+                "filters": {kind: report[kind][name].model_dump() for kind in kinds},
+            }
             for name, parts in first.items()
         }
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
@@ -66,7 +69,7 @@ def cmd_orientation(args: argparse.Namespace) -> int:
     )
     for kind, by_name in report.items():
         for name, parts in by_name.items():
-            cells = [parts[p][k] for p in ("static", "moving") for k in ("rms_deg", "max_deg")]
+            cells = [c for p in (parts.static, parts.moving) for c in (p.rms_deg, p.max_deg)]
             sys.stdout.write(
                 f"{f'{name} ({kind})':28s} "
                 + " ".join(f"{c:12.3f}" if c is not None else f"{'-':>12s}" for c in cells)

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import BaseModel
 from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
@@ -138,6 +139,29 @@ def orientation_errors(
     return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1))
 
 
+class ScoredPart(BaseModel):
+    """The fused orientation's angle to the rig's over one part of a sweep, degrees (None
+    where the part has no scored samples)."""
+
+    rms_deg: float | None
+    max_deg: float | None
+    samples: int
+
+    @classmethod
+    def of(cls, err_deg: Arr) -> ScoredPart:
+        if not len(err_deg):
+            return cls(rms_deg=None, max_deg=None, samples=0)
+        rms = float(np.sqrt(np.mean(err_deg**2)))
+        return cls(rms_deg=rms, max_deg=float(err_deg.max()), samples=len(err_deg))
+
+
+class OrientationScore(BaseModel):
+    """One calibration's score: while the rig holds a pose, and while it moves."""
+
+    static: ScoredPart
+    moving: ScoredPart
+
+
 def score(
     calibrations: dict[str, Calibration],
     reference: Calibration,
@@ -145,7 +169,7 @@ def score(
     rig: RigConfig,
     gains: MahonyGains | None = None,
     kind: FilterKind | None = None,
-) -> dict[str, Any]:
+) -> dict[str, OrientationScore]:
     """RMS and max error, static and moving, for each named calibration of the sensors,
     through the filter `kind` (default: the rig config's)."""
     if not data.has_joint_angles:
@@ -158,19 +182,14 @@ def score(
     # each mount's first seconds are the filter's start, not scored
     starts = {int(m): float(data.t[data.mount == m][0]) for m in np.unique(data.mount)}
     scored = data.t >= np.array([starts[int(m)] for m in data.mount]) + SETTLING_S
-    out: dict[str, Any] = {}
+    out: dict[str, OrientationScore] = {}
     for name, cal in calibrations.items():
         fused = fuse(
             cal, data, field, gains, rig_field, kind or configured_kind(rig.fusion), rig.fusion
         )
         err = orientation_errors(fused, data, mounts, kinematics)
-        parts = {"static": scored & (data.pose >= 0), "moving": scored & (data.pose < 0)}
-        out[name] = {
-            part: {
-                "rms_deg": float(np.sqrt(np.mean(err[m] ** 2))) if m.any() else None,
-                "max_deg": float(err[m].max()) if m.any() else None,
-                "samples": int(m.sum()),
-            }
-            for part, m in parts.items()
-        }
+        out[name] = OrientationScore(
+            static=ScoredPart.of(err[scored & (data.pose >= 0)]),
+            moving=ScoredPart.of(err[scored & (data.pose < 0)]),
+        )
     return out
