@@ -81,6 +81,10 @@ def browser() -> Iterator[Browser]:
 def page(browser: Browser) -> Iterator[Page]:
     """A fresh page (its own context) for each test: nothing carries over in the browser."""
     context = browser.new_context(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    # every action (a click, a screenshot of the 3D view drawn in software) waits as long as an
+    # expectation: Playwright's 30 s ran out for a screenshot with two busy loops on 2 cores
+    context.set_default_timeout(HUNG_S * 1000)
+    context.set_default_navigation_timeout(HUNG_S * 1000)
     yield context.new_page()
     context.close()
 
