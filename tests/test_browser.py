@@ -247,7 +247,11 @@ def test_the_3d_view_comes_through_the_apps_own_port(page: Page, tmp_path: Path)
         expect(page.frame_locator("#viser").locator("canvas").first).to_be_attached()
         assert page.locator("#viser").get_attribute("src") == "/viser/"
         expect(page.locator("#rig-status")).to_contain_text("sim rig")
-        assert url.replace("http", "ws") + "/viser" in viser_frames
+        viser_ws = url.replace("http", "ws") + "/viser"
+        deadline = time.monotonic() + HUNG_S  # its first frame may come after the canvas
+        while viser_ws not in viser_frames:
+            assert time.monotonic() < deadline, f"no frame through {viser_ws}: {viser_frames}"
+            page.wait_for_timeout(100)  # Playwright delivers the page's events meanwhile
         shot(page, "page-rig-3d")
 
 
