@@ -17,9 +17,8 @@ import pytest
 from imulab.data.documents import PoseDone, RunStart, RunStop
 from imulab.data.states import ExitStatus
 from imulab.data.sweep_csv import SweepData
-from imulab.jobs import JobRegistry, JobStatus
-from imulab.server.noise_jobs import NoiseAnalyst, NoiseCancelled
-from imulab.service.session import BusyError
+from imulab.jobs import BusyError, JobCancelled, JobRegistry, JobStatus
+from imulab.server.noise_jobs import NoiseAnalyst
 from imulab.storage import Storage
 from tests.conftest import HUNG_S
 
@@ -79,7 +78,7 @@ def test_noise_jobs_queue_refuse_a_third_and_cancel_before_the_next_step(
         jobs.cancel(first.id)
     finally:
         release.set()  # a failed assertion above must not leave the worker held
-    with pytest.raises(NoiseCancelled):
+    with pytest.raises(JobCancelled):
         first_done.result(HUNG_S)
     assert jobs.view(first.id).status == JobStatus.CANCELLED
     report = second_done.result(HUNG_S)

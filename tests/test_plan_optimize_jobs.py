@@ -16,10 +16,10 @@ import pytest
 from imulab.calibration.plan_check import plan_duration_s
 from imulab.calibration.plan_optimizer import Optimized
 from imulab.data.plans import PlanError, resolve_plan
-from imulab.jobs import JobRegistry, JobStatus
+from imulab.jobs import BusyError, JobCancelled, JobRegistry, JobStatus
 from imulab.rig.config import RigConfig
 from imulab.server import planning
-from imulab.server.planning import OptimizeCancelled, Planner
+from imulab.server.planning import Planner
 from imulab.storage import Storage
 from tests.conftest import HUNG_S
 
@@ -67,12 +67,12 @@ def test_a_third_optimization_is_refused_while_two_are_under_way_and_a_cancel_en
     assert held.started.acquire(timeout=HUNG_S)  # the first runs; the second waits for it
     second, second_done = p.submit(rig_config, 60.0, None, 2)
     assert jobs.view(second.id).status == JobStatus.QUEUED
-    with pytest.raises(planning.BusyError, match="already queued or running"):
+    with pytest.raises(BusyError, match="already queued or running"):
         p.submit(rig_config, None, 0.1, 2)
     assert jobs.view(first.id).progress.done == 50  # the optimizer's own progress
     jobs.cancel(first.id)
     held.release.set()
-    with pytest.raises(OptimizeCancelled):
+    with pytest.raises(JobCancelled):
         first_done.result(HUNG_S)
     assert jobs.view(first.id).status == JobStatus.CANCELLED
     result = second_done.result(HUNG_S)

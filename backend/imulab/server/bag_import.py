@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-import threading
 import zipfile
 from collections.abc import Iterable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,8 +25,7 @@ from imulab.data.documents import PoseDone, RunStart, RunStop
 from imulab.data.states import ExitStatus
 from imulab.data.sweep_csv import Row, SweepData
 from imulab.interop.rosbag import StreamedBag, stream_rosbag
-from imulab.jobs import Job, JobRegistry, JobStatus, Progress
-from imulab.service.session import BusyError
+from imulab.jobs import BusyError, JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
 from imulab.storage import Storage, new_id
 
 MAX_PENDING = 2  # bag imports queued or running at once (each holds its upload on disk)
@@ -37,10 +35,6 @@ ROWS_PER_DOCUMENT = 20_000  # a long still interval is stored in pieces of this 
 ROS1_MAGIC = b"#ROSBAG V2.0"
 ZIP_MAGIC = b"PK\x03\x04"
 MAGIC_BYTES = max(len(ROS1_MAGIC), len(ZIP_MAGIC))
-
-
-class ImportCancelled(RuntimeError):
-    """The import was cancelled."""
 
 
 class NotABag(ValueError):
@@ -147,26 +141,16 @@ def pieces(chunks: Iterable[SweepData]) -> Iterator[tuple[list[Row], int]]:
         yield pending, last
 
 
-class ImportJob(Job):
+class ImportJob(WorkerJob):
     kind = "import"
 
     def __init__(self, upload: Upload) -> None:
         super().__init__(upload.id, None)
         self.upload = upload
-        self.state = JobStatus.QUEUED
-        self.done = 0
-        self.phase = "queued"
         self.notes: list[str] = []
-        self.error: str | None = None
-        self._cancelled = threading.Event()
 
-    @property
-    def status(self) -> JobStatus:
-        return self.state
-
-    @property
-    def progress(self) -> Progress:
-        return Progress(done=self.done, total=PROGRESS_STEPS)
+    def description(self) -> str:
+        return f"the import of {self.upload.filename}"
 
     def detail(self) -> dict[str, Any]:
         return ImportDetail(
@@ -181,18 +165,15 @@ class ImportJob(Job):
             error=self.error,
         ).model_dump(mode="json", exclude_none=True)
 
-    def cancel(self) -> None:
-        """A queued import does not start; a running one stops at its next report."""
-        self._cancelled.set()
-
     def report(self, done: int, phase: str) -> None:
         """Progress (hundredths), and where a cancel takes effect."""
-        if self._cancelled.is_set():
-            raise ImportCancelled(f"the import of {self.upload.filename} was cancelled")
-        self.done, self.phase = max(self.done, min(done, PROGRESS_STEPS - 1)), phase
+        self.checkpoint(done, phase)
 
     def read_progress(self, read: int, total: int) -> None:
         self.report(READ_SHARE * read // max(total, 1), f"reading the bag ({read}/{total})")
+
+    def released(self) -> None:
+        self.upload.discard()
 
 
 class BagImporter:
@@ -209,17 +190,11 @@ class BagImporter:
     ) -> None:
         self.storage, self.jobs, self.rig_config = storage, jobs, rig_config
         self.limit, self.root = limit, root
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="bag-import")
-        self._lock = threading.Lock()
+        self.worker: JobWorker[ImportJob] = JobWorker(jobs, "import", "bag imports", 1, MAX_PENDING)
 
     def room(self) -> None:
         """BusyError (409) while MAX_PENDING imports are queued or running."""
-        pending = [j for j in self.jobs.running("import") if j.status.active]
-        if len(pending) >= MAX_PENDING:
-            raise BusyError(
-                f"{len(pending)} bag imports are already queued or running; wait for one to "
-                "end or cancel it (DELETE /api/jobs/{id})"
-            )
+        self.worker.room()
 
     def receive(self, filename: str, topics: tuple[str | None, str | None, str | None]) -> Upload:
         """A fresh folder for an upload's body (the caller writes it, then submits)."""
@@ -229,47 +204,26 @@ class BagImporter:
 
     def submit(self, upload: Upload) -> tuple[ImportJob, Future[str]]:
         """Queue the import of a received upload; the future gives the new run's id."""
-        with self._lock:
-            try:
-                self.room()
-            except BusyError:
-                upload.discard()
-                raise
-            job = ImportJob(upload)
-            self.jobs.add(job)
-        return job, self._pool.submit(self._run, job)
+        try:
+            return self.worker.submit(lambda: ImportJob(upload), self._run)
+        except BusyError:
+            upload.discard()
+            raise
 
     def _run(self, job: ImportJob) -> str:
         upload = job.upload
-        try:
-            if job._cancelled.is_set():
-                raise ImportCancelled(f"the import of {upload.filename} was cancelled")
-            job.state = JobStatus.RUNNING
-            zipped = self._kind(upload) == "zip"
-            job.report(0, "unpacking the zip" if zipped else "reading the bag")
-            self.jobs.save(job)
-            bag = (
-                unzip_bag(upload, self.limit)
-                if zipped
-                else upload.body.rename(upload.folder / "upload.bag")  # rosbags goes by suffix
-            )
-            with stream_rosbag(bag, *upload.topics, progress=job.read_progress) as streamed:
-                job.notes = streamed.notes
-                run_id = self._store(job, streamed)
-            job.run_id, job.done, job.phase = run_id, PROGRESS_STEPS, "done"
-            job.state = JobStatus.COMPLETED
-            return run_id
-        except ImportCancelled:
-            job.state, job.phase = JobStatus.CANCELLED, "cancelled"
-            raise
-        except Exception as exc:
-            job.state, job.phase = JobStatus.FAILED, "failed"
-            job.error = str(exc.args[0] if exc.args else exc)
-            raise
-        finally:
-            upload.discard()
-            self.jobs.finish(job)
-            self.jobs.emit(job, {**job.detail(), "kind": "import_stop"})
+        zipped = self._kind(upload) == "zip"
+        job.report(0, "unpacking the zip" if zipped else "reading the bag")
+        self.worker.jobs.save(job)
+        bag = (
+            unzip_bag(upload, self.limit)
+            if zipped
+            else upload.body.rename(upload.folder / "upload.bag")  # rosbags goes by suffix
+        )
+        with stream_rosbag(bag, *upload.topics, progress=job.read_progress) as streamed:
+            job.notes = streamed.notes
+            job.run_id = self._store(job, streamed)
+        return job.run_id
 
     @staticmethod
     def _kind(upload: Upload) -> str:
@@ -303,14 +257,4 @@ class BagImporter:
 
     def close(self) -> None:
         """Cancel what waits and what runs, and wait for the worker to stop."""
-        waiting = []
-        for job in self.jobs.running("import"):
-            job.cancel()
-            if job.status == JobStatus.QUEUED:
-                waiting.append(job)
-        self._pool.shutdown(wait=True, cancel_futures=True)
-        for job in waiting:  # their futures were cancelled: they never started
-            if isinstance(job, ImportJob) and job.status == JobStatus.QUEUED:
-                job.state, job.phase = JobStatus.CANCELLED, "cancelled"
-                job.upload.discard()
-                self.jobs.finish(job)
+        self.worker.close()

@@ -17,11 +17,10 @@ from imulab.devices.faults import NotInjectable, UnknownFault
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.ports import PortNotOffered
 from imulab.devices.registry import RigSettingsError, UnknownRigError
-from imulab.jobs import JobEnded, JobNotHere
+from imulab.jobs import BusyError, JobEnded, JobNotHere
 from imulab.noise.capture import NoiseError
 from imulab.server.bag_import import NotABag
 from imulab.server.state import ConnectFailed, NotConnectedError
-from imulab.service.session import BusyError
 from imulab.storage import NotFound
 
 

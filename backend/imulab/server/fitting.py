@@ -7,9 +7,9 @@ stored with the rig (its history), and what moved since the last is flagged in b
 
 from __future__ import annotations
 
-import threading
+import functools
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict
@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.data.mountings import MountPolicy
-from imulab.jobs import Job, JobRegistry, JobStatus, Progress
+from imulab.jobs import JobRegistry, JobStatus, JobWorker, WorkerJob
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 from imulab.storage import Storage, new_id, samples_digest
@@ -40,8 +40,9 @@ class FitDetail(BaseModel):
     error: str | None = None
 
 
-class FitJob(Job):
+class FitJob(WorkerJob):
     kind = "fit"
+    steps = 1
 
     def __init__(
         self,
@@ -53,18 +54,10 @@ class FitJob(Job):
         super().__init__(new_id("fit"), run_id)
         self.method = method
         self.with_runs, self.mounts = list(with_runs), mounts
-        self.state = JobStatus.QUEUED
         self.calibration_id: str | None = None
-        self.error: str | None = None
-        self._cancelled = threading.Event()
 
-    @property
-    def status(self) -> JobStatus:
-        return self.state
-
-    @property
-    def progress(self) -> Progress:
-        return Progress(done=1 if self.state == JobStatus.COMPLETED else 0, total=1)
+    def description(self) -> str:
+        return f"fit {self.id}"
 
     def detail(self) -> dict[str, Any]:
         return FitDetail(
@@ -77,9 +70,8 @@ class FitJob(Job):
             error=self.error,
         ).model_dump(mode="json", exclude_none=True)
 
-    def cancel(self) -> None:
-        """A queued fit does not start; one under way runs to its end (a fit takes seconds)."""
-        self._cancelled.set()
+    # A cancel stops a queued fit; one under way runs to its end (it has no checkpoint:
+    # a fit takes seconds).
 
 
 class Fitter:
@@ -95,7 +87,7 @@ class Fitter:
         """`rig_calibrated(rig_key, calibration)` hears of every new rig calibration."""
         self.storage, self.jobs, self.rig = storage, jobs, rig
         self.rig_calibrated = rig_calibrated
-        self._pool = ThreadPoolExecutor(FIT_WORKERS, thread_name_prefix="fit")
+        self.worker: JobWorker[FitJob] = JobWorker(jobs, "fit", "fits", FIT_WORKERS)
 
     def submit(
         self,
@@ -113,55 +105,41 @@ class Fitter:
                 raise FitError(
                     f"run {other} recorded another IMU than run {run_id}: fit them apart"
                 )
-        job = FitJob(run_id, method, [r for r in with_runs if r != run_id], mounts)
-        self.jobs.add(job)
         device = record.rig.get("device_id")
-        future = self._pool.submit(
-            self._run, job, None if device is None else str(device), record.rig_key
+        return self.worker.submit(
+            lambda: FitJob(run_id, method, [r for r in with_runs if r != run_id], mounts),
+            functools.partial(
+                self._run, device=None if device is None else str(device), rig_key=record.rig_key
+            ),
         )
-        return job, future
 
     def _run(self, job: FitJob, device: str | None, rig_key: str | None) -> str:
-        if job._cancelled.is_set():
-            job.state = JobStatus.CANCELLED
-            self.jobs.finish(job)
-            raise RuntimeError(f"fit {job.id} was cancelled before it started")
-        job.state = JobStatus.RUNNING
-        self.jobs.save(job)
         run_id = job.run_id or ""
-        try:
-            runs = [run_id, *job.with_runs]
-            sweeps = [self.storage.sweep_data(r) for r in runs]
-            rig = self.storage.run_config(run_id) or self.rig  # the run's own rig, if known
-            sources = [
-                {"name": f"run {r}", "sha256": samples_digest(d)}
-                for r, d in zip(runs, sweeps, strict=True)
-            ]
-            previous = self.last_rig_calibration(rig_key, before_run=run_id)
-            cal = fit(
-                sweeps,
-                job.method,
-                sources,
-                rig=rig,
-                device=device,
-                rig_prior=previous,
-                mounts=job.mounts,
+        runs = [run_id, *job.with_runs]
+        sweeps = [self.storage.sweep_data(r) for r in runs]
+        rig = self.storage.run_config(run_id) or self.rig  # the run's own rig, if known
+        sources = [
+            {"name": f"run {r}", "sha256": samples_digest(d)}
+            for r, d in zip(runs, sweeps, strict=True)
+        ]
+        previous = self.last_rig_calibration(rig_key, before_run=run_id)
+        cal = fit(
+            sweeps,
+            job.method,
+            sources,
+            rig=rig,
+            device=device,
+            rig_prior=previous,
+            mounts=job.mounts,
+        )
+        rig_cal = cal.report.rig if cal.report is not None else None
+        job.calibration_id = self.storage.add_calibration(run_id, job.method, cal.to_json())
+        if rig_cal is not None and rig_key is not None:
+            self.storage.add_rig_calibration(
+                rig_key, run_id, job.calibration_id, rig_cal.model_dump_json()
             )
-            rig_cal = cal.report.rig if cal.report is not None else None
-            job.calibration_id = self.storage.add_calibration(run_id, job.method, cal.to_json())
-            if rig_cal is not None and rig_key is not None:
-                self.storage.add_rig_calibration(
-                    rig_key, run_id, job.calibration_id, rig_cal.model_dump_json()
-                )
-                if self.rig_calibrated is not None:
-                    self.rig_calibrated(rig_key, rig_cal)
-            job.state = JobStatus.COMPLETED
-        except Exception as exc:
-            job.state, job.error = JobStatus.FAILED, str(exc.args[0] if exc.args else exc)
-            raise
-        finally:
-            self.jobs.finish(job)
-            self.jobs.emit(job, {**job.detail(), "kind": "fit_stop"})
+            if self.rig_calibrated is not None:
+                self.rig_calibrated(rig_key, rig_cal)
         return job.calibration_id
 
     def last_rig_calibration(
@@ -175,4 +153,5 @@ class Fitter:
         return None if row is None else RigCalibration.model_validate(row["calibration"])
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """End what waits as cancelled; a fit under way runs to its end."""
+        self.worker.close()

@@ -9,9 +9,8 @@ once; one more is refused (409), so no client can fill the server with searches.
 from __future__ import annotations
 
 import functools
-import threading
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict
@@ -19,18 +18,13 @@ from pydantic import BaseModel, ConfigDict
 from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.data.plans import expand, resolve_plan
-from imulab.jobs import Job, JobRegistry, JobStatus, Progress
+from imulab.jobs import JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
 from imulab.rig.config import RigConfig
 from imulab.server.responses import OptimizedPlan, PlanCheck
-from imulab.service.session import BusyError
 from imulab.storage import new_id
 
 MAX_PENDING = 2  # optimizations queued or running at once
 PROGRESS_STEPS = 100  # the job's progress counts hundredths of the search
-
-
-class OptimizeCancelled(RuntimeError):
-    """The optimization was cancelled while it searched."""
 
 
 class OptimizeDetail(BaseModel):
@@ -50,26 +44,17 @@ class OptimizeDetail(BaseModel):
     result: OptimizedPlan | None = None
 
 
-class OptimizeJob(Job):
+class OptimizeJob(WorkerJob):
     kind = "optimize"
+    steps = PROGRESS_STEPS
 
     def __init__(self, budget_s: float | None, target_deg: float | None, mounts: int) -> None:
         super().__init__(new_id("opt"), None)
         self.budget_s, self.target_deg, self.mounts = budget_s, target_deg, mounts
-        self.state = JobStatus.QUEUED
-        self.done = 0
-        self.phase = ""
-        self.error: str | None = None
         self.result: OptimizedPlan | None = None
-        self._cancelled = threading.Event()
 
-    @property
-    def status(self) -> JobStatus:
-        return self.state
-
-    @property
-    def progress(self) -> Progress:
-        return Progress(done=self.done, total=PROGRESS_STEPS)
+    def description(self) -> str:
+        return f"optimization {self.id}"
 
     def detail(self) -> dict[str, Any]:
         return OptimizeDetail(
@@ -84,16 +69,9 @@ class OptimizeJob(Job):
             result=self.result,
         ).model_dump(mode="json", exclude_none=True)
 
-    def cancel(self) -> None:
-        """A queued optimization does not start; a running one stops at its next step."""
-        self._cancelled.set()
-
     def report(self, fraction: float, phase: str) -> None:
         """The optimizer's progress callback: also where a cancel takes effect."""
-        if self._cancelled.is_set():
-            raise OptimizeCancelled(f"optimization {self.id} was cancelled")
-        self.done = max(self.done, min(PROGRESS_STEPS - 1, round(fraction * PROGRESS_STEPS)))
-        self.phase = phase
+        self.checkpoint(round(fraction * PROGRESS_STEPS), phase)
 
 
 @functools.lru_cache(maxsize=8)
@@ -112,9 +90,9 @@ class Planner:
     """Runs optimization jobs on one worker thread."""
 
     def __init__(self, jobs: JobRegistry) -> None:
-        self.jobs = jobs
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="optimize")
-        self._lock = threading.Lock()
+        self.worker: JobWorker[OptimizeJob] = JobWorker(
+            jobs, "optimize", "plan optimizations", 1, MAX_PENDING
+        )
 
     def submit(
         self,
@@ -126,67 +104,33 @@ class Planner:
     ) -> tuple[OptimizeJob, Future[OptimizedPlan]]:
         """Queue an optimization; `found` hears of its plan (the 3D preview shows it).
         BusyError (409) when MAX_PENDING are already under way."""
-        with self._lock:
-            pending = [j for j in self.jobs.running("optimize") if j.status.active]
-            if len(pending) >= MAX_PENDING:
-                raise BusyError(
-                    f"{len(pending)} plan optimizations are already queued or running; "
-                    "wait for one to end or cancel it (DELETE /api/jobs/{id})"
-                )
-            job = OptimizeJob(budget_s, target_deg, mounts)
-            self.jobs.add(job)
-        return job, self._pool.submit(self._run, job, rig, found)
+        return self.worker.submit(
+            lambda: OptimizeJob(budget_s, target_deg, mounts),
+            functools.partial(self._run, rig=rig, found=found),
+        )
 
+    @staticmethod
     def _run(
-        self, job: OptimizeJob, rig: RigConfig, found: Callable[[OptimizedPlan], None] | None
+        job: OptimizeJob, rig: RigConfig, found: Callable[[OptimizedPlan], None] | None
     ) -> OptimizedPlan:
-        if job._cancelled.is_set():
-            job.state = JobStatus.CANCELLED
-            self._end(job)
-            raise OptimizeCancelled(f"optimization {job.id} was cancelled before it started")
-        job.state = JobStatus.RUNNING
-        self.jobs.save(job)
-        try:
-            best = optimize(
-                rig,
-                budget_s=job.budget_s,
-                target_deg=job.target_deg,
-                mounts=job.mounts,
-                progress=job.report,
-            )
-            job.report(0.95, "checking the plan")
-            job.result = OptimizedPlan(
-                plan=best.plan,
-                poses=[(p.mount, p.q1_deg, p.q2_deg) for p in expand(best.plan)],
-                check=PlanCheck.of(assess_plan(best.plan, rig)),
-                seed_grid=seed_grid_check(rig, job.mounts),
-            )
-            if found is not None:
-                found(job.result)
-            job.done, job.phase, job.state = PROGRESS_STEPS, "done", JobStatus.COMPLETED
-        except OptimizeCancelled:
-            job.state = JobStatus.CANCELLED
-            raise
-        except Exception as exc:
-            job.state, job.error = JobStatus.FAILED, str(exc.args[0] if exc.args else exc)
-            raise
-        finally:
-            self._end(job)
+        best = optimize(
+            rig,
+            budget_s=job.budget_s,
+            target_deg=job.target_deg,
+            mounts=job.mounts,
+            progress=job.report,
+        )
+        job.report(0.95, "checking the plan")
+        job.result = OptimizedPlan(
+            plan=best.plan,
+            poses=[(p.mount, p.q1_deg, p.q2_deg) for p in expand(best.plan)],
+            check=PlanCheck.of(assess_plan(best.plan, rig)),
+            seed_grid=seed_grid_check(rig, job.mounts),
+        )
+        if found is not None:
+            found(job.result)
         return job.result
-
-    def _end(self, job: OptimizeJob) -> None:
-        self.jobs.finish(job)
-        self.jobs.emit(job, {**job.detail(), "kind": "optimize_stop"})
 
     def close(self) -> None:
         """Cancel what waits and what runs, and wait for the worker to stop."""
-        waiting = []
-        for job in self.jobs.running("optimize"):
-            job.cancel()
-            if job.status == JobStatus.QUEUED:
-                waiting.append(job)
-        self._pool.shutdown(wait=True, cancel_futures=True)
-        for job in waiting:  # their futures were cancelled: they never started
-            if isinstance(job, OptimizeJob) and job.status == JobStatus.QUEUED:
-                job.state = JobStatus.CANCELLED
-                self._end(job)
+        self.worker.close()

@@ -8,7 +8,7 @@ from typing import Any
 
 from imulab.calibration.contract import Calibration
 from imulab.devices.registry import UnknownRigError, open_rig, rig_kinds
-from imulab.jobs import JobRegistry
+from imulab.jobs import BusyError, JobRegistry
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig, RigGeometry, load_rig_config
 from imulab.server.bag_import import BagImporter
@@ -21,7 +21,7 @@ from imulab.server.noise_jobs import NoiseAnalyst
 from imulab.server.planning import Planner
 from imulab.server.scene import RigScene
 from imulab.server.settings import ServerSettings
-from imulab.service.session import BusyError, RigSession
+from imulab.service.session import RigSession
 from imulab.storage import Owner, Storage
 
 LIVE_BUFFER_SAMPLES = 20000

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.calibration.contract import Calibration
 from imulab.data.sweep_csv import SweepData
-from imulab.jobs import Job, JobRegistry, JobStatus, Progress
+from imulab.jobs import JobRegistry, JobStatus, Progress, WorkerJob
 from imulab.learning.advice import needs_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.model_file import NetworkModel
@@ -67,28 +67,24 @@ class TrainDetail(BaseModel):
     calibration_id: str | None = None
 
 
-class TrainingJob(Job):
+class TrainingJob(WorkerJob):
+    """A training: its own thread (`start_training`), not a worker pool's, since each
+    runs for minutes and the route bounds how many run at once."""
+
     kind = "train"
 
     def __init__(self, run_id: str, options: TrainOptions) -> None:
         super().__init__(new_id("train"), run_id)
         self.options = options
-        self.state = JobStatus.QUEUED
         self.epoch = 0
         self.train_loss: float | None = None
         self.validation_loss: float | None = None
         self.history: list[tuple[int, float, float]] = []
-        self.error: str | None = None
         self.model: NetworkModel | None = None
         self.test_poses: list[list[float]] = []
         self.notes: list[str] = []  # warnings, and what was done for it
         self.calibration_id: str | None = None  # the calibration it trained with, if any
-        self.cancelled = threading.Event()
         self._stored_epochs = 0  # history[:n] is in storage as documents
-
-    @property
-    def status(self) -> JobStatus:
-        return self.state
 
     @property
     def progress(self) -> Progress:
@@ -119,9 +115,6 @@ class TrainingJob(Job):
         """What storage keeps: the job and, once trained, the model itself."""
         model = self.model.model_dump() if self.model is not None else None
         return {**self.detail(), "model": model}
-
-    def cancel(self) -> None:
-        self.cancelled.set()
 
 
 def test_pose_predictions(
@@ -180,7 +173,7 @@ def start_training(
                     "validation_loss": val_loss,
                 }
             )
-        return not job.cancelled.is_set()
+        return not job.cancel_requested
 
     def work() -> None:
         nonlocal cal

@@ -25,7 +25,7 @@ from imulab.data.states import ExitStatus, SweepState
 from imulab.data.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
-from imulab.jobs import Job, JobRegistry, JobStatus, Progress
+from imulab.jobs import BusyError, Job, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
 from imulab.storage import Storage, new_id
 
@@ -35,10 +35,6 @@ COMMAND_TIMEOUT_S = 5.0
 JOG_SPEED_RPM = 10.0
 SAVE_EVERY_POSES = 10
 T = TypeVar("T")
-
-
-class BusyError(RuntimeError):
-    """The rig already runs a sweep (or another job holds what was asked for)."""
 
 
 class SessionListener(Protocol):

@@ -11,9 +11,10 @@ from fastapi import APIRouter, Request
 
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.data.plans import Adaptive, SweepPlan, expand
+from imulab.jobs import BusyError
 from imulab.server.routes.common import app_state
 from imulab.server.routes.plans import PlanRequest, plan_of
-from imulab.service.session import BusyError, SweepDetail, SweepJob
+from imulab.service.session import SweepDetail, SweepJob
 from imulab.storage import NotFound
 
 router = APIRouter(prefix="/api")

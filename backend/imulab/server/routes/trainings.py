@@ -12,14 +12,13 @@ from fastapi.responses import Response
 from pydantic import Field
 
 from imulab.calibration.contract import parse_calibration
-from imulab.jobs import JobEnded
+from imulab.jobs import BusyError, JobEnded
 from imulab.learning.advice import advise
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.train import TrainOptions
 from imulab.server.responses import TrainingAdviceView
 from imulab.server.routes.common import Body, app_state, attachment, run_rig
 from imulab.server.training import TrainDetail, TrainingJob, start_training
-from imulab.service.session import BusyError
 from imulab.storage import NotFound
 
 router = APIRouter(prefix="/api")

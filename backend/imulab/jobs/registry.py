@@ -1,11 +1,4 @@
-"""Long actions as one kind of resource (labthings-fastapi's invocations): sweeps, fits,
-trainings, plan optimizations, bag imports and noise analyses are Jobs with a status,
-progress, a typed detail, documents and a cancel.
-
-A job lives in memory while this server runs it (`JobRegistry`), where its state is
-freshest, and is stored as it goes (status, progress, detail, documents), so it outlives
-the server: once it ends it is answered from storage alone.
-"""
+"""The Job model and this server's registry of jobs (see the package's docstring)."""
 
 from __future__ import annotations
 
@@ -18,9 +11,13 @@ from typing import Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.data.states import JobStatus
-from imulab.storage import NotFound, Storage
+from imulab.storage import Storage
 
 JobKind = Literal["sweep", "fit", "train", "optimize", "import", "noise"]
+
+
+class BusyError(RuntimeError):
+    """The rig already runs a sweep, or another job holds what was asked for (409)."""
 
 
 class JobEnded(RuntimeError):
@@ -170,16 +167,3 @@ class JobRegistry:
 
     def documents(self, job_id: str) -> list[dict[str, Any]]:
         return self.storage.job_documents(job_id)
-
-
-__all__ = [
-    "Job",
-    "JobEnded",
-    "JobKind",
-    "JobNotHere",
-    "JobRegistry",
-    "JobStatus",
-    "JobView",
-    "NotFound",
-    "Progress",
-]
