@@ -13,8 +13,10 @@ import pytest
 from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.data.documents import Document, PoseDone
 from imulab.data.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
+from imulab.data.states import JobStatus, SweepState
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
+from imulab.service.session import SweepJob
 from imulab.storage import Storage
 from tests.conftest import HUNG_S
 
@@ -247,3 +249,25 @@ def test_moving_samples_carry_the_joint_angles_of_their_own_time(rig_config: Rig
     # the readback's own resolution (0.29°/unit) is what is left while moving
     assert rms(interpolated) < 0.3 and rms(at_rest) < 0.2
     assert rms(polled) > 3 * rms(interpolated)  # a poll before each sample lags the arm
+
+
+def test_an_aborted_sweep_job_stays_running_until_its_stop_is_recorded(
+    rig_config: RigConfig,
+) -> None:
+    """The executor marks the sweep cancelled a moment before its stop document arrives: in
+    that moment the job still reads running, so a client polls on until the exit status."""
+    job = SweepJob(TINY)
+    seen: list[tuple[str, str]] = []
+
+    def emit(doc: Document) -> None:
+        if doc.kind == "pose":
+            job.control.abort()
+        if doc.kind == "stop":  # the executor has ended; the stop is not yet observed
+            assert job.control.state == SweepState.CANCELLED
+            seen.append((job.status, job.detail()["state"]))
+        job.observe(doc)
+
+    SweepExecutor(SimRig(rig_config, seed=1), rig_config, TINY, job.id, emit, job.control).run()
+    assert seen == [(JobStatus.RUNNING, "running")]
+    assert job.status == JobStatus.CANCELLED and job.detail()["state"] == "cancelled"
+    assert job.detail()["exit_status"] == "aborted"

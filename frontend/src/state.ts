@@ -27,12 +27,6 @@ class Shared {
     const status = this.job?.status;
     return status === "queued" || status === "running" || status === "paused";
   }
-
-  /** An abort is asked for, and the executor has not yet stopped and set the exit status: the
-   * sweep is no longer active, but the page must follow it until its end is known. */
-  get sweepEnding(): boolean {
-    return this.job?.status === "cancelled" && this.job.exit_status === null;
-  }
 }
 
 export const shared = new Shared();

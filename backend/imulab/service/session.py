@@ -180,8 +180,19 @@ class SweepJob(Job):
             self.exit_status, self.reason = doc.exit_status, doc.reason
 
     @property
+    def state(self) -> SweepState:
+        """The executor's state, except that a sweep it has ended is still running until
+        its stop document (the exit status) has been recorded: an abort is asked for a
+        moment before the executor stops, and a client follows the sweep until its end is
+        known."""
+        state = self.control.state
+        if self.exit_status is None and not state.job_status.active:
+            return SweepState.RUNNING
+        return state
+
+    @property
     def status(self) -> JobStatus:
-        return self.control.state.job_status
+        return self.state.job_status
 
     @property
     def progress(self) -> Progress:
@@ -193,7 +204,7 @@ class SweepJob(Job):
             run_id=self.id,
             plan=self.plan.model_dump(),
             status=self.status,
-            state=self.control.state,
+            state=self.state,
             poses_done=self.poses_done,
             poses_total=self.poses_total,
             remount=self.remount,

@@ -204,7 +204,7 @@ export function showJob(job: Job): void {
 }
 
 export async function refreshJob(): Promise<void> {
-  if (!shared.job || !(shared.sweepActive || shared.sweepEnding)) return; // an ended sweep does not change
+  if (!shared.job || !shared.sweepActive) return; // an ended sweep does not change
   try {
     const before = shared.job;
     const job = await api.sweep(before.id);
