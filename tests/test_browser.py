@@ -395,6 +395,9 @@ def test_results_page_fits_seed_and_full_side_by_side_and_downloads(
     expect(columns.nth(0)).to_contain_text("full")
     expect(columns.nth(1)).to_contain_text("seed")
     expect(columns.nth(0).locator(".gate[data-sensor=accelerometer]")).to_contain_text("PASS")
+    gyro_gate = columns.nth(0).locator(".gate[data-sensor=gyroscope]")  # each check listed
+    expect(gyro_gate).to_contain_text("moves vs the rig")
+    expect(gyro_gate.locator("li")).to_have_count(2)
     expect(page.locator("#fit-result")).to_contain_text("true b")  # a simulated run
     for plot in ("mag-xy", "mag-xz", "mag-yz", "norm", "gyro-bias", "coverage"):
         expect(page.locator(f"#plot-{plot} canvas")).to_have_count(1)

@@ -250,5 +250,5 @@ def test_a_stored_calibration_reads_and_writes_back_unchanged() -> None:
     assert json.loads(cal.to_json()) == json.loads(text)  # every field and value, none added
     assert cal.mounts is not None and [m.mount for m in cal.mounts] == [0, 1]
     assert cal.earth_field is not None and cal.report is not None and cal.noise is not None
-    assert cal.report.quality is not None and "accelerometer" in cal.report.quality
+    assert cal.report.quality is not None and cal.report.quality.accelerometer.pass_
     assert set(cal.mount_rotations()) == {0, 1}

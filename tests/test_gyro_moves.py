@@ -82,9 +82,10 @@ def test_the_gyroscope_gate_passes_the_fit_and_fails_a_wrong_scale(
     long_turns: tuple[SimRig, SweepData, Calibration], rig_config: RigConfig
 ) -> None:
     _, data, cal = long_turns
-    quality = cal.model_dump()["report"]["quality"]
-    assert quality["gyroscope"]["pass"], quality["gyroscope"]
-    line = next(x for x in describe_gates(quality) if x.startswith("gyroscope"))
+    assert cal.report is not None and cal.report.quality is not None
+    gyro = cal.report.quality.gyroscope
+    assert gyro is not None and gyro.pass_, gyro
+    line = next(x for x in describe_gates(cal.report.quality) if x.startswith("gyroscope"))
     assert "PASS" in line and "moves against the rig" in line
     wrong = cal.model_copy(deep=True)
     M = np.array(wrong.gyroscope.matrix)

@@ -1082,6 +1082,21 @@ export interface paths {
 export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
+        /** AccelerometerChecks */
+        AccelerometerChecks: {
+            /** @description RMS of |acc| − 1 g over the poses, mg */
+            norm_residual_mg: components["schemas"]["GateCheck"];
+        } & {
+            [key: string]: unknown;
+        };
+        /** AccelerometerVerdict */
+        AccelerometerVerdict: {
+            checks: components["schemas"]["AccelerometerChecks"];
+            /** Pass */
+            pass: boolean;
+        } & {
+            [key: string]: unknown;
+        };
         /** ActiveCalibration */
         ActiveCalibration: {
             /** Id */
@@ -1516,10 +1531,7 @@ export interface components {
             } | null;
             /** Poses */
             poses?: number | null;
-            /** Quality */
-            quality?: {
-                [key: string]: components["schemas"]["GateVerdict"];
-            } | null;
+            quality?: components["schemas"]["QualityReport"] | null;
             /** Residuals */
             residuals?: {
                 [key: string]: number;
@@ -1623,7 +1635,11 @@ export interface components {
              */
             mag_norm_tolerance: number;
         };
-        /** GateCheck */
+        /**
+         * GateCheck
+         * @description One check: the figure, its threshold, and whether it is within it (at most the limit,
+         *     or at least it for a coverage).
+         */
         GateCheck: {
             /** Limit */
             limit: number;
@@ -1631,17 +1647,6 @@ export interface components {
             pass: boolean;
             /** Value */
             value: number;
-        } & {
-            [key: string]: unknown;
-        };
-        /** GateVerdict */
-        GateVerdict: {
-            /** Checks */
-            checks: {
-                [key: string]: components["schemas"]["GateCheck"];
-            };
-            /** Pass */
-            pass: boolean;
         } & {
             [key: string]: unknown;
         };
@@ -1688,6 +1693,34 @@ export interface components {
             bias_std_dps: number;
             /** Matrix Std */
             matrix_std: number[][];
+        };
+        /** GyroscopeChecks */
+        GyroscopeChecks: {
+            /** @description RMS angle between the integrated gyroscope and the reference, deg */
+            move_error_deg_rms: components["schemas"]["GateCheck"];
+            /** @description the worst move's, deg */
+            move_error_deg_worst: components["schemas"]["GateCheck"];
+        } & {
+            [key: string]: unknown;
+        };
+        /** GyroscopeVerdict */
+        GyroscopeVerdict: {
+            checks: components["schemas"]["GyroscopeChecks"];
+            /**
+             * Moves
+             * @description the moves integrated
+             */
+            moves: number;
+            /** Pass */
+            pass: boolean;
+            /**
+             * Reference
+             * @description what they were compared with: the rig's rotation, or gravity's (hand-held)
+             * @enum {string}
+             */
+            reference: "rig" | "gravity";
+        } & {
+            [key: string]: unknown;
         };
         /** HTTPValidationError */
         HTTPValidationError: {
@@ -1904,6 +1937,28 @@ export interface components {
             percent_of_range: number;
             /** Rmse Deg */
             rmse_deg: number;
+        };
+        /**
+         * MagnetometerChecks
+         * @description MotionCal's figures, in percent of the field, and the dip angle's spread.
+         */
+        MagnetometerChecks: {
+            /** @description share of the sphere the field's directions visit (at least the limit) */
+            coverage_percent: components["schemas"]["GateCheck"];
+            dip_spread_deg: components["schemas"]["GateCheck"];
+            fit_error_percent: components["schemas"]["GateCheck"];
+            variance_percent: components["schemas"]["GateCheck"];
+            wobble_percent: components["schemas"]["GateCheck"];
+        } & {
+            [key: string]: unknown;
+        };
+        /** MagnetometerVerdict */
+        MagnetometerVerdict: {
+            checks: components["schemas"]["MagnetometerChecks"];
+            /** Pass */
+            pass: boolean;
+        } & {
+            [key: string]: unknown;
         };
         /**
          * MountConfig
@@ -2364,6 +2419,17 @@ export interface components {
              * @default 5
              */
             mag_wobble_percent: number;
+        };
+        /**
+         * QualityReport
+         * @description Every sensor's gate; a sensor without one is left out of the JSON.
+         */
+        QualityReport: {
+            accelerometer: components["schemas"]["AccelerometerVerdict"];
+            gyroscope?: components["schemas"]["GyroscopeVerdict"] | null;
+            magnetometer?: components["schemas"]["MagnetometerVerdict"] | null;
+        } & {
+            [key: string]: unknown;
         };
         /** RemountPrompt */
         RemountPrompt: {

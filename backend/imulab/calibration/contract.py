@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from imulab.calibration.quality_report import QualityReport
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigGeometry
 from imulab.versioned_json import first_problem, parse_versioned
@@ -217,21 +218,6 @@ class NoiseModel(_Open):
         return None if model is None else model.white_noise_density * float(np.sqrt(rate_hz))
 
 
-class GateCheck(_Open):
-    value: float
-    limit: float
-    pass_: bool = Field(alias="pass")
-
-    model_config = ConfigDict(extra="allow", populate_by_name=True, serialize_by_alias=True)
-
-
-class GateVerdict(_Open):
-    pass_: bool = Field(alias="pass")
-    checks: dict[str, GateCheck]
-
-    model_config = ConfigDict(extra="allow", populate_by_name=True, serialize_by_alias=True)
-
-
 class SensorObservability(_Open):
     parameters: int
     rank: int
@@ -275,7 +261,7 @@ class FitReport(_Open):
     acc_norm_residual_mg_rms_per_sample_diagonal_model: float | None = None  # ellipsoid
     dip_deg: float | None = None  # ellipsoid: the field's dip below the horizon
     notes: list[str] = Field(default_factory=list)
-    quality: dict[str, GateVerdict] | None = None
+    quality: QualityReport | None = None  # the gates (calibration/quality_report.py)
     observability: dict[str, SensorObservability] | None = None
     residuals: dict[str, float] | None = None
     accelerometer_norm_residual_mg_rms: float | None = None

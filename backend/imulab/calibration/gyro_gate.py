@@ -17,6 +17,7 @@ within GATE_SIGMAS of the expected RMS and the worst move within WORST_SIGMAS of
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.calibration.gyro_fit import moves
+from imulab.calibration.quality_report import GateCheck, GyroscopeChecks, GyroscopeVerdict
 from imulab.data.sweep_csv import SweepData
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
@@ -41,7 +43,7 @@ class GyroMoves:
 
     error_deg: Arr
     sigma_deg: Arr
-    reference: str  # "rig" or "gravity"
+    reference: Literal["rig", "gravity"]
 
     @property
     def rms_deg(self) -> float:
@@ -161,20 +163,20 @@ def gyro_moves(
     return GyroMoves(np.array(errors), np.array(sigmas), "rig" if on_rig else "gravity")
 
 
-def gyro_gate(found: GyroMoves) -> dict[str, object]:
-    """The gate's verdict in the quality dict's shape (checks with value, limit, pass)."""
+def gyro_gate(found: GyroMoves) -> GyroscopeVerdict:
+    """The gate's verdict: the moves' RMS and worst error against their limits."""
     rms_limit, worst_limit = found.limits()
 
-    def check(value: float, limit: float) -> dict[str, object]:
-        return {"value": round(value, 4), "limit": round(limit, 4), "pass": bool(value <= limit)}
+    def check(value: float, limit: float) -> GateCheck:  # both shown to 4 decimals
+        return GateCheck(value=round(value, 4), limit=round(limit, 4), pass_=value <= limit)
 
-    checks = {
-        "move_error_deg_rms": check(found.rms_deg, rms_limit),
-        "move_error_deg_worst": check(found.worst_deg, worst_limit),
-    }
-    return {
-        "pass": all(bool(c["pass"]) for c in checks.values()),
-        "checks": checks,
-        "moves": len(found.error_deg),
-        "reference": found.reference,
-    }
+    checks = GyroscopeChecks(
+        move_error_deg_rms=check(found.rms_deg, rms_limit),
+        move_error_deg_worst=check(found.worst_deg, worst_limit),
+    )
+    return GyroscopeVerdict(
+        pass_=checks.all_pass(),
+        checks=checks,
+        moves=len(found.error_deg),
+        reference=found.reference,
+    )

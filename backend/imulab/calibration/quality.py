@@ -8,12 +8,19 @@ field. The accelerometer's gate is its norm residual: RMS of |acc| − 1 g.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
 from imulab.calibration.gyro_gate import GyroMoves, gyro_gate
+from imulab.calibration.quality_report import (
+    AccelerometerChecks,
+    AccelerometerVerdict,
+    GateCheck,
+    GyroscopeVerdict,
+    MagnetometerChecks,
+    MagnetometerVerdict,
+    QualityReport,
+)
 from imulab.calibration.sphere import fibonacci_sphere
 from imulab.rig.config import QualityGates
 
@@ -67,39 +74,36 @@ def residual_figures(
 
 def gates(
     figures: dict[str, float], thresholds: QualityGates, gyro: GyroMoves | None = None
-) -> dict[str, Any]:
+) -> QualityReport:
     """Pass/fail per sensor, each check with its value and threshold; the gyroscope's where
-    `gyro` has its moves (calibration/gyro_gate.py: its limits come from the noise)."""
-
-    def check(value: float, limit: float, at_least: bool = False) -> dict[str, Any]:
-        ok = value >= limit if at_least else value <= limit
-        return {"value": round(value, 4), "limit": limit, "pass": bool(ok)}
-
-    acc = {
-        "norm_residual_mg": check(
+    `gyro` has its moves (calibration/gyro_gate.py: its limits come from the noise), the
+    magnetometer's where `figures` has its."""
+    acc = AccelerometerChecks(
+        norm_residual_mg=GateCheck.of(
             figures["acc_norm_residual_mg_rms"], thresholds.acc_norm_residual_mg
         )
-    }
-    out: dict[str, Any] = {
-        "accelerometer": {"pass": all(c["pass"] for c in acc.values()), "checks": acc}
-    }
-    if gyro is not None:
-        out["gyroscope"] = gyro_gate(gyro)
+    )
+    quality = QualityReport(
+        accelerometer=AccelerometerVerdict(pass_=acc.all_pass(), checks=acc),
+        gyroscope=gyro_gate(gyro) if gyro is not None else None,
+    )
     if "mag_fit_error_percent" not in figures:
-        return out
-    mag = {
-        "fit_error_percent": check(
+        return quality
+    mag = MagnetometerChecks(
+        fit_error_percent=GateCheck.of(
             figures["mag_fit_error_percent"], thresholds.mag_fit_error_percent
         ),
-        "coverage_percent": check(
+        coverage_percent=GateCheck.of(
             figures["mag_coverage_percent"], thresholds.mag_coverage_percent, at_least=True
         ),
-        "variance_percent": check(figures["mag_variance_percent"], thresholds.mag_variance_percent),
-        "wobble_percent": check(figures["mag_wobble_percent"], thresholds.mag_wobble_percent),
-        "dip_spread_deg": check(figures["dip_spread_deg"], thresholds.dip_spread_deg),
-    }
-    out["magnetometer"] = {"pass": all(c["pass"] for c in mag.values()), "checks": mag}
-    return out
+        variance_percent=GateCheck.of(
+            figures["mag_variance_percent"], thresholds.mag_variance_percent
+        ),
+        wobble_percent=GateCheck.of(figures["mag_wobble_percent"], thresholds.mag_wobble_percent),
+        dip_spread_deg=GateCheck.of(figures["dip_spread_deg"], thresholds.dip_spread_deg),
+    )
+    quality.magnetometer = MagnetometerVerdict(pass_=mag.all_pass(), checks=mag)
+    return quality
 
 
 GATE_WORDS = {
@@ -114,28 +118,25 @@ GATE_WORDS = {
 }
 
 
-def describe_gates(quality: dict[str, Any]) -> list[str]:
+def describe_gates(quality: QualityReport) -> list[str]:
     """One line per sensor: PASS or FAIL, and each failing check against its limit."""
     lines = []
-    for sensor, verdict in quality.items():
+    for sensor, verdict in quality.verdicts():
         failed = []
-        for name, c in verdict["checks"].items():
-            if not c["pass"]:
+        for name, c in verdict.checks.named():
+            if not c.pass_:
                 words, unit = GATE_WORDS.get(name, (name, ""))
                 below = "<" if name == "coverage_percent" else ">"
-                failed.append(f"{words} {c['value']:.3g} {unit} {below} {c['limit']:g} {unit}")
-        state = "PASS" if verdict["pass"] else "FAIL: " + "; ".join(failed)
-        if sensor == "gyroscope":
-            rms, worst = (
-                verdict["checks"]["move_error_deg_rms"],
-                verdict["checks"]["move_error_deg_worst"],
-            )
+                failed.append(f"{words} {c.value:.3g} {unit} {below} {c.limit:g} {unit}")
+        state = "PASS" if verdict.pass_ else "FAIL: " + "; ".join(failed)
+        if isinstance(verdict, GyroscopeVerdict):
+            rms, worst = verdict.checks.move_error_deg_rms, verdict.checks.move_error_deg_worst
             state += (
-                f" ({verdict['moves']} moves against the {verdict['reference']}: "
-                f"{rms['value']:.2f}° RMS, worst {worst['value']:.2f}°; limits "
-                f"{rms['limit']:.2f}°, {worst['limit']:.2f}° from the noise)"
+                f" ({verdict.moves} moves against the {verdict.reference}: "
+                f"{rms.value:.2f}° RMS, worst {worst.value:.2f}°; limits "
+                f"{rms.limit:.2f}°, {worst.limit:.2f}° from the noise)"
             )
-        if not verdict["checks"].get("coverage_percent", {"pass": True})["pass"]:
+        if isinstance(verdict, MagnetometerVerdict) and not verdict.checks.coverage_percent.pass_:
             state += " (the field's directions cover too little of the sphere: sweep more poses)"
         lines.append(f"{sensor}: {state}")
     return lines

@@ -85,9 +85,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
         _or_nan(report.accelerometer_norm_residual_mg_rms),
         f", magnetometer {mag:.3f} µT" if mag is not None and math.isfinite(mag) else "",
     )
-    quality = report.model_dump()["quality"] or {}
-    for line, verdict in zip(describe_gates(quality), quality.values(), strict=True):
-        (log.info if verdict["pass"] else log.warning)("quality gate, %s", line)
+    if report.quality is not None:
+        verdicts = report.quality.verdicts()
+        for line, (_, verdict) in zip(describe_gates(report.quality), verdicts, strict=True):
+            (log.info if verdict.pass_ else log.warning)("quality gate, %s", line)
     for line in getattr(report, "mountings", None) or []:
         log.info("mounts: %s", line)
     for note in report.notes:

@@ -1,6 +1,6 @@
 // Results page: runs, fits (seed vs full side by side, truth where simulated), per-pose plots,
 // downloads.
-import { api, type BagImport, type Calibration, type CalibrationRow, type Diagnostics, type Run, type SensorCal, type Truth } from "../api";
+import { api, type BagImport, type Calibration, type CalibrationRow, type Diagnostics, type QualityCheck, type Run, type SensorCal, type Truth } from "../api";
 import { fillFitWith, jointFit } from "./fit-with";
 import { initNoisePanel, noiseRun } from "./noise";
 import { biasAt, initThermalPanel, showThermal } from "./thermal";
@@ -51,17 +51,23 @@ function sensorTable(name: string, cal: SensorCal, truth?: SensorCal): HTMLTable
   return el("table", { className: "params" }, el("caption", null, `${name} (${cal.unit}${at})`), el("thead", null, el("tr", null, ...heads)), el("tbody", null, ...rows));
 }
 
+function isCheck(c: unknown): c is QualityCheck {
+  return typeof c === "object" && c !== null && "value" in c && typeof c.value === "number" && "limit" in c && typeof c.limit === "number" && "pass" in c && typeof c.pass === "boolean";
+}
+
 function qualityBadges(cal: Calibration): HTMLElement[] {
   const quality = cal.report?.quality;
   if (!quality) return [];
-  return Object.entries(quality).map(([sensor, q]) => {
-    const checks = Object.entries(q.checks).map(([name, c]) =>
-      el("li", { className: c.pass ? "pass" : "fail" }, `${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})`),
+  return SENSORS.flatMap(([sensor]) => {
+    const q = quality[sensor];
+    if (!q) return [];
+    const checks = Object.entries(q.checks).flatMap(([name, c]) =>
+      isCheck(c) ? [el("li", { className: c.pass ? "pass" : "fail" }, `${name.replaceAll("_", " ")}: ${c.value} (limit ${c.limit})`)] : [],
     );
     // the gyroscope's gate: how many moves it integrated, against the rig or gravity
     const moves = typeof q.moves === "number" ? ` (${q.moves} moves vs the ${q.reference === "gravity" ? "gravity" : "rig"})` : "";
     const title = el("strong", null, `${sensor}: ${q.pass ? "PASS" : "FAIL"}${moves}`);
-    return el("div", { className: `gate ${q.pass ? "pass" : "fail"}`, data: { sensor } }, title, el("ul", null, ...checks));
+    return [el("div", { className: `gate ${q.pass ? "pass" : "fail"}`, data: { sensor } }, title, el("ul", null, ...checks))];
   });
 }
 
