@@ -193,12 +193,12 @@ def test_history_compares_only_what_both_calibrations_determined(rig_config: Any
         {"id": f"cal-{i}", "run_id": f"run-{i}", "method": "full", "created": float(i)}
         for i in range(2)
     ]
-    (group,) = device_history(zip(rows, (first, second), strict=True))["devices"]
-    drift = group["drift"]
+    (group,) = device_history(zip(rows, (first, second), strict=True)).devices
+    drift = group.drift
     # one mount leaves the accelerometer's z column at its prior: no drift to speak of
-    assert drift["acc_scale_z"]["determined"] is False and drift["acc_scale_z"]["sigmas"] is None
-    assert drift["acc_bias_x"]["determined"] is True
-    determined = [d["sigmas"] for d in drift.values() if d["sigmas"] is not None]
+    assert drift["acc_scale_z"].determined is False and drift["acc_scale_z"].sigmas is None
+    assert drift["acc_bias_x"].determined is True
+    determined = [d.sigmas for d in drift.values() if d.sigmas is not None]
     assert determined and max(determined) < 5  # the same part: within a few σ
 
 

@@ -73,17 +73,17 @@ def test_history_groups_by_device_and_flags_drift_in_sigmas(rig_config: RigConfi
         for k in range(3)
     ]
     found = device_history(zip(rows, cals, strict=True))
-    by_device = {d["device"]: d for d in found["devices"]}
+    by_device = {d.device: d for d in found.devices}
     assert set(by_device) == {"sim-imu-4", "sim-imu-5"}
     same_part = by_device["sim-imu-4"]
-    assert [c["id"] for c in same_part["calibrations"]] == ["cal-0", "cal-1"]
-    bias_x = same_part["drift"]["acc_bias_x"]
-    assert bias_x["change"] == pytest.approx(
+    assert [c.id for c in same_part.calibrations] == ["cal-0", "cal-1"]
+    bias_x = same_part.drift["acc_bias_x"]
+    assert bias_x.change == pytest.approx(
         cals[1].accelerometer.bias[0] - cals[0].accelerometer.bias[0]
     )
     # the same part calibrated twice moves within its σ; another part filed under the same
     # name moves by many σ (the history is what catches a swapped or aged IMU)
-    assert max(d["sigmas"] or 0 for d in same_part["drift"].values()) < 5
+    assert max(d.sigmas or 0 for d in same_part.drift.values()) < 5
     swapped = device_history(
         zip(
             rows[:1] + rows[2:],
@@ -91,7 +91,7 @@ def test_history_groups_by_device_and_flags_drift_in_sigmas(rig_config: RigConfi
             strict=True,
         )
     )
-    assert swapped["largest_drift_sigmas"] > 20
+    assert swapped.largest_drift_sigmas is not None and swapped.largest_drift_sigmas > 20
 
 
 def test_results_and_history_over_the_api(tmp_path: Path) -> None:

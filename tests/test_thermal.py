@@ -444,12 +444,12 @@ def test_history_compares_biases_at_one_temperature(warm_fit: Calibration) -> No
         {"id": "cal-2", "run_id": "r2", "created": 2.0, "method": "full"},
     ]
     history = device_history(zip(rows, [first, second], strict=True))
-    group = history["devices"][0]
-    assert group["compared_at_c"] == pytest.approx(first.accelerometer.thermal.t_ref_c)  # type: ignore[union-attr]
+    group = history.devices[0]
+    assert group.compared_at_c == pytest.approx(first.accelerometer.thermal.t_ref_c)  # type: ignore[union-attr]
     for axis in "xyz":
-        assert abs(group["drift"][f"acc_bias_{axis}"]["change"]) < 1e-6
-        assert abs(group["drift"][f"gyro_bias_{axis}"]["change"]) < 1e-6
-    assert group["notes"] == []
+        assert abs(group.drift[f"acc_bias_{axis}"].change) < 1e-6
+        assert abs(group.drift[f"gyro_bias_{axis}"].change) < 1e-6
+    assert group.notes == []
     # a calibration without a model, fitted warmer, is said to be compared at its own temperature
     plain = second.model_copy(
         update={
@@ -461,5 +461,5 @@ def test_history_compares_biases_at_one_temperature(warm_fit: Calibration) -> No
         update={"thermal": plain.report.thermal.model_copy(update={"t_ref_c": 31.0})}  # type: ignore[union-attr]
     )
     plain = plain.model_copy(update={"report": report})
-    group = device_history(zip(rows, [first, plain], strict=True))["devices"][0]
-    assert "cal-2 was fitted at 31.0 °C without a temperature model" in group["notes"][0]
+    group = device_history(zip(rows, [first, plain], strict=True)).devices[0]
+    assert "cal-2 was fitted at 31.0 °C without a temperature model" in group.notes[0]

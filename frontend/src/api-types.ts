@@ -1404,7 +1404,11 @@ export interface components {
             /** Status */
             status: string;
         };
-        /** Drift */
+        /**
+         * Drift
+         * @description A parameter's change from the first calibration to the last, in its units and in the
+         *     σ of the difference (None where either end left it undetermined or has no σ).
+         */
         Drift: {
             /** Change */
             change: number;
@@ -1732,7 +1736,11 @@ export interface components {
             /** Status */
             status: string;
         };
-        /** History */
+        /**
+         * History
+         * @description Every device's calibrations over time (calibration/history.py's `CalibrationHistory`),
+         *     with the stored files that could not be read.
+         */
         History: {
             /** Devices */
             devices: components["schemas"]["DeviceHistory"][];

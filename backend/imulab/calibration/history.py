@@ -15,11 +15,12 @@ and the history says so when that differs.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.calibration.contract import Calibration, SensorCalibration
 
@@ -94,80 +95,124 @@ def undetermined(cal: Calibration) -> set[str]:
     return {p for p in main_parameters(cal) if fit_name(p) in named}
 
 
-def device_history(entries: Iterable[tuple[dict[str, Any], Calibration]]) -> dict[str, Any]:
-    """Group stored calibrations (their listing row, the calibration) by device and method.
+class _Answer(BaseModel):
+    """Every field in the JSON (None included): the console's generated types need no `?`."""
 
-    Returns {"devices": [{device, method, rigs, compared_at_c, notes, calibrations: [{id,
-    run_id, created, rig, temp_c, thermal, parameters}], drift: {name: {change, sigmas,
-    determined}}}]}, calibrations oldest first, biases at the first one's temperature.
-    """
-    grouped: dict[tuple[str, str], list[tuple[dict[str, Any], Calibration]]] = {}
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+
+class ParameterPoint(_Answer):
+    value: float
+    std: float | None
+    determined: bool = True
+
+
+class Drift(_Answer):
+    """A parameter's change from the first calibration to the last, in its units and in the
+    σ of the difference (None where either end left it undetermined or has no σ)."""
+
+    change: float
+    sigmas: float | None
+    determined: bool = True
+
+
+class HistoryEntry(_Answer):
+    id: str
+    run_id: str
+    created: float
+    rig: str | None = None
+    temp_c: float | None = Field(None, description="the temperature its biases hold at, °C")
+    thermal: bool = Field(False, description="it models the biases' temperature")
+    parameters: dict[str, ParameterPoint]
+
+
+class DeviceHistory(_Answer):
+    device: str
+    method: str
+    rigs: list[str] = Field(default_factory=list, description="the rigs it was calibrated on")
+    calibrations: list[HistoryEntry]
+    drift: dict[str, Drift]
+    compared_at_c: float | None = Field(
+        None, description="the temperature (°C) the biases are compared at: the first's"
+    )
+    notes: list[str] = Field(default_factory=list)
+
+
+class CalibrationHistory(_Answer):
+    devices: list[DeviceHistory]
+    largest_drift_sigmas: float | None
+
+
+def device_history(entries: Iterable[tuple[Mapping[str, Any], Calibration]]) -> CalibrationHistory:
+    """Group stored calibrations (their listing row: id, run_id, method, created, rig; the
+    calibration) by device and method, calibrations oldest first, biases at the first one's
+    temperature."""
+    grouped: dict[tuple[str, str], list[tuple[Mapping[str, Any], Calibration]]] = {}
     for row, cal in entries:
         grouped.setdefault((cal.device or UNKNOWN_DEVICE, row["method"]), []).append((row, cal))
-    devices = []
-    for (device, method), members in sorted(grouped.items()):
-        members.sort(key=lambda m: m[0]["created"])
-        compared_at = fitted_temperature(members[0][1])
-        cals, notes = [], []
-        for row, cal in members:
-            loose = undetermined(cal)
-            own = fitted_temperature(cal)
-            modelled = bool(cal.thermal_sensors)
-            params = {
-                k: {"value": v, "std": s, "determined": k not in loose}
-                for k, (v, s) in main_parameters(cal, compared_at).items()
-            }
-            if (
-                not modelled
-                and own is not None
-                and compared_at is not None
-                and abs(own - compared_at) > SAME_TEMPERATURE_C
-            ):
-                notes.append(
-                    f"{row['id']} was fitted at {own:.1f} °C without a temperature model: its "
-                    f"biases are its own at {own:.1f} °C, not at {compared_at:.1f} °C, so their "
-                    "change includes the biases' temperature drift"
-                )
-            cals.append(
-                {
-                    "id": row["id"],
-                    "run_id": row["run_id"],
-                    "created": row["created"],
-                    "rig": row.get("rig"),  # a device may be calibrated on several rigs
-                    "temp_c": own,
-                    "thermal": modelled,
-                    "parameters": params,
-                }
-            )
-        first, last = cals[0]["parameters"], cals[-1]["parameters"]
-        drift = {}
-        for name, p in first.items():
-            change = last[name]["value"] - p["value"]
-            s1, s2 = p["std"], last[name]["std"]
-            sigma = float(np.hypot(s1, s2)) if s1 is not None and s2 is not None else s1
-            both = p["determined"] and last[name]["determined"]
-            drift[name] = {
-                "change": change,
-                "sigmas": abs(change) / sigma if sigma and both else None,
-                "determined": both,
-            }
-        rigs = sorted({c["rig"] for c in cals if c["rig"]})
-        devices.append(
-            {
-                "device": device,
-                "method": method,
-                "rigs": rigs,
-                "compared_at_c": compared_at,
-                "notes": notes,
-                "calibrations": cals,
-                "drift": drift,
-            }
-        )
-    return {"devices": devices, "largest_drift_sigmas": _largest(devices)}
-
-
-def _largest(devices: list[dict[str, Any]]) -> float | None:
-    values = [
-        d["sigmas"] for dev in devices for d in dev["drift"].values() if d["sigmas"] is not None
+    devices = [
+        _one_device(device, method, sorted(members, key=lambda m: m[0]["created"]))
+        for (device, method), members in sorted(grouped.items())
     ]
+    return CalibrationHistory(devices=devices, largest_drift_sigmas=_largest(devices))
+
+
+def _one_device(
+    device: str, method: str, members: list[tuple[Mapping[str, Any], Calibration]]
+) -> DeviceHistory:
+    compared_at = fitted_temperature(members[0][1])
+    cals, notes = [], []
+    for row, cal in members:
+        loose = undetermined(cal)
+        own = fitted_temperature(cal)
+        modelled = bool(cal.thermal_sensors)
+        if (
+            not modelled
+            and own is not None
+            and compared_at is not None
+            and abs(own - compared_at) > SAME_TEMPERATURE_C
+        ):
+            notes.append(
+                f"{row['id']} was fitted at {own:.1f} °C without a temperature model: its "
+                f"biases are its own at {own:.1f} °C, not at {compared_at:.1f} °C, so their "
+                "change includes the biases' temperature drift"
+            )
+        cals.append(
+            HistoryEntry(
+                id=row["id"],
+                run_id=row["run_id"],
+                created=row["created"],
+                rig=row.get("rig"),  # a device may be calibrated on several rigs
+                temp_c=own,
+                thermal=modelled,
+                parameters={
+                    k: ParameterPoint(value=v, std=s, determined=k not in loose)
+                    for k, (v, s) in main_parameters(cal, compared_at).items()
+                },
+            )
+        )
+    first, last = cals[0].parameters, cals[-1].parameters
+    return DeviceHistory(
+        device=device,
+        method=method,
+        rigs=sorted({c.rig for c in cals if c.rig}),
+        calibrations=cals,
+        drift={name: _drift(p, last[name]) for name, p in first.items()},
+        compared_at_c=compared_at,
+        notes=notes,
+    )
+
+
+def _drift(first: ParameterPoint, last: ParameterPoint) -> Drift:
+    change = last.value - first.value
+    s1, s2 = first.std, last.std
+    sigma = float(np.hypot(s1, s2)) if s1 is not None and s2 is not None else s1
+    both = first.determined and last.determined
+    return Drift(
+        change=change, sigmas=abs(change) / sigma if sigma and both else None, determined=both
+    )
+
+
+def _largest(devices: list[DeviceHistory]) -> float | None:
+    values = [d.sigmas for dev in devices for d in dev.drift.values() if d.sigmas is not None]
     return float(np.max(values)) if values else None

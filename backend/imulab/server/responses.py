@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.calibration.contract import AxisNoise, Calibration
 from imulab.calibration.diagnostics import PoseDiagnostics
+from imulab.calibration.history import CalibrationHistory
 from imulab.calibration.plan_report import PlanReport
 from imulab.calibration.plan_words import PlanWords, plan_words
 from imulab.data.plans import GridAxis, SweepPlan
@@ -141,43 +142,10 @@ class Diagnostics(PoseDiagnostics, Out):
     method: str
 
 
-class ParameterPoint(Out):
-    value: float
-    std: float | None
-    determined: bool = True
+class History(CalibrationHistory, Out):
+    """Every device's calibrations over time (calibration/history.py's `CalibrationHistory`),
+    with the stored files that could not be read."""
 
-
-class Drift(Out):
-    change: float
-    sigmas: float | None
-    determined: bool = True
-
-
-class HistoryEntry(Out):
-    id: str
-    run_id: str
-    created: float
-    rig: str | None = None
-    temp_c: float | None = Field(None, description="the temperature its biases hold at, °C")
-    thermal: bool = Field(False, description="it models the biases' temperature")
-    parameters: dict[str, ParameterPoint]
-
-
-class DeviceHistory(Out):
-    device: str
-    method: str
-    rigs: list[str] = Field(default_factory=list, description="the rigs it was calibrated on")
-    calibrations: list[HistoryEntry]
-    drift: dict[str, Drift]
-    compared_at_c: float | None = Field(
-        None, description="the temperature (°C) the biases are compared at: the first's"
-    )
-    notes: list[str] = Field(default_factory=list)
-
-
-class History(Out):
-    devices: list[DeviceHistory]
-    largest_drift_sigmas: float | None
     unreadable: list[str] = Field(
         default_factory=list, description="stored calibrations that cannot be read (their ids)"
     )

@@ -98,4 +98,4 @@ def history(request: Request) -> History:
             )
         except CalibrationError:
             unreadable.append(str(row["id"]))
-    return History.model_validate({**device_history(readable), "unreadable": unreadable})
+    return History(**dict(device_history(readable)), unreadable=unreadable)
