@@ -70,11 +70,11 @@ def main() -> None:
         f"{'route':28s} {'train s':>8s} {'q1 RMSE°':>9s} {'q1 max°':>8s} {'q2 RMSE°':>9s} "
         f"{'q2 max°':>8s}  (on a second sweep, {len(held)} samples)"
     )
-    g = angle_metrics(geometric_angles(cal, held, config), held.q_deg, config)
+    g = angle_metrics(geometric_angles(cal, held, config), held.q_deg, config).joints
     print(
-        f"{'geometric (full calibration)':28s} {'-':>8s} {g['q1']['rmse_deg']:9.3f} "
-        f"{g['q1']['max_error_deg']:8.2f} {g['q2']['rmse_deg']:9.3f} "
-        f"{g['q2']['max_error_deg']:8.2f}"
+        f"{'geometric (full calibration)':28s} {'-':>8s} {g['q1'].rmse_deg:9.3f} "
+        f"{g['q1'].max_error_deg:8.2f} {g['q2'].rmse_deg:9.3f} "
+        f"{g['q2'].max_error_deg:8.2f}"
     )
     models = {}
     for arch, inputs in (
@@ -87,12 +87,12 @@ def main() -> None:
         t0 = time.perf_counter()
         model = train(data, config, TrainOptions(arch=arch, inputs=inputs), cal)  # type: ignore[arg-type]
         seconds = time.perf_counter() - t0
-        m = angle_metrics(predict_angles(model, held, config), held.q_deg, config)
+        m = angle_metrics(predict_angles(model, held, config), held.q_deg, config).joints
         models[(arch, inputs)] = model
         print(
-            f"{arch + ' (' + inputs + ')':28s} {seconds:8.1f} {m['q1']['rmse_deg']:9.3f} "
-            f"{m['q1']['max_error_deg']:8.2f} {m['q2']['rmse_deg']:9.3f} "
-            f"{m['q2']['max_error_deg']:8.2f}"
+            f"{arch + ' (' + inputs + ')':28s} {seconds:8.1f} {m['q1'].rmse_deg:9.3f} "
+            f"{m['q1'].max_error_deg:8.2f} {m['q2'].rmse_deg:9.3f} "
+            f"{m['q2'].max_error_deg:8.2f}"
         )
     seed_model = models[("seed", "raw")]
     x = np.hstack([data.acc_g, data.gyro_dps, data.mag_uT])[0]

@@ -45,8 +45,8 @@ def part(rig_config: RigConfig) -> tuple[SweepData, SweepData, Calibration]:
 
 def _separate_rmse(model: NetworkModel, other: SweepData, rig: RigConfig) -> np.ndarray:
     still = select_rows(other, other.pose >= 0)
-    m = angle_metrics(predict_angles(model, still, rig), still.q_deg, rig)
-    return np.array([m["q1"]["rmse_deg"], m["q2"]["rmse_deg"]])
+    m = angle_metrics(predict_angles(model, still, rig), still.q_deg, rig).joints
+    return np.array([m["q1"].rmse_deg, m["q2"].rmse_deg])
 
 
 def test_split_is_by_pose(part: tuple[SweepData, SweepData, Calibration]) -> None:
@@ -65,8 +65,8 @@ def test_routes_side_by_side_on_a_second_sweep(
     sincos = train(data, rig_config, TrainOptions(arch="sincos", **FAST), cal)
     hybrid = train(data, rig_config, TrainOptions(arch="hybrid", **FAST), cal)
     still = select_rows(other, other.pose >= 0)
-    g = angle_metrics(geometric_angles(cal, still, rig_config), still.q_deg, rig_config)
-    geometric = np.array([g["q1"]["rmse_deg"], g["q2"]["rmse_deg"]])
+    g = angle_metrics(geometric_angles(cal, still, rig_config), still.q_deg, rig_config).joints
+    geometric = np.array([g["q1"].rmse_deg, g["q2"].rmse_deg])
     seed_e, sincos_e, hybrid_e = (
         _separate_rmse(m, other, rig_config) for m in (seed_raw, sincos, hybrid)
     )

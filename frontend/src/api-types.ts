@@ -1175,6 +1175,17 @@ export interface components {
             upper: number[];
         };
         /**
+         * AngleMetrics
+         * @description The samples compared and, under each joint's name (the rig config's: q1, q2), its
+         *     figures: {"samples": n, "q1": {...}, "q2": {...}} in the model file's JSON.
+         */
+        AngleMetrics: {
+            /** Samples */
+            samples: number;
+        } & {
+            [key: string]: components["schemas"]["JointMetrics"];
+        };
+        /**
          * AxisNoise
          * @description One axis's noise terms from a static capture's Allan deviation (imulab noise).
          */
@@ -1941,7 +1952,10 @@ export interface components {
             max_error_deg: number;
             /** Mse Rad2 */
             mse_rad2: number;
-            /** Percent Of Range */
+            /**
+             * Percent Of Range
+             * @description the RMSE as a share of the joint's range
+             */
             percent_of_range: number;
             /** Rmse Deg */
             rmse_deg: number;
@@ -3198,9 +3212,7 @@ export interface components {
             max_epochs: number;
             /** Metrics */
             metrics: {
-                [key: string]: {
-                    [key: string]: components["schemas"]["JointMetrics"] | number;
-                };
+                [key: string]: components["schemas"]["AngleMetrics"];
             } | null;
             /** Notes */
             notes: string[];

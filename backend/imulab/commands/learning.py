@@ -65,30 +65,35 @@ def cmd_train(args: argparse.Namespace) -> int:
         return True
 
     model = train(data, rig, opts, cal, progress)
-    report = model.model_dump()
     if args.eval:
         other = read_sweep_csv(args.eval)
         keep = other.pose >= 0
         q = predict_angles(model, other, rig)[keep]
-        report["metrics"]["separate_sweep"] = angle_metrics(q, other.q_deg[keep], rig)
-    write_atomically(args.out, json.dumps(report) + "\n")
+        model.metrics = {
+            **(model.metrics or {}),
+            "separate_sweep": angle_metrics(q, other.q_deg[keep], rig),
+        }
+    write_atomically(args.out, json.dumps(model.model_dump()) + "\n")
+    metrics = dict(model.metrics or {})
     if cal is not None and cal.mounts and args.eval:
         # the other route, on the same separate sweep, for the table
         other = read_sweep_csv(args.eval)
         keep = other.pose >= 0
         q = geometric_angles(cal, other, rig)[keep]
-        report["metrics"]["separate_sweep_geometric_route"] = angle_metrics(
-            q, other.q_deg[keep], rig
-        )
-    for part, m in report["metrics"].items():
+        metrics["separate_sweep_geometric_route"] = angle_metrics(q, other.q_deg[keep], rig)
+    first, second = (rig.joints[j].name for j in (0, 1))
+    for part, m in metrics.items():
+        a, b = m.joints[first], m.joints[second]
         log.info(
-            "%-15s q1 RMSE %.3f°, max %.2f° | q2 RMSE %.3f°, max %.2f°  (%d samples)",
+            "%-15s %s RMSE %.3f°, max %.2f° | %s RMSE %.3f°, max %.2f°  (%d samples)",
             part,
-            m["q1"]["rmse_deg"],
-            m["q1"]["max_error_deg"],
-            m["q2"]["rmse_deg"],
-            m["q2"]["max_error_deg"],
-            m["samples"],
+            first,
+            a.rmse_deg,
+            a.max_error_deg,
+            second,
+            b.rmse_deg,
+            b.max_error_deg,
+            m.samples,
         )
     log.info("model written to %s", args.out)
     return 0

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from imulab.calibration.contract import Calibration
+from imulab.learning.metrics import AngleMetrics
 from imulab.versioned_json import parse_versioned
 
 Arr = NDArray[np.float64]
@@ -31,6 +32,18 @@ class Layer(BaseModel):
     weight: list[list[float]]  # (out, in)
     bias: list[float]
     activation: Activation
+
+
+class TrainingSummary(BaseModel):
+    """How the network was trained (model files carry it; other fields kept as they are)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    seed: int
+    epochs_to_best: int  # 0 for scikit-learn's
+    poses: int
+    seconds: float
+    split: str
 
 
 class NetworkModel(BaseModel):
@@ -51,6 +64,11 @@ class NetworkModel(BaseModel):
     output_scale: list[float]
     layers: list[Layer]
     calibration: dict[str, Any] | None = None
+    software: str | None = None
+    created: str | None = None  # UTC, ISO 8601
+    training: TrainingSummary | None = None
+    # per part of the sweep (train, validation, test) and any sweep it was evaluated on
+    metrics: dict[str, AngleMetrics] | None = None
 
     def forward(self, x: Arr) -> Arr:
         """Network outputs (unscaled) for inputs of shape (n, features)."""

@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,7 +30,7 @@ from imulab.data.sweep_csv import SweepData
 from imulab.learning.dataset import Inputs, features, split_by_pose, static_rows
 from imulab.learning.geometric import geometric_angles
 from imulab.learning.metrics import angle_metrics, wrap_deg
-from imulab.learning.model_file import Layer, NetworkModel
+from imulab.learning.model_file import Layer, NetworkModel, TrainingSummary
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
@@ -280,19 +280,21 @@ def train(
             ("test", split.test),
         )
     }
-    extra: dict[str, Any] = {
-        "software": f"imulab {__version__}",
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "training": {
-            "seed": opts.seed,
-            "epochs_to_best": epochs,
-            "poses": len(np.unique(data.pose)),
-            "seconds": time.perf_counter() - started,
-            "split": "by pose: 70 % train, 15 % validation, 15 % test",
-        },
-        "metrics": metrics,
-    }
-    return NetworkModel.model_validate({**model.model_dump(), **extra})
+    training = TrainingSummary(
+        seed=opts.seed,
+        epochs_to_best=epochs,
+        poses=len(np.unique(data.pose)),
+        seconds=time.perf_counter() - started,
+        split="by pose: 70 % train, 15 % validation, 15 % test",
+    )
+    return model.model_copy(
+        update={
+            "software": f"imulab {__version__}",
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "training": training,
+            "metrics": metrics,
+        }
+    )
 
 
 def default_calibration(sweep: SweepData, rig: RigConfig, device: str | None = None) -> Calibration:

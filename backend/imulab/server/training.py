@@ -15,6 +15,7 @@ from imulab.data.sweep_csv import SweepData
 from imulab.jobs import Job, JobRegistry, JobStatus, Progress
 from imulab.learning.advice import needs_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
+from imulab.learning.metrics import AngleMetrics
 from imulab.learning.model_file import NetworkModel
 from imulab.learning.train import (
     TrainingCancelled,
@@ -27,15 +28,6 @@ from imulab.rig.config import RigConfig
 from imulab.storage import new_id
 
 PROGRESS_EVERY_S = 0.2
-
-
-class JointMetrics(BaseModel):
-    """How far predicted angles are from the rig's on one joint."""
-
-    rmse_deg: float
-    max_error_deg: float
-    mse_rad2: float
-    percent_of_range: float
 
 
 class TrainDetail(BaseModel):
@@ -60,7 +52,7 @@ class TrainDetail(BaseModel):
     )
     error: str | None = None
     # per part (train, validation, test, …): {"samples": n, joint name: its figures}
-    metrics: dict[str, dict[str, JointMetrics | int]] | None = None
+    metrics: dict[str, AngleMetrics] | None = None
     # per held-out (test) pose: [q1 true, q2 true, q1 predicted, q2 predicted], degrees
     test_poses: list[list[float]] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)

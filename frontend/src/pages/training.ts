@@ -39,7 +39,7 @@ function showTraining(t: Training): void {
     fillTable(
       table,
       ["train", "validation", "test"].map((part) => {
-        const m = t.metrics?.[part] as Record<string, { rmse_deg: number; max_error_deg: number }> | undefined;
+        const m = t.metrics?.[part];
         const cells = [part];
         for (const joint of ["q1", "q2"]) cells.push(m ? `${m[joint].rmse_deg.toFixed(2)}°` : "—", m ? `${m[joint].max_error_deg.toFixed(2)}°` : "—");
         return { key: part, cells };
