@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, field_serializer
 
 from imulab.calibration.contract import Calibration
 from imulab.learning.metrics import AngleMetrics
@@ -63,7 +63,7 @@ class NetworkModel(BaseModel):
     output_offset: list[float]
     output_scale: list[float]
     layers: list[Layer]
-    calibration: dict[str, Any] | None = None
+    calibration: Calibration | None = None  # the one its inputs are calibrated by
     software: str | None = None
     created: str | None = None  # UTC, ISO 8601
     training: TrainingSummary | None = None
@@ -83,8 +83,10 @@ class NetworkModel(BaseModel):
                 h = np.maximum(h, 0)
         return h * np.asarray(self.output_scale) + self.output_offset
 
-    def the_calibration(self) -> Calibration | None:
-        return None if self.calibration is None else Calibration.model_validate(self.calibration)
+    @field_serializer("calibration")
+    def _as_the_contract(self, cal: Calibration | None) -> dict[str, Any] | None:
+        """The calibration JSON itself (contract 2: fields without a value left out)."""
+        return None if cal is None else cal.model_dump(mode="json", exclude_none=True)
 
 
 def parse_model(text: str, source: str = "model") -> NetworkModel:

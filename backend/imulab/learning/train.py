@@ -105,7 +105,7 @@ def network_inputs(
 
 def predict_angles(model: NetworkModel, data: SweepData, rig: RigConfig) -> Arr:
     """(n, 2) joint angles in degrees from a model, for every row of `data`."""
-    x, q_geo = network_inputs(data, model.inputs, model.target, model.the_calibration(), rig)
+    x, q_geo = network_inputs(data, model.inputs, model.target, model.calibration, rig)
     y = model.forward(x)
     if model.target == "residual-degrees":
         assert q_geo is not None
@@ -269,7 +269,7 @@ def train(
         layers=layers,
         calibration=None
         if cal is None or (inputs == "raw" and spec.target != "residual-degrees")
-        else cal.model_dump(mode="json", exclude_none=True),
+        else cal,
     )
     q_pred = predict_angles(model, data, rig)
     metrics = {
