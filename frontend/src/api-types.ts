@@ -1163,8 +1163,8 @@ export interface components {
                 [key: string]: number;
             };
         };
-        /** AllanCurveView */
-        AllanCurveView: {
+        /** AllanCurveReport */
+        AllanCurveReport: {
             /** Adev */
             adev: number[];
             /** Lower */
@@ -1212,6 +1212,49 @@ export interface components {
             white_noise_density_std?: number | null;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * AxisNoiseReport
+         * @description One axis's terms in the CSV's units (N units/√Hz, B units at its τ, K units/√s, R
+         *     units/s), with their 1σ, and N and K in SI.
+         */
+        AxisNoiseReport: {
+            /** Bias Instability */
+            bias_instability: number | null;
+            /** Bias Instability Tau S */
+            bias_instability_tau_s: number | null;
+            /**
+             * Capture Needed S
+             * @description the capture that would show the walk, s (None: no walk to show)
+             */
+            capture_needed_s: number | null;
+            /**
+             * Random Walk
+             * @default 0
+             */
+            random_walk: number;
+            /**
+             * Random Walk Determined
+             * @default false
+             */
+            random_walk_determined: boolean;
+            /** Random Walk Std */
+            random_walk_std: number | null;
+            /**
+             * Random Walk Upper
+             * @description the largest walk the capture allows (None: no bound)
+             */
+            random_walk_upper: number | null;
+            /**
+             * Rate Ramp Per S
+             * @default 0
+             */
+            rate_ramp_per_s: number;
+            si: components["schemas"]["SIFigures"];
+            /** White Noise Density */
+            white_noise_density: number;
+            /** White Noise Density Std */
+            white_noise_density_std: number | null;
         };
         /**
          * Calibration
@@ -2109,7 +2152,8 @@ export interface components {
         };
         /**
          * NoiseReportView
-         * @description A static capture's noise: per axis the fitted terms, the Allan curves, the warnings.
+         * @description A static capture's noise (interop/kalibr.py's `NoiseReportFile`: per axis the fitted
+         *     terms, the Allan curves, the warnings), beside the datasheet's.
          */
         NoiseReportView: {
             /**
@@ -2121,20 +2165,28 @@ export interface components {
             };
             /** Duration S */
             duration_s: number;
-            /** Format */
-            format: string;
+            /**
+             * Format
+             * @default imulab-noise
+             * @constant
+             */
+            format: "imulab-noise";
             /** Rate Hz */
             rate_hz: number;
             /** Samples */
             samples: number;
             /** Sensors */
             sensors: {
-                [key: string]: components["schemas"]["SensorNoiseView"];
+                [key: string]: components["schemas"]["SensorNoiseReport"];
             };
             /** Source */
             source: string;
-            /** Version */
-            version: number;
+            /**
+             * Version
+             * @default 1
+             * @constant
+             */
+            version: 1;
             /** Warnings */
             warnings: string[];
         } & {
@@ -2771,6 +2823,18 @@ export interface components {
             stale: boolean;
             status: components["schemas"]["RunStatus"];
         };
+        /** SIFigures */
+        SIFigures: {
+            /** Random Walk */
+            random_walk: number;
+            /**
+             * Units
+             * @description the density's and the walk's
+             */
+            units: string[];
+            /** White Noise Density */
+            white_noise_density: number;
+        };
         /**
          * SensorCalibration
          * @description Affine model of one sensor: calibrated = matrix @ (raw − bias(T)).
@@ -2803,16 +2867,16 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
-        /** SensorNoiseView */
-        SensorNoiseView: {
+        /** SensorNoiseReport */
+        SensorNoiseReport: {
             /**
              * Allan
              * @description x, y, z: the overlapping Allan deviation
              */
-            allan: components["schemas"]["AllanCurveView"][];
+            allan: components["schemas"]["AllanCurveReport"][];
             /** Axes */
             axes: {
-                [key: string]: components["schemas"]["AxisNoise"];
+                [key: string]: components["schemas"]["AxisNoiseReport"];
             };
             /** Unit */
             unit: string;

@@ -17,7 +17,9 @@ no smaller than it may be, never as zero.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.noise.allan import capture_needed_s
 from imulab.noise.capture import NoiseReport, SensorNoise
@@ -74,53 +76,112 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def report_json(report: NoiseReport) -> dict[str, Any]:
-    """The whole report: per axis N, B (with its τ), K and R with σ, in the CSV's units and in
-    SI; the Allan deviation curves for plotting."""
-    sensors: dict[str, Any] = {}
+class _Figures(BaseModel):
+    """Every field in the JSON (None included): the console's generated types need no `?`."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+
+class SIFigures(_Figures):
+    white_noise_density: float
+    random_walk: float
+    units: list[str] = Field(description="the density's and the walk's")
+
+
+class AxisNoiseReport(_Figures):
+    """One axis's terms in the CSV's units (N units/√Hz, B units at its τ, K units/√s, R
+    units/s), with their 1σ, and N and K in SI."""
+
+    white_noise_density: float
+    white_noise_density_std: float | None = None
+    bias_instability: float | None = None
+    bias_instability_tau_s: float | None = None
+    random_walk: float = 0.0
+    random_walk_std: float | None = None
+    random_walk_determined: bool = False
+    random_walk_upper: float | None = Field(
+        None, description="the largest walk the capture allows (None: no bound)"
+    )
+    capture_needed_s: float | None = Field(
+        None, description="the capture that would show the walk, s (None: no walk to show)"
+    )
+    rate_ramp_per_s: float = 0.0
+    si: SIFigures
+
+
+class AllanCurveReport(_Figures):
+    tau_s: list[float]
+    adev: list[float]
+    lower: list[float]
+    upper: list[float]
+
+
+class SensorNoiseReport(_Figures):
+    unit: str
+    axes: dict[str, AxisNoiseReport]
+    allan: list[AllanCurveReport] = Field(description="x, y, z: the overlapping Allan deviation")
+
+
+class NoiseReportFile(_Figures):
+    """The whole report (`imulab noise --json`; `imulab fit --noise` reads it as the
+    calibration's NoiseModel): per axis N, B (with its τ), K and R with σ, in the CSV's units
+    and in SI; the Allan deviation curves for plotting."""
+
+    format: Literal["imulab-noise"] = "imulab-noise"
+    version: Literal[1] = 1
+    source: str
+    rate_hz: float
+    duration_s: float
+    samples: int
+    sensors: dict[str, SensorNoiseReport]
+    warnings: list[str]
+
+
+def noise_report_file(report: NoiseReport) -> NoiseReportFile:
+    """The report's JSON, typed (NoiseReportFile)."""
+    sensors = {}
     for name, noise in report.sensors.items():
         scale = TO_SI[name]
-        sensors[name] = {
-            "unit": noise.unit,
-            "axes": {
-                axis: {
-                    "white_noise_density": term.white,
-                    "white_noise_density_std": term.white_std,
-                    "bias_instability": term.bias_instability,
-                    "bias_instability_tau_s": term.bias_instability_tau_s,
-                    "random_walk": term.random_walk,
-                    "random_walk_std": term.random_walk_std,
-                    "random_walk_determined": term.random_walk_determined,
-                    "random_walk_upper": _finite(term.random_walk_upper),
-                    "capture_needed_s": _finite(
-                        capture_needed_s(term.white, term.random_walk_figure)
-                    ),
-                    "rate_ramp_per_s": term.ramp,
-                    "si": {
-                        "white_noise_density": term.white * scale,
-                        "random_walk": term.random_walk * scale,
-                        "units": list(SI_UNIT[name]),
-                    },
-                }
-                for axis, term in zip("xyz", noise.terms, strict=True)
-            },
-            "allan": [
-                {
-                    "tau_s": curve.tau_s.tolist(),
-                    "adev": curve.adev.tolist(),
-                    "lower": curve.lower.tolist(),
-                    "upper": curve.upper.tolist(),
-                }
-                for curve in noise.curves
-            ],
+        axes = {
+            axis: AxisNoiseReport(
+                white_noise_density=term.white,
+                white_noise_density_std=term.white_std,
+                bias_instability=term.bias_instability,
+                bias_instability_tau_s=term.bias_instability_tau_s,
+                random_walk=term.random_walk,
+                random_walk_std=term.random_walk_std,
+                random_walk_determined=term.random_walk_determined,
+                random_walk_upper=_finite(term.random_walk_upper),
+                capture_needed_s=_finite(capture_needed_s(term.white, term.random_walk_figure)),
+                rate_ramp_per_s=term.ramp,
+                si=SIFigures(
+                    white_noise_density=term.white * scale,
+                    random_walk=term.random_walk * scale,
+                    units=list(SI_UNIT[name]),
+                ),
+            )
+            for axis, term in zip("xyz", noise.terms, strict=True)
         }
-    return {
-        "format": "imulab-noise",
-        "version": 1,
-        "source": report.source,
-        "rate_hz": report.rate_hz,
-        "duration_s": report.duration_s,
-        "samples": report.samples,
-        "sensors": sensors,
-        "warnings": report.warnings,
-    }
+        curves = [
+            AllanCurveReport(
+                tau_s=curve.tau_s.tolist(),
+                adev=curve.adev.tolist(),
+                lower=curve.lower.tolist(),
+                upper=curve.upper.tolist(),
+            )
+            for curve in noise.curves
+        ]
+        sensors[name] = SensorNoiseReport(unit=noise.unit, axes=axes, allan=curves)
+    return NoiseReportFile(
+        source=report.source,
+        rate_hz=report.rate_hz,
+        duration_s=report.duration_s,
+        samples=report.samples,
+        sensors=sensors,
+        warnings=report.warnings,
+    )
+
+
+def report_json(report: NoiseReport) -> dict[str, Any]:
+    """The report's JSON as data (NoiseReportFile's, every field written)."""
+    return noise_report_file(report).model_dump()

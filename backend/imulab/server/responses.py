@@ -11,13 +11,14 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from imulab.calibration.contract import AxisNoise, Calibration
+from imulab.calibration.contract import Calibration
 from imulab.calibration.diagnostics import PoseDiagnostics
 from imulab.calibration.history import CalibrationHistory
 from imulab.calibration.plan_report import PlanReport
 from imulab.calibration.plan_words import PlanWords, plan_words
 from imulab.data.plans import GridAxis, SweepPlan
 from imulab.data.states import RunStatus
+from imulab.interop.kalibr import NoiseReportFile
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 
@@ -246,30 +247,10 @@ class TrainingAdviceView(Out):
     warning: str | None
 
 
-class AllanCurveView(Out):
-    tau_s: list[float]
-    adev: list[float]
-    lower: list[float]
-    upper: list[float]
+class NoiseReportView(NoiseReportFile, Open):
+    """A static capture's noise (interop/kalibr.py's `NoiseReportFile`: per axis the fitted
+    terms, the Allan curves, the warnings), beside the datasheet's."""
 
-
-class SensorNoiseView(Out):
-    unit: str
-    axes: dict[str, AxisNoise]
-    allan: list[AllanCurveView] = Field(description="x, y, z: the overlapping Allan deviation")
-
-
-class NoiseReportView(Open):
-    """A static capture's noise: per axis the fitted terms, the Allan curves, the warnings."""
-
-    format: str
-    version: int
-    source: str
-    rate_hz: float
-    duration_s: float
-    samples: int
-    sensors: dict[str, SensorNoiseView]
-    warnings: list[str]
     datasheet: dict[str, float] = Field(
         description="the MPU-9250 datasheet's white noise density per sensor (units/√Hz)"
     )

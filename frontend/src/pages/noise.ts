@@ -9,7 +9,7 @@ let charts: Record<(typeof SENSORS)[number], LineChart>;
 let runFor: string | null = null;
 
 function fitted(axis: NoiseReport["sensors"][string]["axes"][string], tau: number[]): number[] {
-  const ramp = Number((axis as Record<string, unknown>).rate_ramp_per_s ?? 0);
+  const ramp = axis.rate_ramp_per_s;
   const floor = ((2 * Math.log(2)) / Math.PI) * (axis.bias_instability ?? 0) ** 2;
   return tau.map((t) =>
     Math.sqrt(axis.white_noise_density ** 2 / t + floor + ((axis.random_walk ?? 0) ** 2 * t) / 3 + (ramp ** 2 * t * t) / 2),
@@ -21,9 +21,8 @@ function show(report: NoiseReport): void {
   for (const [sensor, noise] of Object.entries(report.sensors)) {
     for (const [axis, a] of Object.entries(noise.axes)) {
       // not determined: the largest walk the capture allows, and the capture that would show it
-      const extra = a as Record<string, unknown>;
-      const upper = Number(extra.random_walk_upper ?? NaN);
-      const needed = Number(extra.capture_needed_s ?? NaN);
+      const upper = a.random_walk_upper ?? NaN;
+      const needed = a.capture_needed_s ?? NaN;
       const bound = Number.isFinite(upper) ? ` (≤ ${upper.toExponential(1)} ${noise.unit}/√s; ${(needed / 3600).toFixed(1)} h would show that)` : "";
       const walk = a.random_walk_determined ? `${a.random_walk.toExponential(2)} ± ${(a.random_walk_std ?? 0).toExponential(1)} ${noise.unit}/√s` : `not determined${bound}`;
       rows.push({
