@@ -1082,6 +1082,21 @@ export interface paths {
 export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
+        /** AccelerometerChecks */
+        AccelerometerChecks: {
+            /** @description RMS of |acc| − 1 g over the poses, mg */
+            norm_residual_mg: components["schemas"]["GateCheck"];
+        } & {
+            [key: string]: unknown;
+        };
+        /** AccelerometerVerdict */
+        AccelerometerVerdict: {
+            checks: components["schemas"]["AccelerometerChecks"];
+            /** Pass */
+            pass: boolean;
+        } & {
+            [key: string]: unknown;
+        };
         /** ActiveCalibration */
         ActiveCalibration: {
             /** Id */
@@ -1148,8 +1163,8 @@ export interface components {
                 [key: string]: number;
             };
         };
-        /** AllanCurveView */
-        AllanCurveView: {
+        /** AllanCurveReport */
+        AllanCurveReport: {
             /** Adev */
             adev: number[];
             /** Lower */
@@ -1158,6 +1173,17 @@ export interface components {
             tau_s: number[];
             /** Upper */
             upper: number[];
+        };
+        /**
+         * AngleMetrics
+         * @description The samples compared and, under each joint's name (the rig config's: q1, q2), its
+         *     figures: {"samples": n, "q1": {...}, "q2": {...}} in the model file's JSON.
+         */
+        AngleMetrics: {
+            /** Samples */
+            samples: number;
+        } & {
+            [key: string]: components["schemas"]["JointMetrics"];
         };
         /**
          * AxisNoise
@@ -1186,6 +1212,49 @@ export interface components {
             white_noise_density_std?: number | null;
         } & {
             [key: string]: unknown;
+        };
+        /**
+         * AxisNoiseReport
+         * @description One axis's terms in the CSV's units (N units/√Hz, B units at its τ, K units/√s, R
+         *     units/s), with their 1σ, and N and K in SI.
+         */
+        AxisNoiseReport: {
+            /** Bias Instability */
+            bias_instability: number | null;
+            /** Bias Instability Tau S */
+            bias_instability_tau_s: number | null;
+            /**
+             * Capture Needed S
+             * @description the capture that would show the walk, s (None: no walk to show)
+             */
+            capture_needed_s: number | null;
+            /**
+             * Random Walk
+             * @default 0
+             */
+            random_walk: number;
+            /**
+             * Random Walk Determined
+             * @default false
+             */
+            random_walk_determined: boolean;
+            /** Random Walk Std */
+            random_walk_std: number | null;
+            /**
+             * Random Walk Upper
+             * @description the largest walk the capture allows (None: no bound)
+             */
+            random_walk_upper: number | null;
+            /**
+             * Rate Ramp Per S
+             * @default 0
+             */
+            rate_ramp_per_s: number;
+            si: components["schemas"]["SIFigures"];
+            /** White Noise Density */
+            white_noise_density: number;
+            /** White Noise Density Std */
+            white_noise_density_std: number | null;
         };
         /**
          * Calibration
@@ -1389,7 +1458,11 @@ export interface components {
             /** Status */
             status: string;
         };
-        /** Drift */
+        /**
+         * Drift
+         * @description A parameter's change from the first calibration to the last, in its units and in the
+         *     σ of the difference (None where either end left it undetermined or has no σ).
+         */
         Drift: {
             /** Change */
             change: number;
@@ -1516,10 +1589,7 @@ export interface components {
             } | null;
             /** Poses */
             poses?: number | null;
-            /** Quality */
-            quality?: {
-                [key: string]: components["schemas"]["GateVerdict"];
-            } | null;
+            quality?: components["schemas"]["QualityReport"] | null;
             /** Residuals */
             residuals?: {
                 [key: string]: number;
@@ -1623,7 +1693,11 @@ export interface components {
              */
             mag_norm_tolerance: number;
         };
-        /** GateCheck */
+        /**
+         * GateCheck
+         * @description One check: the figure, its threshold, and whether it is within it (at most the limit,
+         *     or at least it for a coverage).
+         */
         GateCheck: {
             /** Limit */
             limit: number;
@@ -1631,17 +1705,6 @@ export interface components {
             pass: boolean;
             /** Value */
             value: number;
-        } & {
-            [key: string]: unknown;
-        };
-        /** GateVerdict */
-        GateVerdict: {
-            /** Checks */
-            checks: {
-                [key: string]: components["schemas"]["GateCheck"];
-            };
-            /** Pass */
-            pass: boolean;
         } & {
             [key: string]: unknown;
         };
@@ -1689,6 +1752,34 @@ export interface components {
             /** Matrix Std */
             matrix_std: number[][];
         };
+        /** GyroscopeChecks */
+        GyroscopeChecks: {
+            /** @description RMS angle between the integrated gyroscope and the reference, deg */
+            move_error_deg_rms: components["schemas"]["GateCheck"];
+            /** @description the worst move's, deg */
+            move_error_deg_worst: components["schemas"]["GateCheck"];
+        } & {
+            [key: string]: unknown;
+        };
+        /** GyroscopeVerdict */
+        GyroscopeVerdict: {
+            checks: components["schemas"]["GyroscopeChecks"];
+            /**
+             * Moves
+             * @description the moves integrated
+             */
+            moves: number;
+            /** Pass */
+            pass: boolean;
+            /**
+             * Reference
+             * @description what they were compared with: the rig's rotation, or gravity's (hand-held)
+             * @enum {string}
+             */
+            reference: "rig" | "gravity";
+        } & {
+            [key: string]: unknown;
+        };
         /** HTTPValidationError */
         HTTPValidationError: {
             /** Detail */
@@ -1699,7 +1790,11 @@ export interface components {
             /** Status */
             status: string;
         };
-        /** History */
+        /**
+         * History
+         * @description Every device's calibrations over time (calibration/history.py's `CalibrationHistory`),
+         *     with the stored files that could not be read.
+         */
         History: {
             /** Devices */
             devices: components["schemas"]["DeviceHistory"][];
@@ -1900,10 +1995,35 @@ export interface components {
             max_error_deg: number;
             /** Mse Rad2 */
             mse_rad2: number;
-            /** Percent Of Range */
+            /**
+             * Percent Of Range
+             * @description the RMSE as a share of the joint's range
+             */
             percent_of_range: number;
             /** Rmse Deg */
             rmse_deg: number;
+        };
+        /**
+         * MagnetometerChecks
+         * @description MotionCal's figures, in percent of the field, and the dip angle's spread.
+         */
+        MagnetometerChecks: {
+            /** @description share of the sphere the field's directions visit (at least the limit) */
+            coverage_percent: components["schemas"]["GateCheck"];
+            dip_spread_deg: components["schemas"]["GateCheck"];
+            fit_error_percent: components["schemas"]["GateCheck"];
+            variance_percent: components["schemas"]["GateCheck"];
+            wobble_percent: components["schemas"]["GateCheck"];
+        } & {
+            [key: string]: unknown;
+        };
+        /** MagnetometerVerdict */
+        MagnetometerVerdict: {
+            checks: components["schemas"]["MagnetometerChecks"];
+            /** Pass */
+            pass: boolean;
+        } & {
+            [key: string]: unknown;
         };
         /**
          * MountConfig
@@ -2032,7 +2152,8 @@ export interface components {
         };
         /**
          * NoiseReportView
-         * @description A static capture's noise: per axis the fitted terms, the Allan curves, the warnings.
+         * @description A static capture's noise (interop/kalibr.py's `NoiseReportFile`: per axis the fitted
+         *     terms, the Allan curves, the warnings), beside the datasheet's.
          */
         NoiseReportView: {
             /**
@@ -2044,20 +2165,28 @@ export interface components {
             };
             /** Duration S */
             duration_s: number;
-            /** Format */
-            format: string;
+            /**
+             * Format
+             * @default imulab-noise
+             * @constant
+             */
+            format: "imulab-noise";
             /** Rate Hz */
             rate_hz: number;
             /** Samples */
             samples: number;
             /** Sensors */
             sensors: {
-                [key: string]: components["schemas"]["SensorNoiseView"];
+                [key: string]: components["schemas"]["SensorNoiseReport"];
             };
             /** Source */
             source: string;
-            /** Version */
-            version: number;
+            /**
+             * Version
+             * @default 1
+             * @constant
+             */
+            version: 1;
             /** Warnings */
             warnings: string[];
         } & {
@@ -2364,6 +2493,17 @@ export interface components {
              * @default 5
              */
             mag_wobble_percent: number;
+        };
+        /**
+         * QualityReport
+         * @description Every sensor's gate; a sensor without one is left out of the JSON.
+         */
+        QualityReport: {
+            accelerometer: components["schemas"]["AccelerometerVerdict"];
+            gyroscope?: components["schemas"]["GyroscopeVerdict"] | null;
+            magnetometer?: components["schemas"]["MagnetometerVerdict"] | null;
+        } & {
+            [key: string]: unknown;
         };
         /** RemountPrompt */
         RemountPrompt: {
@@ -2683,6 +2823,18 @@ export interface components {
             stale: boolean;
             status: components["schemas"]["RunStatus"];
         };
+        /** SIFigures */
+        SIFigures: {
+            /** Random Walk */
+            random_walk: number;
+            /**
+             * Units
+             * @description the density's and the walk's
+             */
+            units: string[];
+            /** White Noise Density */
+            white_noise_density: number;
+        };
         /**
          * SensorCalibration
          * @description Affine model of one sensor: calibrated = matrix @ (raw − bias(T)).
@@ -2715,16 +2867,16 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
-        /** SensorNoiseView */
-        SensorNoiseView: {
+        /** SensorNoiseReport */
+        SensorNoiseReport: {
             /**
              * Allan
              * @description x, y, z: the overlapping Allan deviation
              */
-            allan: components["schemas"]["AllanCurveView"][];
+            allan: components["schemas"]["AllanCurveReport"][];
             /** Axes */
             axes: {
-                [key: string]: components["schemas"]["AxisNoise"];
+                [key: string]: components["schemas"]["AxisNoiseReport"];
             };
             /** Unit */
             unit: string;
@@ -3124,9 +3276,7 @@ export interface components {
             max_epochs: number;
             /** Metrics */
             metrics: {
-                [key: string]: {
-                    [key: string]: components["schemas"]["JointMetrics"] | number;
-                };
+                [key: string]: components["schemas"]["AngleMetrics"];
             } | null;
             /** Notes */
             notes: string[];

@@ -11,9 +11,10 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, field_serializer
 
 from imulab.calibration.contract import Calibration
+from imulab.learning.metrics import AngleMetrics
 from imulab.versioned_json import parse_versioned
 
 Arr = NDArray[np.float64]
@@ -33,6 +34,18 @@ class Layer(BaseModel):
     activation: Activation
 
 
+class TrainingSummary(BaseModel):
+    """How the network was trained (model files carry it; other fields kept as they are)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    seed: int
+    epochs_to_best: int  # 0 for scikit-learn's
+    poses: int
+    seconds: float
+    split: str
+
+
 class NetworkModel(BaseModel):
     """A trained network and everything needed to use it."""
 
@@ -50,7 +63,12 @@ class NetworkModel(BaseModel):
     output_offset: list[float]
     output_scale: list[float]
     layers: list[Layer]
-    calibration: dict[str, Any] | None = None
+    calibration: Calibration | None = None  # the one its inputs are calibrated by
+    software: str | None = None
+    created: str | None = None  # UTC, ISO 8601
+    training: TrainingSummary | None = None
+    # per part of the sweep (train, validation, test) and any sweep it was evaluated on
+    metrics: dict[str, AngleMetrics] | None = None
 
     def forward(self, x: Arr) -> Arr:
         """Network outputs (unscaled) for inputs of shape (n, features)."""
@@ -65,8 +83,10 @@ class NetworkModel(BaseModel):
                 h = np.maximum(h, 0)
         return h * np.asarray(self.output_scale) + self.output_offset
 
-    def the_calibration(self) -> Calibration | None:
-        return None if self.calibration is None else Calibration.model_validate(self.calibration)
+    @field_serializer("calibration")
+    def _as_the_contract(self, cal: Calibration | None) -> dict[str, Any] | None:
+        """The calibration JSON itself (contract 2: fields without a value left out)."""
+        return None if cal is None else cal.model_dump(mode="json", exclude_none=True)
 
 
 def parse_model(text: str, source: str = "model") -> NetworkModel:
