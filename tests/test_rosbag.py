@@ -57,6 +57,8 @@ def write_bag(
     with_imu: bool = True,
     mag_every: int = 1,  # the magnetometer on every k-th IMU sample …
     mag_delay_ns: int = 0,  # … stamped this much later
+    compression: Literal["none", "bz2", "lz4"] = "none",  # ROS 1 only: its chunks'
+    chunk_bytes: int | None = None,  # ROS 1 only: a chunk's size (rosbags': 1 MiB)
 ) -> Path:
     """The capture as a bag of sensor_msgs/Imu, MagneticField and (where the capture has a
     temperature) Temperature messages, each stamped EPOCH + t; returns what to import."""
@@ -69,6 +71,10 @@ def write_bag(
     path = folder / ("capture.bag" if kind == "ros1" else f"capture-{kind}")
     if kind == "ros1":
         writer: Any = Ros1Writer(path)
+        if compression != "none":
+            writer.set_compression(Ros1Writer.CompressionFormat[compression.upper()])
+        if chunk_bytes is not None:
+            writer.chunk_threshold = chunk_bytes
     else:
         plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
         writer = Ros2Writer(path, version=9, storage_plugin=plugin)
@@ -427,14 +433,20 @@ def traced_peak(bag: Path, out: Path) -> int:
         tracemalloc.stop()
 
 
+@pytest.mark.parametrize("kind", ["sqlite3", "ros1"])
 def test_the_import_streams_its_memory_does_not_grow_with_the_bag(
-    monkeypatch: pytest.MonkeyPatch, short: SweepData, tmp_path: Path
+    kind: Kind, monkeypatch: pytest.MonkeyPatch, short: SweepData, tmp_path: Path
 ) -> None:
     # sqlite3: rosbags reads it in flat memory (its mcap reader holds a storage chunk, up to
-    # ~6 MB, its ROS 1 reader an index entry a message: either would hide ours)
+    # ~6 MB, which would hide ours); ROS 1: our reader holds one chunk (64 KiB here), where
+    # rosbags' held an index entry a message (~170 B, 1 MB for 3n)
     small_chunks(monkeypatch)
     n = 2000  # ~8 of the import's chunks; the old import held ~1 kB a sample, 6 MB for 3n
-    bags = {k: write_bag(static_capture(k * n), tmp_path / f"x{k}", "sqlite3") for k in (1, 4)}
+    size = 64 << 10 if kind == "ros1" else None
+    bags = {
+        k: write_bag(static_capture(k * n), tmp_path / f"x{k}", kind, chunk_bytes=size)
+        for k in (1, 4)
+    }
     warm = write_bag(short, tmp_path / "warm", "mcap")
     assert main(["import", "rosbag", str(warm), "--out", str(tmp_path / "warm.csv")]) == 0
     peaks = {k: traced_peak(bag, tmp_path / f"x{k}.csv") for k, bag in bags.items()}
