@@ -13,16 +13,15 @@ decoded, reduced to its few numbers and appended to its topic's spool file on di
 (`rosbag_spool`); the clock, the matching and the still intervals are then found from the
 spools a chunk at a time (`rosbag_stream`, `rosbag_still`), and the rows come out a chunk at a
 time (`stream_rosbag`). The spools take about 220 bytes of temporary disk a sample (IMU,
-magnetometer and thermometer at one rate). ROS 2 bags (sqlite3, mcap) are read by rosbags'
-reader (which holds one storage chunk); ROS 1 bags by our own chunk-at-a-time reader
-(`rosbag1`, which holds one chunk: rosbags' holds an index entry per message), whose
-messages rosbags' typestore decodes.
+magnetometer and thermometer at one rate). The bag is opened by `rosbag_source`: ROS 2 bags
+(sqlite3, mcap) by rosbags' reader (which holds one storage chunk), ROS 1 bags by our own
+chunk-at-a-time reader (`rosbag1`, which holds one chunk: rosbags' holds an index entry per
+message), whose messages rosbags' typestore decodes.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -32,15 +31,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.interfaces import Connection
-from rosbags.rosbag2 import ReaderError as Ros2ReaderError
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
 
 from imulab.data.sweep_csv import SweepCsvError, SweepData
-from imulab.interop.rosbag1 import Ros1Bag, Ros1BagError, decoder
 from imulab.interop.rosbag_names import NO_TOPIC
+from imulab.interop.rosbag_source import BAG_ERRORS, BagSource, TopicInfo, open_bag
 from imulab.interop.rosbag_spool import Spool
 from imulab.interop.rosbag_stream import (
     TESLA_TO_UT,
@@ -59,44 +53,10 @@ IMU_TYPE = "sensor_msgs/msg/Imu"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 TEMP_TYPE = "sensor_msgs/msg/Temperature"
 MAX_FIELD_UT = 1000.0  # 20× Earth's field: beyond it the values are in another unit
-# What can go wrong inside a damaged bag: rosbags' own errors, and those its storages raise
-# before rosbags wraps them (a cut-off sqlite page, an mcap record past the end).
-BAG_ERRORS: tuple[type[Exception], ...] = (
-    AnyReaderError,
-    Ros1BagError,
-    Ros2ReaderError,
-    SerdeError,
-    TypesysError,
-    struct.error,
-    EOFError,
-    OSError,
-    ValueError,
-    KeyError,
-    IndexError,
-)
-try:  # rosbags reads sqlite3 bags through apsw
-    import apsw
-
-    BAG_ERRORS += (apsw.Error,)
-except ImportError:  # pragma: no cover - apsw ships with rosbags
-    pass
 
 
 class RosbagError(SweepCsvError):
     """A bag that cannot become a sweep CSV; the message names the bag, topic and problem."""
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of the bag: its message type (ROS 2 spelling), count and mean rate."""
-
-    name: str
-    msgtype: str
-    count: int
-    rate_hz: float
-
-    def words(self) -> str:
-        return f"{self.name} ({self.msgtype}, {self.count} messages, ≈{self.rate_hz:.4g} Hz)"
 
 
 @dataclass(frozen=True)
@@ -136,15 +96,6 @@ def bag_paths(path: str | Path) -> Path:
     return bag
 
 
-def list_topics(reader: AnyReader) -> list[TopicInfo]:
-    """Every topic with its type, count and mean rate over the bag's span."""
-    span_s = max(reader.duration, 1) / 1e9
-    return [
-        TopicInfo(name, info.msgtype or "?", info.msgcount, max(info.msgcount - 1, 0) / span_s)
-        for name, info in reader.topics.items()
-    ]
-
-
 def _choose(
     topics: list[TopicInfo], msgtype: str, given: str | None, what: str, option: str, bag: Path
 ) -> str | None:
@@ -177,83 +128,16 @@ def _choose(
     return None
 
 
+def _checked(messages: Iterator[tuple[str, int, Any]], bag: Path) -> Iterator[tuple[str, int, Any]]:
+    """`messages` whose errors from a cut-off or damaged bag become one RosbagError."""
+    try:
+        yield from messages
+    except BAG_ERRORS as exc:
+        raise RosbagError(f"{bag} is truncated or damaged: {exc}") from None
+
+
 def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
-Messages = Callable[[list[str]], Iterator[tuple[str, int, Any]]]
-
-
-@dataclass(frozen=True)
-class _Source:
-    """An open bag: its topics, and `messages(topics)` giving (topic, bag time in ns since
-    the epoch, decoded message) for those topics; `notes` on how it was read."""
-
-    topics: list[TopicInfo]
-    messages: Messages
-    notes: list[str]
-
-
-@contextmanager
-def _open(bag: Path) -> Iterator[_Source]:
-    """The bag opened by the reader for its kind: ours for a ROS 1 `.bag` file, rosbags'
-    for a ROS 2 bag's folder."""
-    if not bag.is_file():
-        with AnyReader([bag]) as reader:
-
-            def ros2(names: list[str]) -> Iterator[tuple[str, int, Any]]:
-                conns: list[Connection] = [c for c in reader.connections if c.topic in names]
-                for conn, bag_ns, raw in reader.messages(connections=conns):
-                    yield conn.topic, bag_ns, reader.deserialize(raw, conn.msgtype)
-
-            yield _Source(list_topics(reader), _checked(ros2, bag), [])
-        return
-    with Ros1Bag(bag) as ros1:
-
-        def ros1_messages(names: list[str]) -> Iterator[tuple[str, int, Any]]:
-            ids = [c.id for c in ros1.connections.values() if c.topic in names]
-            decode = decoder(ros1.connections[i] for i in ids)
-            for conn, bag_ns, raw in ros1.messages(ids):
-                yield conn.topic, bag_ns, decode(raw, conn.msgtype)
-
-        notes = []
-        if not ros1.indexed:
-            left = f"; its last {ros1.tail_bytes} bytes, no complete chunk, left out"
-            notes.append(
-                "the bag has no index (its recording did not end cleanly?): read chunk by "
-                f"chunk{left if ros1.tail_bytes else ''}"
-            )
-        yield _Source(_ros1_topics(ros1), _checked(ros1_messages, bag), notes)
-
-
-def _ros1_topics(ros1: Ros1Bag) -> list[TopicInfo]:
-    """Every topic of a ROS 1 bag, with its type, count and mean rate (from the chunks)."""
-    counts: dict[str, int] = {}
-    types: dict[str, str] = {}
-    for chunk in ros1.chunks:
-        for cid, n in chunk.counts.items():
-            conn = ros1.connections.get(cid)
-            if conn is not None:
-                counts[conn.topic] = counts.get(conn.topic, 0) + n
-                types.setdefault(conn.topic, conn.msgtype)
-    for conn in ros1.connections.values():
-        counts.setdefault(conn.topic, 0)
-        types.setdefault(conn.topic, conn.msgtype)
-    start = min((c.start_ns for c in ros1.chunks), default=0)
-    span_s = max(max((c.end_ns for c in ros1.chunks), default=0) - start, 1) / 1e9
-    return [TopicInfo(t, types[t], n, max(n - 1, 0) / span_s) for t, n in counts.items()]
-
-
-def _checked(messages: Messages, bag: Path) -> Messages:
-    """`messages` whose errors from a cut-off or damaged bag become one RosbagError."""
-
-    def read(names: list[str]) -> Iterator[tuple[str, int, Any]]:
-        try:
-            yield from messages(names)
-        except BAG_ERRORS as exc:
-            raise RosbagError(f"{bag} is truncated or damaged: {exc}") from None
-
-    return read
 
 
 @dataclass(frozen=True)
@@ -293,7 +177,7 @@ def stream_rosbag(
             for name, width in (("imu", 7), ("mag", 3), ("temp", 1))
         }
         try:
-            with _open(bag) as source:
+            with open_bag(bag) as source:
                 topics = source.topics
                 chosen = Topics(
                     imu=_choose(topics, IMU_TYPE, imu_topic, "IMU", "--imu-topic", bag) or "",
@@ -336,7 +220,7 @@ def read_rosbag(
 
 
 def _spool(
-    source: _Source,
+    source: BagSource,
     chosen: Topics,
     bag: Path,
     spools: dict[str, Spool],
@@ -347,7 +231,7 @@ def _spool(
     total = sum(t.count for t in chosen.available if t.name in names)
     step = max(total // 100, 1)
     imu, mag, temp = spools["imu"], spools["mag"], spools["temp"]
-    for n, (topic, bag_ns, msg) in enumerate(source.messages(names), start=1):
+    for n, (topic, bag_ns, msg) in enumerate(_checked(source.messages(names), bag), start=1):
         if topic == chosen.imu:
             a, w = msg.linear_acceleration, msg.angular_velocity
             no_gyro = float(msg.angular_velocity_covariance[0] == -1.0)
