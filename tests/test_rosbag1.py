@@ -69,6 +69,11 @@ def test_a_bag_cut_or_damaged_inside_a_chunk_gets_one_line_and_exit_2(
     damaged.write_bytes(content[:at] + bytes(64) + content[at + 64 :])
     assert main(["import", "rosbag", str(damaged), "--out", out]) == 2
     _one_error_line(capsys, "truncated or damaged", "bz2 chunk", "does not decompress")
+    size = content.index(b"size=", at - 200) + len(b"size=")  # the size the chunk states
+    inflated = tmp_path / "inflated.bag"  # unpacks past it: never read past it
+    inflated.write_bytes(content[:size] + (1000).to_bytes(4, "little") + content[size + 4 :])
+    assert main(["import", "rosbag", str(inflated), "--out", out]) == 2
+    _one_error_line(capsys, "truncated or damaged", "does not unpack to its size (1000 bytes)")
     assert not Path(out).exists()
 
 

@@ -130,25 +130,32 @@ def _connection(fields: Fields, data: bytes | memoryview) -> Connection:
     )
 
 
-DECOMPRESS: dict[str, Callable[[bytes], bytes]] = {
-    "none": bytes,
-    "bz2": bz2.decompress,
-    "lz4": lz4.frame.decompress,
+DECOMPRESSORS: dict[str, Callable[[], Any]] = {
+    "bz2": bz2.BZ2Decompressor,
+    "lz4": lz4.frame.LZ4FrameDecompressor,
 }
 
 
 def _unpack(fields: Fields, data: bytes, pos: int) -> bytes:
-    """A chunk record's uncompressed data, checked against its stated size."""
-    how = _get(fields, "compression").decode()
-    if how not in DECOMPRESS:
+    """A chunk record's uncompressed data, of its stated size: never unpacked past it (a
+    damaged or hostile chunk cannot inflate without bound)."""
+    how, size = _get(fields, "compression").decode(), _u32(_get(fields, "size", 4))
+    if how == "none":
+        out, complete = data, True
+    elif how in DECOMPRESSORS:
+        stream = DECOMPRESSORS[how]()
+        try:
+            out = stream.decompress(data, max_length=size)
+        except (OSError, ValueError, RuntimeError, EOFError) as exc:
+            raise Ros1BagError(
+                f"the {how} chunk at byte {pos} does not decompress: {exc}"
+            ) from None
+        complete = bool(stream.eof)
+    else:
         raise Ros1BagError(f"the chunk at byte {pos} is compressed by {how!r} (not none/bz2/lz4)")
-    try:
-        out = DECOMPRESS[how](data)
-    except (OSError, ValueError, RuntimeError, EOFError) as exc:
-        raise Ros1BagError(f"the {how} chunk at byte {pos} does not decompress: {exc}") from None
-    if len(out) != _u32(_get(fields, "size", 4)):
-        raise Ros1BagError(f"the chunk at byte {pos} unpacks to {len(out)} bytes, not its size")
-    return out
+    if len(out) != size or not complete:
+        raise Ros1BagError(f"the chunk at byte {pos} does not unpack to its size ({size} bytes)")
+    return bytes(out)
 
 
 class Ros1Bag:
