@@ -2,14 +2,16 @@
 multi-hour bag).
 
 A simulated static capture (the IMU held level, its error model drawn, a warming part) is
-written with rosbags' writer as a ROS 2 bag (mcap by default) of sensor_msgs/Imu,
-MagneticField and Temperature, at 1×, 4× and 16× a base length; each is imported by
-`imulab import rosbag` in a fresh process, and that process's peak RSS is printed with the
-growth per sample over the 1× bag's. Flat: the growth per sample is near zero.
+written with rosbags' writer as a ROS 2 bag (mcap by default) or a ROS 1 bag of
+sensor_msgs/Imu, MagneticField and Temperature, at 1×, 4× and 16× a base length; each is
+imported by `imulab import rosbag` in a fresh process, and that process's peak RSS (its
+VmHWM) is printed with the growth per sample and per message (three a sample) over the 1×
+bag's. Flat: the growth is near zero. With `--rosbags` (ROS 1 only) the bag is also read whole by rosbags' own ROS 1
+reader, which the import used before `interop.rosbag1` (it holds an index entry a message).
 
 Figures, not pass/fail: a shared machine's RSS varies by a few MB between runs.
 
-    python bench/bench_rosbag_memory.py [--base 10000] [--kind mcap|sqlite3|ros1]
+    python bench/bench_rosbag_memory.py [--base 10000] [--kind mcap|sqlite3|ros1] [--rosbags]
 """
 
 from __future__ import annotations
@@ -36,12 +38,31 @@ EPOCH_NS = 1_734_000_000 * 10**9
 RATE_HZ = 100.0
 CHUNK_S = 600.0  # the capture is simulated and written ten minutes at a time
 
-CHILD = """
-import resource, sys, logging
+# The child's own peak: VmHWM, not ru_maxrss, which on Linux keeps the forked parent's RSS
+# across exec (a parent that simulated a 16× bag set every child's figure to its own).
+PEAK = """
+def peak_kb():
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(l.split()[1]) for l in f if l.startswith("VmHWM:"))
+    except OSError:
+        import resource
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+"""
+CHILD = f"""{PEAK}
+import sys
 from imulab.cli import main
 rc = main(sys.argv[1:])
-print(rc, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(rc, peak_kb())
 """
+ROSBAGS_CHILD = f"""{PEAK}
+import sys
+from rosbags.rosbag1 import Reader
+with Reader(sys.argv[1]) as reader:
+    n = sum(1 for _ in reader.messages())
+print(0, peak_kb())
+"""
+MESSAGES_A_SAMPLE = 3  # IMU, magnetometer, thermometer
 
 
 def write_static_bag(path: Path, samples: int, kind: str, seed: int = 28) -> Path:
@@ -98,11 +119,11 @@ def write_static_bag(path: Path, samples: int, kind: str, seed: int = 28) -> Pat
     return path
 
 
-def peak_rss(args: list[str]) -> tuple[float, float]:
-    """(peak RSS in MB, seconds) of `imulab ARGS…` in a fresh process."""
+def peak_rss(args: list[str], child: str = CHILD) -> tuple[float, float]:
+    """(peak RSS in MB, seconds) of `imulab ARGS…` (or another `child`) in a fresh process."""
     start = time.perf_counter()
     done = subprocess.run(
-        [sys.executable, "-c", CHILD, *args],
+        [sys.executable, "-c", child, *args],
         capture_output=True,
         text=True,
         check=True,
@@ -114,10 +135,11 @@ def peak_rss(args: list[str]) -> tuple[float, float]:
 
 
 def per_sample(rss_mb: float, first_mb: float, samples: int, first: int) -> str:
-    """The growth over the 1× bag's, in bytes per extra sample."""
+    """The growth over the 1× bag's, in bytes per extra sample and per extra message."""
     if samples == first:
-        return f"{'':>9}"
-    return f"{(rss_mb - first_mb) * 2**20 / (samples - first):9.0f}"
+        return f"{'':>9} {'':>6}"
+    grown = (rss_mb - first_mb) * 2**20 / (samples - first)
+    return f"{grown:9.0f} {grown / MESSAGES_A_SAMPLE:6.0f}"
 
 
 def main() -> None:
@@ -126,13 +148,17 @@ def main() -> None:
     parser.add_argument("--kind", choices=["mcap", "sqlite3", "ros1"], default="mcap")
     parser.add_argument("--multiples", default="1,4,16")
     parser.add_argument("--noise", action="store_true", help="and `imulab noise` on each CSV")
+    parser.add_argument("--rosbags", action="store_true", help="and rosbags' ROS 1 reader")
     args = parser.parse_args()
+    if args.rosbags and args.kind != "ros1":
+        parser.error("--rosbags compares ROS 1 readers: give --kind ros1")
     multiples = [int(m) for m in args.multiples.split(",")]
     print(f"{args.kind} bags, 100 Hz, IMU + magnetometer + thermometer on every sample")
     head = f"{'×':>3} {'samples':>8} {'bag MB':>7} {'peak RSS MB':>11} {'s':>6} {'B/sample':>9}"
-    print(head + ("  noise: peak RSS MB, B/sample" if args.noise else ""))
+    head += f" {'B/msg':>6}" + ("  noise: peak RSS MB, B/sample, B/msg" if args.noise else "")
+    print(head + ("  rosbags' reader: peak RSS MB, B/sample, B/msg" if args.rosbags else ""))
     with tempfile.TemporaryDirectory() as folder:
-        first: tuple[int, float, float] | None = None
+        first: tuple[int, float, float, float] | None = None
         for m in multiples:
             samples = m * args.base
             bag = write_static_bag(Path(folder) / f"static-{m}", samples, args.kind)
@@ -140,11 +166,14 @@ def main() -> None:
             csv = Path(folder) / f"static-{m}.csv"
             rss, seconds = peak_rss(["import", "rosbag", str(bag), "--out", str(csv)])
             noise_rss = peak_rss(["noise", str(csv)])[0] if args.noise else 0.0
-            first = first or (samples, rss, noise_rss)
+            theirs = peak_rss([str(bag)], ROSBAGS_CHILD)[0] if args.rosbags else 0.0
+            first = first or (samples, rss, noise_rss, theirs)
             line = f"{m:>3} {samples:>8} {size / 1e6:7.1f} {rss:11.1f} {seconds:6.1f} "
             line += per_sample(rss, first[1], samples, first[0])
             if args.noise:
                 line += f"  {noise_rss:11.1f} {per_sample(noise_rss, first[2], samples, first[0])}"
+            if args.rosbags:
+                line += f"  {theirs:11.1f} {per_sample(theirs, first[3], samples, first[0])}"
             print(line, flush=True)
             csv.unlink()
             for f in [bag] if bag.is_file() else list(bag.iterdir()):
