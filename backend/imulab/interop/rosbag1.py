@@ -1,10 +1,11 @@
 """A streaming reader of ROS 1 bags (format 2.0), in memory bounded by one chunk.
 
-rosbags' ROS 1 reader builds an index entry for every message when it opens a bag (~150 B a
-message, ~550 MB for a 3 h bag at 100 Hz); this one holds the bag's connections and one
-entry per chunk (its byte offset, time span and per-connection counts, from the chunk info
-records at the end of the file) and reads the messages one chunk at a time. Only the
-container is read here; messages are decoded by rosbags' typestore (`decoder`).
+rosbags' ROS 1 reader builds an index entry for every message when it opens a bag (~170 B a
+message: ~550 MB for 3 h of IMU, magnetometer and thermometer at 100 Hz); this one holds the
+bag's connections and one entry per chunk (its byte offset, time span and per-connection
+counts, from the chunk info records at the end of the file) and reads the messages one chunk
+at a time. Only the container is read here; messages are decoded by rosbags' typestore
+(`decoder`).
 
 The format (wiki.ros.org/Bags/Format/2.0): a `#ROSBAG V2.0` line, then records
 `<u32 header_len><header><u32 data_len><data>`, a header being `<u32 len><name>=<value>`

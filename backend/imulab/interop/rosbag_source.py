@@ -3,7 +3,7 @@ rate), and its chosen topics' messages decoded, one at a time.
 
 ROS 2 bags (a folder: sqlite3, mcap) are read by rosbags' AnyReader, which holds one storage
 chunk. ROS 1 `.bag` files by our own reader (`rosbag1`), which holds one chunk where rosbags'
-ROS 1 reader holds an index entry a message (~150 B); rosbags' typestore decodes them.
+ROS 1 reader holds an index entry a message (~170 B); rosbags' typestore decodes them.
 """
 
 from __future__ import annotations
