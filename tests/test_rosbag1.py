@@ -95,6 +95,15 @@ def test_a_bag_without_its_index_is_read_up_to_its_last_whole_chunk(
     with Ros1Bag(source) as bag:
         assert not bag.indexed and bag.tail_bytes == 100
     assert any("no index" in n and "last 100 bytes" in n for n in part.notes), part.notes
+    # or the chunk left open, its data length still 0 as rosbag record first writes it
+    start = cut - 100
+    data_len = start + 4 + int.from_bytes(content[start : start + 4], "little")
+    content[data_len : data_len + 4] = bytes(4)
+    source.write_bytes(bytes(content))
+    left_open = read_rosbag(source)
+    with Ros1Bag(source) as bag:
+        assert bag.tail_bytes == len(content) - start
+    np.testing.assert_array_equal(left_open.data.acc_g, part.data.acc_g)
     n = len(part.data)
     assert 0.8 * len(capture) < kept - 2 <= n <= kept  # an IMU sample past the field may go
     for column in ("t", "acc_g", "gyro_dps"):

@@ -236,8 +236,9 @@ class Ros1Bag:
         self.chunks.sort(key=lambda c: c.pos)
 
     def _scan(self) -> None:
-        """An unindexed bag's connections and chunks, read chunk by chunk; the bytes after
-        the last complete record are left out."""
+        """An unindexed bag's connections and chunks, read chunk by chunk; the bytes from
+        the first record cut off, or the chunk left empty (rosbag record writes a chunk's
+        sizes when it closes the chunk), are left out."""
         while (pos := self._file.tell()) < self.size:
             try:
                 fields, data = self._record()
@@ -246,6 +247,8 @@ class Ros1Bag:
                     self.connections[conn.id] = conn
                 if _op(fields) != OP_CHUNK:
                     continue
+                if not data:
+                    raise Ros1BagError(f"the chunk at byte {pos} was never closed")
                 counts: dict[int, int] = {}
                 times: list[int] = []
                 for inner, body in _records(_unpack(fields, data, pos)):
