@@ -6,8 +6,9 @@ written with rosbags' writer as a ROS 2 bag (mcap by default) or a ROS 1 bag of
 sensor_msgs/Imu, MagneticField and Temperature, at 1×, 4× and 16× a base length; each is
 imported by `imulab import rosbag` in a fresh process, and that process's peak RSS (its
 VmHWM) is printed with the growth per sample and per message (three a sample) over the 1×
-bag's. Flat: the growth is near zero. With `--rosbags` (ROS 1 only) the bag is also read whole by rosbags' own ROS 1
-reader, which the import used before `interop.rosbag1` (it holds an index entry a message).
+bag's. Flat: the growth is near zero. With `--rosbags` (ROS 1 only) the bag is also read
+whole by rosbags' own ROS 1 reader, which the import used before `interop.rosbag1` (it holds
+an index entry a message).
 
 Figures, not pass/fail: a shared machine's RSS varies by a few MB between runs.
 
