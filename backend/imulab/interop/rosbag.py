@@ -13,8 +13,10 @@ decoded, reduced to its few numbers and appended to its topic's spool file on di
 (`rosbag_spool`); the clock, the matching and the still intervals are then found from the
 spools a chunk at a time (`rosbag_stream`, `rosbag_still`), and the rows come out a chunk at a
 time (`stream_rosbag`). The spools take about 220 bytes of temporary disk a sample (IMU,
-magnetometer and thermometer at one rate). Flat for ROS 2 bags (sqlite3, mcap: rosbags holds
-one storage chunk); rosbags' ROS 1 reader holds an index entry per message (~150 B) from open.
+magnetometer and thermometer at one rate). The bag is opened by `rosbag_source`: ROS 2 bags
+(sqlite3, mcap) by rosbags' reader (which holds one storage chunk), ROS 1 bags by our own
+chunk-at-a-time reader (`rosbag1`, which holds one chunk: rosbags' holds an index entry per
+message), whose messages rosbags' typestore decodes.
 """
 
 from __future__ import annotations
@@ -29,13 +31,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.interfaces import Connection
-from rosbags.rosbag1 import ReaderError as Ros1ReaderError
-from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
 from imulab.data.sweep_csv import SweepCsvError, SweepData
 from imulab.interop.rosbag_names import NO_TOPIC
+from imulab.interop.rosbag_source import BAG_ERRORS, BagSource, TopicInfo, open_bag
 from imulab.interop.rosbag_spool import Spool
 from imulab.interop.rosbag_stream import (
     TESLA_TO_UT,
@@ -54,41 +53,10 @@ IMU_TYPE = "sensor_msgs/msg/Imu"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 TEMP_TYPE = "sensor_msgs/msg/Temperature"
 MAX_FIELD_UT = 1000.0  # 20× Earth's field: beyond it the values are in another unit
-# What can go wrong inside a damaged bag: rosbags' own errors, and those its storages raise
-# before rosbags wraps them (a cut-off sqlite page, an mcap record past the end).
-BAG_ERRORS: tuple[type[Exception], ...] = (
-    AnyReaderError,
-    Ros1ReaderError,
-    Ros2ReaderError,
-    EOFError,
-    OSError,
-    ValueError,
-    KeyError,
-    IndexError,
-)
-try:  # rosbags reads sqlite3 bags through apsw
-    import apsw
-
-    BAG_ERRORS += (apsw.Error,)
-except ImportError:  # pragma: no cover - apsw ships with rosbags
-    pass
 
 
 class RosbagError(SweepCsvError):
     """A bag that cannot become a sweep CSV; the message names the bag, topic and problem."""
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of the bag: its message type (ROS 2 spelling), count and mean rate."""
-
-    name: str
-    msgtype: str
-    count: int
-    rate_hz: float
-
-    def words(self) -> str:
-        return f"{self.name} ({self.msgtype}, {self.count} messages, ≈{self.rate_hz:.4g} Hz)"
 
 
 @dataclass(frozen=True)
@@ -128,15 +96,6 @@ def bag_paths(path: str | Path) -> Path:
     return bag
 
 
-def list_topics(reader: AnyReader) -> list[TopicInfo]:
-    """Every topic with its type, count and mean rate over the bag's span."""
-    span_s = max(reader.duration, 1) / 1e9
-    return [
-        TopicInfo(name, info.msgtype or "?", info.msgcount, max(info.msgcount - 1, 0) / span_s)
-        for name, info in reader.topics.items()
-    ]
-
-
 def _choose(
     topics: list[TopicInfo], msgtype: str, given: str | None, what: str, option: str, bag: Path
 ) -> str | None:
@@ -169,19 +128,16 @@ def _choose(
     return None
 
 
-def _stamp_ns(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
-def _messages(
-    reader: AnyReader, connections: list[Connection], bag: Path
-) -> Iterator[tuple[str, int, Any]]:
-    """(topic, bag time ns, decoded message), in bag-time order; RosbagError if cut off."""
+def _checked(messages: Iterator[tuple[str, int, Any]], bag: Path) -> Iterator[tuple[str, int, Any]]:
+    """`messages` whose errors from a cut-off or damaged bag become one RosbagError."""
     try:
-        for connection, bag_ns, raw in reader.messages(connections=connections):
-            yield connection.topic, bag_ns, reader.deserialize(raw, connection.msgtype)
+        yield from messages
     except BAG_ERRORS as exc:
         raise RosbagError(f"{bag} is truncated or damaged: {exc}") from None
+
+
+def _stamp_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 @dataclass(frozen=True)
@@ -221,15 +177,15 @@ def stream_rosbag(
             for name, width in (("imu", 7), ("mag", 3), ("temp", 1))
         }
         try:
-            with AnyReader([bag]) as reader:
-                topics = list_topics(reader)
+            with open_bag(bag) as source:
+                topics = source.topics
                 chosen = Topics(
                     imu=_choose(topics, IMU_TYPE, imu_topic, "IMU", "--imu-topic", bag) or "",
                     mag=_choose(topics, MAG_TYPE, mag_topic, "magnetometer", "--mag-topic", bag),
                     temp=_choose(topics, TEMP_TYPE, temp_topic, "temperature", "--temp-topic", bag),
                     available=topics,
                 )
-                _spool(reader, chosen, bag, spools, progress)
+                _spool(source, chosen, bag, spools, progress)
         except BAG_ERRORS as exc:
             raise RosbagError(
                 f"{bag} cannot be read as a ROS bag (truncated or damaged?): {exc}"
@@ -237,7 +193,7 @@ def stream_rosbag(
         finally:
             for spool in spools.values():
                 spool.close()
-        notes: list[str] = []
+        notes = source.notes
         done = _finish(spools, chosen, str(path), Path(folder) / "samples.rec", notes)
         runs = pose_runs(done)
         yield StreamedBag(chosen, notes, done.count, len(runs), done, runs, str(path))
@@ -264,7 +220,7 @@ def read_rosbag(
 
 
 def _spool(
-    reader: AnyReader,
+    source: BagSource,
     chosen: Topics,
     bag: Path,
     spools: dict[str, Spool],
@@ -272,11 +228,10 @@ def _spool(
 ) -> None:
     """Every chosen message decoded once and appended, as its few numbers, to its spool."""
     names = [n for n in (chosen.imu, chosen.mag, chosen.temp) if n]
-    connections = [c for c in reader.connections if c.topic in names]
     total = sum(t.count for t in chosen.available if t.name in names)
     step = max(total // 100, 1)
     imu, mag, temp = spools["imu"], spools["mag"], spools["temp"]
-    for n, (topic, bag_ns, msg) in enumerate(_messages(reader, connections, bag), start=1):
+    for n, (topic, bag_ns, msg) in enumerate(_checked(source.messages(names), bag), start=1):
         if topic == chosen.imu:
             a, w = msg.linear_acceleration, msg.angular_velocity
             no_gyro = float(msg.angular_velocity_covariance[0] == -1.0)
