@@ -4,8 +4,8 @@ sweep CSV analysed in flat memory per sample).
 A static capture (white noise on a level IMU at 100 Hz, with magnetometer and temperature,
 no joints: what `imulab import rosbag` or a hold writes) is written as a sweep CSV at 1× and
 4× a base length; each is read and analysed by `imulab noise` in a fresh process, whose peak
-RSS is printed with the growth per sample over the 1× file's, and the time the read and the
-analysis took.
+RSS (VmHWM) is printed with the growth per sample over the 1× file's, and the time the read
+and the analysis took.
 
 Figures, not pass/fail: a shared machine's RSS varies by a few MB between runs.
 
@@ -28,8 +28,16 @@ from imulab.data.sweep_csv import COLUMNS
 RATE_HZ = 100.0
 BLOCK = 100_000  # rows written at a time
 
+# The child's own peak: VmHWM, not ru_maxrss, which on Linux keeps the forked parent's RSS
+# across exec (so every child's figure was at least the CSV writer's).
 CHILD = """
 import resource, sys, time, json
+def peak_kb():
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(l.split()[1]) for l in f if l.startswith("VmHWM:"))
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 from imulab.data.sweep_csv import read_sweep_csv
 from imulab.noise.capture import analyse_capture
 start = time.perf_counter()
@@ -37,7 +45,7 @@ data = read_sweep_csv(sys.argv[1])
 read_s = time.perf_counter() - start
 report = analyse_capture(data)
 total_s = time.perf_counter() - start
-peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+peak_kb = peak_kb()
 print(json.dumps({"samples": len(data), "read_s": read_s, "total_s": total_s, "peak_kb": peak_kb}))
 """
 
