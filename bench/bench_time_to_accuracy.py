@@ -163,6 +163,14 @@ def main(parts: int = 10, only: set[str] | None = None, seed_parts: int | None =
             )
             poses.append(len(np.unique(data.pose[data.pose >= 0])))
         per_part[name] = list(zip(errors, static, moving, strict=True))
+        print(
+            f"  per part (seed {71}–{71 + count - 1}): TRIAD "
+            + " ".join(f"{e:.4f}" for e in errors)
+            + "; fused static "
+            + " ".join(f"{e:.3f}" for e in static)
+            + "; moving "
+            + " ".join(f"{e:.3f}" for e in moving)
+        )
         rms = float(np.sqrt(np.mean(np.square(errors))))
         rows.append((name, float(np.mean(times)), rms))
         print(
