@@ -156,7 +156,7 @@ def test_optimize_reports_progress_and_refuses_an_unreachable_target(
 def test_pose_keys_tell_mounts_apart_at_any_angle(rig_config: RigConfig) -> None:
     from dataclasses import replace
 
-    from imulab.calibration.plan_optimizer import _pose_keys
+    from imulab.calibration.plan_greedy import _pose_keys
 
     cands = candidates(_narrow(rig_config), 2)
     two = replace(

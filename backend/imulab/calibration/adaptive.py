@@ -23,7 +23,8 @@ from numpy.typing import NDArray
 from imulab.calibration.acc_mag_fit import ParameterLayout, fit_acc_mag
 from imulab.calibration.contract import NoiseModel
 from imulab.calibration.plan_check import predicted_error_deg
-from imulab.calibration.plan_optimizer import Candidates, candidates, greedy
+from imulab.calibration.plan_greedy import greedy
+from imulab.calibration.plan_optimizer import Candidates, candidates
 from imulab.calibration.plan_route import route
 from imulab.calibration.poses import FitError, pose_stats
 from imulab.data.documents import PoseDone, Replan
@@ -51,7 +52,9 @@ def first_spread(rig: RigConfig, plan_budget_s: float, mounts: int) -> list[Plan
     cands = candidates(rig, mounts)
     share = FIRST_SHARE * plan_budget_s / mounts
     mount0 = cands.subset(cands.mount == 0)
-    chosen = greedy(mount0, rig.imu.sample_rate_hz, share, None).chosen
+    # each pose held at its first count (more_samples=False), as the adaptive sweep was
+    # measured (bench_time_to_accuracy.py); the budget's plan adds samples at its poses
+    chosen = greedy(mount0, rig.imu.sample_rate_hz, share, None, more_samples=False).chosen
     return route(mount0, chosen, (rig.joints[0].min_deg, rig.joints[0].max_deg))
 
 
@@ -200,7 +203,7 @@ class AdaptivePlanner:
         if left <= 0 or not len(sub.mount):
             return [], mount
         design = greedy(sub, self.rig.imu.sample_rate_hz, left, None, self.plan.speed_rpm,
-                        self.plan.settle_s)  # fmt: skip
+                        self.plan.settle_s, more_samples=False)  # fmt: skip
         for m in range(mount, self.mounts):  # this mount's share of the plan, else the next's
             chosen = [i for i in design.chosen if sub.mount[i] == m]
             if chosen:

@@ -6,9 +6,10 @@ The figure minimised is the full method's predicted held-out orientation error
 (the plan check's Cramér–Rao bound, the rig's parameters and the mounts marginalised). The
 candidates are a grid of poses per mount, each at a few sample counts; each candidate's
 information is its whitened 6-row Jacobian J (the joints' noise included, so extra samples at
-one pose buy less and less). A greedy design adds, one at a time, the candidate whose
-information lowers the figure most per second of rig time it costs (Woodbury's identity gives
-every candidate's gain from the current Σ at once), then routes the chosen poses so that every
+one pose buy less and less). A greedy design (calibration/plan_greedy.py) takes, one step
+at a time, the candidate whose information lowers the figure most per second of rig time it
+costs, a new pose or more samples at a pose already chosen (Woodbury's identity gives every
+candidate's gain from the current Σ at once), then routes the chosen poses so that every
 move turns one joint (the gyroscope's matrix is fitted from such moves): rows of equal q1,
 each entered by a q1-only move and swept in q2.
 
@@ -40,6 +41,15 @@ from imulab.calibration.plan_check import (
     planner_sensitivity,
     pose_end_times_s,
 )
+from imulab.calibration.plan_greedy import (
+    MAX_POSES,
+    Q2_STEP_DEG,
+    SETTLE_S,
+    SPEED_RPM,
+    Design,
+    greedy,
+    reachable_bound_deg,
+)
 from imulab.calibration.plan_report import PlanReport
 from imulab.calibration.plan_route import MIN_ROWS, Q1_STEP_DEG, SAMPLE_OPTIONS, route
 from imulab.data.plans import PlanError, PlannedPose, PlanPose, SweepPlan
@@ -48,13 +58,9 @@ from imulab.rig.config import RigConfig
 Arr = NDArray[np.float64]
 # the candidate grid (Q1_STEP_DEG, from the route, and Q2_STEP_DEG); FINE_* where a budget
 # could use up every pose
-Q2_STEP_DEG = 30.0
 FINE_Q1_STEP_DEG = 30.0
 FINE_Q2_STEP_DEG = 20.0
 FINE_ABOVE_S = 200.0
-SPEED_RPM = 30.0
-SETTLE_S = 0.3
-MAX_POSES = 400
 GYRO_REPAIRS = 3  # rows added per mount, one more a try, where the gyroscope is out of budget
 TARGET_TIGHTENINGS, TIGHTEN = 6, 0.8  # a target's plan whose gyroscope is out of budget
 
@@ -131,115 +137,6 @@ def candidates(
 
 
 @dataclass(frozen=True)
-class Design:
-    """The chosen candidates (indices into Candidates) and the predicted error."""
-
-    chosen: list[int]
-    predicted_deg: float
-    figures: tuple[float, ...] = ()  # the predicted figure after each pose added
-
-    def until(self, target_deg: float) -> Design:
-        """Its shortest start that meets `target_deg` (all of it where none does): the
-        greedy's choice for that target, each pose chosen as it was."""
-        n = next((i + 1 for i, f in enumerate(self.figures) if f <= target_deg), None)
-        if n is None:
-            return self
-        return Design(self.chosen[:n], self.figures[n - 1], self.figures[:n])
-
-
-def _figure(cov: Arr, A: Arr) -> float:
-    return float(np.sqrt(max(float(np.trace(A @ cov)), 0.0)))
-
-
-def greedy(
-    cands: Candidates,
-    rate_hz: float,
-    budget_s: float | None,
-    target_deg: float | None,
-    speed_rpm: float = SPEED_RPM,
-    settle_s: float = SETTLE_S,
-) -> Design:
-    """Add candidates by gain per second until the budget's time is spent or the target met."""
-    speed_dps = speed_rpm * 6.0
-    info = cands.prior_information.copy()
-    cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
-    A = cands.sensitivity
-    J = cands.jacobian
-    taken = np.zeros(len(J), dtype=bool)
-    pose_key = _pose_keys(cands)
-    chosen: list[int] = []
-    figures: list[float] = []
-    spent = 0.0
-    while len(chosen) < MAX_POSES:
-        figure = _figure(cov, A)
-        if target_deg is not None and figure <= target_deg:
-            break
-        # Woodbury: Σ' = Σ − Σ Jᵀ (I + J Σ Jᵀ)⁻¹ J Σ for every candidate at once, so the
-        # figure's square drops by trace(A Σ Jᵀ S⁻¹ J Σ) = trace(S⁻¹ B A Bᵀ), B = J Σ: 6×6
-        # solves per candidate
-        B = J @ cov  # (c, 6, p)
-        Bt = B.transpose(0, 2, 1)
-        S = np.eye(6) + B @ J.transpose(0, 2, 1)
-        gain = np.trace(np.linalg.solve(S, B @ A @ Bt), axis1=1, axis2=2)
-        cost = settle_s + cands.samples / rate_hz + _move_cost(cands, chosen, speed_dps)
-        score = np.where(taken, -np.inf, gain / cost)
-        best = int(np.argmax(score))
-        if not np.isfinite(score[best]) or gain[best] <= 0:
-            break
-        if budget_s is not None and spent + cost[best] > budget_s:
-            # the best does not fit: try the best that does, else stop
-            fits = (spent + cost <= budget_s) & ~taken
-            if not fits.any():
-                break
-            best = int(np.argmax(np.where(fits, score, -np.inf)))
-        chosen.append(best)
-        spent += float(cost[best])
-        taken |= pose_key == pose_key[best]  # a pose once, at one sample count
-        Jb = J[best]
-        info += Jb.T @ Jb
-        cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
-        figures.append(_figure(cov, A))
-    return Design(chosen, _figure(cov, A), tuple(figures))
-
-
-def _pose_keys(cands: Candidates) -> NDArray[np.int64]:
-    """One integer per distinct (mount, q1, q2) of the candidates (their sample counts
-    aside), whatever the rig's joint ranges."""
-    poses = np.column_stack([cands.mount, np.round(cands.q_deg, 6)])
-    _, keys = np.unique(poses, axis=0, return_inverse=True)
-    return np.asarray(keys.ravel(), dtype=np.int64)
-
-
-def reachable_bound_deg(cands: Candidates) -> float:
-    """A floor under any plan's predicted figure: every candidate pose at its most samples
-    at once (a plan visits each pose once, at one count, so its information is less)."""
-    keys = _pose_keys(cands)
-    most = np.zeros(len(keys), dtype=bool)
-    for key in np.unique(keys):
-        mine = np.flatnonzero(keys == key)
-        most[mine[np.argmax(cands.samples[mine])]] = True
-    J = cands.jacobian[most]
-    info = cands.prior_information + np.einsum("cki,ckj->ij", J, J)
-    return _figure(np.asarray(np.linalg.inv(info), dtype=np.float64), cands.sensitivity)
-
-
-def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
-    """Each candidate's move from the nearest chosen pose of its mount along one joint (s)."""
-    out = np.full(len(cands.mount), Q2_STEP_DEG / speed_dps)
-    if not chosen:
-        return out
-    picked = np.array(chosen)
-    for m in np.unique(cands.mount):
-        mine = picked[cands.mount[picked] == m]
-        rows = cands.mount == m
-        if not len(mine):
-            continue
-        dq = np.abs(cands.q_deg[rows][:, None, :] - cands.q_deg[mine][None, :, :])
-        out[rows] = np.min(np.min(dq, axis=2), axis=1) / speed_dps  # the single joint's turn
-    return out
-
-
-@dataclass(frozen=True)
 class Optimized:
     plan: SweepPlan
     predicted_deg: float
@@ -256,12 +153,14 @@ def optimize(
     settle_s: float = SETTLE_S,
     name: str = "optimized",
     progress: Callable[[float, str], None] | None = None,
+    more_samples: bool = True,
 ) -> Optimized:
     """The plan within `budget_s` of rig time with the lowest predicted orientation error, or
     (target_deg) the shortest whose predicted error is at most that. `progress(fraction,
     phrase)` is told how far it is (0..1) a few times along the way, and may raise to stop
     the search. A target below what any plan of the candidates could reach is refused at
-    once."""
+    once. `more_samples=False`: the greedy never adds samples at a pose chosen (as before
+    2026-12-17; for comparison)."""
     if (budget_s is None) == (target_deg is None):
         raise PlanError("give a rig-time budget or a target orientation error (one of them)")
     if budget_s is not None and not 0 < budget_s <= 48 * 3600:
@@ -283,7 +182,7 @@ def optimize(
                 "(every candidate pose at the most samples); ask for that or more"
             )
     report(0.25, "checking the seed grid for comparison")
-    search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name)
+    search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name, more_samples)
     report(0.4, "choosing poses")
     result, missing = search.run(cands, budget_s, target_deg)
     if result is not None:
@@ -311,27 +210,47 @@ class _Search:
         speed_rpm: float,
         settle_s: float,
         name: str,
+        more_samples: bool = True,
     ) -> None:
         from imulab.data.plans import resolve_plan
 
         self.rig, self.mounts, self.noise_model = rig, mounts, noise_model
         self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
+        self.more_samples = more_samples
         self.grid = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
         self._coarse: Candidates | None = None
 
     def run(
         self, cands: Candidates, budget_s: float | None, target_deg: float | None
     ) -> tuple[Optimized | None, list[str]]:
-        """The optimized plan, or None and what it leaves undetermined."""
+        """The optimized plan, or None and what it leaves undetermined. A design that adds
+        samples at its poses visits fewer of them, so it has fewer moves for the gyroscope:
+        where that leaves the gyroscope out of budget, the design that holds each pose at
+        its first count (more poses, more moves) is tried."""
+        result, missing = self._run(cands, budget_s, target_deg, self.more_samples)
+        if result is None and self.more_samples:
+            held, _ = self._run(cands, budget_s, target_deg, more_samples=False)
+            if held is not None:
+                return held, []
+        return result, missing
+
+    def _run(
+        self,
+        cands: Candidates,
+        budget_s: float | None,
+        target_deg: float | None,
+        more_samples: bool,
+    ) -> tuple[Optimized | None, list[str]]:
         rate = self.rig.imu.sample_rate_hz
-        design = greedy(cands, rate, budget_s, target_deg, self.speed_rpm, self.settle_s)
+        pace = (self.speed_rpm, self.settle_s, more_samples)
+        design = greedy(cands, rate, budget_s, target_deg, *pace)
         result, missing, beyond = self._routed(cands, design, budget_s)
         if result is None and not missing and target_deg is not None:
             # the target met by the accelerometer and magnetometer alone, the gyroscope's σ
             # out of budget (the joints' gains, seen only in more poses): aim lower, on one
             # greedy sequence (a lower target's choice starts as a higher one's)
             lowest = target_deg * TIGHTEN**TARGET_TIGHTENINGS
-            full = greedy(cands, rate, budget_s, lowest, self.speed_rpm, self.settle_s)
+            full = greedy(cands, rate, budget_s, lowest, *pace)
             tried = len(design.chosen)
             for k in range(1, TARGET_TIGHTENINGS + 1):
                 design = full.until(target_deg * TIGHTEN**k)
@@ -417,7 +336,9 @@ class _Search:
         self, too_short_s: float, report: Callable[[float, str], None] | None = None
     ) -> float:
         """The smallest budget (to ~10 %) whose optimized plan determines what the grid does,
-        searched on the coarse candidates (computed once); `report` hears of each try."""
+        searched on the coarse candidates (computed once); `report` hears of each try. Each
+        try holds every pose at its first count: near the shortest budget that is the design
+        that passes (more poses, more moves for the gyroscope), and a try costs one greedy."""
         if self._coarse is None:
             self._coarse = candidates(self.rig, self.mounts, self.noise_model)
         cands = self._coarse
@@ -430,7 +351,7 @@ class _Search:
                 report(0.7 + 0.25 * tries / (tries + 4), f"trying a budget of {budget_s:.0f} s")
 
         lo, hi = too_short_s, max(too_short_s * 2, 10.0)
-        while self.run(cands, hi, None)[0] is None:
+        while self._run(cands, hi, None, more_samples=False)[0] is None:
             tried(hi)
             lo, hi = hi, hi * 2
             if hi > 24 * 3600:
@@ -438,7 +359,7 @@ class _Search:
         while hi - lo > 0.1 * hi:
             tried(hi)
             mid = (lo + hi) / 2
-            if self.run(cands, mid, None)[0] is None:
+            if self._run(cands, mid, None, more_samples=False)[0] is None:
                 lo = mid
             else:
                 hi = mid
