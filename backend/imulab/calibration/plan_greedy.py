@@ -24,6 +24,7 @@ Q2_STEP_DEG = 30.0  # the coarse candidates' q2 step: a first pose's move
 SPEED_RPM = 30.0
 SETTLE_S = 0.3
 MAX_POSES = 400
+MAX_STEPS = 2 * MAX_POSES  # new poses and more samples at them: bounds a long budget's search
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ def greedy(
     figures: list[float] = []
     steps: list[tuple[int, int]] = []
     spent = 0.0
-    while True:
+    while len(steps) < MAX_STEPS:
         figure = _figure(cov, A)
         if target_deg is not None and figure <= target_deg:
             break
