@@ -186,35 +186,6 @@ class Disconnected(Out):
     status: str
 
 
-class JointHealth(Open):
-    joint: str
-    servo_id: int
-    temperature_c: float
-    voltage_v: float
-    load: float
-    q_deg: float
-    retries: int = Field(description="status packets asked for again since the rig connected")
-
-
-class ServoHealth(Out):
-    joints: list[JointHealth]
-    imu_corrupt_lines: int = Field(description="IMU lines skipped as corrupt since connecting")
-    imu_dropped_lines: int = Field(description="IMU lines that never arrived since connecting")
-
-
-class JogGoal(Out):
-    goal_deg: list[float]
-
-
-class Torque(Out):
-    torque: bool
-
-
-class InstalledMount(Out):
-    mount: int
-    name: str
-
-
 class RigCalibrationEntry(Out):
     """One of a rig's calibrations: which sweep and IMU fit it came from, and when."""
 

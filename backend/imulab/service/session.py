@@ -27,6 +27,7 @@ from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
 from imulab.jobs import BusyError, Job, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
+from imulab.service.rig_answers import InstalledMount, JogGoal, JointHealth, ServoHealth, Torque
 from imulab.storage import Storage, new_id
 
 log = logging.getLogger(__name__)
@@ -290,31 +291,29 @@ class RigSession:
                 f"the rig did not answer within {COMMAND_TIMEOUT_S:.0f} s (is it still connected?)"
             ) from None
 
-    def servo_health(self) -> dict[str, Any]:
+    def servo_health(self) -> ServoHealth:
         """Per joint: servo id, temperature, voltage, load, the present angle and the status
         packets asked for again; the IMU lines skipped and lost since connecting."""
 
-        def read(backend: RigBackend) -> dict[str, Any]:
-            return {
-                "joints": [
-                    {
-                        "joint": joint.name,
-                        "servo_id": joint.servo_id,
+        def read(backend: RigBackend) -> ServoHealth:
+            return ServoHealth(
+                joints=[
+                    JointHealth(
+                        joint=joint.name,
+                        servo_id=joint.servo_id,
                         **backend.servos.health(joint.servo_id),
-                        "q_deg": joint.deg_from_unit(
-                            backend.servos.present_position(joint.servo_id)
-                        ),
-                        "retries": backend.servos.retries(joint.servo_id),
-                    }
+                        q_deg=joint.deg_from_unit(backend.servos.present_position(joint.servo_id)),
+                        retries=backend.servos.retries(joint.servo_id),
+                    )
                     for joint in self.config.joints
                 ],
-                "imu_corrupt_lines": backend.imu.corrupt_lines,
-                "imu_dropped_lines": backend.imu.dropped_lines,
-            }
+                imu_corrupt_lines=backend.imu.corrupt_lines,
+                imu_dropped_lines=backend.imu.dropped_lines,
+            )
 
         return self.command(read)
 
-    def jog(self, q1_deg: float, q2_deg: float) -> dict[str, Any]:
+    def jog(self, q1_deg: float, q2_deg: float) -> JogGoal:
         """Move both joints to (q1, q2) at a gentle speed, torque on; checked against limits."""
         goals: dict[int, int] = {}
         for joint, q in zip(self.config.joints, (q1_deg, q2_deg), strict=True):
@@ -333,9 +332,9 @@ class RigSession:
 
         self.command(move)
         self._commanded_deg = (q1_deg, q2_deg)
-        return {"goal_deg": [q1_deg, q2_deg]}
+        return JogGoal(goal_deg=[q1_deg, q2_deg])
 
-    def declare_mount(self, mount: int) -> dict[str, Any]:
+    def declare_mount(self, mount: int) -> InstalledMount:
         """The operator says the IMU is on `mount` now (remounted by hand, between sweeps)."""
         if not 0 <= mount < len(self.config.mounts):
             raise PlanError(
@@ -346,16 +345,16 @@ class RigSession:
         self._installed(mount)
         return self.installed()
 
-    def installed(self) -> dict[str, Any]:
+    def installed(self) -> InstalledMount:
         """The installed mount: its number and name."""
-        return {"mount": self.mount, "name": self.config.mounts[self.mount].name}
+        return InstalledMount(mount=self.mount, name=self.config.mounts[self.mount].name)
 
     def _installed(self, mount: int) -> None:
         self.mount = mount
         self.storage.set_installed_mount(self.rig_key, mount)
         self.listener.mount_changed(mount)
 
-    def set_torque(self, enabled: bool) -> dict[str, Any]:
+    def set_torque(self, enabled: bool) -> Torque:
         """Torque on or off on every joint (off: the arm can be moved by hand)."""
 
         def apply(backend: RigBackend) -> None:
@@ -363,7 +362,7 @@ class RigSession:
                 backend.servos.set_torque(joint.servo_id, enabled)
 
         self.command(apply)
-        return {"torque": enabled}
+        return Torque(torque=enabled)
 
     @property
     def busy(self) -> bool:

@@ -14,18 +14,15 @@ from imulab.devices.registry import rig_kinds
 from imulab.server.responses import (
     Disconnected,
     Faults,
-    InstalledMount,
-    JogGoal,
     PortView,
     RigCalibrationEntry,
     RigDescription,
     RigHealth,
     Rigs,
-    ServoHealth,
-    Torque,
 )
 from imulab.server.routes.common import Body, app_state
 from imulab.server.state import AppState
+from imulab.service.rig_answers import InstalledMount, JogGoal, ServoHealth, Torque
 
 router = APIRouter(prefix="/api")
 
@@ -129,21 +126,19 @@ class TorqueRequest(Body):
 @router.get("/rig/health")
 def rig_health(request: Request) -> ServoHealth:
     """Per joint: temperature (°C), voltage (V), load (signed share of the limit), angle (°)."""
-    return ServoHealth.model_validate(app_state(request).require_session().servo_health())
+    return app_state(request).require_session().servo_health()
 
 
 @router.post("/rig/jog")
 def rig_jog(body: JogRequest, request: Request) -> JogGoal:
     """Move the joints to (q1, q2), degrees, within their limits; refused during a sweep."""
-    return JogGoal.model_validate(
-        app_state(request).require_session().jog(body.q1_deg, body.q2_deg)
-    )
+    return app_state(request).require_session().jog(body.q1_deg, body.q2_deg)
 
 
 @router.post("/rig/torque")
 def rig_torque(body: TorqueRequest, request: Request) -> Torque:
     """Torque on or off on both servos (off: the arm moves freely by hand)."""
-    return Torque.model_validate(app_state(request).require_session().set_torque(body.enabled))
+    return app_state(request).require_session().set_torque(body.enabled)
 
 
 class MountRequest(Body):
@@ -153,14 +148,14 @@ class MountRequest(Body):
 @router.get("/rig/mount")
 def installed_mount(request: Request) -> InstalledMount:
     """The mount the IMU is on now (remount confirmations and declarations set it)."""
-    return InstalledMount.model_validate(app_state(request).require_session().installed())
+    return app_state(request).require_session().installed()
 
 
 @router.post("/rig/mount")
 def declare_mount(body: MountRequest, request: Request) -> InstalledMount:
     """Declare the mount the IMU is on (remounted by hand); refused during a sweep."""
     session = app_state(request).require_session()
-    return InstalledMount.model_validate(session.declare_mount(body.mount))
+    return session.declare_mount(body.mount)
 
 
 @router.get("/rig/calibration")
