@@ -25,19 +25,16 @@ import numpy as np
 
 from imulab.data.sweep_csv import COLUMNS
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_rosbag_memory import PEAK  # the child's own peak (VmHWM)
+
 RATE_HZ = 100.0
 BLOCK = 100_000  # rows written at a time
 
-# The child's own peak: VmHWM, not ru_maxrss, which on Linux keeps the forked parent's RSS
-# across exec (so every child's figure was at least the CSV writer's).
-CHILD = """
-import resource, sys, time, json
-def peak_kb():
-    try:
-        with open("/proc/self/status") as f:
-            return next(int(l.split()[1]) for l in f if l.startswith("VmHWM:"))
-    except OSError:
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+CHILD = (
+    PEAK
+    + """
+import sys, time, json
 from imulab.data.sweep_csv import read_sweep_csv
 from imulab.noise.capture import analyse_capture
 start = time.perf_counter()
@@ -45,9 +42,10 @@ data = read_sweep_csv(sys.argv[1])
 read_s = time.perf_counter() - start
 report = analyse_capture(data)
 total_s = time.perf_counter() - start
-peak_kb = peak_kb()
-print(json.dumps({"samples": len(data), "read_s": read_s, "total_s": total_s, "peak_kb": peak_kb}))
+figures = {"samples": len(data), "read_s": read_s, "total_s": total_s, "peak_kb": peak_kb()}
+print(json.dumps(figures))
 """
+)
 
 
 def write_static_csv(path: Path, samples: int, seed: int = 25) -> None:

@@ -188,7 +188,7 @@ class BagImporter:
         limit: int,
         root: Path | None = None,
     ) -> None:
-        self.storage, self.jobs, self.rig_config = storage, jobs, rig_config
+        self.storage, self.rig_config = storage, rig_config
         self.limit, self.root = limit, root
         self.worker: JobWorker[ImportJob] = JobWorker(jobs, "import", "bag imports", 1, MAX_PENDING)
 

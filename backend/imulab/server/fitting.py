@@ -85,7 +85,7 @@ class Fitter:
         rig_calibrated: Callable[[str, RigCalibration], None] | None = None,
     ) -> None:
         """`rig_calibrated(rig_key, calibration)` hears of every new rig calibration."""
-        self.storage, self.jobs, self.rig = storage, jobs, rig
+        self.storage, self.rig = storage, rig
         self.rig_calibrated = rig_calibrated
         self.worker: JobWorker[FitJob] = JobWorker(jobs, "fit", "fits", FIT_WORKERS)
 
