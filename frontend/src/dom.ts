@@ -6,6 +6,18 @@ export const $ = <T extends HTMLElement = HTMLElement>(id: string): T => {
   return el as T;
 };
 
+/** The newest of a page's overlapping requests for one view. The network does not keep order:
+ *  an answer to an older request (a run or route since changed) can arrive after the newer one's
+ *  and would overwrite it. `begin()` returns a check that stays true only while no newer request
+ *  has begun; a view writes its answer only if the check still holds. */
+export class Latest {
+  private count = 0;
+  begin(): () => boolean {
+    const mine = ++this.count;
+    return () => mine === this.count;
+  }
+}
+
 export function setStatus(id: string, text: string, kind: "ok" | "error" | "" = ""): void {
   const el = $(id);
   el.textContent = text;

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from playwright.sync_api import Page, WebSocketRoute, expect
+from playwright.sync_api import Page, Route, WebSocketRoute, expect
 
 from imulab.calibration.contract import parse_calibration
 from tests.browser.console import (
@@ -134,14 +134,35 @@ def test_results_page_fits_two_sweeps_of_one_mounting_together_and_says_so(
 def test_training_page_trains_and_plots_predicted_against_true(
     server: str, two_mount_run: str, fitted: dict[str, str], page: Page
 ) -> None:
+    # The advice for the default route (hybrid) is held back until the sincos route's has been
+    # shown: the network does not keep order, and an older answer must not overwrite a newer one.
+    held: list[Route] = []
+
+    def hold_the_default_routes_advice(route: Route) -> None:
+        if "arch=hybrid" in route.request.url:
+            held.append(route)
+        else:
+            route.continue_()
+
+    page.route("**/train/advice?*", hold_the_default_routes_advice)
     open_page(page, server, "training")
-    page.select_option("#train-run", two_mount_run)
+    with page.expect_request(lambda r: "arch=hybrid" in r.url, timeout=HANG_S * 1000):
+        page.select_option("#train-run", two_mount_run)
     for cal_id in fitted.values():  # the run's calibrations are offered (and any others)
         expect(page.locator("#train-cal option").filter(has_text=cal_id)).to_have_count(1)
     page.select_option("#train-arch", "sincos")
     # 40 poses are far too few for a route that learns the angles alone: said before training
-    expect(page.locator("#train-advice")).to_be_visible()
-    expect(page.locator("#train-advice")).to_contain_text("too few for the sincos route")
+    advice = page.locator("#train-advice")
+    expect(advice).to_contain_text("too few for the sincos route")
+    assert held, "the default route's advice was asked for before the route changed"
+    for route in held:
+        with page.expect_response(lambda r: "arch=hybrid" in r.url) as late:
+            route.continue_()
+        late.value.finished()
+    page.evaluate("fetch('/api/runs').then((r) => r.json())")  # the page has read the late answer
+    expect(advice).to_be_visible()
+    expect(advice).to_contain_text("too few for the sincos route")
+    page.unroute("**/train/advice?*")
     page.fill("#train-epochs", "200")
     page.click("#train-start")
     expect(page.locator("#train-status")).to_contain_text("completed")

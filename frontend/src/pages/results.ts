@@ -4,7 +4,7 @@ import { api, type BagImport, type Calibration, type CalibrationRow, type Diagno
 import { fillFitWith, jointFit } from "./fit-with";
 import { initNoisePanel, noiseRun } from "./noise";
 import { biasAt, initThermalPanel, showThermal } from "./thermal";
-import { $, el, errorText, fillSelect, fillTable, fmt, setLink, setStatus } from "../dom";
+import { $, el, errorText, fillSelect, fillTable, fmt, Latest, setLink, setStatus } from "../dom";
 import { LineChart, ScatterChart } from "../plots";
 import { shared } from "../state";
 
@@ -94,6 +94,9 @@ async function truthOf(runId: string): Promise<Truth | undefined> {
   return truthCache.get(runId);
 }
 
+const runRequests = new Latest();
+const calibrationRequests = new Latest();
+
 async function showCalibration(): Promise<void> {
   const id = $<HTMLSelectElement>("cal-select").value;
   const compareId = $<HTMLSelectElement>("cal-compare").value;
@@ -104,13 +107,15 @@ async function showCalibration(): Promise<void> {
   setLink("download-imucal", `/api/calibrations/${id}/export?format=imucal`, `${id}.imucal.json`);
   setLink("download-px4", `/api/calibrations/${id}/export?format=px4-params`, `${id}.params`);
   setLink("download-mcap", `/api/runs/${selectedRun}/mcap?calibration=${encodeURIComponent(id)}`, `${selectedRun}.mcap`);
+  const newest = calibrationRequests.begin();
   try {
     const truth = await truthOf(selectedRun);
     const cal = await api.calibration(id);
+    const other = compareId ? await api.calibration(compareId) : null;
+    if (!newest()) return; // another calibration was chosen meanwhile
     $("download-px4").hidden = cal.accelerometer.thermal == null && cal.gyroscope.thermal == null;
     const columns = [calibrationColumn(`${cal.method ?? ""} · ${id}`, cal, truth)];
-    if (compareId) {
-      const other = await api.calibration(compareId);
+    if (compareId && other) {
       columns.push(calibrationColumn(`${other.method ?? ""} · ${compareId}`, other, truth));
     }
     if (truth) {
@@ -120,7 +125,7 @@ async function showCalibration(): Promise<void> {
     $("fit-result").replaceChildren(...columns);
     $("fit-result").classList.toggle("two", Boolean(compareId));
     showThermal(cal);
-    await showDiagnostics(id);
+    await showDiagnostics(id, newest);
   } catch (err) {
     setStatus("fit-status", errorText(err), "error");
   }
@@ -130,8 +135,9 @@ function column(rows: number[][], k: number): number[] {
   return rows.map((r) => r[k]);
 }
 
-async function showDiagnostics(id: string): Promise<void> {
+async function showDiagnostics(id: string, newest: () => boolean): Promise<void> {
   const d: Diagnostics = await api.diagnostics(id);
+  if (!newest()) return;
   $("panel-diagnostics").hidden = false;
   const index = d.poses.map((_, i) => i);
   const share = (100 * d.coverage.share_of_sphere).toFixed(0);
@@ -183,7 +189,10 @@ async function selectRun(id: string, selectCal?: string, compare?: string): Prom
   setLink("download-mcap", `/api/runs/${id}/mcap`, `${id}.mcap`);
   $<HTMLButtonElement>("fit").disabled = false;
   $<HTMLButtonElement>("fit-compare").disabled = false;
-  calibrations = await api.calibrations(id);
+  const newest = runRequests.begin();
+  const answer = await api.calibrations(id);
+  if (!newest()) return; // another run was chosen meanwhile
+  calibrations = answer;
   const options: [string, string][] = calibrations.map((c) => [c.id, `${c.method} · ${c.id}`]);
   fillSelect($<HTMLSelectElement>("cal-select"), options, selectCal);
   fillSelect($<HTMLSelectElement>("cal-compare"), [["", "—"], ...options], compare ?? "");

@@ -1,6 +1,6 @@
 // Training page: train a route on a run, live loss curves, predicted vs true angles, download.
 import { api, type Training, type TrainRequest } from "../api";
-import { $, errorText, fillSelect, fillTable, setLink, setStatus, tableHead } from "../dom";
+import { $, errorText, fillSelect, fillTable, Latest, setLink, setStatus, tableHead } from "../dom";
 import { LineChart, ScatterChart } from "../plots";
 import { shared } from "../state";
 
@@ -9,6 +9,8 @@ let loss: LineChart;
 let predQ1: ScatterChart;
 let predQ2: ScatterChart;
 const ACTIVE = ["queued", "running"];
+const calibrationRequests = new Latest();
+const adviceRequests = new Latest();
 
 function rmse(t: Training, joint: string): string {
   const m = t.metrics?.test?.[joint];
@@ -82,7 +84,9 @@ async function refreshChoices(): Promise<void> {
 
 async function refreshCalibrations(): Promise<void> {
   const run = $<HTMLSelectElement>("train-run").value;
+  const newest = calibrationRequests.begin();
   const cals = run ? await api.calibrations(run) : [];
+  if (!newest()) return; // the run changed meanwhile: its own request fills the list
   fillSelect(
     $<HTMLSelectElement>("train-cal"),
     [["", "none chosen: fit one from the run (full method) if the route needs it"], ...cals.map((c): [string, string] => [c.id, `${c.method} · ${c.id}`])],
@@ -95,12 +99,14 @@ async function refreshCalibrations(): Promise<void> {
 async function refreshAdvice(): Promise<void> {
   const run = $<HTMLSelectElement>("train-run").value;
   const box = $("train-advice");
+  const newest = adviceRequests.begin();
   if (!run) {
     box.hidden = true;
     return;
   }
   const arch = $<HTMLSelectElement>("train-arch").value as TrainRequest["arch"];
   const advice = await api.trainAdvice(run, arch, $<HTMLSelectElement>("train-inputs").value as TrainRequest["inputs"]);
+  if (!newest()) return; // the run, route or inputs changed meanwhile: the newer answer stands
   const lines: string[] = [];
   if (advice.warning) lines.push(`Warning: ${advice.warning}.`);
   if (advice.needs_calibration && !$<HTMLSelectElement>("train-cal").value) lines.push("No calibration chosen: one will be fitted from the run with the full method and stored with it.");
