@@ -1,6 +1,6 @@
 // History page: each device's calibrations over time and the drift of its main parameters.
 import { api, type History } from "../api";
-import { $, fillSelect, fillTable, tableHead, timeOf } from "../dom";
+import { $, fillSelect, fillTable, Latest, tableHead, timeOf } from "../dom";
 import { LineChart } from "../plots";
 
 let history: History | null = null;
@@ -64,8 +64,13 @@ function latestFull(h: History): string | undefined {
   return ranked[0] ? `${ranked[0].device}|${ranked[0].method}` : undefined;
 }
 
+const requests = new Latest();
+
 export async function enterHistoryPage(): Promise<void> {
-  history = await api.history();
+  const newest = requests.begin();
+  const answer = await api.history();
+  if (!newest()) return; // the page was entered again meanwhile
+  history = answer;
   const select = $<HTMLSelectElement>("history-device");
   const options: [string, string][] = history.devices.map((d) => [`${d.device}|${d.method}`, `${d.device} · ${d.method} (${d.calibrations.length})`]);
   fillSelect(select, options, select.value || latestFull(history));

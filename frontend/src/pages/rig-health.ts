@@ -1,6 +1,6 @@
 // Rig page, "Rig health": the rig's own calibration (issue 17), its history and its drift.
 import { api, type RigGeometry, type RigHealth } from "../api";
-import { $, errorText, fillTable, setStatus } from "../dom";
+import { $, errorText, fillTable, Latest, setStatus } from "../dom";
 import { shared } from "../state";
 
 interface Parameter {
@@ -104,14 +104,18 @@ function show(health: RigHealth): void {
   );
 }
 
+const requests = new Latest();
+
 export async function refreshRigHealth(): Promise<void> {
   const panel = $("panel-rig-health");
   panel.hidden = shared.connected === null;
   if (panel.hidden) return;
+  const newest = requests.begin(); // a run's end and a rig event can ask at once
   try {
-    show(await api.rigCalibration());
+    const health = await api.rigCalibration();
+    if (newest()) show(health);
   } catch (err) {
-    setStatus("rig-health-status", errorText(err), "error");
+    if (newest()) setStatus("rig-health-status", errorText(err), "error");
   }
 }
 

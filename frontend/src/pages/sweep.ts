@@ -203,8 +203,19 @@ export function showJob(job: Job): void {
   shared.emit("job");
 }
 
+let polling = false;
+let pollAgain = false;
+
+/** The running sweep's state, polled every second and on its documents; one poll at a time, so
+ *  that on a slow server the answers cannot pile up or arrive out of order (a call meanwhile
+ *  polls once more after it). */
 export async function refreshJob(): Promise<void> {
   if (!shared.job || !shared.sweepActive) return; // an ended sweep does not change
+  if (polling) {
+    pollAgain = true;
+    return;
+  }
+  polling = true;
   try {
     const before = shared.job;
     const job = await api.sweep(before.id);
@@ -212,6 +223,12 @@ export async function refreshJob(): Promise<void> {
     if (job.exit_status !== null && before.exit_status === null) shared.emit("runs");
   } catch (err) {
     setStatus("sweep-status", errorText(err), "error");
+  } finally {
+    polling = false;
+    if (pollAgain) {
+      pollAgain = false;
+      void refreshJob();
+    }
   }
 }
 
