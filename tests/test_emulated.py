@@ -3,8 +3,10 @@ and what a sweep does when a device misbehaves."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
+import tty
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -16,11 +18,11 @@ from fastapi.testclient import TestClient
 from imulab.acquisition.memory import record
 from imulab.calibration.fit import fit
 from imulab.data.plans import PRESETS, GridAxis
-from imulab.data.sweep_csv import SweepData
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulated import EMULATOR_LATENCY_MS, EMULATOR_STALL_S, EmulatedRig
 from imulab.devices.emulators.ax12_emulator import Ax12Emulator
 from imulab.devices.imu_protocol import CountsLine, LineError, decode, encode
+from imulab.devices.imu_serial import SerialImu
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
@@ -120,33 +122,34 @@ def test_emulated_sweep_fits_like_the_simulated_one(rig_config: RigConfig) -> No
     )
 
 
-def _moving_lines_per_pose(data: SweepData) -> np.ndarray:
-    """How many lines each pose recorded while moving and settling (pose −1 before it)."""
-    firsts = [int(np.argmax(data.pose == k)) for k in range(int(data.pose.max()) + 1)]
-    moving = np.cumsum(data.pose == -1)
-    return np.diff([0] + [int(moving[i]) for i in firsts])
-
-
-def test_a_slow_servo_adapter_does_not_put_the_imu_reader_behind(rig_config: RigConfig) -> None:
-    """An FTDI adapter's default latency timer holds each status packet 16 ms: four of them
-    per poll of the servos, while the IMU sends a line every 14.7 ms."""
-
-    def moving_lines(response_delay_s: float) -> np.ndarray:
-        rig = EmulatedRig(rig_config, seed=6, speed=1.0)
-        rig.servo_emulator.faults.response_delay_s = response_delay_s
-        try:
-            stop, data = record(rig, rig_config, THREE_POSES, "emulated")
-        finally:
-            rig.close()
-        assert stop.exit_status == "success" and stop.poses_done == 3
-        return _moving_lines_per_pose(data)
-
-    prompt, slow = moving_lines(0.0), moving_lines(0.016)
-    # Each arrival is seen a poll or two later (a few lines), not after the port's whole
-    # buffer (48 lines and more) that a reader taking one line per poll would fall behind by.
-    # (Real time on a shared machine: another worker's load has cost 28 lines once; the
-    # bound stays below the failure's 48.)
-    assert np.all(slow - prompt < 40), (prompt, slow)
+def test_the_imu_reader_takes_every_line_already_waiting_in_one_read() -> None:
+    """A slow servo adapter (an FTDI's default latency timer holds each status packet 16 ms,
+    four of them per poll of the servos, while the IMU sends a line every 14.7 ms) leaves
+    several lines waiting between two reads of the IMU. A reader taking one line per read
+    would fall behind by the port's whole buffer; this one takes the next line and every line
+    already waiting behind it. (On the emulated rig in real time: bench_emulated.py.)"""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    imu = SerialImu(os.ttyname(slave), line_delay_s=0.0)
+    try:
+        lines = [
+            encode(CountsLine(14_706 * k, (0, 0, 16384), (0, 0, 0), (0, 0, 0), 0))
+            for k in range(12)
+        ]
+        os.write(master, b"".join(lines[:11]))
+        deadline = time.monotonic() + HUNG_S  # a limit for a hang, not a pace
+        while imu.backlog_mark() < sum(map(len, lines[:11])):
+            assert time.monotonic() < deadline, "the pseudo-terminal did not pass the lines on"
+            time.sleep(0.01)
+        burst = imu.read_burst()
+        assert [s.t_s for s in burst] == pytest.approx([0.014706 * k for k in range(11)])
+        os.write(master, lines[11])
+        assert len(imu.read_burst()) == 1  # nothing waits behind the one line sent since
+        assert imu.corrupt_lines == imu.dropped_lines == 0
+    finally:
+        imu.close()
+        os.close(master)
+        os.close(slave)
 
 
 def test_a_busy_thread_in_the_server_does_not_starve_the_serial_devices(

@@ -15,8 +15,9 @@ from imulab.data.documents import Document, PoseDone
 from imulab.data.plans import PRESETS, GridAxis, SweepPlan, resolve_plan
 from imulab.data.states import JobStatus, SweepState
 from imulab.devices.sim.rig import SimRig
+from imulab.jobs import BusyError, JobRegistry
 from imulab.rig.config import RigConfig
-from imulab.service.session import SweepJob
+from imulab.service.session import RigSession, SweepJob
 from imulab.storage import Storage
 from tests.conftest import HUNG_S
 
@@ -271,3 +272,61 @@ def test_an_aborted_sweep_job_stays_running_until_its_stop_is_recorded(
     assert seen == [(JobStatus.RUNNING, "running")]
     assert job.status == JobStatus.CANCELLED and job.detail()["state"] == "cancelled"
     assert job.detail()["exit_status"] == "aborted"
+
+
+class _StartsTheNextSweepAtTheStop:
+    """A session listener that, when a sweep's stop document arrives (the moment a client can
+    first see its exit status, before the device thread has let go of it), asks the session
+    for the next sweep, as a client following the documents would."""
+
+    def __init__(self) -> None:
+        self.session: RigSession | None = None
+        self.answers: list[object] = []
+        self.stops = 0
+        self.both_done = threading.Event()
+
+    def sample(self, sample: object, q_deg: object) -> None:
+        pass
+
+    def mount_changed(self, mount: int) -> None:
+        pass
+
+    def document(self, doc: Document) -> None:
+        if doc.kind != "stop":
+            return
+        self.stops += 1
+        if self.stops == 1:
+            assert self.session is not None
+            try:
+                self.answers.append(self.session.start_sweep(TINY))
+            except BusyError as exc:
+                self.answers.append(exc)
+                self.both_done.set()  # there will be no second
+        else:
+            self.both_done.set()
+
+
+def test_the_next_sweep_may_start_once_the_last_ones_end_is_recorded(
+    rig_config: RigConfig, tmp_path: Path
+) -> None:
+    storage = Storage(tmp_path / "db.sqlite")
+    listener = _StartsTheNextSweepAtTheStop()
+    session = RigSession(
+        SimRig(rig_config, seed=1, speed=50.0),
+        rig_config,
+        storage,
+        JobRegistry(storage, lambda _: None),
+        listener,
+        "test",
+    )
+    listener.session = session
+    try:
+        first = session.start_sweep(TINY)
+        assert listener.both_done.wait(HUNG_S), "the second sweep did not end"
+        (second,) = listener.answers
+        assert isinstance(second, SweepJob), f"refused: {second}"
+        assert first.exit_status == second.exit_status == "success"
+        assert {r.id for r in storage.runs()} == {first.id, second.id}
+    finally:
+        session.close()
+        storage.close()

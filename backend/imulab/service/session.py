@@ -261,7 +261,7 @@ class RigSession:
     def start_sweep(self, plan: SweepPlan) -> SweepJob:
         plan.check_against(self.config)
         with self._lock:
-            if self._pending is not None or self._current is not None:
+            if self._sweep_owns_rig():
                 raise BusyError("a sweep is already running on this rig; abort it or wait")
             job = SweepJob(plan)
             self._pending = job
@@ -367,7 +367,15 @@ class RigSession:
     @property
     def busy(self) -> bool:
         with self._lock:
-            return self._pending is not None or self._current is not None
+            return self._sweep_owns_rig()
+
+    def _sweep_owns_rig(self) -> bool:
+        """A sweep waits or runs (the caller holds the lock). One whose stop document is
+        recorded no longer does: a client that sees its exit status may start the next sweep or
+        jog at once, though the device thread lets go of it a moment later (the next request
+        waits on that thread's queue)."""
+        current = self._current
+        return self._pending is not None or (current is not None and current.exit_status is None)
 
     def describe(self) -> dict[str, Any]:
         return {
