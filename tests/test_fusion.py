@@ -13,6 +13,7 @@ from imulab.calibration.contract import Calibration, CalibrationError, identity_
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
+from imulab.data.plans import GridAxis, SweepPlan, resolve_plan
 from imulab.data.sweep_csv import SweepData, write_sweep_csv
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
 from imulab.fusion.scoring import fuse, orientation_errors, score
@@ -130,3 +131,31 @@ def test_a_calibration_of_another_imu_is_refused(
     other.accelerometer.matrix = (np.array(other.accelerometer.matrix) * 1.2).tolist()
     with pytest.raises(FitError, match="belongs to another IMU"):
         score({"other": other}, other, data, rig_config)
+
+
+# Held-out motion between the quick grid's poses (the time-to-accuracy bench's): 24 poses a
+# mount, each mount starting in the servos' first fast move from home.
+HELD_OUT = SweepPlan(
+    name="held-out",
+    q1=GridAxis(start_deg=20, stop_deg=250, step_deg=75),
+    q2=GridAxis(start_deg=15, stop_deg=285, step_deg=54),
+    samples_per_pose=10,
+    settle_s=0.5,
+    mounts=2,
+)
+
+
+def test_the_robust_filter_holds_the_rig_static_goal_on_held_out_motion(
+    rig_config: RigConfig,
+) -> None:
+    """Issue 24 item 4: fused ≤ 0.3° static, ≤ 1° moving on the rig. The robust filter once held
+    0.38–0.45° on such parts (the ESKF 0.14–0.15°; now 0.15–0.19°): each mount's first fast move
+    tilted its start, every servo move's centripetal acceleration its gravity, and the heading
+    followed the tilt."""
+    _, sweep = run_sim_sweep(rig_config, resolve_plan("quick", 2), seed=1)
+    cal = fit([sweep], "full", rig=rig_config)
+    _, held = run_sim_sweep(rig_config, HELD_OUT, seed=1, run_seed=101)
+    result = score({"cal": cal}, cal, held, rig_config, kind="robust")["cal"]
+    assert result.static.rms_deg is not None and result.moving.rms_deg is not None
+    assert result.static.rms_deg < 0.3
+    assert result.moving.rms_deg < 1.0

@@ -18,16 +18,21 @@
 #include <stddef.h>
 #include <string.h>
 
-#define N_PARAMS 25
+#define N_PARAMS 27
 
 /* a start's samples count as gravity within this of 1 g (0.2 g): a jolt or a tap beyond it
  * neither tilts the first seconds' mean nor starts the rest detector's low-pass */
 #define START_ACC_TOL_MPS2 2.0
 
+/* a quiet spell (turning slower than 0.55 acc_turn_rad_s) this long ends a fast turn's hold */
+#define TURN_QUIET_S 0.25
+
 typedef struct {
     double tau_acc_s;          /* the acceleration low-pass's time constant */
     double tau_mag_s;          /* the heading correction's time constant */
     double acc_reject_mps2;    /* | |a| - g | beyond this (a tap, an impact): kept out of the low-pass */
+    double acc_turn_rad_s;     /* gravity's weight halves at this turn rate (0: off); see turn_weight */
+    double acc_turn_max_s;     /* ... for this long at most: a longer fast turn takes gravity in again */
     double rest_gyr_rad_s;     /* rest: the rate's deviation from its low-pass below this ... */
     double rest_acc_mps2;      /* ... and the acceleration's below this ... */
     double rest_time_s;        /* ... for this long */
@@ -58,7 +63,8 @@ typedef struct {
     double bias[3];
     /* the acceleration low-pass in I: second-order Butterworth, direct form II per axis */
     double lp_dt, lp_b[3], lp_a[2], lp_z[3][2], acc_lp[3];
-    double acc_time, acc_n; /* the first tau_acc_s: a plain mean in I (no start-up transient) */
+    double acc_time, acc_n; /* the first tau_acc_s (turn-weighted): a mean in I (no start-up transient) */
+    double turn_time, quiet_time; /* seconds turning fast since the last quiet spell; of this one */
     /* rest detection */
     double rest_gyr_lp[3], rest_acc_lp[3], rest_time;
     int rest, rest_lp_set; /* rest_lp_set: its acceleration low-pass started from a near-g sample */
@@ -147,6 +153,25 @@ static void tilt_to_up(const double a[3], double out[4]) {
     }
 }
 
+/* How much a sample's acceleration says about gravity while the sensor turns at |w|: an IMU off
+ * the axis of a turn feels its centripetal acceleration w^2 r, which points at the axis all
+ * through the turn, so it does not average out in I over a turn of less than a revolution (on a
+ * servo rig, every move). 1 / (1 + (|w| / w_c)^4): the centripetal tilt's square against a
+ * tolerance's, 1 when still, 1/2 at w_c, ~0 in a fast turn, where the strapdown holds. */
+static double turn_weight(state_t *s, const params_t *p, const double w[3], double dt) {
+    if (!(p->acc_turn_rad_s > 0)) return 1.0;
+    double r = norm3(w) / p->acc_turn_rad_s;
+    double wt = 1.0 / (1.0 + r * r * r * r);
+    /* A hold that always ends: turned for long (carried, shaken) the strapdown's scale error
+     * would tilt the estimate more than the centripetal acceleration does, so once the fast
+     * turns since the last quiet spell (a servo's pose) add up to acc_turn_max_s, gravity
+     * comes in at full weight again until the next quiet spell. */
+    if (wt < 0.5) s->turn_time += dt;
+    s->quiet_time = wt > 0.9 ? s->quiet_time + dt : 0;
+    if (s->quiet_time >= TURN_QUIET_S) s->turn_time = 0;
+    return s->turn_time > p->acc_turn_max_s ? 1.0 : wt;
+}
+
 static void strapdown(state_t *s, const double w[3], double dt) {
     double angle = norm3(w) * dt;
     if (angle < 1e-12) return;
@@ -194,7 +219,8 @@ static void clamp_bias(state_t *s, const params_t *p) {
 
 /* the low-passed gravity in I, turned by q_acc: the correction that takes it to up. Returns 1
  * where this sample's acceleration entered the low-pass. */
-static int inclination(state_t *s, const params_t *p, const double acc[3], double dt) {
+static int inclination(state_t *s, const params_t *p, const double acc[3], double wt,
+                       double dt) {
     double a_I[3], a_E[3], c[4];
     double g = norm3(acc);
     int used = fabs(g - 9.80665) <= p->acc_reject_mps2;
@@ -204,15 +230,31 @@ static int inclination(state_t *s, const params_t *p, const double acc[3], doubl
         if (s->acc_time < p->tau_acc_s) {
             /* The first seconds' mean takes only what is near gravity: a jolt or a tap in the
              * first samples would otherwise tilt the start (the low-pass after it does not
-             * need this: it attenuates a jolt by its own bandwidth). */
-            if (fabs(g - 9.80665) <= START_ACC_TOL_MPS2 || s->acc_time + dt >= p->tau_acc_s) {
-                s->acc_n += 1;
-                for (int i = 0; i < 3; i++) s->acc_lp[i] += (a_I[i] - s->acc_lp[i]) / s->acc_n;
+             * need this: it attenuates a jolt by its own bandwidth). Each sample counts by its
+             * turn weight, its time too: a recording that starts in a fast turn (a servo's
+             * first move) has its mean from the pose after it. */
+            double wdt = wt * dt;
+            if (fabs(g - 9.80665) <= START_ACC_TOL_MPS2 || s->acc_time + wdt >= p->tau_acc_s) {
+                if (s->acc_n <= 0 && wt < 1e-12) wt = 1e-12; /* the first sets the mean */
+                s->acc_n += wt;
+                for (int i = 0; i < 3; i++)
+                    s->acc_lp[i] += wt / s->acc_n * (a_I[i] - s->acc_lp[i]);
             }
-            s->acc_time += dt;
+            s->acc_time += wdt;
             if (s->acc_time >= p->tau_acc_s) lp_steady(s, s->acc_lp);
-        } else {
+        } else if (wt >= 1) {
             lp_step(s, a_I);
+        } else {
+            /* the step blended with a hold: at weight 0 the state stays (gravity in I does not
+             * move), at 1 it is the plain step */
+            double z[3][2], y[3];
+            memcpy(z, s->lp_z, sizeof(z));
+            memcpy(y, s->acc_lp, sizeof(y));
+            lp_step(s, a_I);
+            for (int i = 0; i < 3; i++) {
+                s->acc_lp[i] = y[i] + wt * (s->acc_lp[i] - y[i]);
+                for (int j = 0; j < 2; j++) s->lp_z[i][j] = z[i][j] + wt * (s->lp_z[i][j] - z[i][j]);
+            }
         }
         double n = norm3(s->acc_lp), dev2 = 0;
         for (int i = 0; i < 3; i++) {
@@ -354,14 +396,20 @@ int imulab_fusion_step(state_t *s, const params_t *p, const double gyr[3], const
     qrotate(q6p, w, w_E);
     s->sig_inc += (M_SQRT2 * s->sig_bias + p->sig_gyr_scale * hypot(w_E[0], w_E[1])) * dt;
     s->sig_head += (s->sig_bias + p->sig_gyr_scale * fabs(w_E[2])) * dt;
-    if (inclination(s, p, acc, dt)) flags |= F_GRAVITY;
-    double ka = dt / p->tau_acc_s;
+    double wt = turn_weight(s, p, w, dt);
+    if (inclination(s, p, acc, wt, dt)) flags |= F_GRAVITY;
+    double ka = wt * dt / p->tau_acc_s; /* held in a fast turn: the strapdown's sigma grows */
     double r_acc = (1e-6 + s->lin_dev2) * 2 * p->sig_acc_corr_s / dt;
     s->sig_inc = sqrt((1 - ka) * (1 - ka) * s->sig_inc * s->sig_inc + ka * ka * r_acc);
 
     double q6[4];
     qmul(s->q_acc, s->q_gyr, q6);
-    if (mag != NULL && norm3(mag) > 0 && isfinite(mag[0])) {
+    if (mag != NULL && norm3(mag) > 0 && isfinite(mag[0]) && s->acc_n < 1
+        && s->acc_time < p->tau_acc_s) {
+        /* Not yet one still sample's worth of gravity (the recording starts in a jolt or a
+         * fast turn): the inclination is the jolt's, so the field's heading, norm and dip
+         * would be measured against it and kept in the first seconds' means. */
+    } else if (mag != NULL && norm3(mag) > 0 && isfinite(mag[0])) {
         double m_E[3];
         int disturbed = 0;
         qrotate(q6, mag, m_E);

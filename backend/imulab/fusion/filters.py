@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from imulab.calibration.contract import Calibration, NoiseFigures, NoiseModel
 from imulab.fusion.eskf import EskfFilter, EskfNoise
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
-from imulab.fusion.robust import RobustFilter, RobustParams, params_for
+from imulab.fusion.robust import RIG_PARAMS, RobustFilter, RobustParams, params_for
 from imulab.rig.config import FusionConfig
 
 Arr = NDArray[np.float64]
@@ -78,8 +78,10 @@ def sigma_deg(filt: OrientationFilter) -> float:
     return filt.sigma_deg if isinstance(filt, EskfFilter | RobustFilter) else float("nan")
 
 
-def robust_params(cal: Calibration) -> RobustParams:
-    """The robust filter's parameters for readings calibrated by `cal`."""
+def robust_params(cal: Calibration, rig_sweep: bool = False) -> RobustParams:
+    """The robust filter's parameters for readings calibrated by `cal`; `rig_sweep`: the
+    readings are a sweep of the rig (poses between servo moves: `RIG_PARAMS`)."""
     gyro = cal.gyroscope
     std = gyro.bias_std if gyro.fitted is not False else None
-    return params_for(None if std is None else np.asarray(std, dtype=float))
+    base = RIG_PARAMS if rig_sweep else None
+    return params_for(None if std is None else np.asarray(std, dtype=float), base)

@@ -113,7 +113,8 @@ def fuse_track(
         for a, b in itertools.pairwise(cuts):
             step = dt[a:b].copy()
             step[0] = step[1] if b - a > 1 else 0.01
-            robust = RobustFilter.for_field(field_world, robust_params(sensors))
+            params = robust_params(sensors, rig_sweep=data.has_joint_angles)
+            robust = RobustFilter.for_field(field_world, params)
             track = robust.run(gyro[a:b], acc[a:b], mag[a:b], step)
             quats[a:b], sigmas[a:b] = track.q, track.sigma_deg[:, 0]
         return matrix_from_wxyz(quats), sigmas
