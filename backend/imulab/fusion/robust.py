@@ -37,7 +37,7 @@ class RobustParams:
     tau_acc_s: float = 3.0
     tau_mag_s: float = 9.0
     acc_reject_mps2: float = 150.0  # beyond ±15 g (a clipped impact) kept out of the low-pass
-    acc_turn_rad_s: float = 0.5  # gravity's weight halves at this turn rate (29°/s; 0: off)
+    acc_turn_rad_s: float = 0.0  # gravity's weight halves at this turn rate (0: off; the rig's)
     acc_turn_max_s: float = 2.0  # ... for this long at most between quiet spells
     rest_gyr_rad_s: float = math.radians(2.0)
     rest_acc_mps2: float = 0.5
@@ -69,12 +69,14 @@ class RobustParams:
         return (ctypes.c_double * len(values))(*values)
 
 
-# On the rig's own sweeps the IMU holds still at each pose between short servo turns, which
-# the turn weight (acc_turn_rad_s) lets the strapdown carry: gravity at a pose is clean, and
-# what is left to correct is the fitted gyroscope's error over each turn (0.1–0.7 % of a
-# 50–270° move). Half the hand-held time constant corrects it within a pose or two; by hand
-# (BROAD's trials) it would cost ~6 % of the defaults' accuracy (README, Time to accuracy).
-RIG_PARAMS = RobustParams(tau_acc_s=1.5)
+# The rig's own sweeps: the IMU holds still at each pose between short servo turns about axes
+# it sits off. Each turn's centripetal acceleration points at the axis all through the turn,
+# so it does not average out in I as a hand's accelerations do: the turn weight keeps it out
+# and the strapdown carries the turn (29°/s halves gravity's weight). Gravity at a pose is then
+# clean, and what is left to correct is the fitted gyroscope's error over each turn (0.1–0.7 %
+# of a 50–270° move): half the hand-held time constant corrects it within a pose or two. By
+# hand (BROAD's trials) this set would lose ~5 % to the defaults, which stay BROAD's.
+RIG_PARAMS = RobustParams(tau_acc_s=1.5, acc_turn_rad_s=0.5)
 
 
 def params_for(gyro_bias_std_dps: Arr | None, base: RobustParams | None = None) -> RobustParams:
