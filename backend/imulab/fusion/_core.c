@@ -59,6 +59,7 @@ typedef struct {
 
 typedef struct {
     int started, mag_started, ref_set, mag_valid;
+    int gravity_set; /* the inclination has one still sample's worth of gravity */
     double q_gyr[4], q_acc[4], delta;
     double bias[3];
     /* the acceleration low-pass in I: second-order Butterworth, direct form II per axis */
@@ -404,12 +405,16 @@ int imulab_fusion_step(state_t *s, const params_t *p, const double gyr[3], const
 
     double q6[4];
     qmul(s->q_acc, s->q_gyr, q6);
-    if (mag != NULL && norm3(mag) > 0 && isfinite(mag[0]) && s->acc_n < 1
-        && s->acc_time < p->tau_acc_s) {
-        /* Not yet one still sample's worth of gravity (the recording starts in a jolt or a
-         * fast turn): the inclination is the jolt's, so the field's heading, norm and dip
-         * would be measured against it and kept in the first seconds' means. */
-    } else if (mag != NULL && norm3(mag) > 0 && isfinite(mag[0])) {
+    if (!s->gravity_set && (s->acc_n >= 1 || s->acc_time >= p->tau_acc_s)) {
+        /* The first still sample's worth of gravity: until now the inclination was a jolt's
+         * or a fast turn's (a recording that starts in one, a servo's first move), so the
+         * field's heading, norm and dip start again from here, not from means that kept
+         * what was measured against it. */
+        s->gravity_set = 1;
+        s->mag_started = 0;
+        s->mag_valid = 0;
+    }
+    if (mag != NULL && norm3(mag) > 0 && isfinite(mag[0])) {
         double m_E[3];
         int disturbed = 0;
         qrotate(q6, mag, m_E);
