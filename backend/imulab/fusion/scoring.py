@@ -23,7 +23,7 @@ from imulab.fusion.filters import (
     sigma_deg,
 )
 from imulab.fusion.mahony import MahonyGains
-from imulab.fusion.robust import RobustFilter
+from imulab.fusion.robust import RobustFilter, RobustParams
 from imulab.rig.config import FusionConfig, RigConfig
 from imulab.rig.kinematics import RigKinematics
 from imulab.so3 import matrix_from_wxyz
@@ -78,9 +78,10 @@ def fuse(
     rig_field_imu: Arr | None = None,
     kind: FilterKind = "mahony",
     fusion: FusionConfig | None = None,
+    robust: RobustParams | None = None,
 ) -> Arr:
     """(n, 3, 3) fused R_world_imu for every row (fuse_track's orientation)."""
-    return fuse_track(sensors, data, field_world, gains, rig_field_imu, kind, fusion)[0]
+    return fuse_track(sensors, data, field_world, gains, rig_field_imu, kind, fusion, robust)[0]
 
 
 def fuse_track(
@@ -91,10 +92,12 @@ def fuse_track(
     rig_field_imu: Arr | None = None,
     kind: FilterKind = "mahony",
     fusion: FusionConfig | None = None,
+    robust: RobustParams | None = None,
 ) -> tuple[Arr, Arr]:
     """((n, 3, 3) fused R_world_imu, (n,) its 1σ in degrees, NaN for Mahony) for every row,
     with `sensors` applied to the readings and the rig's own field (`rig_field_imu`, µT per
-    row) taken off the magnetometer's; the filter starts again at each remount."""
+    row) taken off the magnetometer's; the filter starts again at each remount. The robust
+    filter runs with `robust`, else the rig's set on a sweep with joint angles."""
     if not (data.has_magnetometer and data.has_gyroscope):
         missing = "magnetometer" if not data.has_magnetometer else "gyroscope"
         raise FitError(f"{data.source} has no {missing}: fusion needs all three sensors")
@@ -110,12 +113,12 @@ def fuse_track(
     if kind == "robust":  # the compiled loop over each mount's rows, fresh at each remount
         quats, sigmas = np.empty((len(data), 4)), np.empty(len(data))
         cuts = [0, *(np.flatnonzero(np.diff(data.mount)) + 1), len(data)]
+        params = robust or robust_params(sensors, rig_sweep=data.has_joint_angles)
         for a, b in itertools.pairwise(cuts):
             step = dt[a:b].copy()
             step[0] = step[1] if b - a > 1 else 0.01
-            params = robust_params(sensors, rig_sweep=data.has_joint_angles)
-            robust = RobustFilter.for_field(field_world, params)
-            track = robust.run(gyro[a:b], acc[a:b], mag[a:b], step)
+            mount_filter = RobustFilter.for_field(field_world, params)
+            track = mount_filter.run(gyro[a:b], acc[a:b], mag[a:b], step)
             quats[a:b], sigmas[a:b] = track.q, track.sigma_deg[:, 0]
         return matrix_from_wxyz(quats), sigmas
     filt = fresh()
@@ -170,9 +173,11 @@ def score(
     rig: RigConfig,
     gains: MahonyGains | None = None,
     kind: FilterKind | None = None,
+    robust: RobustParams | None = None,
 ) -> dict[str, OrientationScore]:
     """RMS and max error, static and moving, for each named calibration of the sensors,
-    through the filter `kind` (default: the rig config's)."""
+    through the filter `kind` (default: the rig config's; the robust one with `robust`, else
+    with each calibration's rig set)."""
     if not data.has_joint_angles:
         raise FitError(f"{data.source} has no joint angles to score against")
     mounts, field = reference.rig_frame("scoring against the rig")
@@ -186,7 +191,14 @@ def score(
     out: dict[str, OrientationScore] = {}
     for name, cal in calibrations.items():
         fused = fuse(
-            cal, data, field, gains, rig_field, kind or configured_kind(rig.fusion), rig.fusion
+            cal,
+            data,
+            field,
+            gains,
+            rig_field,
+            kind or configured_kind(rig.fusion),
+            rig.fusion,
+            robust,
         )
         err = orientation_errors(fused, data, mounts, kinematics)
         out[name] = OrientationScore(
