@@ -17,9 +17,9 @@ simulator's seeds: scale ±3 %, cross-axis ±2 %, offsets), its accelerometer's 
 gyroscope's noise 0.5–2× the datasheet's (log-uniform) and its magnetometer's 0.3 µT or
 0.6 µT (alternate parts); per plan the median and 90th percentile over the parts, the worst
 part's fused figures against the goal (0.3° static, 1.0° moving), the same through the ESKF
-on a line of its own (the default robust filter holds 0.31–0.53° static on these sweeps, the
-ESKF 0.14–0.26°: README, 2026-12-17), and the 90th percentile of each part's ratio to the
-seed grid's error on the same part (goal ≤ 2×).
+on a line of its own (the robust filter, through its rig set, 0.15–0.28° static on these
+sweeps, the ESKF 0.14–0.26°: README, 2026-12-17), and the 90th percentile of each part's
+ratio to the seed grid's error on the same part (goal ≤ 2×).
 
     PYTHONPATH=backend python bench/bench_time_to_accuracy.py [parts] [plan names, comma]
         [parts of the seed grid]
