@@ -8,11 +8,14 @@
  *
  * Pieces, each a small function: the strapdown step; the low-pass of the acceleration in I
  * (a second-order Butterworth, so linear accelerations that average out over the filter's time
- * constant do not tilt the estimate) and the inclination correction; rest detection and the gyro
- * bias estimated at rest; the field's reference (norm and dip) learned from the data and the
- * disturbance rejection, which always ends (a new homogeneous field is taken after
- * mag_new_time_s, any field after mag_max_reject_s); the heading correction; the 1 sigma model.
- * Nothing here restarts from a single sample: the state is set once, at the first sample.
+ * constant do not tilt the estimate), each sample weighted down while the sensor turns fast
+ * (turn_weight: a servo turn's centripetal acceleration does not average out), and the
+ * inclination correction; rest detection and the gyro bias estimated at rest; the field's
+ * reference (norm and dip) learned from the data and the disturbance rejection, which always
+ * ends (a new homogeneous field is taken after mag_new_time_s, any field after
+ * mag_max_reject_s); the heading correction; the 1 sigma model. Nothing here restarts from a
+ * single sample: the state is set once, at the first sample (the field's part once more, at
+ * the first still sample's worth of gravity).
  */
 #include <math.h>
 #include <stddef.h>
