@@ -31,8 +31,9 @@ REST, GRAVITY_USED, FIELD_USED, FIELD_DISTURBED, HEADING_FREE = 1, 2, 4, 8, 16
 
 @dataclass(frozen=True)
 class RobustParams:
-    """The core's parameters in its units (s, rad, m/s²), in the core's order. One set serves
-    every recording: BROAD's 30 trials are scored with these defaults."""
+    """The core's parameters in its units (s, rad, m/s²), in the core's order. The defaults
+    serve every recording but the rig's own sweeps (`RIG_PARAMS`): BROAD's 30 trials are
+    scored with them."""
 
     tau_acc_s: float = 3.0
     tau_mag_s: float = 9.0
