@@ -17,6 +17,7 @@ from imulab.acquisition.memory import record
 from imulab.calibration.fit import fit
 from imulab.data.plans import PRESETS, GridAxis
 from imulab.data.sweep_csv import SweepData
+from imulab.devices.description import BackendPorts
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulated import EMULATOR_LATENCY_MS, EMULATOR_STALL_S, EmulatedRig
 from imulab.devices.emulators.ax12_emulator import Ax12Emulator
@@ -113,11 +114,9 @@ def test_emulated_sweep_fits_like_the_simulated_one(rig_config: RigConfig) -> No
     # (a line cut short runs into the next and is lost unseen: counted as dropped)
     assert stop.imu_dropped_lines > 0
     cal = fit([data], "full", rig=rig_config)
-    truth = rig.truth()["calibration"]
-    np.testing.assert_allclose(cal.gyroscope.bias, truth["gyroscope"]["bias"], atol=0.05)
-    np.testing.assert_allclose(
-        cal.accelerometer.bias[:2], truth["accelerometer"]["bias"][:2], atol=0.003
-    )
+    truth = rig.truth().calibration
+    np.testing.assert_allclose(cal.gyroscope.bias, truth.gyroscope.bias, atol=0.05)
+    np.testing.assert_allclose(cal.accelerometer.bias[:2], truth.accelerometer.bias[:2], atol=0.003)
 
 
 def _moving_lines_per_pose(data: SweepData) -> np.ndarray:
@@ -270,7 +269,8 @@ def test_the_real_backend_runs_on_the_ports_the_rig_config_names(rig_config: Rig
     )
     rig = RealRig(config)
     try:
-        assert rig.describe()["ports"]["servos"] == servo_emulator.path
+        ports = BackendPorts(servos=servo_emulator.path, imu=imu_emulator.path)
+        assert rig.describe().ports == ports
         docs: list[Any] = []
         stop = SweepExecutor(
             rig, config, PRESETS["quick"], "real", docs.append, SweepControl()

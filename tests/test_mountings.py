@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from imulab.calibration.fit import fit
+from imulab.calibration.ground_truth import GroundTruth
 from imulab.cli import main
 from imulab.data.mountings import join_sweeps
 from imulab.data.plans import PRESETS
@@ -59,7 +60,7 @@ def test_files_without_mounting_names_are_kept_apart_unless_told() -> None:
 
 
 @pytest.fixture(scope="module")
-def two_sweeps(rig_config: RigConfig) -> tuple[dict[str, object], SweepData, SweepData]:
+def two_sweeps(rig_config: RigConfig) -> tuple[GroundTruth, SweepData, SweepData]:
     """Two quick two-mount sweeps of one simulated IMU (its truth), the IMU never remounted
     between them in the simulator (its mounts keep their true rotations)."""
     plan = PRESETS["quick"].model_copy(update={"mounts": 2})
@@ -69,10 +70,10 @@ def two_sweeps(rig_config: RigConfig) -> tuple[dict[str, object], SweepData, Swe
 
 
 def test_two_two_mount_sweeps_fit_together_either_way(
-    two_sweeps: tuple[dict[str, object], SweepData, SweepData], rig_config: RigConfig
+    two_sweeps: tuple[GroundTruth, SweepData, SweepData], rig_config: RigConfig
 ) -> None:
     truth, a, b = two_sweeps
-    true_bias = np.asarray(truth["calibration"]["accelerometer"]["bias"])  # type: ignore[index]
+    true_bias = np.asarray(truth.calibration.accelerometer.bias)
     apart = fit([a, b], "full", rig=rig_config)  # nothing names the mountings: kept apart
     joined = fit([a, b], "full", rig=rig_config, mounts="same")
     assert [m.name for m in apart.mounts or []][2:] == [
@@ -89,7 +90,7 @@ def test_two_two_mount_sweeps_fit_together_either_way(
 
 
 def test_fit_of_two_csv_files_says_what_it_joined(
-    two_sweeps: tuple[dict[str, object], SweepData, SweepData],
+    two_sweeps: tuple[GroundTruth, SweepData, SweepData],
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:

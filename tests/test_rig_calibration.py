@@ -255,4 +255,4 @@ def test_the_simulators_rig_errors_are_off_unless_a_config_turns_them_on() -> No
     assert seed.simulator.backlash == "motion" and seed.simulator.noise_scale == 1.0
     plan: SweepPlan = PRESETS["quick"]
     rig, _ = run_sim_sweep(load_rig_config("bracket-rig"), plan, seed=1)
-    assert rig.truth()["rig"]["servo2_axis_deg"] == [0.5, -0.35]
+    assert rig.truth().rig.servo2_axis_deg == [0.5, -0.35]

@@ -17,7 +17,7 @@ from imulab.acquisition.executor import SweepExecutor
 from imulab.data.plans import PRESETS
 from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigConfig
-from imulab.storage import Owner, Storage, StorageError, migrate
+from imulab.storage import Owner, Progress, Storage, StorageError, migrate
 from imulab.storage.engine import database_url, make_engine
 
 from .conftest import served_imulab
@@ -90,13 +90,13 @@ def test_an_existing_database_is_upgraded_in_place_without_losing_rows(
     assert run.device_id == "sim-imu-3"  # found in the run's description
     assert len(list(storage.rows("run-old"))) == 5
     assert [d["kind"] for d in storage.documents("run-old")] == ["start"]
-    assert storage.calibration("cal-old")["method"] == "seed"
+    assert storage.calibration("cal-old").method == "seed"
     assert storage.mountings("run-old") == {}  # recorded before mountings were named
     sweep = storage.job("run-old")
-    assert sweep["status"] == "completed" and sweep["progress"] == {"done": 24, "total": 24}
+    assert sweep.status == "completed" and sweep.progress == Progress(done=24, total=24)
     # a job left running by the old server, which had no owners: interrupted now
-    assert storage.job("train-old")["status"] == "failed"
-    assert storage.job("train-old")["progress"] == {"done": 7, "total": 100}
+    assert storage.job("train-old").status == "failed"
+    assert storage.job("train-old").progress == Progress(done=7, total=100)
     storage.close()
     again = Storage(empty_database)  # and a second start has nothing more to do
     assert migrate.current(again.engine) == migrate.head()

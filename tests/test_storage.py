@@ -38,7 +38,8 @@ def test_a_run_is_stored_with_its_documents_and_truth(
     assert "rows" not in docs[1] and docs[1]["samples"] == 10
     truth = storage.truth("run-a")
     assert truth is not None
-    assert truth["calibration"]["accelerometer"]["bias"] == rig.error_model.acc_bias_g.tolist()
+    assert truth == rig.truth()  # every part of it, as the simulator knows it
+    assert truth.calibration.accelerometer.bias == rig.error_model.acc_bias_g.tolist()
     text = io.StringIO()
     write_rows(text, storage.rows("run-a"))
     data = parse_sweep_csv(text.getvalue())
@@ -128,7 +129,7 @@ def test_every_database_keeps_a_run_its_documents_samples_and_calibrations(
     np.testing.assert_allclose(stored.acc_g, direct.acc_g, rtol=0, atol=1e-12)
     cal_id = storage.add_calibration(run_id, "seed", '{"x": 1}')
     assert storage.calibration_json(cal_id) == '{"x": 1}'
-    assert [c["id"] for c in storage.calibrations(run_id)] == [cal_id]
+    assert [c.id for c in storage.calibrations(run_id)] == [cal_id]
     storage.close()
     # a stored file that is no calibration is named in History, which still answers
     with local_client(create_app(ServerSettings(database=database, viser_port=None))) as client:
@@ -147,11 +148,11 @@ def test_jobs_are_stored_and_a_restart_fails_the_ones_left_running(database: str
         storage.save_job(done, "train", None, "finished", {})
     storage.close()
     reopened = Storage(database, Owner(rig=f"rig-{uuid.uuid4().hex[:6]}"))  # a server starts
-    assert reopened.job(done)["status"] == "completed"
-    assert reopened.job(done)["detail"] == {"epoch": 9}
+    assert reopened.job(done).status == "completed"
+    assert reopened.job(done).detail == {"epoch": 9}
     left = reopened.job(running)
-    assert left["status"] == "failed" and "server stopped" in left["detail"]["reason"]
-    assert {done, running} <= {j["id"] for j in reopened.jobs(kind="train")}
+    assert left.status == "failed" and "server stopped" in left.detail["reason"]
+    assert {done, running} <= {j.id for j in reopened.jobs(kind="train")}
     with pytest.raises(NotFound):
         reopened.job("nope")
     reopened.close()

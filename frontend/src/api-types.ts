@@ -1257,6 +1257,23 @@ export interface components {
             white_noise_density_std: number | null;
         };
         /**
+         * BackendPorts
+         * @description The serial ports a back-end's drivers opened (a real rig's, or an emulated rig's
+         *     pseudo-terminals).
+         */
+        BackendPorts: {
+            /**
+             * Imu
+             * @description the IMU stream's port (pyserial)
+             */
+            imu: string;
+            /**
+             * Servos
+             * @description the servo bus's port (dynamixel-sdk)
+             */
+            servos: string;
+        };
+        /**
          * Calibration
          * @description The whole calibration file.
          */
@@ -1297,17 +1314,29 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
-        /** CalibrationRow */
+        /**
+         * CalibrationRow
+         * @description A stored calibration's listing row (storage's `CalibrationRecord`).
+         */
         CalibrationRow: {
-            /** Created */
+            /**
+             * Created
+             * @description when it was stored, Unix seconds
+             */
             created: number;
             /** Id */
             id: string;
             /** Method */
             method: string;
-            /** Rig */
+            /**
+             * Rig
+             * @description its run's rig (None: before rigs had names)
+             */
             rig: string | null;
-            /** Run Id */
+            /**
+             * Run Id
+             * @description the run it was fitted from
+             */
             run_id: string;
         };
         /** ConnectRequest */
@@ -1721,6 +1750,37 @@ export interface components {
             stop_deg: number;
         };
         /**
+         * GroundTruth
+         * @description The simulator's true parameters of one part and one sweep of it. Served without its
+         *     empty fields, as it is stored (`as_json`).
+         */
+        GroundTruth: {
+            /**
+             * R Tool Imu
+             * @description per mount, the IMU box's true rotation to the tool frame from the IMU's
+             */
+            R_tool_imu: number[][][];
+            /** @description the part's exact calibration (contract 2; method 'simulator ground truth', with its per-sample noise 1σ) */
+            calibration: components["schemas"]["Calibration"];
+            /**
+             * Field World Ut
+             * @description the Earth field in the world frame, µT
+             */
+            field_world_uT: number[];
+            /** @description the rig as built (its errors from the nominal chain; a run stored before the simulator built its rig wrong has the perfect one) */
+            rig?: components["schemas"]["RigGeometry"];
+            /**
+             * Run Seed
+             * @description the seed of the sweep's noise and servo scatter (None: `seed`'s)
+             */
+            run_seed?: number | null;
+            /**
+             * Seed
+             * @description the seed that drew the part (error model, mount errors)
+             */
+            seed: number;
+        };
+        /**
          * GyroCalibration
          * @description Gyroscope: also subtracts the g-sensitivity times calibrated acceleration.
          */
@@ -1850,10 +1910,7 @@ export interface components {
              * @default import
              */
             kind: string;
-            /**
-             * Notes
-             * @default []
-             */
+            /** Notes */
             notes: string[];
             /**
              * Phase
@@ -1900,7 +1957,7 @@ export interface components {
         JobStatus: "queued" | "running" | "paused" | "completed" | "failed" | "cancelled";
         /**
          * JobView
-         * @description A job as the API shows it, live or stored.
+         * @description A job as the API shows it, live or stored (its kind one of this server's).
          */
         JobView: {
             /** Created */
@@ -1916,10 +1973,21 @@ export interface components {
              * @enum {string}
              */
             kind: "sweep" | "fit" | "train" | "optimize" | "import" | "noise";
+            /**
+             * Owner
+             * @description the server instance that runs it
+             */
+            owner: string | null;
             progress: components["schemas"]["Progress"];
-            /** Rig */
+            /**
+             * Rig
+             * @description the rig whose server runs it
+             */
             rig: string | null;
-            /** Run Id */
+            /**
+             * Run Id
+             * @description its run (a sweep's is its own id)
+             */
             run_id: string | null;
             /**
              * Stale
@@ -2370,17 +2438,33 @@ export interface components {
             /** Unit */
             unit: string;
         };
-        /** PortView */
+        /**
+         * PortView
+         * @description A serial port a `real` connect may use (devices/ports.py's `PortInfo`).
+         */
         PortView: {
             /** Description */
             description: string;
-            /** Device */
+            /**
+             * Device
+             * @description its device path now
+             */
             device: string;
-            /** Kind */
-            kind: string;
-            /** Serial Number */
+            /**
+             * Kind
+             * @description configured: named by the rig config's [ports]
+             * @enum {string}
+             */
+            kind: "usb" | "emulated" | "other" | "configured";
+            /**
+             * Serial Number
+             * @description its USB serial number, where it has one
+             */
             serial_number: string | null;
-            /** Stable Name */
+            /**
+             * Stable Name
+             * @description what to put in the rig config
+             */
             stable_name: string;
         };
         /**
@@ -2445,7 +2529,10 @@ export interface components {
             /** Poses */
             poses: number;
         };
-        /** Progress */
+        /**
+         * Progress
+         * @description How far a job is: `done` of `total` steps (poses, epochs, hundredths: the kind's).
+         */
         Progress: {
             /**
              * Done
@@ -2550,17 +2637,26 @@ export interface components {
         };
         /**
          * RigCalibrationEntry
-         * @description One of a rig's calibrations: which sweep and IMU fit it came from, and when.
+         * @description One of a rig's calibrations (storage's `RigCalibrationRecord`).
          */
         RigCalibrationEntry: {
             calibration: components["schemas"]["RigCalibration"];
-            /** Calibration Id */
+            /**
+             * Calibration Id
+             * @description the IMU calibration fitted with it
+             */
             calibration_id: string | null;
-            /** Created */
+            /**
+             * Created
+             * @description when it was stored, Unix seconds
+             */
             created: number;
             /** Id */
             id: string;
-            /** Run Id */
+            /**
+             * Run Id
+             * @description the sweep it was fitted from
+             */
             run_id: string;
         };
         /**
@@ -2590,30 +2686,52 @@ export interface components {
         };
         /**
          * RigDescription
-         * @description The connected back-end: what it is, its IMU's name, its clock, the installed mount.
+         * @description The connected rig: its back-end's description, and the session's state of it.
          */
         RigDescription: {
             /**
              * Busy
+             * @description a sweep or a direct command is in progress
              * @default false
              */
             busy: boolean;
-            /** Clock Speed */
+            /**
+             * Clock Speed
+             * @description device seconds per wall-clock second (None: as fast as it computes)
+             */
             clock_speed: number | null;
-            /** Device Id */
+            /**
+             * Device Id
+             * @description the IMU's name: a simulated part's, or the real IMU's serial port
+             */
             device_id: string | null;
-            /** Error */
+            /**
+             * Error
+             * @description the device thread's last error (None: fine)
+             */
             error: string | null;
             /**
              * Installed Mount
+             * @description the mount the IMU sits on now
              * @default 0
              */
             installed_mount: number;
-            /** Kind */
-            kind: string;
-            /** Mounts */
+            /**
+             * Kind
+             * @enum {string}
+             */
+            kind: "sim" | "emulated" | "real";
+            /**
+             * Mounts
+             * @description the rig config's mounts' names
+             */
             mounts: string[];
-            /** Rig */
+            /** @description the ports opened (None: in-process) */
+            ports: components["schemas"]["BackendPorts"] | null;
+            /**
+             * Rig
+             * @description the rig config's name
+             */
             rig: string;
             /**
              * Rig Key
@@ -2621,10 +2739,16 @@ export interface components {
              * @default
              */
             rig_key: string;
-            /** Sample Rate Hz */
+            /**
+             * Sample Rate Hz
+             * @description the IMU's sample rate, Hz
+             */
             sample_rate_hz: number;
-        } & {
-            [key: string]: unknown;
+            /**
+             * Seed
+             * @description the simulated part's seed (None: real)
+             */
+            seed: number | null;
         };
         /**
          * RigGeometry
@@ -2735,15 +2859,27 @@ export interface components {
             calibrations: components["schemas"]["CalibrationRow"][];
             /** Created */
             created: number;
-            /** Device Id */
+            /**
+             * Device Id
+             * @description the IMU it recorded
+             */
             device_id: string | null;
-            /** Has Truth */
+            /**
+             * Has Truth
+             * @description simulated: its ground truth is stored
+             */
             has_truth: boolean;
             /** Id */
             id: string;
-            /** Owner */
+            /**
+             * Owner
+             * @description the server instance that recorded it
+             */
             owner: string | null;
-            /** Plan */
+            /**
+             * Plan
+             * @description the plan it ran (a SweepPlan's fields)
+             */
             plan: {
                 [key: string]: unknown;
             };
@@ -2751,18 +2887,21 @@ export interface components {
             poses_done: number;
             /** Poses Total */
             poses_total: number;
-            /** Reason */
+            /**
+             * Reason
+             * @description why it ended (empty while it runs)
+             */
             reason: string;
             /**
              * Rig
-             * @description the back-end's description (device_id, …)
+             * @description the back-end's description (kind, device_id, …; an import's source)
              */
             rig: {
                 [key: string]: unknown;
             };
             /**
              * Rig Name
-             * @description the rig it was recorded on
+             * @description the rig it was recorded on (None: before rigs had names)
              */
             rig_name: string | null;
             /**
@@ -2780,20 +2919,32 @@ export interface components {
         RunStatus: "running" | "paused" | "completed" | "aborted" | "failed" | "interrupted";
         /**
          * RunView
-         * @description A stored run, of any rig.
+         * @description A stored run, of any rig (storage's `RunRecord`).
          */
         RunView: {
             /** Created */
             created: number;
-            /** Device Id */
+            /**
+             * Device Id
+             * @description the IMU it recorded
+             */
             device_id: string | null;
-            /** Has Truth */
+            /**
+             * Has Truth
+             * @description simulated: its ground truth is stored
+             */
             has_truth: boolean;
             /** Id */
             id: string;
-            /** Owner */
+            /**
+             * Owner
+             * @description the server instance that recorded it
+             */
             owner: string | null;
-            /** Plan */
+            /**
+             * Plan
+             * @description the plan it ran (a SweepPlan's fields)
+             */
             plan: {
                 [key: string]: unknown;
             };
@@ -2801,18 +2952,21 @@ export interface components {
             poses_done: number;
             /** Poses Total */
             poses_total: number;
-            /** Reason */
+            /**
+             * Reason
+             * @description why it ended (empty while it runs)
+             */
             reason: string;
             /**
              * Rig
-             * @description the back-end's description (device_id, …)
+             * @description the back-end's description (kind, device_id, …; an import's source)
              */
             rig: {
                 [key: string]: unknown;
             };
             /**
              * Rig Name
-             * @description the rig it was recorded on
+             * @description the rig it was recorded on (None: before rigs had names)
              */
             rig_name: string | null;
             /**
@@ -3232,7 +3386,11 @@ export interface components {
             /** Enabled */
             enabled: boolean;
         };
-        /** TrainDetail */
+        /**
+         * TrainDetail
+         * @description A training job's own fields (the /api/trainings shape); a record stored by an older
+         *     server may lack the later ones.
+         */
         TrainDetail: {
             /**
              * Arch
@@ -4764,9 +4922,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["GroundTruth"];
                 };
             };
             /** @description Validation Error */

@@ -42,10 +42,8 @@ export type TrainingAdvice = Schemas["TrainingAdviceView"];
 export type ConnectRequest = Schemas["ConnectRequest"];
 export type TrainRequest = Schemas["TrainRequest"];
 
-/** A simulated run's truth: the part's exact calibration (an open document, not a model). */
-export interface Truth {
-  calibration: { accelerometer: SensorCal; gyroscope: SensorCal; magnetometer: SensorCal };
-}
+/** A simulated run's truth: the part's exact calibration, its mounts, the field, the rig as built. */
+export type Truth = Schemas["GroundTruth"];
 
 const client = createClient<paths>();
 

@@ -12,13 +12,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from imulab.acquisition.joint_timing import ClockMap, interpolate_joints
 from imulab.calibration.adaptive import AdaptivePlanner
 from imulab.calibration.contract import NoiseModel
+from imulab.calibration.ground_truth import GroundTruth
 from imulab.data.documents import (
     Document,
     Fault,
@@ -115,7 +115,7 @@ class SweepExecutor:
         control: SweepControl | None = None,
         on_sample: SampleHook | None = None,
         auto_remount: bool = False,
-        truth: dict[str, Any] | None = None,
+        truth: GroundTruth | None = None,
         pause_on_fault: bool = False,
         installed_mount: int = 0,
         noise_model: NoiseModel | None = None,
@@ -155,9 +155,9 @@ class SweepExecutor:
             RunStart(
                 self.run_id,
                 self.plan.model_dump(),
-                self.rig.describe(),
+                self.rig.describe().as_json(),
                 len(self.poses),
-                self.truth,
+                self.truth.as_json() if self.truth is not None else None,
                 rig_config=self.config.model_dump(),
             )
         )

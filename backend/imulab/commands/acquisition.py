@@ -192,7 +192,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rig.close()
     meta = {
         "format": "imulab-sweep-meta",
-        "rig": rig.describe(),
+        "rig": rig.describe().as_json(),
         "plan": plan.model_dump(),
         "installed_mount_at_start": args.installed_mount,
         "mountings": {str(m): name for m, name in writer.mountings.items()},
@@ -208,7 +208,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     sweep_meta_path(out).write_text(json.dumps(meta, indent=2) + "\n")
     if truth is not None:
         truth_path = out.with_suffix(".truth.json")
-        truth_path.write_text(json.dumps(truth, indent=2) + "\n")
+        truth_path.write_text(json.dumps(truth.as_json(), indent=2) + "\n")
         log.info("ground truth of the simulated IMU: %s", truth_path)
     log.info("%s: %d poses written to %s", stop.exit_status, stop.poses_done, out)
     if stop.servo_retries or stop.imu_corrupt_lines or stop.imu_dropped_lines:

@@ -17,6 +17,10 @@ from imulab.data.sweep_csv import Row
 
 @dataclass(frozen=True)
 class RunStart:
+    """A run's start, its parts as JSON: the plan (a SweepPlan's), the rig's description (a
+    back-end's `describe()`, or an import's source), and a simulated run's ground truth
+    (calibration/ground_truth.py's `GroundTruth`, which this layer does not know)."""
+
     run_id: str
     plan: dict[str, Any]
     rig: dict[str, Any]

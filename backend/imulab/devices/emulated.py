@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
+from imulab.calibration.ground_truth import GroundTruth
 from imulab.devices import faults
+from imulab.devices.description import BackendDescription, BackendPorts
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulators.ax12_emulator import Ax12Emulator
 from imulab.devices.emulators.imu_emulator import ImuEmulator
@@ -66,19 +67,19 @@ class EmulatedRig:
     def remounted(self, mount: int) -> None:
         self.physics.remounted(mount)
 
-    def truth(self) -> dict[str, Any]:
+    def truth(self) -> GroundTruth:
         return self.physics.truth()
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            "kind": "emulated",
-            "rig": self.physics.config.name,
-            "seed": self.physics.seed,
-            "device_id": f"sim-imu-{self.physics.seed}",  # the same simulated part
-            "clock_speed": self.speed,
-            "sample_rate_hz": self.physics.imu.sample_rate_hz,
-            "ports": {"servos": self.servo_emulator.path, "imu": self.imu_emulator.path},
-        }
+    def describe(self) -> BackendDescription:
+        return BackendDescription(
+            kind="emulated",
+            rig=self.physics.config.name,
+            seed=self.physics.seed,
+            device_id=f"sim-imu-{self.physics.seed}",  # the same simulated part
+            clock_speed=self.speed,
+            sample_rate_hz=self.physics.imu.sample_rate_hz,
+            ports=BackendPorts(servos=self.servo_emulator.path, imu=self.imu_emulator.path),
+        )
 
     # --- faults an operator can rehearse (FaultInjector): the emulators misbehave, so the
     # real drivers see them as they would on hardware

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
+
+from imulab.calibration.ground_truth import GroundTruth
+from imulab.devices.description import BackendDescription
 
 
 class DeviceError(RuntimeError):
@@ -117,9 +120,9 @@ class ImuStream(Protocol):
 @runtime_checkable
 class Simulated(Protocol):
     """A back-end whose truth is known (simulated and emulated rigs): the IMU's error model,
-    the mounts and the Earth field, JSON-ready, stored beside each of its runs."""
+    the mounts and the Earth field, stored beside each of its runs."""
 
-    def truth(self) -> dict[str, Any]: ...
+    def truth(self) -> GroundTruth: ...
 
 
 class RigBackend(Protocol):
@@ -141,8 +144,8 @@ class RigBackend(Protocol):
         """Told once the operator has remounted the IMU (the simulator moves its IMU)."""
         ...
 
-    def describe(self) -> dict[str, object]:
-        """What the server shows about this rig (and, for a simulator, its true parameters)."""
+    def describe(self) -> BackendDescription:
+        """What the server shows about this rig (its truth, for a simulator: `Simulated`)."""
         ...
 
     def close(self) -> None: ...

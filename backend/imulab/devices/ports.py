@@ -6,10 +6,10 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+from pydantic import BaseModel, ConfigDict, Field
 from serial.tools import list_ports
 
 from imulab.devices.interfaces import DeviceError
@@ -21,16 +21,21 @@ class PortNotOffered(ValueError):
     """A client named a port the server does not offer (only listed ports may be opened)."""
 
 
-@dataclass(frozen=True)
-class PortInfo:
-    device: str
-    stable_name: str  # what to put in the rig config
+class PortInfo(BaseModel):
+    """A serial port a rig may be connected on."""
+
+    model_config = ConfigDict(frozen=True, json_schema_serialization_defaults_required=True)
+
+    device: str = Field(description="its device path now")
+    stable_name: str = Field(description="what to put in the rig config")
     description: str
-    serial_number: str | None
-    kind: str  # "usb", "emulated" or "other"
+    serial_number: str | None = Field(description="its USB serial number, where it has one")
+    kind: Literal["usb", "emulated", "other", "configured"] = Field(
+        description="configured: named by the rig config's [ports]"
+    )
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return self.model_dump()
 
 
 def _by_id_links() -> dict[str, str]:
@@ -51,15 +56,23 @@ def available_ports(emulated: dict[str, str] | None = None) -> list[PortInfo]:
         )
         ports.append(
             PortInfo(
-                p.device,
-                stable,
-                p.description or "",
-                p.serial_number,
-                "usb" if p.vid is not None else "other",
+                device=p.device,
+                stable_name=stable,
+                description=p.description or "",
+                serial_number=p.serial_number,
+                kind="usb" if p.vid is not None else "other",
             )
         )
     for name, path in (emulated or {}).items():
-        ports.append(PortInfo(path, path, f"emulated {name}", None, "emulated"))
+        ports.append(
+            PortInfo(
+                device=path,
+                stable_name=path,
+                description=f"emulated {name}",
+                serial_number=None,
+                kind="emulated",
+            )
+        )
     return ports
 
 

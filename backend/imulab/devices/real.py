@@ -3,8 +3,7 @@ on the ports the rig config names."""
 
 from __future__ import annotations
 
-from typing import Any
-
+from imulab.devices.description import BackendDescription, BackendPorts
 from imulab.devices.dynamixel import DynamixelBus
 from imulab.devices.emulated import WallClock
 from imulab.devices.imu_serial import SerialImu
@@ -39,16 +38,16 @@ class RealRig:
     def remounted(self, mount: int) -> None:
         """The operator did it; nothing to tell the devices."""
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            "kind": "real",
-            "rig": self.config.name,
-            "seed": None,
-            "device_id": self.imu.port_name,  # a /dev/serial/by-id name carries the serial
-            "clock_speed": 1.0,
-            "sample_rate_hz": self.imu.sample_rate_hz,
-            "ports": {"servos": self.servos.port_name, "imu": self.imu.port_name},
-        }
+    def describe(self) -> BackendDescription:
+        return BackendDescription(
+            kind="real",
+            rig=self.config.name,
+            seed=None,
+            device_id=self.imu.port_name,  # a /dev/serial/by-id name carries the serial
+            clock_speed=1.0,
+            sample_rate_hz=self.imu.sample_rate_hz,
+            ports=BackendPorts(servos=self.servos.port_name, imu=self.imu.port_name),
+        )
 
     def close(self) -> None:
         self.imu.close()

@@ -6,7 +6,7 @@ A job lives in memory while this server runs it (`JobRegistry`), where its state
 freshest, and is stored as it goes (status, progress, detail, documents), so it outlives
 the server: once it ends it is answered from storage alone.
 
-- `registry`: the Job model (`Job`, `JobView`, `Progress`) and `JobRegistry`;
+- `registry`: the Job model (`Job`, `JobView`; `Progress` is storage's) and `JobRegistry`;
 - `worker`: `WorkerJob` and `JobWorker`, the life that fits, plan optimizations, bag imports
   and noise analyses share (queued on a pool, bounded, cancelled at checkpoints).
 """
@@ -15,20 +15,21 @@ from imulab.data.states import JobStatus
 from imulab.jobs.registry import (
     BusyError,
     Job,
+    JobDetail,
     JobEnded,
     JobKind,
     JobNotHere,
     JobRegistry,
     JobView,
-    Progress,
 )
 from imulab.jobs.worker import JobCancelled, JobWorker, WorkerJob
-from imulab.storage import NotFound
+from imulab.storage import NotFound, Progress
 
 __all__ = [
     "BusyError",
     "Job",
     "JobCancelled",
+    "JobDetail",
     "JobEnded",
     "JobKind",
     "JobNotHere",

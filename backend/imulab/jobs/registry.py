@@ -8,10 +8,10 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict
 
 from imulab.data.states import JobStatus
-from imulab.storage import Storage
+from imulab.storage import JobRecord, Progress, Storage
 
 JobKind = Literal["sweep", "fit", "train", "optimize", "import", "noise"]
 
@@ -28,28 +28,26 @@ class JobNotHere(RuntimeError):
     """A job that is not running in this server (another's, or one a restart ended)."""
 
 
-class Progress(BaseModel):
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
-
-    done: int = 0
-    total: int = 0
-
-
-class JobView(BaseModel):
-    """A job as the API shows it, live or stored."""
+class JobDetail(BaseModel):
+    """A kind's own fields of a job: its typed detail (each kind's route answers it), shown
+    in the job's `detail` and stored there as JSON. Every field is in the answer, which the
+    schema says, so the generated TypeScript types need no `?` where there is none."""
 
     model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
-    id: str
+    # Its JSON leaves out the fields that are None (False: written as null, as the sweep's
+    # and the training's always were).
+    omit_none: ClassVar[bool] = True
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON-ready, as the job's `detail` and storage hold it."""
+        return self.model_dump(mode="json", exclude_none=self.omit_none)
+
+
+class JobView(JobRecord):
+    """A job as the API shows it, live or stored (its kind one of this server's)."""
+
     kind: JobKind
-    run_id: str | None
-    status: JobStatus
-    created: float
-    updated: float
-    progress: Progress
-    detail: dict[str, Any]
-    rig: str | None = None  # the rig whose server runs it
-    stale: bool = Field(False, description="still active in storage, its server gone")
 
 
 class Job(ABC):
@@ -71,16 +69,17 @@ class Job(ABC):
     def progress(self) -> Progress: ...
 
     @abstractmethod
-    def detail(self) -> dict[str, Any]:
-        """The kind's own fields (its typed detail, as JSON-ready data)."""
+    def detail(self) -> JobDetail:
+        """The kind's own fields, as they are now."""
 
     @abstractmethod
     def cancel(self) -> None:
         """Ask the job to stop (it ends as cancelled at its next checkpoint)."""
 
     def record(self) -> dict[str, Any]:
-        """What storage keeps of it: the detail, and any result too big to show in lists."""
-        return self.detail()
+        """What storage keeps of it, as JSON: the detail, and any result too big to show in
+        lists."""
+        return self.detail().as_json()
 
 
 class JobRegistry:
@@ -135,20 +134,21 @@ class JobRegistry:
     ) -> list[JobView]:
         return [self._view(j) for j in self.storage.jobs(kind, run_id, rig)]
 
-    def _view(self, stored: dict[str, Any]) -> JobView:
-        job = self.live(stored["id"])
+    def _view(self, stored: JobRecord) -> JobView:
+        job = self.live(stored.id)
         if job is None:
-            return JobView.model_validate(stored)
+            return JobView.model_validate(stored.model_dump())
         return JobView(
             id=job.id,
             kind=job.kind,
             run_id=job.run_id,
             status=job.status,
-            created=stored["created"],
-            updated=stored["updated"],
+            created=stored.created,
+            updated=stored.updated,
             progress=job.progress,
-            detail=job.detail(),
-            rig=stored["rig"],
+            detail=job.detail().as_json(),
+            rig=stored.rig,
+            owner=stored.owner,
         )
 
     def cancel(self, job_id: str) -> JobView:

@@ -16,7 +16,8 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, ClassVar, Generic, TypeVar
 
 from imulab.data.states import JobStatus
-from imulab.jobs.registry import BusyError, Job, JobKind, JobRegistry, Progress
+from imulab.jobs.registry import BusyError, Job, JobKind, JobRegistry
+from imulab.storage import Progress
 
 J = TypeVar("J", bound="WorkerJob")
 T = TypeVar("T")
@@ -75,7 +76,7 @@ class WorkerJob(Job):
 
     def stop_document(self) -> dict[str, Any]:
         """The document that announces the job's end."""
-        return {**self.detail(), "kind": f"{self.kind}_stop"}
+        return {**self.detail().as_json(), "kind": f"{self.kind}_stop"}
 
 
 class JobWorker(Generic[J]):

@@ -19,13 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import Field
 
 from imulab.data.documents import PoseDone, RunStart, RunStop
 from imulab.data.states import ExitStatus
 from imulab.data.sweep_csv import Row, SweepData
 from imulab.interop.rosbag import StreamedBag, stream_rosbag
-from imulab.jobs import BusyError, JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
+from imulab.jobs import BusyError, JobDetail, JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
 from imulab.storage import Storage, new_id
 
 MAX_PENDING = 2  # bag imports queued or running at once (each holds its upload on disk)
@@ -41,10 +41,8 @@ class NotABag(ValueError):
     """An upload that is no ROS bag, or a zip that holds none (the route's 422)."""
 
 
-class ImportDetail(BaseModel):
+class ImportDetail(JobDetail):
     """A bag import job's own fields: its request, its phase, then its run or its error."""
-
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
     id: str
     kind: str = "import"
@@ -54,7 +52,7 @@ class ImportDetail(BaseModel):
     bytes: int
     phase: str = ""
     run_id: str | None = None
-    notes: list[str] = []
+    notes: list[str] = Field(default_factory=list)
     error: str | None = None
 
 
@@ -152,7 +150,7 @@ class ImportJob(WorkerJob):
     def description(self) -> str:
         return f"the import of {self.upload.filename}"
 
-    def detail(self) -> dict[str, Any]:
+    def detail(self) -> ImportDetail:
         return ImportDetail(
             id=self.id,
             status=self.state,
@@ -163,7 +161,7 @@ class ImportJob(WorkerJob):
             run_id=self.run_id,
             notes=self.notes,
             error=self.error,
-        ).model_dump(mode="json", exclude_none=True)
+        )
 
     def report(self, done: int, phase: str) -> None:
         """Progress (hundredths), and where a cancel takes effect."""

@@ -10,14 +10,13 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
-from typing import Any
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import Field
 
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.data.mountings import MountPolicy
-from imulab.jobs import JobRegistry, JobStatus, JobWorker, WorkerJob
+from imulab.jobs import JobDetail, JobRegistry, JobStatus, JobWorker, WorkerJob
 from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
 from imulab.storage import Storage, new_id, samples_digest
@@ -25,15 +24,13 @@ from imulab.storage import Storage, new_id, samples_digest
 FIT_WORKERS = 2  # a fit takes one core: two let a second wait less, more would queue anyway
 
 
-class FitDetail(BaseModel):
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
-
+class FitDetail(JobDetail):
     """A fit job's own fields."""
 
     id: str
     kind: str = "fit"
     run_id: str
-    with_runs: list[str] = []
+    with_runs: list[str] = Field(default_factory=list)
     method: str
     status: JobStatus
     calibration_id: str | None = None
@@ -59,7 +56,7 @@ class FitJob(WorkerJob):
     def description(self) -> str:
         return f"fit {self.id}"
 
-    def detail(self) -> dict[str, Any]:
+    def detail(self) -> FitDetail:
         return FitDetail(
             id=self.id,
             run_id=self.run_id or "",
@@ -68,7 +65,7 @@ class FitJob(WorkerJob):
             status=self.state,
             calibration_id=self.calibration_id,
             error=self.error,
-        ).model_dump(mode="json", exclude_none=True)
+        )
 
     # A cancel stops a queued fit; one under way runs to its end (it has no checkpoint:
     # a fit takes seconds).
@@ -150,7 +147,7 @@ class Fitter:
         if rig_key is None:
             return None
         row = self.storage.latest_rig_calibration(rig_key, before_run)
-        return None if row is None else RigCalibration.model_validate(row["calibration"])
+        return None if row is None else row.calibration
 
     def close(self) -> None:
         """End what waits as cancelled; a fit under way runs to its end."""

@@ -15,11 +15,9 @@ from collections import OrderedDict
 from concurrent.futures import Future
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
-
 from imulab.data.states import RunStatus
-from imulab.interop.kalibr import report_json
-from imulab.jobs import JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
+from imulab.interop.kalibr import noise_report_file
+from imulab.jobs import JobDetail, JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
 from imulab.noise.capture import DATASHEET_DENSITY, NoiseReport, analyse_capture
 from imulab.server.responses import NoiseReportView
 from imulab.storage import Storage, new_id
@@ -29,11 +27,9 @@ KEPT_REPORTS = 8  # finished runs whose report is kept in memory
 STEPS = ("queued", "loading the samples", "analysing", "done")
 
 
-class NoiseDetail(BaseModel):
+class NoiseDetail(JobDetail):
     """A noise job's own fields: its run, its phase, then its report (as GET
     /api/runs/{id}/noise gives it) or its error."""
-
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
     id: str
     kind: str = "noise"
@@ -45,9 +41,9 @@ class NoiseDetail(BaseModel):
     report: NoiseReportView | None = None
 
 
-def report_view(report: NoiseReport) -> dict[str, Any]:
-    """The report as the API shows it (NoiseReportView's fields)."""
-    return {**report_json(report), "datasheet": DATASHEET_DENSITY}
+def report_view(report: NoiseReport) -> NoiseReportView:
+    """The report as the API shows it: its file's fields and the datasheet's densities."""
+    return NoiseReportView(**dict(noise_report_file(report)), datasheet=DATASHEET_DENSITY)
 
 
 class NoiseJob(WorkerJob):
@@ -61,7 +57,7 @@ class NoiseJob(WorkerJob):
     def description(self) -> str:
         return f"the noise analysis of run {self.run_id}"
 
-    def detail(self) -> dict[str, Any]:
+    def detail(self) -> NoiseDetail:
         return NoiseDetail(
             id=self.id,
             run_id=self.run_id or "",
@@ -70,7 +66,7 @@ class NoiseJob(WorkerJob):
             phase=STEPS[self.done],
             error=self.error,
             report=self.report,
-        ).model_dump(mode="json", exclude_none=True)
+        )
 
     def advance(self, step: int) -> None:
         """On to STEPS[step] (where a cancel takes effect)."""
@@ -118,7 +114,7 @@ class NoiseAnalyst:
         job.advance(1)
         self.worker.jobs.save(job)
         report = self._analyse(job.run_id or "", job)
-        job.report = NoiseReportView.model_validate(report_view(report))
+        job.report = report_view(report)
         return report
 
     def close(self) -> None:

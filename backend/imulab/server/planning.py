@@ -11,14 +11,11 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from concurrent.futures import Future
-from typing import Any
-
-from pydantic import BaseModel, ConfigDict
 
 from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.data.plans import expand, resolve_plan
-from imulab.jobs import JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
+from imulab.jobs import JobDetail, JobRegistry, JobStatus, JobWorker, Progress, WorkerJob
 from imulab.rig.config import RigConfig
 from imulab.server.responses import OptimizedPlan, PlanCheck
 from imulab.storage import new_id
@@ -27,10 +24,8 @@ MAX_PENDING = 2  # optimizations queued or running at once
 PROGRESS_STEPS = 100  # the job's progress counts hundredths of the search
 
 
-class OptimizeDetail(BaseModel):
+class OptimizeDetail(JobDetail):
     """An optimization job's own fields: its request, then its result or its error."""
-
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
 
     id: str
     kind: str = "optimize"
@@ -56,7 +51,7 @@ class OptimizeJob(WorkerJob):
     def description(self) -> str:
         return f"optimization {self.id}"
 
-    def detail(self) -> dict[str, Any]:
+    def detail(self) -> OptimizeDetail:
         return OptimizeDetail(
             id=self.id,
             status=self.state,
@@ -67,7 +62,7 @@ class OptimizeJob(WorkerJob):
             phase=self.phase,
             error=self.error,
             result=self.result,
-        ).model_dump(mode="json", exclude_none=True)
+        )
 
     def report(self, fraction: float, phase: str) -> None:
         """The optimizer's progress callback: also where a cancel takes effect."""

@@ -1,13 +1,12 @@
 """What the API answers, route by route: the response models (the OpenAPI schema the console's
 TypeScript types are generated from, frontend/src/api-types.ts).
 
-Rich documents (a calibration, a run's documents, a simulator's truth) are their own models
-or open JSON; the shapes here are the ones the console and lab scripts read field by field.
+Rich documents (a calibration, a simulator's truth) are their own models, a run's documents
+open JSON; the shapes here are the ones the console and lab scripts read field by field, each
+derived from the model of what it shows (a stored row, a rig's description) where there is one.
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -17,10 +16,11 @@ from imulab.calibration.history import CalibrationHistory
 from imulab.calibration.plan_report import PlanReport
 from imulab.calibration.plan_words import PlanWords, plan_words
 from imulab.data.plans import GridAxis, SweepPlan
-from imulab.data.states import RunStatus
+from imulab.devices.ports import PortInfo
 from imulab.interop.kalibr import NoiseReportFile
-from imulab.rig.calibration import RigCalibration
 from imulab.rig.config import RigConfig
+from imulab.service.rig_answers import RigDescription
+from imulab.storage import CalibrationRecord, RigCalibrationRecord, RunRecord
 
 
 class Out(BaseModel):
@@ -87,30 +87,20 @@ class PreviewCleared(Out):
     poses: int
 
 
-class RunView(Out):
-    """A stored run, of any rig."""
+class RunView(RunRecord):
+    """A stored run, of any rig (storage's `RunRecord`)."""
 
-    id: str
-    created: float
-    status: RunStatus
-    reason: str
-    rig: dict[str, Any] = Field(description="the back-end's description (device_id, …)")
-    plan: dict[str, Any]
-    poses_total: int
-    poses_done: int
-    has_truth: bool
-    rig_name: str | None = Field(None, description="the rig it was recorded on")
-    device_id: str | None = None
-    owner: str | None = None
-    stale: bool = Field(False, description="still 'running', its server gone")
+    @classmethod
+    def of(cls, record: RunRecord) -> RunView:
+        return cls.model_validate(record.model_dump())
 
 
-class CalibrationRow(Out):
-    id: str
-    run_id: str
-    method: str
-    created: float
-    rig: str | None = None
+class CalibrationRow(CalibrationRecord):
+    """A stored calibration's listing row (storage's `CalibrationRecord`)."""
+
+    @classmethod
+    def of(cls, record: CalibrationRecord) -> CalibrationRow:
+        return cls.model_validate(record.model_dump())
 
 
 class RunDetail(RunView):
@@ -152,21 +142,6 @@ class History(CalibrationHistory, Out):
     )
 
 
-class RigDescription(Open):
-    """The connected back-end: what it is, its IMU's name, its clock, the installed mount."""
-
-    kind: str
-    rig: str
-    device_id: str | None = None
-    clock_speed: float | None = None
-    sample_rate_hz: float
-    error: str | None = None
-    busy: bool = False
-    mounts: list[str] = Field(default_factory=list)
-    installed_mount: int = 0
-    rig_key: str = Field("", description="the physical rig (name / back-end): its own state")
-
-
 class Rigs(Out):
     kinds: dict[str, str]
     config: RigConfig
@@ -174,26 +149,20 @@ class Rigs(Out):
     rig_name: str = Field(description="this server's rig, as runs and jobs name it")
 
 
-class PortView(Out):
-    device: str
-    stable_name: str
-    description: str
-    serial_number: str | None
-    kind: str
+class PortView(PortInfo):
+    """A serial port a `real` connect may use (devices/ports.py's `PortInfo`)."""
 
 
 class Disconnected(Out):
     status: str
 
 
-class RigCalibrationEntry(Out):
-    """One of a rig's calibrations: which sweep and IMU fit it came from, and when."""
+class RigCalibrationEntry(RigCalibrationRecord):
+    """One of a rig's calibrations (storage's `RigCalibrationRecord`)."""
 
-    id: str
-    run_id: str
-    calibration_id: str | None
-    created: float
-    calibration: RigCalibration
+    @classmethod
+    def of(cls, record: RigCalibrationRecord) -> RigCalibrationEntry:
+        return cls.model_validate(record.model_dump())
 
 
 class RigHealth(Out):

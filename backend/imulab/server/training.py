@@ -8,11 +8,11 @@ import time
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from imulab.calibration.contract import Calibration
 from imulab.data.sweep_csv import SweepData
-from imulab.jobs import JobRegistry, JobStatus, Progress, WorkerJob
+from imulab.jobs import JobDetail, JobRegistry, JobStatus, Progress, WorkerJob
 from imulab.learning.advice import needs_calibration
 from imulab.learning.dataset import split_by_pose, static_rows
 from imulab.learning.metrics import AngleMetrics
@@ -30,11 +30,11 @@ from imulab.storage import new_id
 PROGRESS_EVERY_S = 0.2
 
 
-class TrainDetail(BaseModel):
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
-
+class TrainDetail(JobDetail):
     """A training job's own fields (the /api/trainings shape); a record stored by an older
     server may lack the later ones."""
+
+    omit_none = False
 
     id: str
     kind: str = "train"
@@ -82,7 +82,7 @@ class TrainingJob(WorkerJob):
     def progress(self) -> Progress:
         return Progress(done=self.epoch, total=self.options.max_epochs)
 
-    def detail(self) -> dict[str, Any]:
+    def detail(self) -> TrainDetail:
         metrics = self.model.model_dump().get("metrics") if self.model is not None else None
         return TrainDetail(
             id=self.id,
@@ -101,12 +101,12 @@ class TrainingJob(WorkerJob):
             test_poses=self.test_poses,
             notes=self.notes,
             calibration_id=self.calibration_id,
-        ).model_dump(mode="json")
+        )
 
     def record(self) -> dict[str, Any]:
         """What storage keeps: the job and, once trained, the model itself."""
         model = self.model.model_dump() if self.model is not None else None
-        return {**self.detail(), "model": model}
+        return {**self.detail().as_json(), "model": model}
 
 
 def test_pose_predictions(

@@ -1,9 +1,12 @@
 """What the rig session answers to the operator's direct requests (health, jog, torque, the
-installed mount): typed here, where they are made; the server's responses are these."""
+installed mount) and what it says about the connected rig: typed here, where they are made;
+the server's responses are these."""
 
 from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from imulab.devices.description import BackendDescription
 
 
 class Answer(BaseModel):
@@ -42,3 +45,13 @@ class Torque(Answer):
 class InstalledMount(Answer):
     mount: int
     name: str
+
+
+class RigDescription(BackendDescription):
+    """The connected rig: its back-end's description, and the session's state of it."""
+
+    error: str | None = Field(None, description="the device thread's last error (None: fine)")
+    busy: bool = Field(False, description="a sweep or a direct command is in progress")
+    mounts: list[str] = Field(default_factory=list, description="the rig config's mounts' names")
+    installed_mount: int = Field(0, description="the mount the IMU sits on now")
+    rig_key: str = Field("", description="the physical rig (name / back-end): its own state")

@@ -25,9 +25,16 @@ from imulab.data.states import ExitStatus, SweepState
 from imulab.data.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
 from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
-from imulab.jobs import BusyError, Job, JobRegistry, JobStatus, Progress
+from imulab.jobs import BusyError, Job, JobDetail, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
-from imulab.service.rig_answers import InstalledMount, JogGoal, JointHealth, ServoHealth, Torque
+from imulab.service.rig_answers import (
+    InstalledMount,
+    JogGoal,
+    JointHealth,
+    RigDescription,
+    ServoHealth,
+    Torque,
+)
 from imulab.storage import Storage, new_id
 
 log = logging.getLogger(__name__)
@@ -78,11 +85,11 @@ class AdaptiveProgress(BaseModel):
     )
 
 
-class SweepDetail(BaseModel):
+class SweepDetail(JobDetail):
     """A sweep job's own fields (the /api/sweeps shape); a record stored by an older server
     may lack the later ones."""
 
-    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+    omit_none = False
 
     id: str
     kind: str = "sweep"
@@ -199,7 +206,7 @@ class SweepJob(Job):
     def progress(self) -> Progress:
         return Progress(done=self.poses_done, total=self.poses_total)
 
-    def detail(self) -> dict[str, Any]:
+    def detail(self) -> SweepDetail:
         return SweepDetail(
             id=self.id,
             run_id=self.id,
@@ -218,7 +225,7 @@ class SweepJob(Job):
             temp_c=self.temp_c,
             temp_span_c=self.temp_span_c,
             adaptive=self.adaptive,
-        ).model_dump(mode="json")
+        )
 
     def cancel(self) -> None:
         self.control.abort()
@@ -369,15 +376,16 @@ class RigSession:
         with self._lock:
             return self._pending is not None or self._current is not None
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            **self.backend.describe(),
-            "error": self.error,
-            "busy": self.busy,
-            "mounts": [m.name for m in self.config.mounts],
-            "installed_mount": self.mount,
-            "rig_key": self.rig_key,
-        }
+    def describe(self) -> RigDescription:
+        """The back-end's description, with the session's state of the rig."""
+        return RigDescription(
+            **dict(self.backend.describe()),
+            error=self.error,
+            busy=self.busy,
+            mounts=[m.name for m in self.config.mounts],
+            installed_mount=self.mount,
+            rig_key=self.rig_key,
+        )
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Abort any sweep, stop the thread, release the devices."""

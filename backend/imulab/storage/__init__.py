@@ -6,7 +6,11 @@ from imulab.storage.engine import StorageError, database_url, hide_password
 from imulab.storage.instances import Owner
 from imulab.storage.store import (
     ACTIVE_JOB,
+    CalibrationRecord,
+    JobRecord,
     NotFound,
+    Progress,
+    RigCalibrationRecord,
     RunRecord,
     Storage,
     new_id,
@@ -15,8 +19,12 @@ from imulab.storage.store import (
 
 __all__ = [
     "ACTIVE_JOB",
+    "CalibrationRecord",
+    "JobRecord",
     "NotFound",
     "Owner",
+    "Progress",
+    "RigCalibrationRecord",
     "RunRecord",
     "Storage",
     "StorageError",

@@ -6,9 +6,22 @@ import time
 from typing import Any
 
 import sqlalchemy as sa
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.storage.database import Database, NotFound, new_id
 from imulab.storage.schema import calibrations_table, runs_table
+
+
+class CalibrationRecord(BaseModel):
+    """A stored calibration's listing row (its JSON is `calibration_json`)."""
+
+    model_config = ConfigDict(frozen=True, json_schema_serialization_defaults_required=True)
+
+    id: str
+    run_id: str = Field(description="the run it was fitted from")
+    method: str
+    created: float = Field(description="when it was stored, Unix seconds")
+    rig: str | None = Field(None, description="its run's rig (None: before rigs had names)")
 
 
 class CalibrationTables(Database):
@@ -43,23 +56,23 @@ class CalibrationTables(Database):
             runs_table, runs_table.c.id == calibrations_table.c.run_id
         )
 
-    def calibrations(self, run_id: str | None = None) -> list[dict[str, Any]]:
-        """Listing rows, newest first: id, run_id, method, created, rig (the run's)."""
+    def calibrations(self, run_id: str | None = None) -> list[CalibrationRecord]:
+        """Listing rows, newest first."""
         c = calibrations_table.c
         query = self._calibrations_query().order_by(c.created.desc())
         if run_id is not None:
             query = query.where(c.run_id == run_id)
         with self.engine.connect() as conn:
-            return [dict(r._mapping) for r in conn.execute(query).all()]
+            return [CalibrationRecord.model_validate(r._mapping) for r in conn.execute(query)]
 
-    def calibration(self, cal_id: str) -> dict[str, Any]:
-        """One calibration's listing row: id, run_id, method, created, rig."""
+    def calibration(self, cal_id: str) -> CalibrationRecord:
+        """One calibration's listing row."""
         query = self._calibrations_query().where(calibrations_table.c.id == cal_id)
         with self.engine.connect() as conn:
             row = conn.execute(query).first()
         if row is None:
             raise NotFound(f"no calibration {cal_id!r}")
-        return dict(row._mapping)
+        return CalibrationRecord.model_validate(row._mapping)
 
     def calibration_json(self, cal_id: str) -> str:
         query = sa.select(calibrations_table.c.json).where(calibrations_table.c.id == cal_id)

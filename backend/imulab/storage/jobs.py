@@ -8,10 +8,39 @@ import time
 from typing import Any
 
 import sqlalchemy as sa
+from pydantic import BaseModel, ConfigDict, Field
 
 from imulab.data.states import JobStatus
 from imulab.storage.database import ACTIVE_JOB, Database, NotFound
 from imulab.storage.schema import documents_table, job_documents_table, jobs_table
+
+
+class Progress(BaseModel):
+    """How far a job is: `done` of `total` steps (poses, epochs, hundredths: the kind's)."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    done: int = 0
+    total: int = 0
+
+
+class JobRecord(BaseModel):
+    """A stored job, of any server on the database. `created` and `updated` are Unix
+    seconds; `detail` is the kind's own detail as the job last saved it (JSON)."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    id: str
+    kind: str
+    run_id: str | None = Field(description="its run (a sweep's is its own id)")
+    status: JobStatus
+    created: float
+    updated: float
+    progress: Progress
+    detail: dict[str, Any]
+    rig: str | None = Field(None, description="the rig whose server runs it")
+    owner: str | None = Field(None, description="the server instance that runs it")
+    stale: bool = Field(False, description="still active in storage, its server gone")
 
 
 class JobTables(Database):
@@ -60,9 +89,8 @@ class JobTables(Database):
 
     def jobs(
         self, kind: str | None = None, run_id: str | None = None, rig: str | None = None
-    ) -> list[dict[str, Any]]:
-        """Stored jobs, newest first: {id, kind, run_id, status, created, updated, detail,
-        progress {done, total}, rig, owner, stale}."""
+    ) -> list[JobRecord]:
+        """Stored jobs, newest first (of one kind, run or rig, where given)."""
         c = jobs_table.c
         query = sa.select(jobs_table).order_by(c.created.desc())
         for column, value in ((c.kind, kind), (c.run_id, run_id), (c.rig, rig)):
@@ -72,7 +100,7 @@ class JobTables(Database):
         with self.engine.connect() as conn:
             return [self._job(r, live) for r in conn.execute(query).all()]
 
-    def job(self, job_id: str) -> dict[str, Any]:
+    def job(self, job_id: str) -> JobRecord:
         with self.engine.connect() as conn:
             row = conn.execute(sa.select(jobs_table).where(jobs_table.c.id == job_id)).first()
         if row is None:
@@ -80,13 +108,22 @@ class JobTables(Database):
         return self._job(row, self._live_owners())
 
     @staticmethod
-    def _job(row: sa.Row[Any], live: set[str]) -> dict[str, Any]:
-        job = dict(row._mapping)
-        job["detail"] = json.loads(job.pop("detail_json"))
-        job["progress"] = {"done": job.pop("progress_done"), "total": job.pop("progress_total")}
-        owner = job["owner"]
-        job["stale"] = job["status"] in ACTIVE_JOB and owner is not None and owner not in live
-        return job
+    def _job(row: sa.Row[Any], live: set[str]) -> JobRecord:
+        m = row._mapping
+        owner = m["owner"]
+        return JobRecord(
+            id=m["id"],
+            kind=m["kind"],
+            run_id=m["run_id"],
+            status=JobStatus(m["status"]),
+            created=m["created"],
+            updated=m["updated"],
+            progress=Progress(done=m["progress_done"], total=m["progress_total"]),
+            detail=json.loads(m["detail_json"]),
+            rig=m["rig"],
+            owner=owner,
+            stale=m["status"] in ACTIVE_JOB and owner is not None and owner not in live,
+        )
 
     def add_job_documents(self, job_id: str, docs: list[dict[str, Any]]) -> None:
         """Documents a job emitted (a training's epochs, a fit's end), in one transaction; a

@@ -3,14 +3,39 @@ had), and the rig's own calibrations in the order of the sweeps they came from."
 
 from __future__ import annotations
 
-import json
 import time
 from typing import Any
 
 import sqlalchemy as sa
+from pydantic import BaseModel, ConfigDict, Field
 
+from imulab.rig.calibration import RigCalibration
 from imulab.storage.database import Database, new_id
 from imulab.storage.schema import rig_calibrations_table, rig_state_table, runs_table
+
+
+class RigCalibrationRecord(BaseModel):
+    """One of a rig's own calibrations: which sweep and IMU fit it came from, and when."""
+
+    model_config = ConfigDict(frozen=True, json_schema_serialization_defaults_required=True)
+
+    id: str
+    run_id: str = Field(description="the sweep it was fitted from")
+    calibration_id: str | None = Field(description="the IMU calibration fitted with it")
+    created: float = Field(description="when it was stored, Unix seconds")
+    calibration: RigCalibration
+
+    @classmethod
+    def from_row(cls, row: sa.Row[Any]) -> RigCalibrationRecord:
+        """The record of a rig_calibrations row (its `json` parsed)."""
+        m = row._mapping
+        return cls(
+            id=m["id"],
+            run_id=m["run_id"],
+            calibration_id=m["calibration_id"],
+            created=m["created"],
+            calibration=RigCalibration.model_validate_json(m["json"]),
+        )
 
 
 class RigStateTables(Database):
@@ -57,7 +82,7 @@ class RigStateTables(Database):
 
     def latest_rig_calibration(
         self, rig: str, before_run: str | None = None
-    ) -> dict[str, Any] | None:
+    ) -> RigCalibrationRecord | None:
         """The rig's calibration from its latest sweep (as rig_calibrations orders them);
         `before_run`: from a sweep recorded before that one (the prior of its fit: never the
         run's own data twice)."""
@@ -69,16 +94,11 @@ class RigStateTables(Database):
         query = query.order_by(runs.c.created.desc(), t.c.created.desc()).limit(1)
         with self.engine.connect() as conn:
             row = conn.execute(query).first()
-        if row is None:
-            return None
-        out = dict(row._mapping)
-        out["calibration"] = json.loads(out.pop("json"))
-        return out
+        return None if row is None else RigCalibrationRecord.from_row(row)
 
-    def rig_calibrations(self, rig: str) -> list[dict[str, Any]]:
+    def rig_calibrations(self, rig: str) -> list[RigCalibrationRecord]:
         """A rig's calibrations in the order of the sweeps they came from (a refit of an old
-        sweep does not become the rig's latest): {id, rig, run_id, calibration_id, created,
-        calibration (the JSON, parsed)}."""
+        sweep does not become the rig's latest)."""
         t, runs = rig_calibrations_table, runs_table
         query = (
             sa.select(t)
@@ -87,7 +107,4 @@ class RigStateTables(Database):
             .order_by(runs.c.created, t.c.created)
         )
         with self.engine.connect() as conn:
-            rows = [dict(r._mapping) for r in conn.execute(query).all()]
-        for row in rows:
-            row["calibration"] = json.loads(row.pop("json"))
-        return rows
+            return [RigCalibrationRecord.from_row(r) for r in conn.execute(query).all()]

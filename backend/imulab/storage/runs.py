@@ -10,15 +10,17 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import sqlalchemy as sa
 from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.engine import Connection
 
+from imulab.calibration.ground_truth import GroundTruth
 from imulab.data.documents import Document, PoseDone, Remounted, Replan, RunStart, RunStop, summary
 from imulab.data.states import ExitStatus, RunStatus
 from imulab.data.sweep_csv import COLUMNS, Row, SweepData, sweep_from_columns
@@ -30,24 +32,29 @@ from imulab.storage.schema import documents_table, rig_state_table, runs_table, 
 SAMPLES_PAGE = 20_000  # samples fetched from the database at a time
 
 
-@dataclass(frozen=True)
-class RunRecord:
+class RunRecord(BaseModel):
+    """A stored run of any rig: its start document's description and plan, its progress and
+    its end. `created` is the start's time (Unix seconds)."""
+
+    model_config = ConfigDict(frozen=True, json_schema_serialization_defaults_required=True)
+
     id: str
     created: float
     status: RunStatus
-    reason: str
-    rig: dict[str, Any]  # the back-end's description (kind, device_id, …)
-    plan: dict[str, Any]
+    reason: str = Field(description="why it ended (empty while it runs)")
+    rig: dict[str, Any] = Field(
+        description="the back-end's description (kind, device_id, …; an import's source)"
+    )
+    plan: dict[str, Any] = Field(description="the plan it ran (a SweepPlan's fields)")
     poses_total: int
     poses_done: int
-    has_truth: bool
-    rig_name: str | None = None  # the rig it was recorded on (None: before rigs had names)
-    device_id: str | None = None
-    owner: str | None = None
-    stale: bool = False  # still 'running', but the server recording it is gone
-
-    def as_dict(self) -> dict[str, Any]:
-        return self.__dict__.copy()
+    has_truth: bool = Field(description="simulated: its ground truth is stored")
+    rig_name: str | None = Field(
+        None, description="the rig it was recorded on (None: before rigs had names)"
+    )
+    device_id: str | None = Field(None, description="the IMU it recorded")
+    owner: str | None = Field(None, description="the server instance that recorded it")
+    stale: bool = Field(False, description="still 'running', its server gone")
 
     @property
     def rig_key(self) -> str | None:
@@ -219,8 +226,9 @@ class RunTables(Database):
         )
         stale = status in ACTIVE_RUN and owner is not None and owner not in live
         return RunRecord(
-            rid, created, RunStatus(status), why, json.loads(rig), json.loads(plan), total, done,
-            bool(has_truth), name, device, owner, stale,
+            id=rid, created=created, status=RunStatus(status), reason=why, rig=json.loads(rig),
+            plan=json.loads(plan), poses_total=total, poses_done=done, has_truth=bool(has_truth),
+            rig_name=name, device_id=device, owner=owner, stale=stale,
         )  # fmt: skip
 
     def runs(self, rig: str | None = None, device: str | None = None) -> list[RunRecord]:
@@ -250,13 +258,13 @@ class RunTables(Database):
             text = conn.execute(query).scalar()
         return RigConfig.model_validate_json(text) if text else None
 
-    def truth(self, run_id: str) -> dict[str, Any] | None:
+    def truth(self, run_id: str) -> GroundTruth | None:
         """The simulator's true parameters for a simulated run, else None."""
         self.run(run_id)
         query = sa.select(runs_table.c.truth_json).where(runs_table.c.id == run_id)
         with self.engine.connect() as conn:
             truth = conn.execute(query).scalar()
-        return json.loads(truth) if truth is not None else None
+        return GroundTruth.model_validate_json(truth) if truth is not None else None
 
     def documents(self, run_id: str) -> list[dict[str, Any]]:
         self.run(run_id)

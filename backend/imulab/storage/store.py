@@ -7,16 +7,20 @@ its owner (`instances`). The connection, the lease and the repair at start are `
 
 from __future__ import annotations
 
-from imulab.storage.calibrations import CalibrationTables
+from imulab.storage.calibrations import CalibrationRecord, CalibrationTables
 from imulab.storage.database import ACTIVE_JOB, ACTIVE_RUN, NotFound, new_id
-from imulab.storage.jobs import JobTables
-from imulab.storage.rig_state import RigStateTables
+from imulab.storage.jobs import JobRecord, JobTables, Progress
+from imulab.storage.rig_state import RigCalibrationRecord, RigStateTables
 from imulab.storage.runs import RunRecord, RunTables, samples_digest
 
 __all__ = [
     "ACTIVE_JOB",
     "ACTIVE_RUN",
+    "CalibrationRecord",
+    "JobRecord",
     "NotFound",
+    "Progress",
+    "RigCalibrationRecord",
     "RunRecord",
     "Storage",
     "new_id",

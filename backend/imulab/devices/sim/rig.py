@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from imulab.calibration.contract import Calibration
+from imulab.calibration.ground_truth import GroundTruth
 from imulab.devices import faults
+from imulab.devices.description import BackendDescription
 from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.chain import BuiltChain
 from imulab.devices.sim.clock import SimClock
@@ -177,27 +179,27 @@ class SimRig:
         self.mount = mount
         self._remounts += 1
 
-    def truth(self) -> dict[str, Any]:
-        """Everything a fit should recover, JSON-ready: the part, its mounts, the field and
-        the rig as built."""
-        return {
-            "calibration": self.error_model.calibration_json(),
-            "R_tool_imu": [T[:3, :3].tolist() for T in self.true_T_tool_imu],
-            "field_world_uT": self.field_world_uT.tolist(),
-            "rig": self.build.model_dump(),
-            "seed": self.seed,
-            "run_seed": self.run_seed,
-        }
+    def truth(self) -> GroundTruth:
+        """Everything a fit should recover: the part, its mounts, the field and the rig as
+        built."""
+        return GroundTruth(
+            calibration=Calibration.model_validate(self.error_model.calibration_json()),
+            R_tool_imu=[T[:3, :3].tolist() for T in self.true_T_tool_imu],
+            field_world_uT=self.field_world_uT.tolist(),
+            rig=self.build,
+            seed=self.seed,
+            run_seed=self.run_seed,
+        )
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            "kind": "sim",
-            "rig": self.config.name,
-            "seed": self.seed,
-            "device_id": f"sim-imu-{self.seed}",
-            "clock_speed": None if math.isinf(self.clock.speed) else self.clock.speed,
-            "sample_rate_hz": self.imu.sample_rate_hz,
-        }
+    def describe(self) -> BackendDescription:
+        return BackendDescription(
+            kind="sim",
+            rig=self.config.name,
+            seed=self.seed,
+            device_id=f"sim-imu-{self.seed}",
+            clock_speed=None if math.isinf(self.clock.speed) else self.clock.speed,
+            sample_rate_hz=self.imu.sample_rate_hz,
+        )
 
     # --- faults an operator can rehearse (FaultInjector) --------------------------------
     def inject_fault(self, name: str) -> None:

@@ -29,7 +29,7 @@ def list_calibrations(
     request: Request, run_id: Annotated[str | None, Query(max_length=64)] = None
 ) -> list[CalibrationRow]:
     rows = app_state(request).storage.calibrations(run_id)
-    return [CalibrationRow.model_validate(r) for r in rows]
+    return [CalibrationRow.of(r) for r in rows]
 
 
 @router.get("/calibrations/active")
@@ -79,9 +79,9 @@ def calibration_diagnostics(cal_id: str, request: Request) -> Diagnostics:
     storage = app_state(request).storage
     cal = parse_calibration(storage.calibration_json(cal_id), cal_id)
     row = storage.calibration(cal_id)
-    data = storage.sweep_data(row["run_id"])
+    data = storage.sweep_data(row.run_id)
     return Diagnostics(
-        id=cal_id, run_id=row["run_id"], method=row["method"], **dict(diagnostics(data, cal))
+        id=cal_id, run_id=row.run_id, method=row.method, **dict(diagnostics(data, cal))
     )
 
 
@@ -93,9 +93,8 @@ def history(request: Request) -> History:
     readable, unreadable = [], []
     for row in storage.calibrations():
         try:  # one bad file (another tool's, a broken write) must not hide every device
-            readable.append(
-                (row, parse_calibration(storage.calibration_json(row["id"]), row["id"]))
-            )
+            cal = parse_calibration(storage.calibration_json(row.id), row.id)
+            readable.append((row.model_dump(), cal))
         except CalibrationError:
-            unreadable.append(str(row["id"]))
+            unreadable.append(row.id)
     return History(**dict(device_history(readable)), unreadable=unreadable)

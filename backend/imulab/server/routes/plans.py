@@ -131,7 +131,7 @@ def plan_optimize(body: OptimizeRequest, request: Request) -> OptimizeDetail:
             scene.show_plan(rig, [p for p in result.poses if p[0] == 0])
 
     job, _ = state.planner.submit(rig, body.budget_s, body.target_deg, body.mounts, show)
-    return OptimizeDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.get("/plans/optimize/{job_id}", response_model_exclude_none=True)

@@ -3,26 +3,31 @@ and rehearsed faults."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 from pydantic import Field
 
 from imulab.devices.faults import FAULTS, FaultInjector, NotInjectable
-from imulab.devices.ports import PortNotOffered
+from imulab.devices.ports import PortInfo, PortNotOffered
 from imulab.devices.registry import rig_kinds
 from imulab.server.responses import (
     Disconnected,
     Faults,
     PortView,
     RigCalibrationEntry,
-    RigDescription,
     RigHealth,
     Rigs,
 )
 from imulab.server.routes.common import Body, app_state
 from imulab.server.state import AppState
-from imulab.service.rig_answers import InstalledMount, JogGoal, ServoHealth, Torque
+from imulab.service.rig_answers import (
+    InstalledMount,
+    JogGoal,
+    RigDescription,
+    ServoHealth,
+    Torque,
+)
 
 router = APIRouter(prefix="/api")
 
@@ -50,35 +55,35 @@ def rigs(request: Request) -> Rigs:
     )
 
 
-def offered_ports(state: AppState) -> list[dict[str, Any]]:
+def offered_ports(state: AppState) -> list[PortInfo]:
     """The rig config's ports first, then the machine's serial ports with stable names, and
     the connected emulated rig's pseudo-terminals: the only ports a client may connect."""
     from imulab.devices.ports import available_ports
 
-    rig = state.session.describe() if state.session is not None else {}
-    emulated = rig.get("ports", {}) if rig.get("kind") == "emulated" else {}
+    rig = state.session.describe() if state.session is not None else None
+    ptys = rig.ports if rig is not None and rig.kind == "emulated" else None
     ports_config = state.rig_config.ports
     configured = [
-        {
-            "device": port,
-            "stable_name": port,
-            "description": f"the rig config's {name} port",
-            "serial_number": None,
-            "kind": "configured",
-        }
+        PortInfo(
+            device=port,
+            stable_name=port,
+            description=f"the rig config's {name} port",
+            serial_number=None,
+            kind="configured",
+        )
         for name, port in (("servo", ports_config.servos), ("IMU", ports_config.imu))
         if port
     ]
-    return configured + [p.as_dict() for p in available_ports(emulated)]
+    return configured + available_ports(ptys.model_dump() if ptys is not None else None)
 
 
-def check_offered(requested: dict[str, str], offered: list[dict[str, Any]]) -> None:
+def check_offered(requested: dict[str, str], offered: list[PortInfo]) -> None:
     """Refuse a port the server does not offer, whatever it is: the answer is the same for
     a device, a file or nothing at all, so it tells a client nothing about the machine."""
-    names = {p["device"] for p in offered} | {p["stable_name"] for p in offered}
+    names = {p.device for p in offered} | {p.stable_name for p in offered}
     for role, port in requested.items():
         if port not in names:
-            listed = ", ".join(sorted({p["stable_name"] for p in offered})) or "none"
+            listed = ", ".join(sorted({p.stable_name for p in offered})) or "none"
             raise PortNotOffered(
                 f"{role} port {port[:100]!r} is not a serial port this server offers; "
                 f"offered: {listed} (GET /api/ports)"
@@ -88,7 +93,7 @@ def check_offered(requested: dict[str, str], offered: list[dict[str, Any]]) -> N
 @router.get("/ports")
 def ports(request: Request) -> list[PortView]:
     """The serial ports a `real` connect may use (see `offered_ports`)."""
-    return [PortView.model_validate(p) for p in offered_ports(app_state(request))]
+    return [PortView.model_validate(p.model_dump()) for p in offered_ports(app_state(request))]
 
 
 @router.post("/rig/connect")
@@ -103,9 +108,7 @@ def connect(body: ConnectRequest, request: Request) -> RigDescription:
         if body.kind != "real":
             raise PortNotOffered(f"ports are chosen for a real rig only, not for {body.kind!r}")
         check_offered(ports, offered_ports(state))
-    return RigDescription.model_validate(
-        state.connect(body.kind, body.seed, body.speed, ports).describe()
-    )
+    return state.connect(body.kind, body.seed, body.speed, ports).describe()
 
 
 @router.post("/rig/disconnect")
@@ -167,7 +170,7 @@ def rig_calibration(
     one (as runs name it: rig name / back-end)."""
     state = app_state(request)
     key = rig if rig is not None else state.require_session().rig_key
-    history = [RigCalibrationEntry.model_validate(r) for r in state.storage.rig_calibrations(key)]
+    history = [RigCalibrationEntry.of(r) for r in state.storage.rig_calibrations(key)]
     latest = history[-1] if history else None
     return RigHealth(
         rig=key,

@@ -31,7 +31,7 @@ def run_mcap(
     the run's calibrations (default: its latest, if it has one)."""
     state = app_state(request)
     data = state.storage.sweep_data(run_id)
-    cal_id = calibration or next((c["id"] for c in state.storage.calibrations(run_id)), None)
+    cal_id = calibration or next((c.id for c in state.storage.calibrations(run_id)), None)
     cal = parse_calibration(state.storage.calibration_json(cal_id), cal_id) if cal_id else None
     buffer = io.BytesIO()
     write_run_mcap(buffer, data, run_rig(state, run_id), cal)
@@ -89,7 +89,7 @@ async def import_rosbag(
         upload.discard()
         raise
     job, _ = importer.submit(upload)
-    return ImportDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.get("/runs/rosbag/{job_id}", response_model_exclude_none=True)

@@ -12,6 +12,7 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import Field
 
 from imulab.calibration.contract import parse_calibration
+from imulab.calibration.ground_truth import GroundTruth
 from imulab.calibration.method_names import DEFAULT_METHOD
 from imulab.data.mountings import MountPolicy
 from imulab.data.sweep_csv import write_rows
@@ -55,16 +56,14 @@ class FitRequest(Body):
 @router.get("/runs")
 def list_runs(request: Request, rig: Filter = None, device: Filter = None) -> list[RunView]:
     """Runs of every rig sharing the database, newest first; `rig` or `device` filter them."""
-    return [
-        RunView.model_validate(r.as_dict()) for r in app_state(request).storage.runs(rig, device)
-    ]
+    return [RunView.of(r) for r in app_state(request).storage.runs(rig, device)]
 
 
 @router.get("/runs/{run_id}")
 def get_run(run_id: str, request: Request) -> RunDetail:
     storage = app_state(request).storage
-    calibrations = [CalibrationRow.model_validate(c) for c in storage.calibrations(run_id)]
-    return RunDetail.model_validate({**storage.run(run_id).as_dict(), "calibrations": calibrations})
+    calibrations = [CalibrationRow.of(c) for c in storage.calibrations(run_id)]
+    return RunDetail(**storage.run(run_id).model_dump(), calibrations=calibrations)
 
 
 @router.get("/runs/{run_id}/documents")
@@ -73,8 +72,8 @@ def run_documents(run_id: str, request: Request) -> list[dict[str, Any]]:
     return app_state(request).storage.documents(run_id)
 
 
-@router.get("/runs/{run_id}/truth")
-def run_truth(run_id: str, request: Request) -> dict[str, Any]:
+@router.get("/runs/{run_id}/truth", response_model_exclude_none=True)
+def run_truth(run_id: str, request: Request) -> GroundTruth:
     """The simulator's true parameters of a simulated run."""
     truth = app_state(request).storage.truth(run_id)
     if truth is None:
@@ -129,7 +128,7 @@ async def run_noise(run_id: str, request: Request) -> NoiseReportView:
     run that is not a static capture is a 422 saying why. Answered at once after an
     analysis of the run; else it is analysed as a noise job, which this request awaits (POST
     starts one and answers at once)."""
-    return NoiseReportView.model_validate(report_view(await _noise_of(run_id, request)))
+    return report_view(await _noise_of(run_id, request))
 
 
 @router.post("/runs/{run_id}/noise", status_code=202, response_model_exclude_none=True)
@@ -138,7 +137,7 @@ def start_noise(run_id: str, request: Request) -> NoiseDetail:
     phase and, once completed, `report` (or `error`: a run that is no static capture);
     DELETE /api/jobs/{id} cancels it. 409 while two analyses are queued or running."""
     job, _ = app_state(request).noise.submit(run_id)
-    return NoiseDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.get("/noise/{job_id}", response_model_exclude_none=True)

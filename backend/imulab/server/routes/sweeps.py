@@ -5,8 +5,6 @@ storage, as it was last stored (and it cannot be steered: 409)."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, Request
 
 from imulab.calibration.adaptive import adaptive_plan
@@ -15,19 +13,19 @@ from imulab.jobs import BusyError
 from imulab.server.routes.common import app_state
 from imulab.server.routes.plans import PlanRequest, plan_of
 from imulab.service.session import SweepDetail, SweepJob
-from imulab.storage import NotFound
+from imulab.storage import JobRecord, NotFound
 
 router = APIRouter(prefix="/api")
 LISTED_SWEEPS = 20
 
 
-def _stored(request: Request, job_id: str) -> dict[str, Any]:
+def _stored(request: Request, job_id: str) -> JobRecord:
     try:
         stored = app_state(request).storage.job(job_id)
     except NotFound:
         raise NotFound(f"no sweep {job_id!r}") from None
-    if stored["kind"] != "sweep":
-        raise NotFound(f"no sweep {job_id!r} ({job_id} is a {stored['kind']} job)")
+    if stored.kind != "sweep":
+        raise NotFound(f"no sweep {job_id!r} ({job_id} is a {stored.kind} job)")
     return stored
 
 
@@ -37,16 +35,16 @@ def _live(request: Request, job_id: str) -> SweepJob:
     if isinstance(job, SweepJob):
         return job
     stored = _stored(request, job_id)
-    raise BusyError(f"sweep {job_id} has ended ({stored['status']}): nothing to steer")
+    raise BusyError(f"sweep {job_id} has ended ({stored.status}): nothing to steer")
 
 
 def _detail(request: Request, job_id: str) -> SweepDetail:
     job = app_state(request).jobs.live(job_id)
     if isinstance(job, SweepJob):
-        return SweepDetail.model_validate(job.detail())
+        return job.detail()
     stored = _stored(request, job_id)
     return SweepDetail.model_validate(
-        {"run_id": job_id, **stored["detail"], "id": job_id, "status": stored["status"]}
+        {"run_id": job_id, **stored.detail, "id": job_id, "status": stored.status}
     )
 
 
@@ -67,7 +65,7 @@ def start_sweep(body: SweepRequest, request: Request) -> SweepDetail:
     else:
         plan = plan_of(body.plan, body.mounts)
     job = session.start_sweep(plan)
-    return SweepDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.get("/sweeps")
@@ -75,7 +73,7 @@ def list_sweeps(request: Request) -> list[SweepDetail]:
     """This rig's latest sweeps, oldest first (the last one is the newest)."""
     state = app_state(request)
     stored = state.storage.jobs(kind="sweep", rig=state.rig_name)[:LISTED_SWEEPS]
-    return [_detail(request, j["id"]) for j in reversed(stored)]
+    return [_detail(request, j.id) for j in reversed(stored)]
 
 
 @router.get("/sweeps/{job_id}")
@@ -100,14 +98,14 @@ def sweep_poses(job_id: str, request: Request) -> list[tuple[int, int, float, fl
 def pause_sweep(job_id: str, request: Request) -> SweepDetail:
     job = _live(request, job_id)
     job.control.pause()
-    return SweepDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.post("/sweeps/{job_id}/resume")
 def resume_sweep(job_id: str, request: Request) -> SweepDetail:
     job = _live(request, job_id)
     job.control.resume()
-    return SweepDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.post("/sweeps/{job_id}/remounted")
@@ -116,7 +114,7 @@ def confirm_remount(job_id: str, request: Request) -> SweepDetail:
     if job.remount is None:
         raise NotFound(f"sweep {job_id} is not waiting for a remount")
     job.control.confirm_remount(int(job.remount["mount"]))
-    return SweepDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.delete("/sweeps/{job_id}")
@@ -124,4 +122,4 @@ def confirm_remount(job_id: str, request: Request) -> SweepDetail:
 def abort_sweep(job_id: str, request: Request) -> SweepDetail:
     job = _live(request, job_id)
     job.control.abort()
-    return SweepDetail.model_validate(job.detail())
+    return job.detail()

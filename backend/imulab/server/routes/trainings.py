@@ -42,10 +42,9 @@ def _stored_training(request: Request, job_id: str) -> dict[str, Any]:
     if isinstance(job, TrainingJob):
         return job.record()
     stored = jobs.storage.job(job_id)
-    if stored["kind"] != "train":
+    if stored.kind != "train":
         raise NotFound(f"no training job {job_id!r}")
-    detail: dict[str, Any] = stored["detail"]
-    return {**detail, "status": stored["status"], "state": stored["status"]}
+    return {**stored.detail, "status": stored.status, "state": stored.status}
 
 
 def _view(record: dict[str, Any]) -> TrainDetail:
@@ -86,7 +85,7 @@ def start_train(run_id: str, body: TrainRequest, request: Request) -> TrainDetai
     state.jobs.add(job)
     device = state.storage.run(run_id).rig.get("device_id")
     start_training(job, data, run_rig(state, run_id), cal, state.jobs, device)
-    return TrainDetail.model_validate(job.detail())
+    return job.detail()
 
 
 @router.get("/trainings")
@@ -95,7 +94,7 @@ def list_trainings(
 ) -> list[TrainDetail]:
     """Training jobs of every rig, newest first (without their models)."""
     stored = app_state(request).storage.jobs(kind="train", run_id=run_id)
-    return [_view(_stored_training(request, j["id"])) for j in stored]
+    return [_view(_stored_training(request, j.id)) for j in stored]
 
 
 @router.get("/trainings/{job_id}")
