@@ -153,8 +153,8 @@ def test_a_still_imu_reads_what_the_fits_rig_model_predicts(rig_config: RigConfi
 
 
 def test_only_the_scoring_module_imports_the_fits_model() -> None:
-    """The physics never borrows the fit's code; truth.py builds the contract's type only to
-    score fits against."""
+    """The physics never borrows the fit's code; truth.py builds the contract's types only to
+    score fits against and to store a run's ground truth."""
     borrowed = {}
     for path in sorted(SIM_DIR.glob("*.py")):
         tree = ast.parse(path.read_text())
@@ -168,4 +168,10 @@ def test_only_the_scoring_module_imports_the_fits_model() -> None:
         }
         if fit_side:
             borrowed[path.name] = fit_side
-    assert borrowed == {"truth.py": {"imulab.calibration.contract", "imulab.rig.kinematics"}}
+    assert borrowed == {
+        "truth.py": {
+            "imulab.calibration.contract",
+            "imulab.calibration.ground_truth",
+            "imulab.rig.kinematics",
+        }
+    }

@@ -8,8 +8,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from imulab.calibration.contract import Calibration
-from imulab.calibration.ground_truth import GroundTruth
 from imulab.devices import faults
 from imulab.devices.description import BackendDescription
 from imulab.devices.sim.bias_drift import BiasDrift
@@ -19,6 +17,7 @@ from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.imu import SimImu
 from imulab.devices.sim.servo import SimServoBus
 from imulab.devices.sim.thermal import DieTemperature, draw_thermal_coefficients
+from imulab.devices.sim.truth import GroundTruth, ground_truth
 from imulab.rig.config import AX12_DEG_PER_UNIT, MountConfig, RigConfig
 
 Arr = NDArray[np.float64]
@@ -181,15 +180,8 @@ class SimRig:
 
     def truth(self) -> GroundTruth:
         """Everything a fit should recover: the part, its mounts, the field and the rig as
-        built."""
-        return GroundTruth(
-            calibration=Calibration.model_validate(self.error_model.calibration_json()),
-            R_tool_imu=[T[:3, :3].tolist() for T in self.true_T_tool_imu],
-            field_world_uT=self.field_world_uT.tolist(),
-            rig=self.build,
-            seed=self.seed,
-            run_seed=self.run_seed,
-        )
+        built (said in the contract's terms by devices/sim/truth.py)."""
+        return ground_truth(self)
 
     def describe(self) -> BackendDescription:
         return BackendDescription(

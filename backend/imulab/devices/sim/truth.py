@@ -7,23 +7,29 @@ from the fit's frame to the IMU box's frame. The rig's build is seen through wha
 can tell apart (calibration/rig_model.py).
 
 This is the one module of the simulator that imports the calibration package: scoring
-needs the contract's type. The simulator's physics never does (tests/test_sim_physics.py).
+needs the contract's type, and so does the ground truth a simulated run is stored with
+(`ground_truth`, which `SimRig.truth` answers). The simulator's physics never does
+(tests/test_sim_physics.py).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
+from imulab.calibration.ground_truth import GroundTruth as GroundTruth
 from imulab.devices.sim.error_model import ImuErrorModel
-from imulab.devices.sim.rig import SimRig
 from imulab.rig.config import RigGeometry
 from imulab.rig.kinematics import UP_WORLD, level_from_base
 from imulab.so3 import rot_x, rot_y, rot_z
+
+if TYPE_CHECKING:  # the rig answers its truth from here: its module imports this one
+    from imulab.devices.sim.rig import SimRig
 
 Arr = NDArray[np.float64]
 
@@ -44,6 +50,20 @@ class TruthInFitFrame:
 def truth_calibration(model: ImuErrorModel) -> Calibration:
     """The exact calibration of a simulated part (what a perfect fit would find)."""
     return Calibration.model_validate(model.calibration_json())
+
+
+def ground_truth(rig: SimRig) -> GroundTruth:
+    """What a fit of the rig's sweep should recover: the part's exact calibration, its true
+    mounts (R_tool_imu per mount), the Earth field (world frame, µT), the rig as built and
+    the seeds that drew the part and the sweep."""
+    return GroundTruth(
+        calibration=truth_calibration(rig.error_model),
+        R_tool_imu=[T[:3, :3].tolist() for T in rig.true_T_tool_imu],
+        field_world_uT=rig.field_world_uT.tolist(),
+        rig=rig.build,
+        seed=rig.seed,
+        run_seed=rig.run_seed,
+    )
 
 
 def truth_in_fit_frame(rig: SimRig) -> TruthInFitFrame:

@@ -45,13 +45,11 @@ def rigs(request: Request) -> Rigs:
     """The back-ends this server offers, its rig config and name, and the connected rig."""
     state = app_state(request)
     session = state.session
-    return Rigs.model_validate(
-        {
-            "kinds": rig_kinds(),
-            "config": state.rig_config.model_dump(),
-            "connected": session.describe() if session is not None else None,
-            "rig_name": state.rig_name,
-        }
+    return Rigs(
+        kinds=rig_kinds(),
+        config=state.rig_config,
+        connected=session.describe() if session is not None else None,
+        rig_name=state.rig_name,
     )
 
 
