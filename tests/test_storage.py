@@ -33,6 +33,8 @@ def test_a_run_is_stored_with_its_documents_and_truth(
     SweepExecutor(rig, rig_config, PRESETS["quick"], "run-a", storage, truth=rig.truth()).run()
     record = storage.run("run-a")
     assert record.status == "completed" and record.poses_done == 24 and record.has_truth
+    # the description as the run's start stored it: an in-process rig's has no ports
+    assert record.rig == rig.describe().as_json() and "ports" not in record.rig
     docs = storage.documents("run-a")
     assert [d["kind"] for d in docs][:2] == ["start", "pose"] and docs[-1]["kind"] == "stop"
     assert "rows" not in docs[1] and docs[1]["samples"] == 10
