@@ -265,13 +265,13 @@ def test_an_aborted_sweep_job_stays_running_until_its_stop_is_recorded(
             job.control.abort()
         if doc.kind == "stop":  # the executor has ended; the stop is not yet observed
             assert job.control.state == SweepState.CANCELLED
-            seen.append((job.status, job.detail()["state"]))
+            seen.append((job.status, job.detail().state))
         job.observe(doc)
 
     SweepExecutor(SimRig(rig_config, seed=1), rig_config, TINY, job.id, emit, job.control).run()
     assert seen == [(JobStatus.RUNNING, "running")]
-    assert job.status == JobStatus.CANCELLED and job.detail()["state"] == "cancelled"
-    assert job.detail()["exit_status"] == "aborted"
+    assert job.status == JobStatus.CANCELLED and job.detail().state == "cancelled"
+    assert job.detail().exit_status == "aborted"
 
 
 class _StartsTheNextSweepAtTheStop:

@@ -85,7 +85,8 @@ class LiveFusion:
             self.fusion,
             self.cal.noise,
             noise_model=self.cal.noise_model,
-            robust=robust_params(self.cal),
+            # the rig's frame: the IMU turns on the servos (their turns held out of gravity)
+            robust=robust_params(self.cal, rig_sweep=True),
         )
 
     def update(
