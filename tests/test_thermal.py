@@ -408,8 +408,9 @@ def test_the_sweep_status_says_the_temperature_span(
     for k, chunk in enumerate((rows[:40], rows[-40:])):
         job.observe(PoseDone(job.id, k, 0, (0.0, 0.0), (0.0, 0.0), k + 1, 2, chunk))
     detail = job.detail()
-    assert detail["temp_span_c"][0] < 25.5 and detail["temp_span_c"][1] > 28.5
-    assert detail["temp_c"] == pytest.approx(detail["temp_span_c"][1])
+    assert detail.temp_span_c is not None
+    assert detail.temp_span_c[0] < 25.5 and detail.temp_span_c[1] > 28.5
+    assert detail.temp_c == pytest.approx(detail.temp_span_c[1])
 
 
 def _moved_reference(cal: Calibration, shift_c: float) -> Calibration:

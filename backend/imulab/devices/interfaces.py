@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
-from imulab.calibration.ground_truth import GroundTruth
-from imulab.devices.description import BackendDescription
+if TYPE_CHECKING:  # the command line imports this module at start: no pydantic then
+    from imulab.calibration.ground_truth import GroundTruth
+    from imulab.devices.description import BackendDescription
 
 
 class DeviceError(RuntimeError):
