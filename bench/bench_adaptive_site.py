@@ -25,21 +25,12 @@ from imulab.acquisition.memory import record
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.fit import fit
 from imulab.calibration.plan_optimizer import optimize
-from imulab.data.plans import GridAxis, SweepPlan
 from imulab.devices.sim.rig import SimRig
-from imulab.devices.sim.truth import held_out_orientation_errors_deg
+from imulab.devices.sim.truth import HELD_OUT_PLAN, held_out_orientation_errors_deg
 from imulab.fusion.scoring import score
 from imulab.rig.config import RigConfig, load_rig_config
 
 CONFIG_DIP_DEG, SITE_DIP_DEG, FIELD_UT = 65.0, 20.0, 30.0
-HELD_OUT = SweepPlan(
-    name="held-out",
-    q1=GridAxis(start_deg=20, stop_deg=250, step_deg=75),
-    q2=GridAxis(start_deg=15, stop_deg=285, step_deg=54),
-    samples_per_pose=10,  # as bench_time_to_accuracy's (at 5 the filter's heading lags: 8°)
-    settle_s=0.5,
-    mounts=2,
-)
 
 
 def at_site(config: RigConfig, seed: int, run_seed: int | None = None) -> SimRig:
@@ -74,7 +65,7 @@ def main(parts: int = 3, budget_s: float = 150.0) -> None:
             _, data = record(sim, config, plan, "bench")
             cal = fit([data], "full", rig=config)
             triad.append(float(np.sqrt(np.mean(held_out_orientation_errors_deg(sim, cal) ** 2))))
-            _, held = record(at_site(config, seed, seed + 1000), config, HELD_OUT, "held out")
+            _, held = record(at_site(config, seed, seed + 1000), config, HELD_OUT_PLAN, "held out")
             result = score({"cal": cal}, cal, held, config)["cal"]
             static.append(float(result.static.rms_deg))
             moving.append(float(result.moving.rms_deg))

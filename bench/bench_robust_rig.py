@@ -25,13 +25,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import imulab.fusion.scoring as scoring
-from bench_time_to_accuracy import HELD_OUT, part
+from bench_time_to_accuracy import part
 from imulab.acquisition.memory import record
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
 from imulab.calibration.plan_optimizer import optimize
 from imulab.data.plans import resolve_plan
 from imulab.data.sweep_csv import SweepData
+from imulab.devices.sim.truth import HELD_OUT_PLAN
 from imulab.fusion.filters import FilterKind, robust_params
 from imulab.fusion.robust import RobustParams
 from imulab.rig.config import RigConfig, load_rig_config
@@ -80,7 +81,7 @@ def main(parts: int = 3, plan_name: str = "quick") -> None:
         _, data = record(sim, config, plan, "bench")
         cal = fit([data], "full", rig=rig)
         _, held_sim = part(config, seed, run_seed=seed + 1000)
-        _, held = record(held_sim, config, HELD_OUT, "held out")
+        _, held = record(held_sim, config, HELD_OUT_PLAN, "held out")
         runs: tuple[tuple[str, FilterKind, bool], ...] = (
             ("robust (rig)", "robust", True),
             ("robust (def)", "robust", False),

@@ -54,9 +54,9 @@ from imulab.calibration.plan_check import assess_plan
 from imulab.calibration.plan_optimizer import optimize
 from imulab.calibration.poses import PoseStats, pose_stats
 from imulab.data.documents import Document, Replan
-from imulab.data.plans import GridAxis, SweepPlan, resolve_plan
+from imulab.data.plans import SweepPlan, resolve_plan
 from imulab.devices.sim.rig import SimRig
-from imulab.devices.sim.truth import held_out_orientation_errors_deg
+from imulab.devices.sim.truth import HELD_OUT_PLAN, held_out_orientation_errors_deg
 from imulab.fusion.scoring import score
 from imulab.rig.config import RigConfig, load_rig_config
 
@@ -65,17 +65,6 @@ FIELDS = ("pose", "mount", "q_deg", "acc_g", "gyro_dps", "mag_uT", "n_samples", 
 
 def first(stats: PoseStats, n: int) -> PoseStats:
     return replace(stats, **{k: getattr(stats, k)[:n] for k in FIELDS})
-
-
-# Held-out motion: a grid between the quick grid's poses (other q1, q2 and moves).
-HELD_OUT = SweepPlan(
-    name="held-out",
-    q1=GridAxis(start_deg=20, stop_deg=250, step_deg=75),
-    q2=GridAxis(start_deg=15, stop_deg=285, step_deg=54),
-    samples_per_pose=10,
-    settle_s=0.5,
-    mounts=2,
-)
 
 
 MAG_NOISE_UT = (0.3, 0.6)  # the magnetometer's per-sample noise, alternate parts
@@ -105,7 +94,7 @@ def fused_deg(config: RigConfig, seed: int, cal: Calibration) -> tuple[float, fl
     """(static, moving) RMS of the fused orientation on held-out motion of the same part,
     through the rig config's filter (the robust one by default), then through the ESKF."""
     _, sim = part(config, seed, run_seed=seed + 1000)
-    _, held = record(sim, config, HELD_OUT, "held out")
+    _, held = record(sim, config, HELD_OUT_PLAN, "held out")
     result = score({"cal": cal}, cal, held, config)["cal"]
     eskf = score({"cal": cal}, cal, held, config, kind="eskf")["cal"]
     return (

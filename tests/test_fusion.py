@@ -13,8 +13,9 @@ from imulab.calibration.contract import Calibration, CalibrationError, identity_
 from imulab.calibration.fit import fit
 from imulab.calibration.poses import FitError
 from imulab.cli import main
-from imulab.data.plans import GridAxis, SweepPlan, resolve_plan
+from imulab.data.plans import resolve_plan
 from imulab.data.sweep_csv import SweepData, write_sweep_csv
+from imulab.devices.sim.truth import HELD_OUT_PLAN
 from imulab.fusion.mahony import MahonyFilter, MahonyGains
 from imulab.fusion.scoring import fuse, orientation_errors, score
 from imulab.rig.config import RigConfig
@@ -133,18 +134,6 @@ def test_a_calibration_of_another_imu_is_refused(
         score({"other": other}, other, data, rig_config)
 
 
-# Held-out motion between the quick grid's poses (the time-to-accuracy bench's): 24 poses a
-# mount, each mount starting in the servos' first fast move from home.
-HELD_OUT = SweepPlan(
-    name="held-out",
-    q1=GridAxis(start_deg=20, stop_deg=250, step_deg=75),
-    q2=GridAxis(start_deg=15, stop_deg=285, step_deg=54),
-    samples_per_pose=10,
-    settle_s=0.5,
-    mounts=2,
-)
-
-
 def test_the_robust_filter_holds_the_rig_static_goal_on_held_out_motion(
     rig_config: RigConfig,
 ) -> None:
@@ -154,7 +143,7 @@ def test_the_robust_filter_holds_the_rig_static_goal_on_held_out_motion(
     followed the tilt."""
     _, sweep = run_sim_sweep(rig_config, resolve_plan("quick", 2), seed=1)
     cal = fit([sweep], "full", rig=rig_config)
-    _, held = run_sim_sweep(rig_config, HELD_OUT, seed=1, run_seed=101)
+    _, held = run_sim_sweep(rig_config, HELD_OUT_PLAN, seed=1, run_seed=101)
     result = score({"cal": cal}, cal, held, rig_config, kind="robust")["cal"]
     assert result.static.rms_deg is not None and result.moving.rms_deg is not None
     assert result.static.rms_deg < 0.3

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.calibration.ground_truth import GroundTruth as GroundTruth
+from imulab.data.plans import GridAxis, SweepPlan
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.rig.config import RigGeometry
 from imulab.rig.kinematics import UP_WORLD, level_from_base
@@ -82,6 +83,19 @@ def truth_in_fit_frame(rig: SimRig) -> TruthInFitFrame:
         R_tool_imu=[T[:3, :3] @ Q for T in rig.true_T_tool_imu],
         Q_box_frame=Q,
     )
+
+
+# Held-out motion for scoring the fused orientation against the rig: a grid between the quick
+# grid's poses (other q1, q2 and moves), 24 poses a mount, each mount starting in the servos'
+# first fast move from home. 10 samples a pose: at 5 the filter's heading lags (8°).
+HELD_OUT_PLAN = SweepPlan(
+    name="held-out",
+    q1=GridAxis(start_deg=20, stop_deg=250, step_deg=75),
+    q2=GridAxis(start_deg=15, stop_deg=285, step_deg=54),
+    samples_per_pose=10,
+    settle_s=0.5,
+    mounts=2,
+)
 
 
 def held_out_orientation_errors_deg(
