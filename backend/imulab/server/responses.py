@@ -3,7 +3,8 @@ TypeScript types are generated from, frontend/src/api-types.ts).
 
 Rich documents (a calibration, a simulator's truth) are their own models, a run's documents
 open JSON; the shapes here are the ones the console and lab scripts read field by field, each
-derived from the model of what it shows (a stored row, a rig's description) where there is one.
+derived from the model of what it shows (a stored row, a rig's description) where there is one
+(made from it by `View.model_validate(row, from_attributes=True)`).
 """
 
 from __future__ import annotations
@@ -90,17 +91,9 @@ class PreviewCleared(Out):
 class RunView(RunRecord):
     """A stored run, of any rig (storage's `RunRecord`)."""
 
-    @classmethod
-    def of(cls, record: RunRecord) -> RunView:
-        return cls.model_validate(record.model_dump())
-
 
 class CalibrationRow(CalibrationRecord):
     """A stored calibration's listing row (storage's `CalibrationRecord`)."""
-
-    @classmethod
-    def of(cls, record: CalibrationRecord) -> CalibrationRow:
-        return cls.model_validate(record.model_dump())
 
 
 class RunDetail(RunView):
@@ -159,10 +152,6 @@ class Disconnected(Out):
 
 class RigCalibrationEntry(RigCalibrationRecord):
     """One of a rig's calibrations (storage's `RigCalibrationRecord`)."""
-
-    @classmethod
-    def of(cls, record: RigCalibrationRecord) -> RigCalibrationEntry:
-        return cls.model_validate(record.model_dump())
 
 
 class RigHealth(Out):

@@ -29,7 +29,7 @@ def list_calibrations(
     request: Request, run_id: Annotated[str | None, Query(max_length=64)] = None
 ) -> list[CalibrationRow]:
     rows = app_state(request).storage.calibrations(run_id)
-    return [CalibrationRow.of(r) for r in rows]
+    return [CalibrationRow.model_validate(r, from_attributes=True) for r in rows]
 
 
 @router.get("/calibrations/active")

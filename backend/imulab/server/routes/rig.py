@@ -168,7 +168,10 @@ def rig_calibration(
     one (as runs name it: rig name / back-end)."""
     state = app_state(request)
     key = rig if rig is not None else state.require_session().rig_key
-    history = [RigCalibrationEntry.of(r) for r in state.storage.rig_calibrations(key)]
+    history = [
+        RigCalibrationEntry.model_validate(r, from_attributes=True)
+        for r in state.storage.rig_calibrations(key)
+    ]
     latest = history[-1] if history else None
     return RigHealth(
         rig=key,

@@ -56,13 +56,18 @@ class FitRequest(Body):
 @router.get("/runs")
 def list_runs(request: Request, rig: Filter = None, device: Filter = None) -> list[RunView]:
     """Runs of every rig sharing the database, newest first; `rig` or `device` filter them."""
-    return [RunView.of(r) for r in app_state(request).storage.runs(rig, device)]
+    return [
+        RunView.model_validate(r, from_attributes=True)
+        for r in app_state(request).storage.runs(rig, device)
+    ]
 
 
 @router.get("/runs/{run_id}")
 def get_run(run_id: str, request: Request) -> RunDetail:
     storage = app_state(request).storage
-    calibrations = [CalibrationRow.of(c) for c in storage.calibrations(run_id)]
+    calibrations = [
+        CalibrationRow.model_validate(c, from_attributes=True) for c in storage.calibrations(run_id)
+    ]
     return RunDetail(**storage.run(run_id).model_dump(), calibrations=calibrations)
 
 
