@@ -2691,7 +2691,7 @@ export interface components {
         RigDescription: {
             /**
              * Busy
-             * @description a sweep or a direct command is in progress
+             * @description a sweep waits or runs (jogs and reads are refused)
              * @default false
              */
             busy: boolean;

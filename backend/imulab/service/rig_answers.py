@@ -51,7 +51,7 @@ class RigDescription(BackendDescription):
     """The connected rig: its back-end's description, and the session's state of it."""
 
     error: str | None = Field(None, description="the device thread's last error (None: fine)")
-    busy: bool = Field(False, description="a sweep or a direct command is in progress")
+    busy: bool = Field(False, description="a sweep waits or runs (jogs and reads are refused)")
     mounts: list[str] = Field(default_factory=list, description="the rig config's mounts' names")
     installed_mount: int = Field(0, description="the mount the IMU sits on now")
     rig_key: str = Field("", description="the physical rig (name / back-end): its own state")
