@@ -137,7 +137,7 @@ class JobRegistry:
     def _view(self, stored: JobRecord) -> JobView:
         job = self.live(stored.id)
         if job is None:
-            return JobView.model_validate(stored.model_dump())
+            return JobView.model_validate(stored, from_attributes=True)
         return JobView(
             id=job.id,
             kind=job.kind,

@@ -91,7 +91,9 @@ def check_offered(requested: dict[str, str], offered: list[PortInfo]) -> None:
 @router.get("/ports")
 def ports(request: Request) -> list[PortView]:
     """The serial ports a `real` connect may use (see `offered_ports`)."""
-    return [PortView.model_validate(p.model_dump()) for p in offered_ports(app_state(request))]
+    return [
+        PortView.model_validate(p, from_attributes=True) for p in offered_ports(app_state(request))
+    ]
 
 
 @router.post("/rig/connect")
