@@ -32,7 +32,9 @@ from .test_full_fit import MEDIUM
 # Its module-scoped fixtures are built once: all its tests on one worker.
 pytestmark = pytest.mark.xdist_group("learning")
 
-FAST = {"max_epochs": 400, "patience": 30}
+# Every route trained for the same few epochs: the comparisons are at one budget (the
+# seed's network is not converged at 150; bench/bench_train.py trains them in full)
+FAST = {"max_epochs": 150, "patience": 30}
 
 
 @pytest.fixture(scope="module")

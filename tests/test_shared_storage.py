@@ -20,7 +20,7 @@ from imulab.rig.config import RigConfig
 from imulab.storage import Owner, Progress, Storage, StorageError, migrate
 from imulab.storage.engine import database_url, make_engine
 
-from .conftest import served_imulab
+from .conftest import HUNG_S, served_imulab
 from .postgres import fresh_database
 
 
@@ -166,23 +166,29 @@ def test_two_servers_on_one_postgresql_one_sweeps_while_the_other_restarts(
     other = tmp_path / "rig-b.toml"
     seed_toml = (Path(__file__).parents[1] / "backend/imulab/rig/configs/seed.toml").read_text()
     other.write_text(seed_toml.replace("rpy_deg = [90.0, 0.0, 0.0]", "rpy_deg = [-90.0, 0.0, 0.0]"))
-    common = ["--db", db, "--no-3d", "--rig", "sim", "--sim-speed", "2"]
+    # a fast clock: A's sweep reaches the remount between its mounts at once and waits there,
+    # its run active, while B comes and goes (a state held, not one caught in passing)
+    common = ["--db", db, "--no-3d", "--rig", "sim", "--sim-speed", "1000"]
     rig_b = [*common, "--rig-name", "rig-b", "--rig-config", str(other)]
     with served_imulab(*common, "--rig-name", "rig-a") as (a, _):
         sweep = post(a + "/api/sweeps", {"plan": "quick", "mounts": 2})
+        deadline = time.monotonic() + HUNG_S
+        while (state := get(f"{a}/api/sweeps/{sweep['id']}"))["remount"] is None:
+            assert time.monotonic() < deadline and state["exit_status"] is None, state
+            time.sleep(0.05)
+        run_on_a = get(f"{a}/api/runs/{sweep['id']}")
+        assert run_on_a["status"] in ("running", "paused") and run_on_a["poses_done"] > 0
         with served_imulab(*rig_b) as (b, _):
-            assert get(f"{b}/api/runs/{sweep['id']}")["status"] == "running"
-        # B stopped; A's run is untouched, and B starts again while A still records
+            assert get(f"{b}/api/runs/{sweep['id']}") == run_on_a
+        # B stopped; A's run is untouched, and B starts again while A still holds it
         with served_imulab(*rig_b) as (b, _):
             seen = get(f"{b}/api/runs/{sweep['id']}")
-            assert seen["status"] == "running" and not seen["stale"]
+            assert seen == run_on_a and not seen["stale"]
             assert seen["rig_name"] == "rig-a"
-            deadline = time.monotonic() + 120
+            post(f"{a}/api/sweeps/{sweep['id']}/remounted", {})
             while (state := get(f"{a}/api/sweeps/{sweep['id']}"))["exit_status"] is None:
-                if state["remount"] is not None:
-                    post(f"{a}/api/sweeps/{sweep['id']}/remounted", {})
                 assert time.monotonic() < deadline, state
-                time.sleep(0.1)
+                time.sleep(0.05)
             assert state["exit_status"] == "success"
             # B lists every rig's runs, filters them, and refits A's run with A's rig
             assert [r["id"] for r in get(f"{b}/api/runs?rig=rig-a")] == [sweep["id"]]
