@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 from imulab.calibration.contract import parse_calibration
 from imulab.data.sweep_csv import parse_sweep_csv
 from imulab.server.app import create_app
+from imulab.server.messages import DocumentMessage, LiveBatch, Message
 from imulab.server.settings import ServerSettings, UnsafeBindError
 from tests.conftest import HUNG_S, local_client
 
@@ -34,6 +35,13 @@ def connect(client: TestClient, seed: int = 0) -> dict[str, Any]:
     )
     assert response.status_code == 200, response.text
     return response.json()
+
+
+def typed(message: dict[str, Any], model: type[Message]) -> dict[str, Any]:
+    """`message` as received, after checking it is exactly what its model sends: no key the
+    model lacks, none left out or sent as null where the model says otherwise."""
+    assert model.model_validate(message).model_dump(mode="json") == message
+    return message
 
 
 def wait_for_sweep(client: TestClient, job_id: str, timeout: float = HUNG_S) -> dict[str, Any]:
@@ -95,7 +103,7 @@ def test_disconnect_stops_the_device_thread(client: TestClient) -> None:
 def test_live_and_document_websockets(client: TestClient) -> None:
     connect(client)
     with client.websocket_connect("/ws/live?max_hz=50") as live:
-        batch = live.receive_json()
+        batch = typed(live.receive_json(), LiveBatch)
         assert len(batch["samples"][0]) == 10 and batch["q"] is not None
         assert np.linalg.norm(batch["samples"][0][1:4]) == pytest.approx(1.0, abs=0.15)
         assert len(batch["samples"]) <= 3  # decimated to 50/s in 50 ms batches
@@ -103,7 +111,7 @@ def test_live_and_document_websockets(client: TestClient) -> None:
         job = client.post("/api/sweeps", json={"plan": "quick"}).json()
         kinds = []
         while not kinds or kinds[-1] != "stop":
-            doc = docs.receive_json()
+            doc = typed(docs.receive_json(), DocumentMessage)
             assert doc["run_id"] == job["id"]
             kinds.append(doc["kind"])
     assert kinds[0] == "start" and kinds.count("pose") == 24
@@ -120,7 +128,7 @@ def test_live_stream_carries_calibrated_values_once_a_calibration_is_active(
     with client.websocket_connect("/ws/live?max_hz=200") as live:
         raw_norms, cal_norms = [], []
         while len(cal_norms) < 60:
-            batch = live.receive_json()
+            batch = typed(live.receive_json(), LiveBatch)
             assert batch["calibration"] == cal_id
             raw_norms += [np.linalg.norm(s[1:4]) for s in batch["samples"]]
             cal_norms += [np.linalg.norm(c[:3]) for c in batch["calibrated"]]
@@ -266,7 +274,7 @@ def test_live_fused_orientation_follows_the_rig_and_says_why_when_it_cannot(
         first_t = last_t = None
         # 150 s of the rig's own (sensor) time filtered, however fast this machine runs it
         while first_t is None or last_t - first_t < 150.0:
-            message = live.receive_json()
+            message = typed(live.receive_json(), LiveBatch)
             first_t = message["samples"][0][0] if first_t is None else first_t
             last_t = message["samples"][-1][0]
             if "error_deg" in message["fused"]:
@@ -274,7 +282,7 @@ def test_live_fused_orientation_follows_the_rig_and_says_why_when_it_cannot(
     assert errors and errors[-1] < 1.0
     client.post(f"/api/calibrations/{seed_id}/activate")
     with client.websocket_connect("/ws/live") as live:
-        fused = live.receive_json()["fused"]
+        fused = typed(live.receive_json(), LiveBatch)["fused"]
     assert "error_deg" not in fused and "no mount rotations" in fused["note"]
 
 

@@ -248,10 +248,11 @@ def test_live_view_hand_held(motion: DisturbedMotion) -> None:
     from imulab.devices.interfaces import ImuSample
     from imulab.rig.config import load_rig_config
     from imulab.server.live_fusion import LiveFusion
+    from imulab.server.messages import RobustFusedOrientation
 
     for mag in (True, False):
         live = LiveFusion("none", identity_calibration(), load_rig_config())
-        out: dict[str, object] = {}
+        out = None
         for i in range(800):
             m = tuple(motion.mag_uT[i]) if mag else (np.nan, np.nan, np.nan)
             sample = ImuSample(
@@ -262,12 +263,14 @@ def test_live_view_hand_held(motion: DisturbedMotion) -> None:
                 25.0,
             )
             out = live.update(sample, None, 0)
-        flags = out["flags"]
-        assert isinstance(flags, dict) and flags["heading_free"] is (not mag)
-        q = np.array(out["wxyz"])
+        assert out is not None
+        fused = out.message
+        assert isinstance(fused, RobustFusedOrientation) and fused.filter == "robust"
+        assert fused.flags.heading_free is (not mag)
+        assert (fused.sigma_heading_deg is None) is (not mag)
+        q = np.array(fused.wxyz)
         total, _, inclination = errors_deg(q[None], motion.q_world_imu[799:800])
         assert (total if mag else inclination)[0] < 2.0
-        assert out["filter"] == "robust" and out["sigma_inclination_deg"] is not None
 
 
 def test_progress_on_long_recordings(capsys: pytest.CaptureFixture[str]) -> None:

@@ -23,6 +23,7 @@ from imulab.fusion.scoring import SETTLING_S, fuse_track, orientation_errors, sc
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics
 from imulab.server.live_fusion import LiveFusion
+from imulab.server.messages import RobustFusedOrientation
 
 from .conftest import run_sim_sweep
 
@@ -144,7 +145,7 @@ def test_the_live_view_fuses_with_the_robust_filter_and_says_its_sigma(
 ) -> None:
     data, full = sweeps[0]
     live = LiveFusion("cal-test", full, rig_config)
-    last: dict[str, Any] = {}
+    last = None
     for i in range(len(data)):
         sample = ImuSample(
             float(data.t[i]),
@@ -158,7 +159,10 @@ def test_the_live_view_fuses_with_the_robust_filter_and_says_its_sigma(
         )
     # the robust filter by default: its σ (with its floor) covers the error, its flags say
     # what it used
-    assert last["filter"] == "robust" and 0 < last["sigma_deg"] < 3.0
-    assert last["error_deg"] < min(1.5, last["sigma_deg"])
-    assert last["flags"]["gravity_used"] and not last["flags"]["heading_free"]
-    assert last["sigma_inclination_deg"] <= last["sigma_deg"]
+    assert last is not None
+    fused = last.message
+    assert isinstance(fused, RobustFusedOrientation) and fused.filter == "robust"
+    assert fused.sigma_deg is not None and 0 < fused.sigma_deg < 3.0
+    assert fused.error_deg is not None and fused.error_deg < min(1.5, fused.sigma_deg)
+    assert fused.flags.gravity_used and not fused.flags.heading_free
+    assert fused.sigma_inclination_deg <= fused.sigma_deg

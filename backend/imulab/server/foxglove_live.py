@@ -83,8 +83,8 @@ class FoxgloveLive:
                 for parent, (child, T), quat in zip(parents, chain, quats, strict=True)
             ]
             self.tf.log(fg.FrameTransforms(transforms=tfs).encode(), log_time=t)
-        if item.fused is not None:
-            x, y, z, w = Rotation.from_matrix(np.asarray(item.fused["R_world_imu"])).as_quat()
+        if item.fused is not None and item.fused.R_world_imu is not None:
+            x, y, z, w = Rotation.from_matrix(item.fused.R_world_imu).as_quat()
             pose = fg.Pose(
                 position=fg.Vector3(x=0.0, y=0.0, z=0.0),
                 orientation=fg.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),

@@ -10,7 +10,7 @@ calibrated field before the filter sees it."""
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,10 +37,26 @@ from imulab.fusion.scoring import PLAUSIBLE_GRAVITY
 from imulab.fusion.triad import north_frame_field
 from imulab.rig.config import RigConfig, RigGeometry
 from imulab.rig.kinematics import RigKinematics
+from imulab.server.messages import (
+    Fused,
+    FusedNote,
+    FusedOrientation,
+    FusionFlags,
+    RobustFusedOrientation,
+)
 from imulab.so3 import matrix_from_wxyz
 
 Arr = NDArray[np.float64]
 PLAUSIBILITY_SAMPLES = 200  # about three seconds of the stream
+
+
+@dataclass(frozen=True)
+class FusionStep:
+    """One sample fused: what the live stream says of it and, where the filter gave an
+    orientation, R_world_imu (world ← IMU) for the 3D view and Foxglove."""
+
+    message: Fused
+    R_world_imu: Arr | None = None
 
 
 class LiveFusion:
@@ -91,11 +107,15 @@ class LiveFusion:
 
     def update(
         self, sample: ImuSample, q_deg: tuple[float, float] | None, mount: int
-    ) -> dict[str, Any]:
+    ) -> FusionStep:
         raw = np.array([[*sample.acc_g, *sample.gyro_dps, *sample.mag_uT]])
         six_axis = self.kind == "robust" and np.isfinite(raw[:, :6]).all()
         if not np.isfinite(raw).all() and not six_axis:
-            return {"note": "the stream lacks a gyroscope or a magnetometer: no fused orientation"}
+            return FusionStep(
+                FusedNote(
+                    note="the stream lacks a gyroscope or a magnetometer: no fused orientation"
+                )
+            )
         if not np.isfinite(raw[:, 6:]).all():  # the robust filter: inclination only
             self.note = "no magnetometer: inclination only, the heading is free"
         temp = np.array([sample.temp_c], dtype=float)
@@ -121,39 +141,42 @@ class LiveFusion:
         self._last_t = sample.t_s
         w, x, y, z = self.filter.update(gyro, acc, mag, dt)
         sigma = sigma_deg(self.filter)
-        out: dict[str, Any] = {
-            "wxyz": [float(w), float(x), float(y), float(z)],
-            "calibration": self.cal_id,
-            "note": self.note,
-            "filter": self.kind,
-            "sigma_deg": None if np.isnan(sigma) else sigma,
-        }
-        if isinstance(self.filter, RobustFilter):
-            out.update(robust_fields(self.filter))
         R_fused = matrix_from_wxyz([w, x, y, z])
+        note, error_deg = self.note, None
         if q_deg is not None and mount in self.mounts:
             R_rig = self.kinematics.R_level_tool(*q_deg) @ self.mounts[mount]
-            out["error_deg"] = float(
+            error_deg = float(
                 np.degrees(np.linalg.norm(Rotation.from_matrix(R_fused.T @ R_rig).as_rotvec()))
             )
         elif q_deg is not None and self.mounts:
-            out["note"] = f"mount {mount} is not in this calibration: no rig comparison"
-        out["R_world_imu"] = R_fused
-        return out
+            note = f"mount {mount} is not in this calibration: no rig comparison"
+        common = FusedOrientation(
+            wxyz=(float(w), float(x), float(y), float(z)),
+            calibration=self.cal_id,
+            note=note,
+            filter=self.kind,
+            sigma_deg=None if np.isnan(sigma) else float(sigma),
+            error_deg=error_deg,
+        )
+        if isinstance(self.filter, RobustFilter):
+            return FusionStep(robust_orientation(common, self.filter), R_fused)
+        return FusionStep(common, R_fused)
 
 
-def robust_fields(filt: RobustFilter) -> dict[str, Any]:
-    """The robust filter's σ parts (deg; heading None where free) and this sample's flags."""
+def robust_orientation(common: FusedOrientation, filt: RobustFilter) -> RobustFusedOrientation:
+    """`common` with the robust filter's σ parts (deg; heading None where free) and this
+    sample's flags."""
     _, inclination, heading = filt.sigmas_deg
     f = filt.flags
-    return {
-        "sigma_inclination_deg": inclination,
-        "sigma_heading_deg": None if np.isnan(heading) else heading,
-        "flags": {
-            "rest": bool(f & REST),
-            "gravity_used": bool(f & GRAVITY_USED),
-            "field_used": bool(f & FIELD_USED),
-            "field_disturbed": bool(f & FIELD_DISTURBED),
-            "heading_free": bool(f & HEADING_FREE),
-        },
-    }
+    return RobustFusedOrientation(
+        **dict(common),
+        sigma_inclination_deg=inclination,
+        sigma_heading_deg=None if np.isnan(heading) else heading,
+        flags=FusionFlags(
+            rest=bool(f & REST),
+            gravity_used=bool(f & GRAVITY_USED),
+            field_used=bool(f & FIELD_USED),
+            field_disturbed=bool(f & FIELD_DISTURBED),
+            heading_free=bool(f & HEADING_FREE),
+        ),
+    )

@@ -9,12 +9,13 @@ import math
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from imulab.data.documents import Document, summary
 from imulab.devices.interfaces import ImuSample
 from imulab.server.hubs import Hub
-from imulab.server.live_fusion import LiveFusion
+from imulab.server.live_fusion import FusionStep, LiveFusion
+from imulab.server.messages import DocumentMessage, FusedOrientation
 from imulab.server.scene import RigScene
 
 if TYPE_CHECKING:
@@ -28,7 +29,7 @@ class LiveSample:
 
     sample: ImuSample
     q_deg: tuple[float, float] | None
-    fused: dict[str, Any] | None = None
+    fused: FusionStep | None = None
     published_s: float = field(default_factory=time.time)  # wall clock, for latency
 
     @cached_property
@@ -45,7 +46,7 @@ class LiveView:
     def __init__(
         self,
         live: Hub[LiveSample],
-        documents: Hub[dict[str, Any]],
+        documents: Hub[DocumentMessage],
         scene: RigScene | None,
     ) -> None:
         self.live, self.documents, self.scene = live, documents, scene
@@ -66,11 +67,13 @@ class LiveView:
         goal = session.commanded_deg if session is not None else None
         if goal is not None and scene.commanded != (*goal, mount):
             scene.update_commanded(*goal, mount)
-        if fused is not None and "R_world_imu" in fused:
-            scene.update_fused(fused["R_world_imu"], fused.get("error_deg"), fused.get("sigma_deg"))
+        if fused is not None and fused.R_world_imu is not None:
+            message = fused.message
+            assert isinstance(message, FusedOrientation)  # an orientation, so a message of one
+            scene.update_fused(fused.R_world_imu, message.error_deg, message.sigma_deg)
 
     def document(self, doc: Document) -> None:
-        self.documents.publish(summary(doc))
+        self.documents.publish(DocumentMessage.model_validate(summary(doc)))
 
     def mount_changed(self, mount: int) -> None:
         if self.scene is not None:

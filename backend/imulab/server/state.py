@@ -17,6 +17,7 @@ from imulab.server.foxglove_live import FoxgloveLive
 from imulab.server.hubs import Hub
 from imulab.server.live_fusion import LiveFusion
 from imulab.server.live_view import LiveSample, LiveView
+from imulab.server.messages import DocumentMessage
 from imulab.server.noise_jobs import NoiseAnalyst
 from imulab.server.planning import Planner
 from imulab.server.scene import RigScene
@@ -66,8 +67,8 @@ class AppState:
         self.rig_name = settings.rig_name or default_rig_name(self.rig_config)
         self.storage = Storage(settings.database, Owner(rig=self.rig_name))
         self.live: Hub[LiveSample] = Hub(LIVE_BUFFER_SAMPLES)
-        self.documents: Hub[dict[str, Any]] = Hub(DOCUMENT_BUFFER)
-        self.jobs = JobRegistry(self.storage, self.documents.publish)
+        self.documents: Hub[DocumentMessage] = Hub(DOCUMENT_BUFFER)
+        self.jobs = JobRegistry(self.storage, self._publish_document)
         self.fitter = Fitter(self.storage, self.jobs, self.rig_config, self._rig_calibrated)
         self.planner = Planner(self.jobs)
         self.noise = NoiseAnalyst(self.storage, self.jobs)
@@ -90,6 +91,10 @@ class AppState:
         self.active_calibration: tuple[str, Calibration] | None = None
         self._connected: tuple[str, int, float, dict[str, str]] | None = None  # to reopen
         self._lock = threading.Lock()
+
+    def _publish_document(self, document: dict[str, Any]) -> None:
+        """A job's document (JSON data, as stored) onto the document stream."""
+        self.documents.publish(DocumentMessage.model_validate(document))
 
     def connect(
         self, kind: str, seed: int, speed: float, ports: dict[str, str] | None = None

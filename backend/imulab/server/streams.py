@@ -16,6 +16,7 @@ from typing import Annotated, Any
 import numpy as np
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 
+from imulab.server.messages import LiveBatchHead, Reading
 from imulab.server.state import AppState
 
 router = APIRouter()
@@ -61,9 +62,9 @@ async def _serve(
 
 @router.websocket("/ws/live")
 async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 100.0) -> None:
-    """Batches of {"samples": [[t, ax, ay, az, gx, gy, gz, mx, my, mz], …], "q": [q1, q2],
-    "skipped": n, "published": [t_oldest, t_newest], "temp_c": the newest sample's die
-    temperature (°C; absent without one)} (t: sensor s; published: wall-clock s)."""
+    """Batches (server/messages.py's `LiveBatch`): the new samples' rows, the joint angles,
+    how many were skipped, the fused orientation and the calibrated rows while a calibration
+    is active."""
     state = _state(ws)
     hub = state.live
     cursor = hub.seq
@@ -75,33 +76,31 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
         if not items:
             return []
         picked = items[:: max(1, len(items) // per_batch)]
-        q = next((i.q_deg for i in reversed(items) if i.q_deg is not None), None)
-        message: dict[str, Any] = {
-            "q": q,
-            "skipped": len(items) - len(picked) + lost,
-            # wall-clock publication time of the oldest and newest sample in the batch
-            "published": [items[0].published_s, items[-1].published_s],
-        }
         newest_c = items[-1].sample.temp_c
-        if newest_c is not None and math.isfinite(newest_c):
-            message["temp_c"] = newest_c
         fused = next((i.fused for i in reversed(items) if i.fused is not None), None)
-        if fused is not None:
-            message["fused"] = {k: v for k, v in fused.items() if k != "R_world_imu"}
         active = state.active_calibration
+        calibrated: list[list[Reading]] | None = None  # each row validated as `Readings`
         if active is not None:
             raw = np.array(
                 [[*i.sample.acc_g, *i.sample.gyro_dps, *i.sample.mag_uT] for i in picked]
             )
             temp = np.array([i.sample.temp_c for i in picked], dtype=float)
             acc, gyro, mag = active[1].apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], temp)
-            message["calibration"] = active[0]
-            calibrated = np.hstack([acc, gyro, mag]).tolist()
-            message["calibrated"] = [  # JSON has no NaN: a sensor the IMU lacks is null
-                [v if math.isfinite(v) else None for v in row] for row in calibrated
+            calibrated = [  # JSON has no NaN: a sensor the IMU lacks is null
+                [v if math.isfinite(v) else None for v in row]
+                for row in np.hstack([acc, gyro, mag]).tolist()
             ]
+        message = LiveBatchHead(
+            q=next((i.q_deg for i in reversed(items) if i.q_deg is not None), None),
+            skipped=len(items) - len(picked) + lost,
+            published=(items[0].published_s, items[-1].published_s),
+            temp_c=newest_c if newest_c is not None and math.isfinite(newest_c) else None,
+            fused=None if fused is None else fused.message,
+            calibration=None if active is None else active[0],
+            calibrated=calibrated,
+        )
         # Each sample's row is encoded once (in the hub), not once per client.
-        head = json.dumps(message)
+        head = json.dumps(message.as_json())
         return [f'{head[:-1]}, "samples": [{", ".join(i.row_json for i in picked)}]}}']
 
     await _serve(ws, batch, SEND_INTERVAL_S)
@@ -109,13 +108,14 @@ async def live(ws: WebSocket, max_hz: Annotated[float, Query(gt=0, le=2000)] = 1
 
 @router.websocket("/ws/documents")
 async def documents(ws: WebSocket) -> None:
-    """Every run document (without sample rows) as it is emitted."""
+    """Every run or job document (server/messages.py's `DocumentMessage`; a run's without
+    its sample rows) as it is emitted."""
     hub = _state(ws).documents
     cursor = hub.seq
 
     def new_documents() -> list[dict[str, Any]]:
         nonlocal cursor
         cursor, items, _ = hub.since(cursor)
-        return items
+        return [item.as_json() for item in items]
 
     await _serve(ws, new_documents, SEND_INTERVAL_S * 2)
