@@ -13,9 +13,11 @@ from imulab.server.messages import (
     FusedNote,
     FusedOrientation,
     FusionFlags,
+    LiveBatch,
     LiveBatchHead,
     RobustFusedOrientation,
 )
+from imulab.server.openapi import schema
 
 ORIENTATION = {
     "wxyz": (1.0, 0.0, 0.0, 0.0),
@@ -85,3 +87,15 @@ def test_every_run_document_is_sent_as_summary_makes_it() -> None:
         assert sent == data and json.dumps(sent, sort_keys=True) == json.dumps(data, sort_keys=True)
     job = {"job_id": "opt-1", "run_id": None, "time": 1.0, "kind": "optimize_stop"}
     assert DocumentMessage.model_validate(job).as_json() == job  # a job without a run: null
+
+
+def test_the_messages_are_in_the_schema_the_typescript_is_made_from() -> None:
+    components = schema()["components"]["schemas"]
+    for name in ("LiveBatch", "DocumentMessage", "FusedOrientation", "RobustFusedOrientation"):
+        assert name in components
+    batch = components["LiveBatch"]
+    # optional keys (left out when absent) are not required and carry no default, which
+    # openapi-typescript would read as "always there"
+    assert set(batch["required"]) == {"q", "skipped", "published", "samples"}
+    assert "default" not in batch["properties"]["temp_c"]
+    assert LiveBatch.model_fields["samples"].is_required()

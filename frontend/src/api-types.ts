@@ -1488,6 +1488,28 @@ export interface components {
             status: string;
         };
         /**
+         * DocumentMessage
+         * @description A message on /ws/documents: a run's document (data/documents.py's, without its sample
+         *     rows: `summary`) or a job's (a training's progress, a job's end), each with its kind's own
+         *     fields beside these.
+         */
+        DocumentMessage: {
+            /**
+             * Job Id
+             * @description a job's documents only
+             */
+            job_id?: string;
+            /** Kind */
+            kind: string;
+            /**
+             * Run Id
+             * @description the run's id (null: a job that has no run)
+             */
+            run_id: string | null;
+        } & {
+            [key: string]: unknown;
+        };
+        /**
          * Drift
          * @description A parameter's change from the first calibration to the last, in its units and in the
          *     σ of the difference (None where either end left it undetermined or has no σ).
@@ -1680,6 +1702,53 @@ export interface components {
             static: number;
         };
         /**
+         * FusedNote
+         * @description No fused orientation for this sample, and why (the stream lacks a sensor the filter
+         *     needs).
+         */
+        FusedNote: {
+            /** Note */
+            note: string;
+        };
+        /**
+         * FusedOrientation
+         * @description The filter's orientation for the newest sample: R_world_imu's quaternion (scalar first;
+         *     world: the rig's level frame, or ENU with y magnetic north without a rig frame), its 1σ
+         *     total uncertainty (deg; null where the filter gives none) and, where the rig's joints and
+         *     the calibration's mount give the rig's orientation, the angle between them (deg).
+         */
+        FusedOrientation: {
+            /**
+             * Calibration
+             * @description the active calibration's id
+             */
+            calibration: string;
+            /**
+             * Error Deg
+             * @description to the rig's DH orientation; absent without a rig comparison
+             */
+            error_deg?: number;
+            /**
+             * Filter
+             * @enum {string}
+             */
+            filter: "robust" | "eskf" | "mahony";
+            /**
+             * Note
+             * @description what the view cannot show, and why
+             */
+            note: string | null;
+            /** Sigma Deg */
+            sigma_deg: number | null;
+            /** Wxyz */
+            wxyz: [
+                number,
+                number,
+                number,
+                number
+            ];
+        };
+        /**
          * FusionConfig
          * @description The live orientation filter: which (an error-state Kalman filter driven by the
          *     calibration's noise, or Mahony's with fixed gains), Mahony's gains, and the tolerances.
@@ -1721,6 +1790,22 @@ export interface components {
              * @default 0.1
              */
             mag_norm_tolerance: number;
+        };
+        /**
+         * FusionFlags
+         * @description What the robust filter used for this sample.
+         */
+        FusionFlags: {
+            /** Field Disturbed */
+            field_disturbed: boolean;
+            /** Field Used */
+            field_used: boolean;
+            /** Gravity Used */
+            gravity_used: boolean;
+            /** Heading Free */
+            heading_free: boolean;
+            /** Rest */
+            rest: boolean;
         };
         /**
          * GateCheck
@@ -2070,6 +2155,76 @@ export interface components {
             percent_of_range: number;
             /** Rmse Deg */
             rmse_deg: number;
+        };
+        /**
+         * LiveBatch
+         * @description A batch on /ws/live: the samples new since the last, decimated to the client's rate.
+         */
+        LiveBatch: {
+            /**
+             * Calibrated
+             * @description the samples calibrated, row by row: [ax, …, mz] (g, deg/s, µT)
+             */
+            calibrated?: [
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null
+            ][];
+            /**
+             * Calibration
+             * @description the active calibration's id
+             */
+            calibration?: string;
+            /** Fused */
+            fused?: components["schemas"]["RobustFusedOrientation"] | components["schemas"]["FusedOrientation"] | components["schemas"]["FusedNote"];
+            /**
+             * Published
+             * @description wall-clock publication time of the oldest and newest sample (s)
+             */
+            published: [
+                number,
+                number
+            ];
+            /**
+             * Q
+             * @description the newest measured joint angles (deg)
+             */
+            q: [
+                number,
+                number
+            ] | null;
+            /**
+             * Samples
+             * @description rows [t, ax, ay, az, gx, gy, gz, mx, my, mz] (t: sensor s; g, deg/s, µT)
+             */
+            samples: [
+                number,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null,
+                number | null
+            ][];
+            /**
+             * Skipped
+             * @description samples left out to keep to the client's rate, or lost
+             */
+            skipped: number;
+            /**
+             * Temp C
+             * @description the newest sample's die temperature (°C)
+             */
+            temp_c?: number;
         };
         /**
          * MagnetometerChecks
@@ -2852,6 +3007,47 @@ export interface components {
              * @description this server's rig, as runs and jobs name it
              */
             rig_name: string;
+        };
+        /**
+         * RobustFusedOrientation
+         * @description The robust filter's orientation: its σ split into inclination and heading (deg; the
+         *     heading's null while it is free) and this sample's flags.
+         */
+        RobustFusedOrientation: {
+            /**
+             * Calibration
+             * @description the active calibration's id
+             */
+            calibration: string;
+            /**
+             * Error Deg
+             * @description to the rig's DH orientation; absent without a rig comparison
+             */
+            error_deg?: number;
+            /**
+             * Filter
+             * @enum {string}
+             */
+            filter: "robust" | "eskf" | "mahony";
+            flags: components["schemas"]["FusionFlags"];
+            /**
+             * Note
+             * @description what the view cannot show, and why
+             */
+            note: string | null;
+            /** Sigma Deg */
+            sigma_deg: number | null;
+            /** Sigma Heading Deg */
+            sigma_heading_deg: number | null;
+            /** Sigma Inclination Deg */
+            sigma_inclination_deg: number;
+            /** Wxyz */
+            wxyz: [
+                number,
+                number,
+                number,
+                number
+            ];
         };
         /** RunDetail */
         RunDetail: {

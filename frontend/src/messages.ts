@@ -1,38 +1,24 @@
-// The websockets' messages (not in the OpenAPI schema): their shapes and a guard for each, so a
-// malformed message is dropped and logged instead of throwing inside a page's handler.
+// The websockets' messages: their shapes are the server's (server/messages.py, in the generated
+// api-types.ts beside the HTTP answers); a guard for each drops and logs a malformed message
+// instead of letting it throw inside a page's handler.
+import type { components } from "./api-types";
 
-/** The fused orientation as the live stream sends it (server/live_fusion.py). */
-export interface Fused {
-  wxyz?: number[];
-  error_deg?: number;
-  sigma_deg?: number | null;
-  sigma_inclination_deg?: number;
-  sigma_heading_deg?: number | null;
-  filter?: string;
-  note?: string | null;
-  flags?: { rest: boolean; gravity_used: boolean; field_used: boolean; field_disturbed: boolean; heading_free: boolean };
-}
+type Schemas = components["schemas"];
+
+/** The fused orientation as the live stream sends it (server/live_fusion.py): an orientation
+ *  (the robust filter's with its σ parts and flags), or only a note saying why there is none. */
+export type Fused = NonNullable<Schemas["LiveBatch"]["fused"]>;
+export type FusionFlags = Schemas["FusionFlags"];
 
 /** A reading a sensor did not give (a 6-axis IMU's magnetometer): null, a gap in the plot. */
 export type Reading = number | null;
 
 /** A batch on /ws/live (server/streams.py): rows [t, ax, ay, az, gx, gy, gz, mx, my, mz]. */
-export interface LiveBatch {
-  samples: [number, ...Reading[]][];
-  q: [number, number] | null;
-  skipped: number;
-  calibration?: string;
-  calibrated?: Reading[][];
-  temp_c?: number;
-  fused?: Fused;
-}
+export type LiveBatch = Schemas["LiveBatch"];
 
-/** A run or job document on /ws/documents (without its sample rows). */
-export interface RunDocument {
-  kind: string;
-  run_id?: string;
-  job_id?: string;
-}
+/** A run or job document on /ws/documents (without its sample rows); run_id null: a job
+ *  without a run. */
+export type RunDocument = Schemas["DocumentMessage"];
 
 type Fields = Record<string, unknown>;
 
@@ -63,7 +49,8 @@ export function isLiveBatch(v: unknown): v is LiveBatch {
 }
 
 export function isRunDocument(v: unknown): v is RunDocument {
-  return isObject(v) && typeof v.kind === "string" && optional(v, "run_id", (x) => typeof x === "string") && optional(v, "job_id", (x) => typeof x === "string");
+  const isString = (x: unknown) => typeof x === "string";
+  return isObject(v) && isString(v.kind) && optional(v, "run_id", orNull(isString)) && optional(v, "job_id", isString);
 }
 
 /** The message's JSON if it parses and passes `guard`; otherwise undefined, and the console says

@@ -1,9 +1,9 @@
 // Live page: acc / gyro / mag over a time window, raw or calibrated, and the fused orientation.
 import { $ } from "../dom";
-import type { Fused, LiveBatch } from "../messages";
+import type { Fused, FusionFlags, LiveBatch } from "../messages";
 import { LivePlot } from "../plots";
 
-const FLAG_WORDS: [keyof NonNullable<Fused["flags"]>, string][] = [
+const FLAG_WORDS: [keyof FusionFlags, string][] = [
   ["rest", "at rest"],
   ["gravity_used", "gravity used"],
   ["field_used", "field used"],
@@ -16,17 +16,19 @@ const deg = (rad: number) => (rad * 180) / Math.PI;
 /** Roll, pitch and yaw (ZYX, degrees) of R_world_imu, its σ split into inclination and
  * heading, and what the filter used for this sample: the hand-held view's words. */
 export function fusedDetail(fused: Fused): string {
-  if (!fused.wxyz) return "";
+  if (!("wxyz" in fused)) return "";
   const [w, x, y, z] = fused.wxyz;
   const roll = deg(Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)));
   const pitch = deg(Math.asin(Math.max(-1, Math.min(1, 2 * (w * y - z * x)))));
   const yaw = deg(Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)));
   const parts = [`roll ${roll.toFixed(1)}°, pitch ${pitch.toFixed(1)}°, yaw ${yaw.toFixed(1)}°`];
-  if (fused.sigma_inclination_deg !== undefined) {
+  // each part read only where the message has it (the guard checks a part's type, not that
+  // the parts come together)
+  if ("sigma_inclination_deg" in fused) {
     const heading = fused.sigma_heading_deg == null ? "free" : `${fused.sigma_heading_deg.toFixed(2)}°`;
     parts.push(`1σ inclination ${fused.sigma_inclination_deg.toFixed(2)}°, heading ${heading}`);
   }
-  const flags = fused.flags;
+  const flags = "flags" in fused ? fused.flags : undefined;
   if (flags) parts.push(...FLAG_WORDS.filter(([key]) => flags[key]).map(([, words]) => words));
   return parts.join(" · ");
 }
@@ -55,11 +57,12 @@ export function onLive(batch: LiveBatch): void {
   $("temp-readout").textContent = batch.temp_c !== undefined ? `· IMU ${batch.temp_c.toFixed(1)} °C` : "";
   $("view-caption").textContent = q;
   const fused = batch.fused;
-  const sigma = fused?.sigma_deg != null ? ` (${fused.filter} 1σ ${fused.sigma_deg.toFixed(2)}°)` : "";
+  const orientation = fused && "wxyz" in fused ? fused : undefined;
+  const sigma = orientation?.sigma_deg != null ? ` (${orientation.filter} 1σ ${orientation.sigma_deg.toFixed(2)}°)` : "";
   $("fused-readout").textContent = !fused
     ? ""
-    : fused.error_deg !== undefined
-      ? `· fused orientation ${fused.error_deg.toFixed(2)}° from the rig's${sigma}`
+    : orientation?.error_deg !== undefined
+      ? `· fused orientation ${orientation.error_deg.toFixed(2)}° from the rig's${sigma}`
       : `· ${fused.note ?? "fused orientation shown"}${sigma}`;
   $("fused-detail").textContent = fused ? fusedDetail(fused) : "";
   if (!drawPending && document.body.dataset.page === "live") {
