@@ -21,8 +21,7 @@ REF_TEMPLATE = "#/components/schemas/{model}"
 def message_schemas() -> dict[str, Any]:
     """The websocket messages' schemas (as they are sent) and those they refer to, by name."""
     _, top = models_json_schema([(m, "serialization") for m in MESSAGES], ref_template=REF_TEMPLATE)
-    defs: dict[str, Any] = top["$defs"]
-    return defs
+    return top["$defs"]
 
 
 def schema() -> dict[str, Any]:

@@ -10,13 +10,13 @@ import asyncio
 import contextlib
 import json
 import math
-from collections.abc import Callable
-from typing import Annotated, Any
+from collections.abc import Callable, Sequence
+from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 
-from imulab.server.messages import LiveBatchHead, Reading
+from imulab.server.messages import DocumentMessage, LiveBatchHead, Message, Reading
 from imulab.server.state import AppState
 
 router = APIRouter()
@@ -29,9 +29,9 @@ def _state(ws: WebSocket) -> AppState:
 
 
 async def _serve(
-    ws: WebSocket, next_messages: Callable[[], list[dict[str, Any]] | list[str]], interval_s: float
+    ws: WebSocket, next_messages: Callable[[], Sequence[Message | str]], interval_s: float
 ) -> None:
-    """Send what `next_messages` yields (objects, or JSON text) every interval until the
+    """Send what `next_messages` yields (messages, or JSON text) every interval until the
     client goes away."""
 
     async def sender() -> None:
@@ -41,7 +41,7 @@ async def _serve(
                 if isinstance(message, str):
                     await ws.send_text(message)
                 else:
-                    await ws.send_json(message)
+                    await ws.send_json(message.as_json())
 
     async def receiver() -> None:
         with contextlib.suppress(WebSocketDisconnect):
@@ -113,9 +113,9 @@ async def documents(ws: WebSocket) -> None:
     hub = _state(ws).documents
     cursor = hub.seq
 
-    def new_documents() -> list[dict[str, Any]]:
+    def new_documents() -> list[DocumentMessage]:
         nonlocal cursor
         cursor, items, _ = hub.since(cursor)
-        return [item.as_json() for item in items]
+        return items
 
     await _serve(ws, new_documents, SEND_INTERVAL_S * 2)
