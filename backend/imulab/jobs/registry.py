@@ -76,10 +76,10 @@ class Job(ABC):
     def cancel(self) -> None:
         """Ask the job to stop (it ends as cancelled at its next checkpoint)."""
 
-    def record(self) -> dict[str, Any]:
-        """What storage keeps of it, as JSON: the detail, and any result too big to show in
-        lists."""
-        return self.detail().as_json()
+    def record(self) -> JobDetail:
+        """What storage keeps of it: the detail, and any result too big to show in lists (a
+        kind's record model, its detail's with that result added)."""
+        return self.detail()
 
 
 class JobRegistry:
@@ -101,7 +101,12 @@ class JobRegistry:
         """Store the job's status, progress and detail as they are now."""
         p = job.progress
         self.storage.save_job(
-            job.id, job.kind, job.run_id, job.status.value, job.record(), (p.done, p.total)
+            job.id,
+            job.kind,
+            job.run_id,
+            job.status.value,
+            job.record().as_json(),
+            (p.done, p.total),
         )
 
     def emit(self, job: Job, document: dict[str, Any]) -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -59,6 +58,13 @@ class TrainDetail(JobDetail):
     calibration_id: str | None = None
 
 
+class TrainRecord(TrainDetail):
+    """What storage keeps of a training: its detail and, once trained, the model (the file
+    GET /api/trainings/{id}/model downloads; null before)."""
+
+    model: NetworkModel | None = None
+
+
 class TrainingJob(WorkerJob):
     """A training: its own thread (`start_training`), not a worker pool's, since each
     runs for minutes and the route bounds how many run at once."""
@@ -103,10 +109,9 @@ class TrainingJob(WorkerJob):
             calibration_id=self.calibration_id,
         )
 
-    def record(self) -> dict[str, Any]:
+    def record(self) -> TrainRecord:
         """What storage keeps: the job and, once trained, the model itself."""
-        model = self.model.model_dump() if self.model is not None else None
-        return {**self.detail().as_json(), "model": model}
+        return TrainRecord(**dict(self.detail()), model=self.model)
 
 
 def test_pose_predictions(

@@ -40,7 +40,7 @@ def _stored_training(request: Request, job_id: str) -> dict[str, Any]:
     jobs = app_state(request).jobs
     job = jobs.live(job_id)
     if isinstance(job, TrainingJob):
-        return job.record()
+        return job.record().as_json()
     stored = jobs.storage.job(job_id)
     if stored.kind != "train":
         raise NotFound(f"no training job {job_id!r}")
