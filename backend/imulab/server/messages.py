@@ -97,8 +97,8 @@ class RobustFusedOrientation(FusedOrientation):
     flags: FusionFlags
 
 
-# What the live stream says of the fused orientation (the robust filter's first: a union
-# serialises by the first member the value is an instance of).
+# What the live stream says of the fused orientation (the robust filter's first, so that a
+# message that fits both is read as the fuller).
 Fused = RobustFusedOrientation | FusedOrientation | FusedNote
 
 
