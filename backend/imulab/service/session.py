@@ -131,7 +131,7 @@ class SweepJob(Job):
         self.control = SweepControl()
         self.poses_done = 0
         self.poses_total = plan.total_poses()
-        self.remount: dict[str, Any] | None = None
+        self.remount: RemountPrompt | None = None
         self.fault: str | None = None
         self.exit_status: ExitStatus | None = None
         self.reason = ""
@@ -162,7 +162,7 @@ class SweepJob(Job):
             self.remount = None
             self.fault = None
         elif doc.kind == "remount":
-            self.remount = {"mount": doc.mount, "instruction": doc.instruction}
+            self.remount = RemountPrompt(mount=doc.mount, instruction=doc.instruction)
         elif doc.kind == "remounted":
             self.remount = None
         elif doc.kind == "fault":

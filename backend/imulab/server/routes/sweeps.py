@@ -111,9 +111,10 @@ def resume_sweep(job_id: str, request: Request) -> SweepDetail:
 @router.post("/sweeps/{job_id}/remounted")
 def confirm_remount(job_id: str, request: Request) -> SweepDetail:
     job = _live(request, job_id)
-    if job.remount is None:
+    remount = job.remount  # read once: the device thread clears it
+    if remount is None:
         raise NotFound(f"sweep {job_id} is not waiting for a remount")
-    job.control.confirm_remount(int(job.remount["mount"]))
+    job.control.confirm_remount(remount.mount)
     return job.detail()
 
 
