@@ -3,6 +3,8 @@ whitening against its definition, the planner's nominal point as the fit's solut
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -148,6 +150,14 @@ def test_the_whitening_is_its_definition(problem: AccMagProblem) -> None:
     np.testing.assert_allclose(W @ C @ W.transpose(0, 2, 1), np.broadcast_to(np.eye(6), C.shape),
                                atol=1e-6)  # fmt: skip
     assert np.abs(np.triu(W, 1)).max() < 1e-12 * np.abs(W).max()  # lower triangular
+    # a row's own joint covariance (a sample taken while moving: rates × timing σ) adds
+    # J_q Σ J_qᵀ to that row alone
+    rate = np.radians([180.0, -90.0])
+    extra = np.zeros((problem.n_poses, 2, 2))
+    extra[1] = 0.005**2 * np.outer(rate, rate)
+    moving = replace(problem, joint_extra_cov=extra)
+    C[1] += J_q[1] @ extra[1] @ J_q[1].T
+    np.testing.assert_allclose(reading_covariance(moving, p), C, rtol=1e-5, atol=1e-14)
 
 
 def test_a_nominal_part_s_readings_are_fitted_at_the_nominal_parameters(

@@ -92,6 +92,9 @@ class AccMagProblem:
     earth_field_uT: float | None  # the gauge: |B| where known, else det(M) = 1
     prior_mean: Arr
     prior_sigma: Arr
+    # (k, 2, 2) each row's joint-angle covariance beyond joint_sigma_rad's (rad²): a sample
+    # taken while moving is off by the joints' rates times its timing error. None: none.
+    joint_extra_cov: Arr | None = None
 
     @property
     def size(self) -> int:
@@ -216,7 +219,8 @@ def raw_predictions(
 
 def reading_covariance(problem: AccMagProblem, p: Arr) -> Arr:
     """(k, 6, 6) the covariance of each pose's raw mean readings (acc g, mag µT): their own
-    noise plus the measured joints' noise pushed through the predictions, σ_q² J_q J_qᵀ."""
+    noise plus the measured joints' noise pushed through the predictions, σ_q² J_q J_qᵀ
+    (and J_q Σ_extra J_qᵀ where a row has more: `joint_extra_cov`)."""
     u = unpack(problem, p)
     dR, dup, dservo = problem.model.dq_frames(p[problem.rig_block])
     T_inv, M_inv = np.linalg.inv(u.acc_matrix), np.linalg.inv(u.mag_matrix)
@@ -226,6 +230,8 @@ def reading_covariance(problem: AccMagProblem, p: Arr) -> Arr:
         cols.append(np.hstack([up @ T_inv.T, field @ M_inv.T]))
     J_q = np.stack(cols, axis=2)  # (k, 6, 2)
     C = problem.joint_sigma_rad**2 * J_q @ J_q.transpose(0, 2, 1)
+    if problem.joint_extra_cov is not None:
+        C = C + J_q @ problem.joint_extra_cov @ J_q.transpose(0, 2, 1)
     diag = np.column_stack(
         [
             np.repeat(problem.acc_mean_sigma[:, None] ** 2, 3, axis=1),
