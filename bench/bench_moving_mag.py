@@ -41,6 +41,7 @@ from imulab.calibration.acc_mag_model import (
     prior_information,
     whitening,
 )
+from imulab.calibration.contract import NoiseModel
 from imulab.calibration.orientation_error import IMU_PARAMETERS
 from imulab.calibration.plan_check import nominal_stats, planner_field, planner_sensitivity
 from imulab.calibration.plan_optimizer import optimize
@@ -121,22 +122,29 @@ def with_moving(
 def covariance(
     plan: SweepPlan,
     rig: RigConfig,
-    noise: object,
+    noise: NoiseModel,
     timing_s: float | None,
     settle: bool = False,
     moving_weight: float = 1.0,
+    moving_joint_deg: float | None = None,
 ) -> Arr:
     """The fit's covariance of the IMU's 21 parameters at a nominal part: the static poses
     alone (timing_s None) or with the moving samples at timing σ `timing_s`, their
-    information × `moving_weight` (a bound: as if the arm moved that much longer)."""
+    information × `moving_weight` (a bound: as if the arm moved that much longer), their
+    joints' noise `moving_joint_deg` where given (else the static poses', the config's)."""
     field = planner_field(rig)
-    stats = nominal_stats(plan, rig, field, noise)  # type: ignore[arg-type]
+    stats = nominal_stats(plan, rig, field, noise)
     if timing_s is None:
         problem = acc_mag_problem(stats, rig, stats.acc_noise_g, stats.mag_noise_uT)
     else:
         both, moving, extra_cov, _ = with_moving(stats, plan, rig, field, timing_s, settle)
         problem = acc_mag_problem(both, rig, both.acc_noise_g, both.mag_noise_uT)
         acc_sigma = np.where(moving, ACC_IGNORED_G, problem.acc_mean_sigma)
+        if moving_joint_deg is not None:  # each row's joint noise in its own covariance
+            k = len(stats)
+            extra_cov[:k] += problem.joint_sigma_rad**2 * np.eye(2)
+            extra_cov[k:] += np.radians(moving_joint_deg) ** 2 * np.eye(2)
+            problem = replace(problem, joint_sigma_rad=0.0)
         problem = replace(problem, acc_mean_sigma=acc_sigma, joint_extra_cov=extra_cov)
     p = nominal_parameters(problem, field)
     J = data_jacobian(problem, p, whitening(problem, p))
@@ -150,10 +158,8 @@ def covariance(
 
 def main(timings_ms: list[float], plan_path: str | None) -> None:
     rig = load_rig_config()
-    if plan_path:
-        plan = SweepPlan.model_validate_json(Path(plan_path).read_text())
-    else:
-        plan = optimize(rig, budget_s=150).plan
+    # a plan TOML (`imulab plan optimize --out`), else the optimizer's 150 s plan
+    plan = resolve_plan(plan_path) if plan_path else optimize(rig, budget_s=150).plan
     grid = resolve_plan("seed", 2)
     A = planner_sensitivity(rig)
     rng = np.random.default_rng(0)
@@ -206,6 +212,17 @@ def main(timings_ms: list[float], plan_path: str | None) -> None:
             f"  bound, {plan_s:.0f} s of moving samples × {w:.1f} (σ_t {ms:g} ms, + settle): "
             f"plan {err(Cb):.4f}°, vs grid with its own {err(Cb) / err(Cgm):.2f}× (median "
             f"{med:.2f}, p90 {p90:.2f}); vs grid static only {err(Cb) / err(Cg):.2f}×"
+        )
+        # the ceiling: the same, the moving samples' joints known exactly, no timing error
+        Cc = covariance(plan, rig, noise, 0.0, True, w, moving_joint_deg=0.0)
+        Cgc = covariance(grid, rig, noise, 0.0, True, moving_joint_deg=0.0)
+        med, p90 = scatter(Cc, Cgc)
+        med1, p901 = scatter(Cc, Cg)
+        print(
+            f"  ceiling, as the bound, moving joints exact and no timing error: plan "
+            f"{err(Cc):.4f}°, vs grid with its own {err(Cc) / err(Cgc):.2f}× (median {med:.2f}, "
+            f"p90 {p90:.2f}); vs grid static only {err(Cc) / err(Cg):.2f}× (median "
+            f"{med1:.2f}, p90 {p901:.2f})"
         )
         sys.stdout.flush()
 
