@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, get_args
 
 import pytest
 import schemathesis
@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from schemathesis.checks import not_a_server_error
 
+from imulab.jobs import JobKind
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
 from tests.conftest import LocalClient, local_client
@@ -51,6 +52,16 @@ def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FastAPI]:
     assert not [t.name for t in threading.enumerate() if t.name.startswith("rig-")]
 
 
+def cancel_what_it_started(app: FastAPI) -> None:
+    """Cancel the jobs an operation's fuzzing started (sweeps of any size, optimizations,
+    trainings): what they stored stays for the next operations to meet, but their work no
+    longer runs on beside every later call (it took half the test's time)."""
+    jobs = app.state.imulab.jobs
+    for kind in get_args(JobKind):
+        for job in jobs.running(kind):
+            job.cancel()
+
+
 def test_no_request_gets_a_server_error(app: FastAPI) -> None:
     state = app.state.imulab
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)
@@ -76,6 +87,7 @@ def test_no_request_gets_a_server_error(app: FastAPI) -> None:
             fuzz()
         except Exception as exc:
             failures.append(f"{operation.method.upper()} {operation.path}: {exc}")
+        cancel_what_it_started(app)
     assert not failures, "\n\n".join(failures)
     assert app.state.imulab is state  # the calls reached the app the fixture set up
 
@@ -138,5 +150,6 @@ def test_no_json_body_with_non_finite_or_huge_numbers_gets_a_server_error(app: F
                 fuzz()
             except Exception as exc:
                 failures.append(f"{operation.method.upper()} {operation.path}: {exc}")
+            cancel_what_it_started(app)
         client.post("/api/rig/disconnect")  # the rigs its connects started end here
     assert not failures, "\n\n".join(failures)
