@@ -32,6 +32,9 @@ G_MPS2 = 9.80665
 DIFF_STEP_S = 1e-3
 MAX_BACKLOG_S = 1.0  # the serial buffer holds about this much before lines are lost
 CHUNK_LINES = 64  # lines made ahead at once (redone if a command changes the motion first)
+# While the motion stays as it is (a hold, an idle rig), each batch doubles, to this many: a
+# batch's fixed cost (the chain's frames, the draws) spread over more lines
+MAX_CHUNK_LINES = 2048
 DRAW_BLOCK = 256  # lines of random draws made at once
 UP_LEVEL = np.array([0.0, 0.0, 1.0])
 
@@ -105,10 +108,11 @@ class SimImu:
     the chip's 1 kHz samples between lines), so the samples' rates times their intervals
     add up to the rotation exactly, as on the real stream.
 
-    Lines are made `CHUNK_LINES` at a time, in one numpy batch, from the motion as the
-    servos' last command left it; a command (a new `Motion.revision`) before they are read
-    has them made again. Each line's random draws belong to its index, so the stream does
-    not depend on how far ahead it was made.
+    Lines are made `CHUNK_LINES` at a time (twice as many each batch while the motion stays
+    unchanged), in one numpy batch, from the motion as the servos' last command left it; a
+    command (a new `Motion.revision`) before they are read has them made again. Each line's
+    random draws belong to its index, so the stream does not depend on how far ahead it was
+    made.
     """
 
     def __init__(
@@ -139,6 +143,7 @@ class SimImu:
             steps = self._drift.steps
             self._drifts = _Draws(self._next_index, lambda n: np.hstack(steps(n)))
         self._lines: _Lines | None = None
+        self._chunk_lines = CHUNK_LINES
         self.dropped_lines = 0
         self.corrupt_lines = 0
         self.faults = StreamFaults()  # what an operator rehearses (the Rig page's faults)
@@ -196,7 +201,11 @@ class SimImu:
             or lines.revision != revision
             or not lines.first <= index < lines.first + len(lines.counts)
         ):
-            lines = self._lines = self._make_lines(index, CHUNK_LINES, revision)
+            if lines is not None and lines.revision == revision:
+                self._chunk_lines = min(2 * self._chunk_lines, MAX_CHUNK_LINES)
+            else:
+                self._chunk_lines = CHUNK_LINES
+            lines = self._lines = self._make_lines(index, self._chunk_lines, revision)
         self._next_index += 1
         return lines, index - lines.first
 
