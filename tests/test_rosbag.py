@@ -439,9 +439,9 @@ def test_the_import_streams_its_memory_does_not_grow_with_the_bag(
 ) -> None:
     # sqlite3: rosbags reads it in flat memory (its mcap reader holds a storage chunk, up to
     # ~6 MB, which would hide ours); ROS 1: our reader holds one chunk (64 KiB here), where
-    # rosbags' held an index entry a message (~170 B, 0.5 MB for 3n)
+    # rosbags' held an index entry a message (~170 B, 1 MB for 3n)
     small_chunks(monkeypatch)
-    n = 1000  # ~4 of the import's chunks; the old import held ~1 kB a sample, 3 MB for 3n
+    n = 2000  # ~8 of the import's chunks; the old import held ~1 kB a sample, 6 MB for 3n
     size = 64 << 10 if kind == "ros1" else None
     bags = {
         k: write_bag(static_capture(k * n), tmp_path / f"x{k}", kind, chunk_bytes=size)
