@@ -330,3 +330,78 @@ def test_the_next_sweep_may_start_once_the_last_ones_end_is_recorded(
     finally:
         session.close()
         storage.close()
+
+
+class _RecordsThePace:
+    """A session listener that notes the simulated clock's pace at every sample and each
+    document's kind, in order; it confirms the remount itself once it has seen the rig wait
+    through `WAIT_SAMPLES` lines."""
+
+    WAIT_SAMPLES = 20
+
+    def __init__(self, clock: Any) -> None:
+        self.clock = clock
+        self.session: RigSession | None = None
+        self.job: SweepJob | None = None
+        self.events: list[float | str] = []  # a pace (×) per sample, a kind per document
+        self.idle_lines = threading.Event()
+        self.stopped = threading.Event()
+        self._waiting: int | None = None  # the mount the rig waits for
+
+    def sample(self, sample: object, q_deg: object) -> None:
+        self.events.append(self.clock.pace)
+        if sum(isinstance(e, float) for e in self.events) >= 10:
+            self.idle_lines.set()
+        if self._waiting is not None and self.job is not None:
+            after = self.events[self.events.index("remount") :]
+            if len(after) > self.WAIT_SAMPLES:
+                self.job.control.confirm_remount(self._waiting)
+                self._waiting = None
+
+    def mount_changed(self, mount: int) -> None:
+        pass
+
+    def document(self, doc: Document) -> None:
+        self.events.append(doc.kind)
+        if doc.kind == "remount":
+            self._waiting = doc.mount  # type: ignore[attr-defined]
+        if doc.kind == "stop":
+            self.stopped.set()
+
+
+def test_a_fast_clock_runs_at_watching_pace_while_the_rig_waits_for_someone(
+    rig_config: RigConfig, tmp_path: Path
+) -> None:
+    """At 1000×, idle and waiting for a remount the simulated clock runs at 20× (the live view
+    is all that reads it then), measuring poses at its own speed; told by the document
+    history, with no race: the listener confirms the remount after 20 lines of waiting."""
+    storage = Storage(tmp_path / "db.sqlite")
+    rig = SimRig(rig_config, seed=2, speed=1000.0)
+    listener = _RecordsThePace(rig.clock)
+    session = RigSession(
+        rig, rig_config, storage, JobRegistry(storage, lambda _: None), listener, "test"
+    )
+    listener.session = session
+    try:
+        assert listener.idle_lines.wait(HUNG_S), "no live lines from the idle rig"
+        listener.events.append("start")
+        listener.job = session.start_sweep(TINY.model_copy(update={"mounts": 2}))
+        assert listener.stopped.wait(HUNG_S), "the sweep did not end"
+        assert listener.job.exit_status == "success"
+    finally:
+        session.close()
+        storage.close()
+    events = listener.events
+    start, first_pose = events.index("start"), events.index("pose")
+    waiting, remounted = events.index("remount"), events.index("remounted")
+
+    def paces(begin: int, end: int) -> set[float]:
+        return {e for e in events[begin:end] if isinstance(e, float)}
+
+    # (between the start and the first pose: the last idle lines, then the pose's own)
+    assert paces(0, start) == {20.0}
+    assert paces(first_pose, waiting) == {1000.0}
+    assert paces(waiting, remounted) == {20.0}
+    assert paces(remounted, events.index("stop")) == {1000.0}
+    lines_waiting = sum(isinstance(e, float) for e in events[waiting:remounted])
+    assert lines_waiting >= _RecordsThePace.WAIT_SAMPLES

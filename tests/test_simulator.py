@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from imulab.devices.ax12 import MAX_SPEED_RPM, speed_unit_from_rpm
-from imulab.devices.imu_format import accel_axes_from_ak8963, ak8963_from_accel_axes
+from imulab.devices.imu_format import (
+    accel_axes_from_ak8963,
+    ak8963_from_accel_axes,
+    sample_from_counts,
+    samples_from_counts,
+)
 from imulab.devices.interfaces import DeviceError
 from imulab.devices.sim.clock import SimClock
 from imulab.devices.sim.rig import SimRig
@@ -81,6 +86,25 @@ def test_ak8963_axes_map_to_the_accelerometer_axes() -> None:
     assert accel_axes_from_ak8963(ak8963_from_accel_axes(v)) == v
 
 
+def test_the_batch_conversion_is_the_per_line_one_to_the_last_bit() -> None:
+    rng = np.random.default_rng(3)
+    t_us = np.cumsum(rng.integers(14_000, 15_000, 300))
+    acc, gyro, mag = (rng.integers(-32768, 32768, (300, 3)) for _ in range(3))
+    temp = rng.integers(-32768, 32768, 300)
+    batch = samples_from_counts(t_us, acc, gyro, mag, temp)
+    one_by_one = [
+        sample_from_counts(
+            int(t_us[i]) / 1e6,
+            tuple(int(v) for v in acc[i]),  # type: ignore[arg-type]
+            tuple(int(v) for v in gyro[i]),  # type: ignore[arg-type]
+            tuple(int(v) for v in mag[i]),  # type: ignore[arg-type]
+            int(temp[i]),
+        )
+        for i in range(300)
+    ]
+    assert batch == one_by_one
+
+
 def test_servo_slews_at_the_moving_speed_and_reads_back_quantised(rig_config: RigConfig) -> None:
     rig = SimRig(rig_config, seed=0)
     bus, clock = rig.servos, rig.clock
@@ -143,3 +167,17 @@ def test_clock_runs_faster_than_real_time() -> None:
     assert time.monotonic() - t0 < 0.5
     with pytest.raises(ValueError, match="at least"):
         SimClock(speed=0)
+
+
+def test_a_limited_clock_runs_no_faster_than_its_limit() -> None:
+    import time
+
+    clock = SimClock(speed=1000.0)
+    clock.limit(20.0)
+    assert clock.pace == 20.0
+    t0 = time.monotonic()
+    clock.sleep(0.2)  # 10 ms of real time at 20×, 0.2 ms at 1000×
+    assert time.monotonic() - t0 >= 0.2 / 20.0
+    clock.limit(None)
+    assert clock.pace == 1000.0
+    assert clock.now() == pytest.approx(0.2)

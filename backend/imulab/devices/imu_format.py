@@ -7,7 +7,13 @@ mag Y = accel X, mag Z = −accel Z); samples leave here in the accelerometer's 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from imulab.devices.interfaces import ImuSample
+
+if TYPE_CHECKING:  # the command line imports this module at start: no numpy then
+    import numpy as np
+    from numpy.typing import NDArray
 
 ACC_LSB_PER_G = 16384.0  # ±2 g
 GYRO_LSB_PER_DPS = 131.0  # ±250 °/s
@@ -54,3 +60,29 @@ def sample_from_counts(
         mag_uT=accel_axes_from_ak8963(mag_chip),
         temp_c=float("nan") if temp is None else temp / TEMP_LSB_PER_C + TEMP_OFFSET_C,
     )
+
+
+def samples_from_counts(
+    t_us: NDArray[np.int64],
+    acc: NDArray[np.int64],
+    gyro: NDArray[np.int64],
+    mag_ak8963: NDArray[np.int64],
+    temp: NDArray[np.int64],
+) -> list[ImuSample]:
+    """`sample_from_counts` for many lines at once, (n,) and (n, 3) counts: the same
+    arithmetic in numpy, so the same samples to the last bit."""
+    import numpy as np
+
+    mag_chip = mag_ak8963 * MAG_UT_PER_LSB
+    mag = np.stack([mag_chip[:, 1], mag_chip[:, 0], -mag_chip[:, 2]], axis=1)
+    return [
+        ImuSample(t, (a[0], a[1], a[2]), (g[0], g[1], g[2]), (m[0], m[1], m[2]), c)
+        for t, a, g, m, c in zip(
+            (t_us / 1e6).tolist(),
+            (acc / ACC_LSB_PER_G).tolist(),
+            (gyro / GYRO_LSB_PER_DPS).tolist(),
+            mag.tolist(),
+            (temp / TEMP_LSB_PER_C + TEMP_OFFSET_C).tolist(),
+            strict=True,
+        )
+    ]

@@ -41,6 +41,28 @@ class Clock(Protocol):
         ...
 
 
+@runtime_checkable
+class LimitableClock(Protocol):
+    """A simulated clock whose pace can be held below its speed for a while."""
+
+    def limit(self, speed: float | None) -> None:
+        """Run at most `speed`× real time from now on (None: at the clock's own speed)."""
+        ...
+
+
+WATCHING_SPEED = 20.0  # the most a simulated clock runs while the rig waits for someone
+
+
+def pace_for_watching(clock: Clock, watching: bool) -> None:
+    """Hold a simulated clock to at most `WATCHING_SPEED`× real time while the rig waits for
+    someone (idle, a paused sweep, a remount), at its own speed otherwise: the live view is
+    for watching, and a faster stream while waiting (68,000 lines a second at 1000×) only
+    takes a core from the rest. Call it when the state changes, not on every line: each
+    call starts the clock's schedule afresh."""
+    if isinstance(clock, LimitableClock):
+        clock.limit(WATCHING_SPEED if watching else None)
+
+
 class ServoBus(Protocol):
     """The servo bus, owned by one thread at a time (dynamixel-sdk is not thread-safe)."""
 

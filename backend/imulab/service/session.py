@@ -24,7 +24,13 @@ from imulab.data.plans import PlanError, SweepPlan, expand
 from imulab.data.states import ExitStatus, SweepState
 from imulab.data.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
-from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, Simulated
+from imulab.devices.interfaces import (
+    DeviceError,
+    ImuSample,
+    RigBackend,
+    Simulated,
+    pace_for_watching,
+)
 from imulab.jobs import BusyError, Job, JobDetail, JobRegistry, JobStatus, Progress
 from imulab.rig.config import RigConfig
 from imulab.service.rig_answers import (
@@ -411,10 +417,14 @@ class RigSession:
 
     # --- the device thread ----------------------------------------------------------------
     def _loop(self) -> None:
+        idle = False
         while not self._closing.is_set():
             with self._lock:
                 job, self._pending = self._pending, None
                 self._current = job
+            if idle != (job is None):
+                idle = job is None
+                pace_for_watching(self.backend.clock, idle)
             try:
                 if job is not None:
                     self._run(job)

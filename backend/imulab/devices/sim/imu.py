@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -19,7 +20,7 @@ from imulab.devices.imu_format import (
     MAG_UT_PER_LSB,
     TEMP_LSB_PER_C,
     TEMP_OFFSET_C,
-    sample_from_counts,
+    samples_from_counts,
 )
 from imulab.devices.imu_protocol import STALL_S, CountsLine, stall_message
 from imulab.devices.interfaces import Clock, DeviceError, ImuSample
@@ -88,12 +89,34 @@ class _Draws:
 
 @dataclass(frozen=True)
 class _Lines:
-    """Lines first … first + len − 1, made from the motion as it was at `revision`."""
+    """Lines first … first + len − 1, made from the motion as it was at `revision`, as the
+    chip's counts (n,) and (n, 3); each reader's form is made when first asked for (the
+    simulated rig reads samples, the emulated one counts)."""
 
     first: int
     revision: int
-    counts: list[CountsLine]
-    samples: list[ImuSample]
+    t_us: NDArray[np.int64]
+    acc: NDArray[np.int64]
+    gyro: NDArray[np.int64]
+    mag_ak8963: NDArray[np.int64]
+    temp: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.t_us)
+
+    @cached_property
+    def samples(self) -> list[ImuSample]:
+        return samples_from_counts(self.t_us, self.acc, self.gyro, self.mag_ak8963, self.temp)
+
+    @cached_property
+    def counts(self) -> list[CountsLine]:
+        return [
+            CountsLine(us, (a[0], a[1], a[2]), (g[0], g[1], g[2]), (m[0], m[1], m[2]), c)
+            for us, a, g, m, c in zip(
+                self.t_us.tolist(), self.acc.tolist(), self.gyro.tolist(),
+                self.mag_ak8963.tolist(), self.temp.tolist(), strict=True,
+            )
+        ]  # fmt: skip
 
 
 def _counts(v: Arr) -> NDArray[np.int64]:
@@ -199,7 +222,7 @@ class SimImu:
         if (
             lines is None
             or lines.revision != revision
-            or not lines.first <= index < lines.first + len(lines.counts)
+            or not lines.first <= index < lines.first + len(lines)
         ):
             if lines is not None and lines.revision == revision:
                 self._chunk_lines = min(2 * self._chunk_lines, MAX_CHUNK_LINES)
@@ -282,14 +305,4 @@ class SimImu:
         mag_chip = _counts(mag_uT[:, [1, 0, 2]] * [1.0, 1.0, -1.0] / MAG_UT_PER_LSB)  # AK8963 axes
         temp = _counts((reading_c - TEMP_OFFSET_C) * TEMP_LSB_PER_C)
         t_us = np.rint(t * 1e6).astype(np.int64)
-        counts = [
-            CountsLine(int(us), (a[0], a[1], a[2]), (g[0], g[1], g[2]), (m[0], m[1], m[2]), int(c))
-            for us, a, g, m, c in zip(
-                t_us.tolist(), acc.tolist(), gyro.tolist(), mag_chip.tolist(), temp.tolist(),
-                strict=True,
-            )
-        ]  # fmt: skip
-        samples = [
-            sample_from_counts(c.t_us / 1e6, c.acc, c.gyro, c.mag_ak8963, c.temp) for c in counts
-        ]
-        return _Lines(first, revision, counts, samples)
+        return _Lines(first, revision, t_us, acc, gyro, mag_chip, temp)
