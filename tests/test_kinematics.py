@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, dh_transform, mount_transform
-from imulab.so3 import matrix_from_wxyz, wxyz_from_matrix
+from imulab.so3 import angle_deg, matrix_from_unit_wxyz, matrix_from_wxyz, wxyz_from_matrix
 
 angles = st.floats(min_value=-360, max_value=360, allow_nan=False)
 
@@ -82,6 +82,11 @@ def test_quaternion_of_a_rotation_is_unit_and_faithful(rpy: list[float]) -> None
     assert abs(w * w + x * x + y * y + z * z - 1) < 1e-12
     np.testing.assert_allclose(Rotation.from_quat([x, y, z, w]).as_matrix(), R, atol=1e-12)
     np.testing.assert_allclose(matrix_from_wxyz([w, x, y, z]), R, atol=1e-12)
+    np.testing.assert_allclose(matrix_from_unit_wxyz(2 * w, 2 * x, 2 * y, 2 * z), R, atol=1e-12)
+    # the closed-form angle is scipy's rotation vector's length, near 0° too
+    for turn in (R, R @ Rotation.from_rotvec([1e-7, 0, 0]).as_matrix() @ R.T):
+        expected = np.degrees(np.linalg.norm(Rotation.from_matrix(turn).as_rotvec()))
+        assert angle_deg(turn) == pytest.approx(expected, rel=1e-9, abs=1e-12)
     stacked = wxyz_from_matrix(np.stack([R, R.T]))  # vectorised, scalar first
     assert stacked.shape == (2, 4) and abs(stacked[1, 0]) == pytest.approx(abs(w))  # R.T: w, -v
 

@@ -7,6 +7,7 @@ name says `_deg`."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -61,3 +62,25 @@ def wxyz_from_matrix(R: Arr) -> Arr:
 def matrix_from_wxyz(q: Any) -> Arr:
     """Rotation matrices (…, 3, 3) of quaternions (…, 4), scalar first (normalised first)."""
     return np.asarray(Rotation.from_quat(q, scalar_first=True).as_matrix(), dtype=float)
+
+
+def matrix_from_unit_wxyz(w: float, x: float, y: float, z: float) -> Arr:
+    """The rotation matrix (3, 3) of one quaternion, scalar first (normalised first): the
+    closed form, for per-sample paths where scipy's per-call overhead (~0.2 ms) dominates."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def angle_deg(R: Arr) -> float:
+    """The angle (deg, 0–180) of rotation matrix R (3, 3): atan2 of 2 sin θ (its skew part)
+    over 2 cos θ (its trace less one), exact near 0° where arccos of the trace is not."""
+    two_sin = math.hypot(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+    two_cos = R[0, 0] + R[1, 1] + R[2, 2] - 1.0
+    return math.degrees(math.atan2(two_sin, two_cos))

@@ -29,6 +29,7 @@ from imulab.calibration.quality_report import GateCheck, GyroscopeChecks, Gyrosc
 from imulab.data.sweep_csv import SweepData
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
+from imulab.so3 import angle_deg
 
 Arr = NDArray[np.float64]
 GATE_SIGMAS = 3.0
@@ -67,10 +68,6 @@ def integrated_rotation(rate_dps: Arr, dt_s: Arr) -> Arr:
     for step in steps:
         R = R @ step
     return R
-
-
-def _angle_deg(R: Arr) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
 
 
 def _pose_means(data: SweepData, values: Arr) -> dict[int, Arr]:
@@ -146,9 +143,9 @@ def gyro_moves(
         if on_rig:
             assert R_world_imu is not None
             R_ref = R_world_imu[p_a].T @ R_world_imu[p_b]
-            if _angle_deg(R_ref) < MIN_MOVE_DEG:
+            if angle_deg(R_ref) < MIN_MOVE_DEG:
                 continue
-            errors.append(_angle_deg(R_ref.T @ R_gyro))
+            errors.append(angle_deg(R_ref.T @ R_gyro))
             reference = 2.0 * joint_noise_deg
         else:
             u_a, u_b = up[p_a] / np.linalg.norm(up[p_a]), up[p_b] / np.linalg.norm(up[p_b])

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from imulab.calibration.contract import Calibration
 from imulab.devices.interfaces import ImuSample
@@ -44,7 +43,7 @@ from imulab.server.messages import (
     FusionFlags,
     RobustFusedOrientation,
 )
-from imulab.so3 import matrix_from_wxyz
+from imulab.so3 import angle_deg, matrix_from_unit_wxyz
 
 Arr = NDArray[np.float64]
 PLAUSIBILITY_SAMPLES = 200  # about three seconds of the stream
@@ -88,6 +87,20 @@ class LiveFusion:
         )
         self._last_t: float | None = None
         self._mount: int | None = None
+        self._rig_q: tuple[float, float] | None = None  # the joint angles `_rig` is for
+        self._rig: tuple[Arr, Arr] = (np.eye(3), np.zeros(3))
+
+    def _rig_at(self, q_deg: tuple[float, float]) -> tuple[Arr, Arr]:
+        """(R_level_tool, servo 2's field at the tool µT) at measured joint angles q_deg, kept
+        for the next sample: still joints (a hold, an idle rig) are most of a stream."""
+        if q_deg != self._rig_q:
+            q = np.array([q_deg])
+            self._rig = (
+                self.kinematics.R_level_tools(q)[0],
+                self.kinematics.servo_fields_tool(q, np.array([True]))[0],
+            )
+            self._rig_q = q_deg
+        return self._rig
 
     def _start(self, acc: Arr, mag: Arr) -> OrientationFilter:
         if self.field_world is None and self.kind == "robust":
@@ -122,7 +135,7 @@ class LiveFusion:
         acc, gyro, mag = (a[0] for a in self.cal.apply(raw[:, :3], raw[:, 3:6], raw[:, 6:], temp))
         R_tool_imu = self.mounts.get(mount)
         if q_deg is not None and R_tool_imu is not None:
-            mag = mag - R_tool_imu.T @ self.kinematics.servo_field_tool(*q_deg)
+            mag = mag - R_tool_imu.T @ self._rig_at(q_deg)[1]
         if len(self._gravity) < PLAUSIBILITY_SAMPLES:
             self._gravity.append(float(np.linalg.norm(acc)))
             if len(self._gravity) == PLAUSIBILITY_SAMPLES:
@@ -141,13 +154,11 @@ class LiveFusion:
         self._last_t = sample.t_s
         w, x, y, z = self.filter.update(gyro, acc, mag, dt)
         sigma = sigma_deg(self.filter)
-        R_fused = matrix_from_wxyz([w, x, y, z])
+        R_fused = matrix_from_unit_wxyz(w, x, y, z)
         note, error_deg = self.note, None
         if q_deg is not None and mount in self.mounts:
-            R_rig = self.kinematics.R_level_tool(*q_deg) @ self.mounts[mount]
-            error_deg = float(
-                np.degrees(np.linalg.norm(Rotation.from_matrix(R_fused.T @ R_rig).as_rotvec()))
-            )
+            R_rig = self._rig_at(q_deg)[0] @ self.mounts[mount]
+            error_deg = angle_deg(R_fused.T @ R_rig)
         elif q_deg is not None and self.mounts:
             note = f"mount {mount} is not in this calibration: no rig comparison"
         common = FusedOrientation(
