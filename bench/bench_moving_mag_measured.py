@@ -26,17 +26,13 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from imulab.acquisition.memory import record
-from imulab.calibration.acc_mag_fit import fit_acc_mag
+from imulab.calibration.acc_mag_fit import fit_acc_mag, solve_whitened
 from imulab.calibration.acc_mag_model import (
     AccMagProblem,
     acc_mag_problem,
-    jacobian,
-    residuals,
     unpack,
-    whitening,
 )
 from imulab.calibration.contract import Calibration
 from imulab.calibration.fit import fit
@@ -83,23 +79,6 @@ def with_moving_rows(data: SweepData, stats: PoseStats) -> tuple[PoseStats, Arr,
     return both, moving, qdot
 
 
-def solve(problem: AccMagProblem, start: Arr, passes: int = 2) -> Arr:
-    """fit_acc_mag's solve of `problem` from `start`."""
-    p = start.copy()
-    for _ in range(passes):
-        W = whitening(problem, p)
-        p = least_squares(
-            lambda x, W: residuals(problem, x, W),
-            p,
-            jac=lambda x, W: jacobian(problem, x, W),
-            args=(W,),
-            method="trf",
-            x_scale="jac",
-            max_nfev=200,
-        ).x
-    return p
-
-
 def with_acc_mag(cal: Calibration, problem: AccMagProblem, p: Arr) -> Calibration:
     """`cal` with its accelerometer and magnetometer those of `p`."""
     u = unpack(problem, p)
@@ -143,7 +122,7 @@ def measure(rig: RigConfig, plan: SweepPlan, seed: int, timing_ms: float) -> tup
         acc_mean_sigma=np.where(moving, ACC_IGNORED_G, problem.acc_mean_sigma),
         joint_extra_cov=extra,
     )
-    p = solve(problem, static.params)
+    p = solve_whitened(problem, static.params.copy(), passes=2, max_nfev=200)[0].x
     problem_static = acc_mag_problem(stats, rig, acc_noise, mag_noise, thermal=design)
     return (
         _rms(sim, cal),

@@ -26,10 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from imulab.calibration.acc_mag_model import (
     TRIU,
+    AccMagProblem,
     ParameterLayout,
     acc_mag_problem,
     data_residuals,
@@ -125,6 +126,29 @@ class AccMagSolution:
         return np.einsum("kji,kj->ki", R, self.servo_field_tool)
 
 
+def solve_whitened(
+    problem: AccMagProblem, start: Arr, passes: int, max_nfev: int | None
+) -> tuple[OptimizeResult, Arr, int]:
+    """`problem` solved from `start` in `passes` (≥ 1) least-squares passes, each whitened at
+    the last one's solution (the whitening depends, weakly, on the mounts and the field):
+    (the last pass's result, its whitening, the residual evaluations of all passes)."""
+    p, nfev = start, 0
+    for _ in range(max(1, passes)):
+        W = whitening(problem, p)
+        result = least_squares(
+            lambda x, W: residuals(problem, x, W),
+            p,
+            jac=lambda x, W: jacobian(problem, x, W),
+            args=(W,),
+            method="trf",
+            x_scale="jac",
+            max_nfev=max_nfev,
+        )
+        p = result.x
+        nfev += result.nfev
+    return result, W, nfev
+
+
 def fit_acc_mag(
     stats: PoseStats,
     rig: RigConfig,
@@ -149,20 +173,8 @@ def fit_acc_mag(
         p = start.copy()
     else:
         p = _initial_guess(stats, model, lay, prior_mean, rig.fit.earth_field_uT)
-    nfev = 0
-    for _ in range(passes):  # the whitening depends (weakly) on the mounts and the field
-        W = whitening(problem, p)
-        result = least_squares(
-            lambda x, W: residuals(problem, x, W),
-            p,
-            jac=lambda x, W: jacobian(problem, x, W),
-            args=(W,),
-            method="trf",
-            x_scale="jac",
-            max_nfev=max_nfev,
-        )
-        p = result.x
-        nfev += result.nfev
+    result, W, nfev = solve_whitened(problem, p, passes, max_nfev)
+    p = result.x
     if not result.success and max_nfev is None:
         raise FitError(f"the full fit did not converge: {result.message}")
     converged = bool(result.success) or result.status > 0
