@@ -296,7 +296,9 @@ def test_the_plan_page_optimizes_and_the_sweep_page_runs_an_adaptive_sweep(
 def test_the_3d_view_comes_through_the_apps_own_port(page: Page, tmp_path: Path) -> None:
     """The rig in 3D (its own server: the one above has no 3D view), through the app's port
     and token rather than viser's; the rig is connected before the page opens, so the page
-    is only watched while Chromium draws it in software."""
+    is only watched while Chromium draws it in software (in a smaller window: every frame
+    of it is drawn by the CPU, and this test's other work waits on it)."""
+    page.set_viewport_size({"width": 960, "height": 700})
     dist = REPO / "frontend" / "dist"
     args = ["--viser-port", str(free_port()), "--db", str(tmp_path / "db.sqlite")]
     log = ARTIFACTS / "browser-3d-server.log"
