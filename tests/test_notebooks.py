@@ -1,4 +1,7 @@
-"""Every notebook runs top to bottom (nbclient), so none can rot; in git they carry no outputs."""
+"""Every notebook runs top to bottom (nbclient), so none can rot; in git they carry no outputs.
+
+nbformat and nbclient are imported by the tests, not the module: nbformat's import builds
+jsonschema's URI grammar (~6 s of CPU), which every worker would pay while collecting."""
 
 from __future__ import annotations
 
@@ -6,13 +9,13 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
-import nbformat
 import pytest
-from nbclient import NotebookClient
 
 from .conftest import REPO, SHARED_DATA
 
+pytestmark = pytest.mark.xdist_group("notebooks")  # one worker imports nbformat
 NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
 NEEDS_SHARED_DATA = {"3_real_sensors.ipynb"}
 # What the suite runs in place of each notebook's "parameters" cell (papermill's convention):
@@ -21,6 +24,12 @@ TEST_PARAMETERS = {
     "1_seed_geometric.ipynb": 'PLAN = "quick"',
     "2_neural_routes.ipynb": 'PLAN = "quick"\nMAX_EPOCHS = 40',
 }
+
+
+def read(path: Path) -> Any:
+    import nbformat
+
+    return nbformat.read(path, as_version=4)
 
 
 def test_there_are_the_three_notebooks() -> None:
@@ -33,7 +42,7 @@ def test_there_are_the_three_notebooks() -> None:
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_is_stored_without_outputs(path: Path) -> None:
-    nb = nbformat.read(path, as_version=4)
+    nb = read(path)
     for cell in nb.cells:
         if cell.cell_type == "code":
             assert cell.outputs == [] and cell.execution_count is None, (
@@ -54,7 +63,7 @@ def test_the_install_provides_jupyter_and_the_kernel_the_notebooks_ask_for() -> 
     )
     kernels = json.loads(listed.stdout)["kernelspecs"]
     for path in NOTEBOOKS:
-        name = nbformat.read(path, as_version=4).metadata["kernelspec"]["name"]
+        name = read(path).metadata["kernelspec"]["name"]
         assert name in kernels, f"{path.name} asks for kernel {name!r}; jupyter has {list(kernels)}"
         spec = kernels[name]["spec"]
         # jupyter starts a "python" kernel with its own interpreter: the venv's
@@ -66,7 +75,10 @@ def test_the_install_provides_jupyter_and_the_kernel_the_notebooks_ask_for() -> 
 def test_notebook_runs(path: Path) -> None:
     if path.name in NEEDS_SHARED_DATA and not SHARED_DATA.is_dir():
         pytest.skip(f"real-sensor data folder {SHARED_DATA} is absent (only beside the repo)")
-    nb = nbformat.read(path, as_version=4)
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = read(path)
     tagged = [i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", [])]
     if path.name in TEST_PARAMETERS:
         assert len(tagged) == 1, f"{path.name}: one cell must be tagged parameters"

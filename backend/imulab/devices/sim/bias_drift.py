@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 from imulab.rig.config import SimulatorConfig
 
@@ -50,6 +49,8 @@ class BiasDrift:
             self._walk
             + np.cumsum(self._rng.normal(size=(n, 2, 3)), axis=0) * self._walk_step[:, None]
         )
+        from scipy.signal import lfilter  # here: scipy.signal takes ~1 s to import
+
         shocks = self._rng.normal(size=(n, 2, 3)) * self._gm_step[:, None]
         # gm[i] = φ gm[i−1] + shock[i], from the state carried over
         gm = lfilter([1.0], [1.0, -self._phi], shocks, axis=0, zi=self._phi * self._gm[None])[0]
