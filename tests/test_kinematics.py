@@ -6,10 +6,18 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, dh_transform, mount_transform
-from imulab.so3 import angle_deg, matrix_from_unit_wxyz, matrix_from_wxyz, wxyz_from_matrix
+from imulab.so3 import (
+    angle_deg,
+    compose_in_order,
+    matrices_from_rotvecs,
+    matrix_from_unit_wxyz,
+    matrix_from_wxyz,
+    wxyz_from_matrix,
+)
 
 angles = st.floats(min_value=-360, max_value=360, allow_nan=False)
 
@@ -115,3 +123,14 @@ def test_the_vectorized_chain_is_the_per_pose_one_on_a_bent_rig(rig_config: RigC
         np.testing.assert_allclose(R_level_tools[k], kin.R_level_tool(q1, q2), atol=1e-12)
         field = kin.servo_field_tool(q1, q2, bool(holding[k]))
         np.testing.assert_allclose(fields[k], field, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 300])
+def test_rotations_composed_in_pairs_are_the_ones_composed_one_by_one(n: int) -> None:
+    steps_rad = np.random.default_rng(n).normal(scale=0.1, size=(n, 4, 3))  # 4 chains at once
+    got = compose_in_order(matrices_from_rotvecs(steps_rad))
+    for chain in range(4):
+        one_by_one = Rotation.identity()
+        for step in steps_rad[:, chain]:
+            one_by_one = one_by_one * Rotation.from_rotvec(step)
+        np.testing.assert_allclose(got[chain], one_by_one.as_matrix(), atol=1e-13)

@@ -84,3 +84,23 @@ def angle_deg(R: Arr) -> float:
     two_sin = math.hypot(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
     two_cos = R[0, 0] + R[1, 1] + R[2, 2] - 1.0
     return math.degrees(math.atan2(two_sin, two_cos))
+
+
+def matrices_from_rotvecs(phi: Arr) -> Arr:
+    """Rotation matrices (…, 3, 3) of rotation vectors (…, 3), rad, in one call."""
+    flat = np.asarray(phi, dtype=float).reshape(-1, 3)
+    return np.asarray(Rotation.from_rotvec(flat).as_matrix()).reshape(*np.shape(phi)[:-1], 3, 3)
+
+
+def compose_in_order(R_steps: Arr) -> Arr:
+    """R_0 @ R_1 @ … @ R_{n-1} along the first axis of (n, …, 3, 3), for every trailing
+    index at once: pairwise products in log₂ n batched rounds (matrix products associate),
+    not n Python-level steps. n = 0 gives the identity."""
+    R = np.asarray(R_steps, dtype=float)
+    if len(R) == 0:
+        return np.broadcast_to(np.eye(3), R.shape[1:]).copy()
+    while len(R) > 1:
+        if len(R) % 2:
+            R = np.concatenate([R, np.broadcast_to(np.eye(3), (1, *R.shape[1:]))])
+        R = R[0::2] @ R[1::2]
+    return R[0]

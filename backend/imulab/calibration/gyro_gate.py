@@ -29,7 +29,7 @@ from imulab.calibration.quality_report import GateCheck, GyroscopeChecks, Gyrosc
 from imulab.data.sweep_csv import SweepData
 from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
-from imulab.so3 import angle_deg
+from imulab.so3 import angle_deg, compose_in_order, matrices_from_rotvecs
 
 Arr = NDArray[np.float64]
 GATE_SIGMAS = 3.0
@@ -63,11 +63,7 @@ class GyroMoves:
 def integrated_rotation(rate_dps: Arr, dt_s: Arr) -> Arr:
     """R_a_b (3×3): body rates (deg/s, one per interval, the interval's mean) composed in
     order, R_a_b = Π exp(ω_k dt_k)."""
-    steps = Rotation.from_rotvec(np.radians(rate_dps * dt_s[:, None])).as_matrix()
-    R = np.eye(3)
-    for step in steps:
-        R = R @ step
-    return R
+    return compose_in_order(matrices_from_rotvecs(np.radians(rate_dps * dt_s[:, None])))
 
 
 def _pose_means(data: SweepData, values: Arr) -> dict[int, Arr]:

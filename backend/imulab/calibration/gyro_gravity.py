@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from imulab.calibration.gyro_fit import moves
 from imulab.calibration.poses import PoseStats
 from imulab.data.sweep_csv import SweepData
+from imulab.so3 import compose_in_order, matrices_from_rotvecs
 
 Arr = NDArray[np.float64]
 MIN_TILT_DEG = 5.0  # a transition that changes gravity's direction less says little
@@ -60,11 +60,9 @@ def fit_gyro_from_gravity(
 
     def residuals(p: Arr) -> Arr:
         M = p.reshape(3, 3)
-        R = Rotation.identity(len(steps))
-        for step in np.radians(padded @ M.T):
-            R = R * Rotation.from_rotvec(step)
+        R = compose_in_order(matrices_from_rotvecs(np.radians(padded @ M.T)))  # (K, 3, 3)
         # gravity is fixed in the world: in the turned body it reads Rᵀ g
-        return (R.inv().apply(g_start) - g_end).ravel()
+        return (np.einsum("kji,kj->ki", R, g_start) - g_end).ravel()
 
     result = least_squares(residuals, np.eye(3).ravel(), method="lm")
     dof = max(1, result.fun.size - 9)

@@ -19,11 +19,11 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from imulab.calibration.static_detection import still_intervals
 from imulab.data.sweep_csv import SweepCsvError
 from imulab.interop.unit_choices import UNIT_CHOICES
+from imulab.so3 import compose_in_order, matrices_from_rotvecs
 
 Arr = NDArray[np.float64]
 AccUnits = Literal["counts", "g", "m/s2"]
@@ -125,10 +125,9 @@ def _gyro_units(t: Arr, acc: Arr, gyro: Arr, still: list[slice]) -> tuple[GyroUn
             continue
         rates = gyro[before.stop - 1 : after.start + 1] - bias
         for units, scale in (("deg/s", np.pi / 180.0), ("rad/s", 1.0)):
-            turn = Rotation.identity()
-            for w in rates:  # body-frame increments, in order
-                turn = turn * Rotation.from_rotvec(w * scale * dt)
-            predicted = turn.inv().apply(g0)
+            # body-frame increments, in order
+            turn = compose_in_order(matrices_from_rotvecs(rates * scale * dt))
+            predicted = turn.T @ g0
             residuals[units].append(  # type: ignore[index]
                 float(np.degrees(np.arccos(np.clip(predicted @ g1, -1, 1))))
             )
