@@ -115,6 +115,27 @@ def test_write_rows_leaves_empty_cells_for_none() -> None:
     assert out.getvalue().splitlines()[1].startswith("0,0,-1,,,,,")
 
 
+def test_written_rows_read_back_cell_for_cell_names_quoted_as_csv_quotes_them() -> None:
+    nan = float("nan")
+    rows = [  # None and NaN both mean an empty cell; an int where a float belongs
+        (0.125, 0, -1, nan, nan, 1.5, -2.0, 0.1, -0.2, 1.0, 1, 2, 3, 30.0, -5.0, 1e-7, 21.5, 1),
+        (0.25, 1, 7, None, None, None, None, 1e-320, -0.0, 0.5, 1.0, 2.0, 3.0, 1, 2, 3, None, 0),
+        (1e6, 2, 8, 10.0, 20.0, 10.5, 19.5, 0.0, 0.0, -1.0, 4.5, 5.5, 6.5, 7, 8, 9, nan, 1.0),
+    ]
+    names = {0: 'left, "spare" arm', 1: "two\nlines", 2: ""}
+    out = io.StringIO()
+    assert write_rows(out, rows, mountings=names) == 3
+    data = parse_sweep_csv(out.getvalue())
+    table = np.array(rows, dtype=float)
+    np.testing.assert_array_equal(data.t, table[:, 0])
+    np.testing.assert_array_equal(data.q_deg, table[:, 5:7])
+    np.testing.assert_array_equal(data.acc_g, table[:, 7:10])
+    np.testing.assert_array_equal(data.gyro_dps, table[:, 10:13])
+    np.testing.assert_array_equal(data.mag_uT, table[:, 13:16])
+    np.testing.assert_array_equal(data.temp_c, table[:, 16])
+    assert list(data.mounting) == ['left, "spare" arm', "two\nlines", ""]
+
+
 def static_rows(n: int) -> str:
     """n rows of a rig-less capture (joints and torque empty), as CSV text with a header."""
     rng = np.random.default_rng(3)

@@ -16,7 +16,7 @@ from imulab.devices.interfaces import RigBackend
 from imulab.rig.config import RigConfig
 
 Arr = NDArray[np.float64]
-CSV_DIGITS = 9  # write_rows's cells: f"{value:.9g}"
+CSV_DIGITS = 9  # write_rows's cells: "%.9g"
 _EXACT_POWERS = 22  # 10**k is exact in binary up to k = 22
 
 

@@ -172,12 +172,32 @@ class SweepData:
         return bool(np.isfinite(self.q_deg[self.pose >= 0]).all()) and len(self) > 0
 
 
-def _cell(value: float | int | None) -> str:
+# Each cell's text: whole numbers for mount and pose, 9 significant digits elsewhere.
+_CELL_FORMATS = tuple("%d" if name in ("mount", "pose") else "%.9g" for name in COLUMNS)
+_ROW_FORMAT = ",".join(_CELL_FORMATS) + "\n"
+_WRITE_LINES = 4096  # lines joined before each write
+
+
+def _cell(value: float | int | None, fmt: str) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return ""
-    if isinstance(value, int):
-        return str(value)
-    return f"{value:.9g}"
+    return fmt % value
+
+
+def _line(row: Sequence[float | int | None]) -> str:
+    """One row's CSV line: one `%` for the whole row ("nan" is no number's text, so its
+    cells can be emptied after), cell by cell only where a cell is None."""
+    try:
+        return (_ROW_FORMAT % tuple(row)).replace("nan", "")
+    except (TypeError, ValueError):  # None, NaN in mount/pose, a row without torque
+        return ",".join(_cell(v, f) for v, f in zip(row, _CELL_FORMATS, strict=False)) + "\n"
+
+
+def _csv_text(cell: str) -> str:
+    """A text cell as csv.writer quotes it (a name with a comma or a quote in it)."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerow(["", cell])  # as a row's last cell
+    return buffer.getvalue()[1:-1]
 
 
 def write_rows(
@@ -188,16 +208,25 @@ def write_rows(
 ) -> int:
     """Write rows (COLUMNS order) as CSV text; returns how many rows were written.
     `mountings` (mount → its physical mounting's name) adds the `mounting` column."""
-    writer = csv.writer(stream, lineterminator="\n")
     if header:
-        writer.writerow((*COLUMNS, "mounting") if mountings is not None else COLUMNS)
-    n, mount = 0, COLUMNS.index("mount")
+        names = (*COLUMNS, "mounting") if mountings is not None else COLUMNS
+        csv.writer(stream, lineterminator="\n").writerow(names)
+    mount = COLUMNS.index("mount")
+    quoted: dict[int, str] = {}
+    n, lines = 0, []
     for row in rows:
-        cells = [_cell(v) for v in row]
+        line = _line(row)
         if mountings is not None:
-            cells.append(mountings.get(int(row[mount] or 0), ""))
-        writer.writerow(cells)
+            m = int(row[mount] or 0)
+            if m not in quoted:
+                quoted[m] = _csv_text(mountings.get(m, ""))
+            line = f"{line[:-1]},{quoted[m]}\n"
+        lines.append(line)
         n += 1
+        if len(lines) >= _WRITE_LINES:
+            stream.write("".join(lines))
+            lines.clear()
+    stream.write("".join(lines))
     return n
 
 
