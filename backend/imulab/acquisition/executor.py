@@ -32,7 +32,7 @@ from imulab.data.plans import PlannedPose, SweepPlan, expand
 from imulab.data.states import ExitStatus, SweepState
 from imulab.data.sweep_csv import Row
 from imulab.devices.ax12 import speed_unit_from_rpm
-from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, pace_for_watching
+from imulab.devices.interfaces import DeviceError, ImuSample, RigBackend, watching
 from imulab.rig.config import RigConfig
 
 log = logging.getLogger(__name__)
@@ -244,14 +244,11 @@ class SweepExecutor:
             raise SweepAborted
         if self.control.paused:
             self.control.state = SweepState.PAUSED
-            pace_for_watching(self.rig.clock, True)
-            try:
+            with watching(self.rig.clock):
                 while self.control.paused:
                     self._read()
                     if self.control.aborted:
                         raise SweepAborted
-            finally:
-                pace_for_watching(self.rig.clock, False)
             self.control.state = SweepState.RUNNING
 
     def _wait_for_remount(self, mount: int) -> None:
@@ -268,14 +265,11 @@ class SweepExecutor:
                 f"{mount} ({then.name}), then continue the sweep.",
             )
         )
-        pace_for_watching(self.rig.clock, True)
-        try:
+        with watching(self.rig.clock):
             while not self.control.remount_confirmed(mount):
                 self._read()
                 if self.control.aborted:
                     raise SweepAborted
-        finally:
-            pace_for_watching(self.rig.clock, False)
         self.rig.remounted(mount)
         self.installed_mount = mount
         self.emit(Remounted(self.run_id, mount))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -61,6 +63,17 @@ def pace_for_watching(clock: Clock, watching: bool) -> None:
     call starts the clock's schedule afresh."""
     if isinstance(clock, LimitableClock):
         clock.limit(WATCHING_SPEED if watching else None)
+
+
+@contextmanager
+def watching(clock: Clock) -> Iterator[None]:
+    """A wait for someone (a paused sweep, a remount): the clock at watching pace inside,
+    at its own speed again after, however the wait ends."""
+    pace_for_watching(clock, True)
+    try:
+        yield
+    finally:
+        pace_for_watching(clock, False)
 
 
 class ServoBus(Protocol):
