@@ -123,6 +123,9 @@ def test_the_vectorized_chain_is_the_per_pose_one_on_a_bent_rig(rig_config: RigC
         np.testing.assert_allclose(R_level_tools[k], kin.R_level_tool(q1, q2), atol=1e-12)
         field = kin.servo_field_tool(q1, q2, bool(holding[k]))
         np.testing.assert_allclose(fields[k], field, atol=1e-12)
+    both = kin.tool_frames(q, holding)  # one pass down the chain, the same two answers
+    np.testing.assert_array_equal(both[0], R_level_tools)
+    np.testing.assert_array_equal(both[1], fields)
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 7, 300])

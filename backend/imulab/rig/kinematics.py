@@ -150,11 +150,22 @@ class RigKinematics:
 
     def servo_fields_tool(self, q_deg: Mat, holding: NDArray[np.bool_]) -> Mat:
         """(k, 3) servo_field_tool for every row of q_deg, holding or not per row."""
+        return self._servo_fields_tool(*self.rotations(q_deg), holding)
+
+    def tool_frames(self, q_deg: Mat, holding: NDArray[np.bool_]) -> tuple[Mat, Mat]:
+        """(R_level_tools (k, 3, 3), servo_fields_tool (k, 3) µT) from one pass down the
+        chain: for a caller that needs both at the same joint angles."""
+        R_base_1, R_base_tool = self.rotations(q_deg)
+        fields = self._servo_fields_tool(R_base_1, R_base_tool, holding)
+        return self.R_level_base @ R_base_tool, fields
+
+    def _servo_fields_tool(
+        self, R_base_1: Mat, R_base_tool: Mat, holding: NDArray[np.bool_]
+    ) -> Mat:
         g = self.geometry
         magnets = np.asarray(g.servo2_field_uT, dtype=float)
         coils = np.asarray(g.holding_field_uT, dtype=float)
         field_link1 = magnets + np.asarray(holding, dtype=float)[:, None] * coils
-        R_base_1, R_base_tool = self.rotations(q_deg)
         R_tool_1 = np.einsum("kji,kjl->kil", R_base_tool, R_base_1)
         return np.einsum("kij,kj->ki", R_tool_1, field_link1)
 

@@ -94,11 +94,10 @@ class LiveFusion:
         """(R_level_tool, servo 2's field at the tool µT) at measured joint angles q_deg, kept
         for the next sample: still joints (a hold, an idle rig) are most of a stream."""
         if q_deg != self._rig_q:
-            q = np.array([q_deg])
-            self._rig = (
-                self.kinematics.R_level_tools(q)[0],
-                self.kinematics.servo_fields_tool(q, np.array([True]))[0],
+            R_level_tools, fields_tool = self.kinematics.tool_frames(
+                np.array([q_deg]), np.array([True])
             )
+            self._rig = (R_level_tools[0], fields_tool[0])
             self._rig_q = q_deg
         return self._rig
 
