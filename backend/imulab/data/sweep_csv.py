@@ -175,7 +175,6 @@ class SweepData:
 # Each cell's text: whole numbers for mount and pose, 9 significant digits elsewhere.
 _CELL_FORMATS = tuple("%d" if name in ("mount", "pose") else "%.9g" for name in COLUMNS)
 _ROW_FORMAT = ",".join(_CELL_FORMATS) + "\n"
-_WRITE_LINES = 4096  # lines joined before each write
 
 
 def _cell(value: float | int | None, fmt: str) -> str:
@@ -213,7 +212,7 @@ def write_rows(
         csv.writer(stream, lineterminator="\n").writerow(names)
     mount = COLUMNS.index("mount")
     quoted: dict[int, str] = {}
-    n, lines = 0, []
+    n = 0
     for row in rows:
         line = _line(row)
         if mountings is not None:
@@ -221,12 +220,8 @@ def write_rows(
             if m not in quoted:
                 quoted[m] = _csv_text(mountings.get(m, ""))
             line = f"{line[:-1]},{quoted[m]}\n"
-        lines.append(line)
+        stream.write(line)
         n += 1
-        if len(lines) >= _WRITE_LINES:
-            stream.write("".join(lines))
-            lines.clear()
-    stream.write("".join(lines))
     return n
 
 
