@@ -17,6 +17,7 @@ from imulab.so3 import (
     matrix_from_unit_wxyz,
     matrix_from_wxyz,
     wxyz_from_matrix,
+    wxyz_from_one_matrix,
 )
 
 angles = st.floats(min_value=-360, max_value=360, allow_nan=False)
@@ -137,3 +138,10 @@ def test_rotations_composed_in_pairs_are_the_ones_composed_one_by_one(n: int) ->
         for step in steps_rad[:, chain]:
             one_by_one = one_by_one * Rotation.from_rotvec(step)
         np.testing.assert_allclose(got[chain], one_by_one.as_matrix(), atol=1e-13)
+
+
+def test_one_matrixs_quaternion_is_scipys_sign_and_all() -> None:
+    turns = Rotation.random(500, random_state=4).as_matrix()
+    half_turns = [np.diag(d) for d in ([1.0, -1, -1], [-1, 1, -1], [-1, -1, 1])]  # each pivot
+    for R in [*turns, np.eye(3), *half_turns]:
+        np.testing.assert_allclose(wxyz_from_one_matrix(R), wxyz_from_matrix(R), atol=1e-15)

@@ -59,6 +59,26 @@ def wxyz_from_matrix(R: Arr) -> Arr:
     return np.asarray(Rotation.from_matrix(R).as_quat(scalar_first=True), dtype=float)
 
 
+def wxyz_from_one_matrix(R: Arr) -> Arr:
+    """The unit quaternion (4,), scalar first, of one rotation matrix (3, 3): scipy's choice
+    of pivot (the largest of the diagonal and the trace, so the same sign as
+    `wxyz_from_matrix`), in plain Python, for per-sample paths where scipy's per-call
+    overhead (~0.1 ms) dominates."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    trace = r00 + r11 + r22
+    pivot = max((r00, 0), (r11, 1), (r22, 2), (trace, 3))[1]
+    if pivot == 0:
+        x, y, z, w = 1 - trace + 2 * r00, r10 + r01, r20 + r02, r21 - r12
+    elif pivot == 1:
+        x, y, z, w = r01 + r10, 1 - trace + 2 * r11, r21 + r12, r02 - r20
+    elif pivot == 2:
+        x, y, z, w = r02 + r20, r12 + r21, 1 - trace + 2 * r22, r10 - r01
+    else:
+        x, y, z, w = r21 - r12, r02 - r20, r10 - r01, 1 + trace
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return np.array([w / n, x / n, y / n, z / n])
+
+
 def matrix_from_wxyz(q: Any) -> Arr:
     """Rotation matrices (…, 3, 3) of quaternions (…, 4), scalar first (normalised first)."""
     return np.asarray(Rotation.from_quat(q, scalar_first=True).as_matrix(), dtype=float)

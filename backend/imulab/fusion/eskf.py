@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imulab.fusion.triad import triad
-from imulab.so3 import exp_rotvec, skew, wxyz_from_matrix
+from imulab.so3 import exp_rotvec, skew, wxyz_from_one_matrix
 
 Arr = NDArray[np.float64]
 G_MPS2 = 9.80665
@@ -71,7 +71,7 @@ class EskfFilter:
 
     @property
     def q(self) -> Arr:
-        return wxyz_from_matrix(self.R)
+        return wxyz_from_one_matrix(self.R)
 
     @property
     def sigma_deg(self) -> float:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from imulab.rig.config import DHLink, MountConfig, RigConfig, RigGeometry
-from imulab.so3 import rot_x, rot_y, rot_z, wxyz_from_matrix
+from imulab.so3 import rot_x, rot_y, rot_z, wxyz_from_one_matrix
 
 Mat = NDArray[np.float64]
 UP_WORLD = np.array([0.0, 0.0, 1.0])
@@ -177,5 +177,5 @@ class RigKinematics:
 
 def wxyz_tuple(R: Mat) -> tuple[float, float, float, float]:
     """Unit quaternion (w, x, y, z) of a rotation matrix, as viser wants it."""
-    w, x, y, z = wxyz_from_matrix(R)
-    return (float(w), float(x), float(y), float(z))
+    w, x, y, z = wxyz_from_one_matrix(R).tolist()
+    return (w, x, y, z)

@@ -14,7 +14,6 @@ from typing import Any
 import foxglove
 import numpy as np
 from foxglove import messages as fg
-from scipy.spatial.transform import Rotation
 
 from imulab.interop.mcap_export import (
     IMU_READING_SCHEMA,
@@ -27,6 +26,7 @@ from imulab.rig.config import RigConfig
 from imulab.rig.kinematics import RigKinematics, mount_transform
 from imulab.server.hubs import Hub
 from imulab.server.live_view import LiveSample
+from imulab.so3 import wxyz_from_one_matrix
 
 POLL_S = 0.05
 HOST = "127.0.0.1"
@@ -76,7 +76,7 @@ class FoxgloveLive:
             q = np.asarray(item.q_deg, dtype=float)
             self.joints.log(joint_states(t, q).encode(), log_time=t)
             chain = rig_chain(self.kinematics, q, self.T_tool_imu)
-            quats = Rotation.from_matrix(np.stack([T[:3, :3] for _, T in chain])).as_quat()
+            quats = [np.roll(wxyz_from_one_matrix(T[:3, :3]), -1) for _, T in chain]  # xyzw
             parents = ("world", "base", "link1", "link2")
             tfs = [
                 transform(t, parent, child, T[:3, 3], quat)
@@ -84,7 +84,7 @@ class FoxgloveLive:
             ]
             self.tf.log(fg.FrameTransforms(transforms=tfs).encode(), log_time=t)
         if item.fused is not None and item.fused.R_world_imu is not None:
-            x, y, z, w = Rotation.from_matrix(item.fused.R_world_imu).as_quat()
+            w, x, y, z = wxyz_from_one_matrix(item.fused.R_world_imu).tolist()
             pose = fg.Pose(
                 position=fg.Vector3(x=0.0, y=0.0, z=0.0),
                 orientation=fg.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
