@@ -14,9 +14,10 @@ import numpy as np
 from fastapi.testclient import TestClient
 
 from imulab.rig.config import RigGeometry
-from imulab.rig.kinematics import level_from_base, wxyz_from_matrix
+from imulab.rig.kinematics import level_from_base
 from imulab.server.app import create_app
 from imulab.server.settings import ServerSettings
+from imulab.so3 import wxyz_from_matrix
 
 from .conftest import free_port, local_client
 from .test_operator_flow import sweep_through_remounts
