@@ -390,8 +390,20 @@ def test_a_gauss_markov_bias_instability_is_reported_at_its_size() -> None:
     for sigma_b in (0.003, 0.01):
         sim = SimulatorConfig(gyro_bias_instability_dps=sigma_b, bias_correlation_s=60.0)
         drift = BiasDrift(sim, rate, np.random.default_rng(0))
-        offsets = np.array([drift.step()[1][0] for _ in range(n)])
+        offsets = drift.steps(n)[1][:, 0]
         x = offsets + np.random.default_rng(1).normal(0, 0.0078 * np.sqrt(rate), n)
         terms = fit_noise_terms(allan_deviation(x, rate))
         assert 0.5 * sigma_b < terms.bias_instability < 2 * sigma_b, (sigma_b, terms)
         assert 1 < terms.bias_instability_tau_s < 200
+
+
+def test_the_bias_drift_carries_on_from_one_batch_to_the_next() -> None:
+    """A batch starts from where the last one ended: one line's step apart, where the walk
+    has wandered hundreds of steps from zero by then."""
+    rate = 100.0
+    sim = SimulatorConfig(gyro_random_walk_dps=0.01, gyro_bias_instability_dps=0.003)
+    drift = BiasDrift(sim, rate, np.random.default_rng(2))
+    first, second = drift.steps(40_000)[1], drift.steps(10)[1]
+    one_step_dps = 0.01 / np.sqrt(rate) + 0.003 * np.sqrt(2 / (sim.bias_correlation_s * rate))
+    assert np.all(np.abs(second[0] - first[-1]) < 5 * one_step_dps)
+    assert np.all(np.abs(first[-1]) > 20 * one_step_dps)

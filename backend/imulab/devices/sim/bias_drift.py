@@ -35,16 +35,10 @@ class BiasDrift:
     def active(self) -> bool:
         return bool(self._walk_step.any() or self._gm_step.any())
 
-    def step(self) -> tuple[Arr, Arr]:
-        """(accelerometer offset g, gyroscope offset °/s) for the next line."""
-        self._walk += self._rng.normal(size=(2, 3)) * self._walk_step[:, None]
-        self._gm = self._phi * self._gm + self._rng.normal(size=(2, 3)) * self._gm_step[:, None]
-        offset = self._walk + self._gm
-        return offset[0], offset[1]
-
     def steps(self, n: int) -> tuple[Arr, Arr]:
         """(accelerometer offsets g, gyroscope offsets °/s), each (n, 3), for the next n
-        lines: `step` n times over, in one batch."""
+        lines, in one batch: each line's random walk and Gauss–Markov state carry on from
+        the line before, across calls."""
         walk = (
             self._walk
             + np.cumsum(self._rng.normal(size=(n, 2, 3)), axis=0) * self._walk_step[:, None]
