@@ -57,17 +57,54 @@ def _figure(cov: Arr, A: Arr) -> float:
     return float(np.sqrt(max(float(np.trace(A @ cov)), 0.0)))
 
 
-def _gains(J: Arr, cov: Arr, A: Arr, signs: Arr) -> Arr:
+def _gains(J: Arr, cov: Arr, A: _Sensitivity, signs: Arr, definite: bool = False) -> Arr:
     """What each candidate's rows J (c, r, p), added to the information with `signs` (r,:
     +1 adds a row's information, −1 removes it), take off the figure's square: by Woodbury,
     Σ' = Σ − Σ Jᵀ (D + J Σ Jᵀ)⁻¹ J Σ with D = diag(signs), so the drop is
-    trace(S⁻¹ B A Bᵀ) with B = J Σ: one r × r solve per candidate."""
-    B = J @ cov  # (c, r, p)
-    S = np.diag(signs) + B @ J.transpose(0, 2, 1)
-    return np.asarray(
-        np.trace(np.linalg.solve(S, B @ A @ B.transpose(0, 2, 1)), axis1=1, axis2=2),
-        dtype=np.float64,
-    )
+    trace(S⁻¹ B A Bᵀ) with B = J Σ: one r × r solve per candidate. `A` is the figure's
+    sensitivity on its non-zero rows and columns alone (`_Sensitivity`); `definite`: every
+    sign +1, so S = I + J Σ Jᵀ is positive definite (`_trace_solve`)."""
+    c, r, p = J.shape
+    B = (J.reshape(c * r, p) @ cov).reshape(c, r, p)  # one product, not c small ones
+    S = B @ J.transpose(0, 2, 1)
+    S[:, np.arange(r), np.arange(r)] += signs
+    Ba = B[:, :, A.index]
+    BA = (Ba.reshape(c * r, -1) @ A.block).reshape(c, r, -1)
+    G = BA @ Ba.transpose(0, 2, 1)
+    if definite:
+        return _trace_solve(S, G)
+    return np.asarray(np.trace(np.linalg.solve(S, G), axis1=1, axis2=2), dtype=np.float64)
+
+
+def _trace_solve(S: Arr, G: Arr) -> Arr:
+    """trace(S⁻¹ G) for a stack (c, n, n) of positive definite S, by Gaussian elimination run
+    on all c at once, the stack last so that each step is a few long vector operations
+    (LAPACK's batched solve pays a call per 6 × 6 matrix). A positive definite matrix needs
+    no pivoting (its pivots are positive and its elimination is backward stable)."""
+    n = S.shape[-1]
+    aug = np.concatenate([S, G], axis=2).transpose(1, 2, 0).copy()  # (n, 2n, c): [S | G]
+    for j in range(n - 1):  # to [U | L⁻¹ G], U upper triangular
+        f = aug[j + 1 :, j] / aug[j, j]
+        aug[j + 1 :, j + 1 :] -= f[:, None] * aug[j, None, j + 1 :]
+    X = np.empty((n, n, S.shape[0]))  # U X = L⁻¹ G, from the last row up
+    for i in range(n - 1, -1, -1):
+        rhs = aug[i, n:] - np.einsum("kc,kjc->jc", aug[i, i + 1 : n], X[i + 1 :])
+        X[i] = rhs / aug[i, i]
+    return np.asarray(np.einsum("iic->c", X), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class _Sensitivity:
+    """The figure's sensitivity A where it is not zero (the IMU's parameters: the rig's and
+    the mounts' are nuisances): its rows' and columns' `index` and that `block`."""
+
+    index: NDArray[np.intp]
+    block: Arr
+
+    @classmethod
+    def of(cls, A: Arr) -> _Sensitivity:
+        index = np.flatnonzero(np.any(A != 0, axis=0) | np.any(A != 0, axis=1))
+        return cls(index, A[np.ix_(index, index)])
 
 
 def greedy(
@@ -87,12 +124,17 @@ def greedy(
     info = cands.prior_information.copy()
     cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
     A = cands.sensitivity
+    A_nz = _Sensitivity.of(A)
     J = cands.jacobian
     taken = np.zeros(len(J), dtype=bool)
+    open_ = np.flatnonzero(~taken)  # the candidates whose gain is wanted (as taken changes)
+    J_open = J[open_]
     pose_key = _pose_keys(cands)
     at = np.full(int(pose_key.max()) + 1 if len(pose_key) else 0, -1)  # a pose's candidate
     add = np.ones(J.shape[1])
     swap = np.concatenate([add, -add])
+    fixed_cost = settle_s + cands.samples / rate_hz
+    near = _Nearest(cands)
     chosen: list[int] = []
     figures: list[float] = []
     steps: list[tuple[int, int]] = []
@@ -101,8 +143,12 @@ def greedy(
         figure = _figure(cov, A)
         if target_deg is not None and figure <= target_deg:
             break
-        gain = _gains(J, cov, A, add)
-        cost = settle_s + cands.samples / rate_hz + _move_cost(cands, chosen, speed_dps)
+        # a taken candidate's gain is not looked at: its score is −inf (more samples at its
+        # pose, `up` below, are scored on their own)
+        gain = np.zeros(len(J))
+        if len(open_) and len(chosen) < MAX_POSES:
+            gain[open_] = _gains(J_open, cov, A_nz, add, definite=True)
+        cost = fixed_cost + near.move_deg() / speed_dps
         score = np.where(taken | (len(chosen) >= MAX_POSES), -np.inf, gain / cost)
         replaced = at[pose_key]  # each candidate's pose's chosen candidate, else -1
         if more_samples:
@@ -113,7 +159,7 @@ def greedy(
                 old = replaced[up]
                 rows = np.concatenate([J[up], J[old]], axis=1)  # the new count's in, the old out
                 cost[up] = (cands.samples[up] - cands.samples[old]) / rate_hz
-                gain[up] = _gains(rows, cov, A, swap)
+                gain[up] = _gains(rows, cov, A_nz, swap)
                 score[up] = gain[up] / cost[up]
         best = int(np.argmax(score))
         if not np.isfinite(score[best]) or gain[best] <= 0:
@@ -130,7 +176,10 @@ def greedy(
             info -= J[before].T @ J[before]
         else:
             chosen.append(best)
+            near.visit(best)
             taken |= pose_key == pose_key[best]  # a pose once, at one sample count
+            open_ = np.flatnonzero(~taken)
+            J_open = J[open_]
         at[pose_key[best]] = best
         steps.append((best, before))
         spent += float(cost[best])
@@ -161,17 +210,18 @@ def reachable_bound_deg(cands: Candidates) -> float:
     return _figure(np.asarray(np.linalg.inv(info), dtype=np.float64), cands.sensitivity)
 
 
-def _move_cost(cands: Candidates, chosen: list[int], speed_dps: float) -> Arr:
-    """Each candidate's move from the nearest chosen pose of its mount along one joint (s)."""
-    out = np.full(len(cands.mount), Q2_STEP_DEG / speed_dps)
-    if not chosen:
-        return out
-    picked = np.array(chosen)
-    for m in np.unique(cands.mount):
-        mine = picked[cands.mount[picked] == m]
-        rows = cands.mount == m
-        if not len(mine):
-            continue
-        dq = np.abs(cands.q_deg[rows][:, None, :] - cands.q_deg[mine][None, :, :])
-        out[rows] = np.min(np.min(dq, axis=2), axis=1) / speed_dps  # the single joint's turn
-    return out
+class _Nearest:
+    """Each candidate's move from the nearest chosen pose of its mount along one joint (deg),
+    kept as poses are chosen (a first pose's, where its mount has none: Q2_STEP_DEG)."""
+
+    def __init__(self, cands: Candidates) -> None:
+        self.mount, self.q_deg = cands.mount, cands.q_deg
+        self.deg = np.full(len(cands.mount), np.inf)
+
+    def visit(self, i: int) -> None:
+        mine = self.mount == self.mount[i]
+        turn = np.min(np.abs(self.q_deg[mine] - self.q_deg[i]), axis=1)  # the single joint's
+        self.deg[mine] = np.minimum(self.deg[mine], turn)
+
+    def move_deg(self) -> Arr:
+        return np.where(np.isinf(self.deg), Q2_STEP_DEG, self.deg)
