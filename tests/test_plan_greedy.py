@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imulab.calibration.plan_greedy import greedy
+from imulab.calibration.plan_greedy import SETTLE_S, SPEED_RPM, GreedyMemo, greedy
 from imulab.calibration.plan_optimizer import Candidates, candidates
 from imulab.rig.config import RigConfig
 
@@ -54,3 +54,20 @@ def test_a_designs_start_for_a_target_is_the_greedys_choice_for_it(
     assert sorted(start.chosen) == sorted(direct.chosen)
     assert start.predicted_deg == pytest.approx(direct.predicted_deg)
     assert np.isclose(start.predicted_deg, target) or start.predicted_deg <= target
+
+
+def test_a_run_resumed_from_the_memo_is_the_run_from_scratch(
+    few: Candidates, rig_config: RigConfig
+) -> None:
+    # the optimizer's search for the shortest budget and a target's lower targets resume
+    # earlier runs where they would start to differ: nothing may change
+    rate = rig_config.imu.sample_rate_hz
+    key = (rate, SPEED_RPM, SETTLE_S, True)
+    memo = GreedyMemo()
+    first = greedy(few, rate, BUDGET_S, None, memo=memo)
+    assert first == greedy(few, rate, BUDGET_S, None)
+    for budget, target in [(0.75 * BUDGET_S, None), (None, first.figures[len(first.steps) // 2])]:
+        shared = len(memo.longest_shared(few, key, budget, target).steps)
+        scratch = greedy(few, rate, budget, target)
+        assert 0 < shared < len(first.steps)  # it resumes the 8 s run's start
+        assert greedy(few, rate, budget, target, memo=memo) == scratch, (budget, target)

@@ -10,7 +10,7 @@ already chosen (its cost: those samples alone).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -115,11 +115,13 @@ def greedy(
     speed_rpm: float = SPEED_RPM,
     settle_s: float = SETTLE_S,
     more_samples: bool = True,
+    memo: GreedyMemo | None = None,
 ) -> Design:
     """Take steps by gain per second until the budget's time is spent or the target met. A
     step visits a new pose, or (`more_samples`) takes more samples at a pose already chosen
     (its cost only those samples' time): a pose chosen early at few samples, when every pose
-    was new, is not held at them."""
+    was new, is not held at them. `memo`: earlier runs on these candidates at this pace; this
+    one starts after the steps it shares with one of them (the same design as from scratch)."""
     speed_dps = speed_rpm * 6.0
     info = cands.prior_information.copy()
     cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
@@ -136,9 +138,27 @@ def greedy(
     fixed_cost = settle_s + cands.samples / rate_hz
     near = _Nearest(cands)
     chosen: list[int] = []
-    figures: list[float] = []
-    steps: list[tuple[int, int]] = []
+    key = (rate_hz, speed_rpm, settle_s, more_samples)
+    start = memo.longest_shared(cands, key, budget_s, target_deg) if memo else _Trace()
+    trace = _Trace(start.figures[:], start.steps[:], start.costs[:], start.needs[:], start.free[:])
+    figures, steps = trace.figures, trace.steps
     spent = 0.0
+    for (best, before), step_cost in zip(steps, trace.costs, strict=True):
+        # the shared steps again, as they were taken (no gains needed)
+        if before >= 0:
+            chosen[chosen.index(before)] = best
+            info -= J[before].T @ J[before]
+        else:
+            chosen.append(best)
+            near.visit(best)
+            taken |= pose_key == pose_key[best]
+        at[pose_key[best]] = best
+        spent += step_cost
+        info += J[best].T @ J[best]
+    if steps:
+        cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+        open_ = np.flatnonzero(~taken)
+        J_open = J[open_]
     while len(steps) < MAX_STEPS:
         figure = _figure(cov, A)
         if target_deg is not None and figure <= target_deg:
@@ -164,10 +184,14 @@ def greedy(
         best = int(np.argmax(score))
         if not np.isfinite(score[best]) or gain[best] <= 0:
             break
+        trace.needs.append(float(spent + cost[best]))
+        trace.free.append(budget_s is None or spent + cost[best] <= budget_s)
         if budget_s is not None and spent + cost[best] > budget_s:
             # the best does not fit: try the best that does, else stop
             fits = (spent + cost <= budget_s) & np.isfinite(score) & (gain > 0)
             if not fits.any():
+                trace.needs.pop()
+                trace.free.pop()
                 break
             best = int(np.argmax(np.where(fits, score, -np.inf)))
         before = int(replaced[best])
@@ -182,11 +206,79 @@ def greedy(
             J_open = J[open_]
         at[pose_key[best]] = best
         steps.append((best, before))
+        trace.costs.append(float(cost[best]))
         spent += float(cost[best])
         info += J[best].T @ J[best]
         cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
         figures.append(_figure(cov, A))
+    if memo is not None:
+        trace.figure0 = _figure(np.asarray(np.linalg.inv(cands.prior_information)), A)
+        memo.keep(cands, key, trace)
     return Design(chosen, _figure(cov, A), tuple(figures), tuple(steps))
+
+
+@dataclass
+class _Trace:
+    """One greedy run's steps and, per step, its cost (s), the time spent had it taken the
+    best candidate regardless of its budget (`needs`), and whether it did (`free`)."""
+
+    figures: list[float] = field(default_factory=list)
+    steps: list[tuple[int, int]] = field(default_factory=list)
+    costs: list[float] = field(default_factory=list)
+    needs: list[float] = field(default_factory=list)
+    free: list[bool] = field(default_factory=list)
+    figure0: float = np.inf  # the figure before its first step
+
+    def shared(self, budget_s: float | None, target_deg: float | None) -> int:
+        """How many of its first steps a run for `budget_s` or `target_deg` takes as well:
+        up to the first step it took where the other stops (its target met) or takes
+        another candidate (the best does not fit its budget), or this one did."""
+        for k, (need, free) in enumerate(zip(self.needs, self.free, strict=False)):
+            before = self.figure0 if k == 0 else self.figures[k - 1]
+            met = target_deg is not None and before <= target_deg
+            if met or not free or (budget_s is not None and need > budget_s):
+                return min(k, len(self.steps))
+        return len(self.steps)
+
+
+class GreedyMemo:
+    """Greedy runs on a set of candidates (one optimization's: many budgets in the search for
+    the shortest, a target's lower targets), each run's steps kept so that the next starts
+    where it would start to differ. The steps a run shares are the same computation from the
+    same state, so its design is bit for bit the one from scratch."""
+
+    KEEP = 4  # runs kept per candidate set and pace
+
+    def __init__(self) -> None:
+        self._runs: list[tuple[Candidates, tuple[float, float, float, bool], _Trace]] = []
+
+    def longest_shared(
+        self,
+        cands: Candidates,
+        key: tuple[float, float, float, bool],
+        budget_s: float | None,
+        target_deg: float | None,
+    ) -> _Trace:
+        """The kept run's start that a run for `budget_s` or `target_deg` shares, longest."""
+        best, length = _Trace(), 0
+        for c, k, trace in self._runs:
+            if c is cands and k == key:
+                n = trace.shared(budget_s, target_deg)
+                if n > length:
+                    best, length = trace, n
+        return _Trace(
+            best.figures[:length],
+            best.steps[:length],
+            best.costs[:length],
+            best.needs[:length],
+            best.free[:length],
+        )
+
+    def keep(self, cands: Candidates, key: tuple[float, float, float, bool], trace: _Trace) -> None:
+        mine = [i for i, r in enumerate(self._runs) if r[0] is cands and r[1] == key]
+        if len(mine) >= self.KEEP:
+            del self._runs[mine[0]]  # by place: Candidates' == compares arrays
+        self._runs.append((cands, key, trace))
 
 
 def _pose_keys(cands: Candidates) -> NDArray[np.int64]:

@@ -47,6 +47,7 @@ from imulab.calibration.plan_greedy import (
     SETTLE_S,
     SPEED_RPM,
     Design,
+    GreedyMemo,
     greedy,
     reachable_bound_deg,
 )
@@ -219,6 +220,7 @@ class _Search:
         self.more_samples = more_samples
         self.grid = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
         self._coarse: Candidates | None = None
+        self._memo = GreedyMemo()  # its greedy runs: a budget or target resumes another's
 
     def run(
         self, cands: Candidates, budget_s: float | None, target_deg: float | None
@@ -243,14 +245,14 @@ class _Search:
     ) -> tuple[Optimized | None, list[str]]:
         rate = self.rig.imu.sample_rate_hz
         pace = (self.speed_rpm, self.settle_s, more_samples)
-        design = greedy(cands, rate, budget_s, target_deg, *pace)
+        design = greedy(cands, rate, budget_s, target_deg, *pace, memo=self._memo)
         result, missing, beyond = self._routed(cands, design, budget_s)
         if result is None and not missing and target_deg is not None:
             # the target met by the accelerometer and magnetometer alone, the gyroscope's σ
             # out of budget (the joints' gains, seen only in more poses): aim lower, on one
             # greedy sequence (a lower target's choice starts as a higher one's)
             lowest = target_deg * TIGHTEN**TARGET_TIGHTENINGS
-            full = greedy(cands, rate, budget_s, lowest, *pace)
+            full = greedy(cands, rate, budget_s, lowest, *pace, memo=self._memo)
             tried = len(design.chosen)
             for k in range(1, TARGET_TIGHTENINGS + 1):
                 design = full.until(target_deg * TIGHTEN**k)
