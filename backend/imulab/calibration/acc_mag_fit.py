@@ -133,12 +133,22 @@ def solve_whitened(
     the last one's solution (the whitening depends, weakly, on the mounts and the field):
     (the last pass's result, its whitening, the residual evaluations of all passes)."""
     p, nfev = start, 0
+    # the solver asks for the Jacobian where it last evaluated the residuals: the data's are
+    # kept, keyed by the point, for the Jacobian's differences to start from
+    last: dict[bytes, Arr] = {}
+
+    def fun(x: Arr, W: Arr) -> Arr:
+        last.clear()
+        last[x.tobytes()] = data = data_residuals(problem, x, W)
+        return residuals(problem, x, W, data)
+
     for _ in range(max(1, passes)):
         W = whitening(problem, p)
+        last.clear()  # a new whitening: new residuals
         result = least_squares(
-            lambda x, W: residuals(problem, x, W),
+            fun,
             p,
-            jac=lambda x, W: jacobian(problem, x, W),
+            jac=lambda x, W: jacobian(problem, x, W, last.get(x.tobytes())),
             args=(W,),
             method="trf",
             x_scale="jac",

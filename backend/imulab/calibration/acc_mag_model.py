@@ -283,12 +283,12 @@ def gauge_jacobian(problem: AccMagProblem, p: Arr) -> Arr:
     return J
 
 
-def residuals(problem: AccMagProblem, p: Arr, W: Arr) -> Arr:
+def residuals(problem: AccMagProblem, p: Arr, W: Arr, data: Arr | None = None) -> Arr:
     """Everything the fit minimises the squares of: the data's (through the robust loss),
-    the priors' and the gauge's (quadratic)."""
+    the priors' and the gauge's (quadratic); `data`: data_residuals at p, where known."""
     return np.concatenate(
         [
-            soft_l1(data_residuals(problem, p, W)),
+            soft_l1(data_residuals(problem, p, W) if data is None else data),
             (p - problem.prior_mean) / problem.prior_sigma,
             gauge_residual(problem, p),
         ]
@@ -360,9 +360,11 @@ def data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> Arr:
     return _data_jacobian(problem, p, W)[0]
 
 
-def _data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> tuple[Arr, Arr]:
-    """data_jacobian and data_residuals at p, which it computes on the way. The IMU's block
-    is unpacked once: the differences step the rig's block alone."""
+def _data_jacobian(
+    problem: AccMagProblem, p: Arr, W: Arr, e0: Arr | None = None
+) -> tuple[Arr, Arr]:
+    """data_jacobian and data_residuals at p (`e0`, where known), which it computes on the
+    way. The IMU's block is unpacked once: the differences step the rig's block alone."""
     lay, model = problem.layout, problem.model
     rig_p = p[problem.rig_block]
     frames = model.frames(rig_p)
@@ -371,7 +373,8 @@ def _data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> tuple[Arr, Arr]:
     J = np.zeros((6 * k, size))
     D = _imu_prediction_jacobian(problem, p, frames, u)
     J[:, : lay.imu_size] = -np.einsum("kij,kjp->kip", W, D).reshape(6 * k, lay.imu_size)
-    e0 = data_residuals(problem, p, W, frames, u)
+    if e0 is None:
+        e0 = data_residuals(problem, p, W, frames, u)
     if model.size == 0:
         return J, e0
     through_joints = model.joint_columns()
@@ -393,10 +396,10 @@ def _data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> tuple[Arr, Arr]:
     return J, e0
 
 
-def jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> Arr:
+def jacobian(problem: AccMagProblem, p: Arr, W: Arr, data: Arr | None = None) -> Arr:
     """`residuals`' Jacobian: the data rows' scaled by the robust loss's slope, the priors'
-    and the gauge's below."""
-    J, e0 = _data_jacobian(problem, p, W)
+    and the gauge's below; `data`: data_residuals at p, where known."""
+    J, e0 = _data_jacobian(problem, p, W, data)
     J *= soft_l1_slope(e0)[:, None]
     return np.vstack([J, np.diag(1.0 / problem.prior_sigma), gauge_jacobian(problem, p)])
 
