@@ -184,6 +184,7 @@ def optimize(
             )
     report(0.25, "checking the seed grid for comparison")
     search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name, more_samples)
+    search.coarse = None if fine else cands  # the shortest budget's search: on these, once
     report(0.4, "choosing poses")
     result, missing = search.run(cands, budget_s, target_deg)
     if result is not None:
@@ -219,7 +220,7 @@ class _Search:
         self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
         self.more_samples = more_samples
         self.grid = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
-        self._coarse: Candidates | None = None
+        self.coarse: Candidates | None = None  # the coarse candidates, once computed
         self._memo = GreedyMemo()  # its greedy runs: a budget or target resumes another's
 
     def run(
@@ -341,9 +342,9 @@ class _Search:
         searched on the coarse candidates (computed once); `report` hears of each try. Each
         try holds every pose at its first count: near the shortest budget that is the design
         that passes (more poses, more moves for the gyroscope), and a try costs one greedy."""
-        if self._coarse is None:
-            self._coarse = candidates(self.rig, self.mounts, self.noise_model)
-        cands = self._coarse
+        if self.coarse is None:
+            self.coarse = candidates(self.rig, self.mounts, self.noise_model)
+        cands = self.coarse
         tries = 0
 
         def tried(budget_s: float) -> None:
