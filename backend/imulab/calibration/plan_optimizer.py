@@ -24,6 +24,7 @@ route, not on the poses alone).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -137,6 +138,25 @@ def candidates(
     )
 
 
+_GRID_CHECKS: dict[tuple[str, int, str], PlanReport] = {}
+_GRID_CHECKS_LOCK = threading.Lock()  # the server's optimization jobs run in threads
+GRID_CHECKS_KEPT = 8
+
+
+def seed_grid_check(rig: RigConfig, mounts: int, noise_model: NoiseModel | None) -> PlanReport:
+    """The seed grid's check on `mounts` mounts (what an optimized plan is compared with),
+    computed once per rig, mounts and noise model in a process (a copy each call)."""
+    from imulab.data.plans import resolve_plan
+
+    key = (rig.model_dump_json(), mounts, noise_model.model_dump_json() if noise_model else "")
+    with _GRID_CHECKS_LOCK:
+        if key not in _GRID_CHECKS:
+            if len(_GRID_CHECKS) >= GRID_CHECKS_KEPT:
+                del _GRID_CHECKS[next(iter(_GRID_CHECKS))]  # the oldest
+            _GRID_CHECKS[key] = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
+        return _GRID_CHECKS[key].model_copy(deep=True)
+
+
 @dataclass(frozen=True)
 class Optimized:
     plan: SweepPlan
@@ -214,12 +234,10 @@ class _Search:
         name: str,
         more_samples: bool = True,
     ) -> None:
-        from imulab.data.plans import resolve_plan
-
         self.rig, self.mounts, self.noise_model = rig, mounts, noise_model
         self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
         self.more_samples = more_samples
-        self.grid = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
+        self.grid = seed_grid_check(rig, mounts, noise_model)
         self.coarse: Candidates | None = None  # the coarse candidates, once computed
         self._memo = GreedyMemo()  # its greedy runs: a budget or target resumes another's
 

@@ -16,7 +16,7 @@ from imulab.acquisition.executor import SweepControl, SweepExecutor
 from imulab.calibration.adaptive import adaptive_plan
 from imulab.calibration.contract import load_noise_model
 from imulab.calibration.plan_check import assess_plan, plan_duration_s
-from imulab.calibration.plan_optimizer import optimize
+from imulab.calibration.plan_optimizer import optimize, seed_grid_check
 from imulab.calibration.plan_words import plan_lines, plan_words
 from imulab.data.documents import (
     Document,
@@ -304,7 +304,7 @@ def cmd_plan_optimize(args: argparse.Namespace) -> int:
         noise_model=noise_model,
     )  # fmt: skip
     report = assess_plan(result.plan, config, noise_model)
-    grid = assess_plan(resolve_plan("seed", args.mounts), config, noise_model)
+    grid = seed_grid_check(config, args.mounts, noise_model)
     grid_error = grid.orientation_error_deg or float("nan")  # a grid's check predicts it
     if args.out:
         Path(args.out).write_text(plan_toml(result.plan))
