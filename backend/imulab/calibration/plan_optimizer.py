@@ -24,6 +24,7 @@ route, not on the poses alone).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -47,6 +48,7 @@ from imulab.calibration.plan_greedy import (
     SETTLE_S,
     SPEED_RPM,
     Design,
+    GreedyMemo,
     greedy,
     reachable_bound_deg,
 )
@@ -136,6 +138,25 @@ def candidates(
     )
 
 
+_GRID_CHECKS: dict[tuple[str, int, str], PlanReport] = {}
+_GRID_CHECKS_LOCK = threading.Lock()  # the server's optimization jobs run in threads
+GRID_CHECKS_KEPT = 8
+
+
+def seed_grid_check(rig: RigConfig, mounts: int, noise_model: NoiseModel | None) -> PlanReport:
+    """The seed grid's check on `mounts` mounts (what an optimized plan is compared with),
+    computed once per rig, mounts and noise model in a process (a copy each call)."""
+    from imulab.data.plans import resolve_plan
+
+    key = (rig.model_dump_json(), mounts, noise_model.model_dump_json() if noise_model else "")
+    with _GRID_CHECKS_LOCK:
+        if key not in _GRID_CHECKS:
+            if len(_GRID_CHECKS) >= GRID_CHECKS_KEPT:
+                del _GRID_CHECKS[next(iter(_GRID_CHECKS))]  # the oldest
+            _GRID_CHECKS[key] = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
+        return _GRID_CHECKS[key].model_copy(deep=True)
+
+
 @dataclass(frozen=True)
 class Optimized:
     plan: SweepPlan
@@ -183,6 +204,7 @@ def optimize(
             )
     report(0.25, "checking the seed grid for comparison")
     search = _Search(rig, mounts, noise_model, speed_rpm, settle_s, name, more_samples)
+    search.coarse = None if fine else cands  # the shortest budget's search: on these, once
     report(0.4, "choosing poses")
     result, missing = search.run(cands, budget_s, target_deg)
     if result is not None:
@@ -212,13 +234,12 @@ class _Search:
         name: str,
         more_samples: bool = True,
     ) -> None:
-        from imulab.data.plans import resolve_plan
-
         self.rig, self.mounts, self.noise_model = rig, mounts, noise_model
         self.speed_rpm, self.settle_s, self.name = speed_rpm, settle_s, name
         self.more_samples = more_samples
-        self.grid = assess_plan(resolve_plan("seed", mounts), rig, noise_model)
-        self._coarse: Candidates | None = None
+        self.grid = seed_grid_check(rig, mounts, noise_model)
+        self.coarse: Candidates | None = None  # the coarse candidates, once computed
+        self._memo = GreedyMemo()  # its greedy runs: a budget or target resumes another's
 
     def run(
         self, cands: Candidates, budget_s: float | None, target_deg: float | None
@@ -243,14 +264,14 @@ class _Search:
     ) -> tuple[Optimized | None, list[str]]:
         rate = self.rig.imu.sample_rate_hz
         pace = (self.speed_rpm, self.settle_s, more_samples)
-        design = greedy(cands, rate, budget_s, target_deg, *pace)
+        design = greedy(cands, rate, budget_s, target_deg, *pace, memo=self._memo)
         result, missing, beyond = self._routed(cands, design, budget_s)
         if result is None and not missing and target_deg is not None:
             # the target met by the accelerometer and magnetometer alone, the gyroscope's σ
             # out of budget (the joints' gains, seen only in more poses): aim lower, on one
             # greedy sequence (a lower target's choice starts as a higher one's)
             lowest = target_deg * TIGHTEN**TARGET_TIGHTENINGS
-            full = greedy(cands, rate, budget_s, lowest, *pace)
+            full = greedy(cands, rate, budget_s, lowest, *pace, memo=self._memo)
             tried = len(design.chosen)
             for k in range(1, TARGET_TIGHTENINGS + 1):
                 design = full.until(target_deg * TIGHTEN**k)
@@ -339,9 +360,9 @@ class _Search:
         searched on the coarse candidates (computed once); `report` hears of each try. Each
         try holds every pose at its first count: near the shortest budget that is the design
         that passes (more poses, more moves for the gyroscope), and a try costs one greedy."""
-        if self._coarse is None:
-            self._coarse = candidates(self.rig, self.mounts, self.noise_model)
-        cands = self._coarse
+        if self.coarse is None:
+            self.coarse = candidates(self.rig, self.mounts, self.noise_model)
+        cands = self.coarse
         tries = 0
 
         def tried(budget_s: float) -> None:
