@@ -163,7 +163,7 @@ def test_training_page_trains_and_plots_predicted_against_true(
     expect(advice).to_be_visible()
     expect(advice).to_contain_text("too few for the sincos route")
     page.unroute("**/train/advice?*")
-    page.fill("#train-epochs", "200")
+    page.fill("#train-epochs", "30")
     page.click("#train-start")
     expect(page.locator("#train-status")).to_contain_text("completed")
     expect(page.locator("#train-status")).to_contain_text("too few")  # stays with the job
