@@ -80,13 +80,13 @@ def test_the_data_jacobian_matches_central_differences(problem: AccMagProblem) -
     analytic = data_jacobian(problem, p, W)
     numeric = _central_differences(lambda x: data_residuals(problem, x, W), p)
     assert analytic.shape == (6 * problem.n_poses, problem.size)
-    # column by column, relative to the column's size: the IMU's block is analytic (to
-    # rounding), the rig's forward differences (to ~1e-7 of the column)
+    # column by column, relative to the column's size: all analytic, so what is left is the
+    # central differences' own error (~3e-6 on q1's sin2, a column this 90° grid barely sees)
     scale = np.maximum(np.abs(numeric).max(axis=0), 1e-12)
     err = np.abs(analytic - numeric).max(axis=0) / scale
     imu = problem.layout.imu_size
     assert err[:imu].max() < 1e-6, np.argmax(err[:imu])
-    assert err[imu:].max() < 1e-4, imu + np.argmax(err[imu:])
+    assert err[imu:].max() < 1e-5, imu + np.argmax(err[imu:])
     assert (np.abs(numeric).max(axis=0) > 0).all()  # every parameter reaches the data
 
 

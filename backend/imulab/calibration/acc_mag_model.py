@@ -32,7 +32,6 @@ from imulab.rig.config import RigConfig
 Arr = NDArray[np.float64]
 Frames = tuple[Arr, Arr, Arr]  # RigModel.frames: (R_base_tool, up_tool, servo field_tool µT)
 TRIU = np.triu_indices(3)
-FD_STEP = float(np.finfo(float).eps) ** 0.5  # forward differences' relative step, as scipy's
 ROBUST_SCALE = 3.0  # whitened residuals beyond ~3σ count less than quadratically
 GAUGE_SCALE = 1e-4  # the gauge's relative σ: a constraint, not a prior
 
@@ -193,10 +192,12 @@ def frames_at(problem: AccMagProblem, p: Arr) -> Frames:
     return problem.model.frames(p[problem.rig_block])
 
 
-def in_sensor(problem: AccMagProblem, p: Arr, frames: Frames) -> tuple[Arr, Arr]:
+def in_sensor(
+    problem: AccMagProblem, p: Arr, frames: Frames, u: Unpacked | None = None
+) -> tuple[Arr, Arr]:
     """(k, 3) gravity (g) and (k, 3) the field (µT) each pose should show in the calibrated
-    frame, for the rig's `frames`."""
-    u = unpack(problem, p)
+    frame, for the rig's `frames` (`u`: `unpack(problem, p)`, where already known)."""
+    u = unpack(problem, p) if u is None else u
     R_base_tool, up_tool, servo_tool = frames
     R_pose = u.R_tool_imu[problem.model.mount_index]  # (k, 3, 3) R_tool_imu of each pose
     up = np.einsum("kji,kj->ki", R_pose, up_tool)
@@ -210,7 +211,7 @@ def raw_predictions(
     """(k, 3) what each pose's raw accelerometer (g) and magnetometer (µT) should read
     (`frames`: the rig's at p, where already known)."""
     u = unpack(problem, p)
-    up, field = in_sensor(problem, p, frames_at(problem, p) if frames is None else frames)
+    up, field = in_sensor(problem, p, frames_at(problem, p) if frames is None else frames, u)
     lay = problem.layout
     b_a = u.acc_bias + problem.powers @ p[lay.acc_thermal].reshape(lay.thermal_order, 3)
     acc = np.linalg.solve(u.acc_matrix, up.T).T + b_a
@@ -310,11 +311,13 @@ def right_jacobian(phi: Arr) -> Arr:
     )
 
 
-def _imu_prediction_jacobian(problem: AccMagProblem, p: Arr, frames: Frames) -> Arr:
+def _imu_prediction_jacobian(
+    problem: AccMagProblem, p: Arr, frames: Frames, u: Unpacked | None = None
+) -> Arr:
     """(k, 6, imu_size) the raw predictions' derivatives by the IMU's block, analytic:
     d T⁻¹ = −T⁻¹ dT T⁻¹, and a mount's rotation by the right Jacobian, d(Rᵀx)/dφ = [Rᵀx]× J_r."""
     lay, model = problem.layout, problem.model
-    u = unpack(problem, p)
+    u = unpack(problem, p) if u is None else u
     R_base_tool, up_tool, servo_tool = frames
     k = problem.n_poses
     R_pose = u.R_tool_imu[model.mount_index]
@@ -347,43 +350,33 @@ def _imu_prediction_jacobian(problem: AccMagProblem, p: Arr, frames: Frames) -> 
 
 
 def data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> Arr:
-    """(6k, size) data_residuals' Jacobian (the robust loss aside): the IMU's block analytic;
-    the rig's by forward differences through its frames, the pots' gain and harmonics by the
-    chain rule from one step of each true joint angle."""
+    """(6k, size) data_residuals' Jacobian (the robust loss aside), analytic: the IMU's
+    block here, the rig's through its frames' derivatives (RigModel.frames_and_derivatives)."""
+    return _data_jacobian(problem, p, W)[0]
+
+
+def _data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> tuple[Arr, Arr]:
+    """(data_jacobian, data_residuals) at p."""
     lay, model = problem.layout, problem.model
-    rig_p = p[problem.rig_block]
-    frames = model.frames(rig_p)
+    u = unpack(problem, p)
+    frames, d_up, d_field = model.frames_and_derivatives(p[problem.rig_block], u.field_base)
     k, size = problem.n_poses, problem.size
-    J = np.zeros((6 * k, size))
-    D = _imu_prediction_jacobian(problem, p, frames)
-    J[:, : lay.imu_size] = -np.einsum("kij,kjp->kip", W, D).reshape(6 * k, lay.imu_size)
-    if model.size == 0:
-        return J
-    e0 = data_residuals(problem, p, W, frames)
-    through_joints = model.joint_columns()
-    chained = {lay.imu_size + c for cols, _ in through_joints for c in cols}
-    for i in range(lay.imu_size, size):
-        if i in chained:
-            continue
-        p1 = p.copy()
-        p1[i] += FD_STEP * max(1.0, abs(p[i]))
-        J[:, i] = (data_residuals(problem, p1, W) - e0) / (p1[i] - p[i])
-    for j, (cols, dq_dcol) in enumerate(through_joints):
-        dq = np.zeros((k, 2))
-        dq[:, j] = FD_STEP
-        moved = model.frames(rig_p, dq_true_rad=dq)
-        de_dq = (data_residuals(problem, p, W, moved) - e0).reshape(k, 6) / FD_STEP
-        J[:, lay.imu_size + cols] = (de_dq[:, :, None] * dq_dcol[:, None, :]).reshape(
-            6 * k, len(cols)
-        )
-    return J
+    D = np.empty((k, 6, size))
+    D[:, :, : lay.imu_size] = _imu_prediction_jacobian(problem, p, frames, u)
+    # the raw predictions T⁻¹ R_poseᵀ up_tool + …, M⁻¹ R_poseᵀ field_tool + …
+    R_pose = u.R_tool_imu[model.mount_index]
+    T_inv, M_inv = np.linalg.inv(u.acc_matrix), np.linalg.inv(u.mag_matrix)
+    D[:, 0:3, lay.imu_size :] = np.einsum("ij,klj,kln->kin", T_inv, R_pose, d_up)
+    D[:, 3:6, lay.imu_size :] = np.einsum("ij,klj,kln->kin", M_inv, R_pose, d_field)
+    J = -np.einsum("kij,kjp->kip", W, D).reshape(6 * k, size)
+    return J, data_residuals(problem, p, W, frames)
 
 
 def jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> Arr:
     """`residuals`' Jacobian: the data rows' scaled by the robust loss's slope, the priors'
     and the gauge's below."""
-    J = data_jacobian(problem, p, W)
-    J *= soft_l1_slope(data_residuals(problem, p, W))[:, None]
+    J, e0 = _data_jacobian(problem, p, W)
+    J *= soft_l1_slope(e0)[:, None]
     return np.vstack([J, np.diag(1.0 / problem.prior_sigma), gauge_jacobian(problem, p)])
 
 

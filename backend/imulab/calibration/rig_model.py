@@ -44,8 +44,10 @@ from imulab.rig.kinematics import (
     mount_transform,
     true_joints_rad,
 )
+from imulab.so3 import rot_x, rot_y, skew
 
 Arr = NDArray[np.float64]
+Frames = tuple[Arr, Arr, Arr]  # (R_base_tool, up_tool, servo field_tool µT)
 DIFF_RAD = np.radians(0.01)
 
 
@@ -214,6 +216,12 @@ class RigModel:
     ) -> tuple[Arr, Arr, Arr]:
         """(R_base_tool (k, 3, 3), up_tool (k, 3), servo field in the tool frame (k, 3)) at
         the measured angles (or `q_deg`), the true angles moved by `dq_true_rad` (k, 2)."""
+        return self._frames(params, q_deg, dq_true_rad)[0]
+
+    def _frames(
+        self, params: Arr, q_deg: Arr | None = None, dq_true_rad: Arr | None = None
+    ) -> tuple[tuple[Arr, Arr, Arr], Arr, Arr]:
+        """(`frames`, R_base_link1 (k, 3, 3), R_tool_link1 (k, 3, 3))."""
         tilt, axis, gain, harmonics, servo2, holding = self._unpack(params)
         q = self.q_deg if q_deg is None else q_deg
         q_true = true_joints_rad(q, np.zeros(2), gain, harmonics)  # zeros: absorbed
@@ -224,7 +232,63 @@ class RigModel:
         up_tool = np.einsum("kji,j->ki", R_base_tool, up_base)
         R_tool_link1 = np.einsum("kji,kjl->kil", R_base_tool, R_base_link1)
         servo = servo2 + self.torque[:, None] * holding
-        return R_base_tool, up_tool, np.einsum("kij,kj->ki", R_tool_link1, servo)
+        servo_tool = np.einsum("kij,kj->ki", R_tool_link1, servo)
+        return (R_base_tool, up_tool, servo_tool), R_base_link1, R_tool_link1
+
+    def frames_and_derivatives(self, params: Arr, field_base: Arr) -> tuple[Frames, Arr, Arr]:
+        """`frames` at the measured angles, and by each of the rig block's parameters (per
+        deg, gain or µT) the derivatives of up_tool and of the field in the tool frame,
+        R_tool_base B + servo field_tool for the base-fixed field B (µT), analytic: (frames,
+        d up_tool (k, 3, size), d field_tool (k, 3, size)).
+
+        Turning a frame by a small angle δ about an axis a turns what it sees by −δ a×:
+        q1' turns the chain about the base's z, servo 2's axis error about link 1's
+        Ry(ey)ᵀ x, q2' about the tool's Rx(α2)ᵀ z (the servo's field, fixed in link 1,
+        turning with the rest); the tilt turns gravity alone; servo 2's fields are linear."""
+        lay = self.layout
+        frames, R_base_link1, R_tool_link1 = self._frames(params)
+        R_base_tool, up_tool, servo_tool = frames
+        k = len(R_base_tool)
+        d_up, d_field = np.zeros((k, 3, lay.size)), np.zeros((k, 3, lay.size))
+        if lay.size == 0:
+            return frames, d_up, d_field
+        tilt, axis, *_ = self._unpack(params)
+        l2 = self.rig.links[1]
+        up_base = level_from_base(tilt).T @ UP_WORLD
+        # per radian of the true joint angles
+        z = np.array([0.0, 0.0, 1.0])
+        field_tool = np.einsum("kji,j->ki", R_base_tool, field_base) + servo_tool
+        d_up_q1 = -np.einsum("kji,j->ki", R_base_tool, np.cross(z, up_base))
+        d_field_q1 = -np.einsum("kji,j->ki", R_base_tool, np.cross(z, field_base))
+        a2 = rot_x(np.array(l2.alpha_rad)).T @ z
+        d_up_q2, d_field_q2 = -np.cross(a2, up_tool), -np.cross(a2, field_tool)
+        for j, (cols, dq_dcol) in enumerate(self.joint_columns()):
+            du, df = (d_up_q1, d_field_q1) if j == 0 else (d_up_q2, d_field_q2)
+            d_up[:, :, cols] = du[:, :, None] * dq_dcol[:, None, :]
+            d_field[:, :, cols] = df[:, :, None] * dq_dcol[:, None, :]
+        # servo 2's axis error ex, in link 1: turns the tool's view of the base-fixed vectors
+        per_deg = np.radians(1.0)
+        b = rot_y(np.radians(np.array(axis[1]))).T @ np.array([1.0, 0.0, 0.0])
+        for vector, out in ((up_base, d_up), (field_base, d_field)):
+            in_link1 = np.einsum("kji,j->ki", R_base_link1, vector)
+            out[:, :, lay.axis.start] = (
+                -np.einsum("kij,kj->ki", R_tool_link1, np.cross(b, in_link1)) * per_deg
+            )
+        # the base's tilt: up_base = (Rx(tx) Ry(ty))ᵀ e_z, d Rx(a)/da = Rx(a) [e_x]×, …
+        tx, ty = np.radians(tilt)
+        Rx, Ry = rot_x(np.array(tx)), rot_y(np.array(ty))
+        for c, dR in (
+            (lay.tilt.start, Rx @ skew(np.array([1.0, 0.0, 0.0])) @ Ry),
+            (lay.tilt.start + 1, Rx @ Ry @ skew(np.array([0.0, 1.0, 0.0]))),
+        ):
+            d_up[:, :, c] = np.einsum("kji,j->ki", R_base_tool, dR.T @ UP_WORLD) * per_deg
+        # servo2 = (f_x, 0, f_z) + τ·holding, fixed in link 1
+        axes = [0, 2][: lay.servo2_field.stop - lay.servo2_field.start]
+        for c, i in zip(range(lay.servo2_field.start, lay.servo2_field.stop), axes, strict=True):
+            d_field[:, :, c] = R_tool_link1[:, :, i]
+        for i, c in enumerate(range(lay.holding_field.start, lay.holding_field.stop)):
+            d_field[:, :, c] = R_tool_link1[:, :, i] * self.torque[:, None]
+        return frames, d_up, d_field
 
     def joint_columns(self) -> list[tuple[Arr, Arr]]:
         """Per joint j, the rig block's columns that act through its true angle q'_j alone
