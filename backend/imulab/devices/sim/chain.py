@@ -49,15 +49,15 @@ def translation_along(axis: int, length_m: float, n: int) -> Arr:
 
 
 def dh_link(theta_rad: Arr, link: DHLink) -> Arr:
-    """(n, 4, 4) A = Rz(θ) Tz(d) Tx(a) Rx(α), composed as the definition reads."""
-    n = len(theta_rad)
-    alpha = np.full(n, link.alpha_rad)
-    return (
-        rotation_about(2, theta_rad)
-        @ translation_along(2, link.d_m, n)
-        @ translation_along(0, link.a_m, n)
-        @ rotation_about(0, alpha)
+    """(n, 4, 4) A = Rz(θ) Tz(d) Tx(a) Rx(α), composed as the definition reads; the part
+    that does not turn, Tz(d) Tx(a) Rx(α), once (its entries are exact: d, a, cos α, sin α,
+    so A is the same to the bit as the four products taken left to right)."""
+    fixed = (
+        translation_along(2, link.d_m, 1)
+        @ translation_along(0, link.a_m, 1)
+        @ rotation_about(0, np.array([link.alpha_rad]))
     )
+    return rotation_about(2, theta_rad) @ fixed[0]
 
 
 class BuiltChain:
