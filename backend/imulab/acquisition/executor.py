@@ -331,7 +331,12 @@ class SweepExecutor:
         read_at = self._clock.sensor_time(host) + self.rig.imu.line_delay_s - self._progress.t0
         sample_at = np.array([r.t for r in rows])
         q = interpolate_joints(read_at, np.array([q for _, q in reads]), sample_at)
-        return [r._replace(q1=float(a), q2=float(b)) for r, (a, b) in zip(rows, q, strict=True)]
+        # the fields in order: _replace's keyword machinery cost ~9 µs a row
+        assert Row._fields[5:7] == ("q1", "q2")
+        return [
+            Row._make((*r[:5], float(a), float(b), *r[7:]))
+            for r, (a, b) in zip(rows, q.tolist(), strict=True)
+        ]
 
     def _measure_pose(self, pose: PlannedPose) -> PoseDone:
         """Move to the pose, settle, record; a torque-check pose is recorded with servo 2's

@@ -28,16 +28,22 @@ class ClockMap:
     """Host seconds → IMU seconds, least squares over the latest pairs."""
 
     def __init__(self, window: int = WINDOW) -> None:
-        self._pairs: deque[tuple[float, float]] = deque(maxlen=window)
+        # the pairs' two halves apart: an array of floats is made from each at C speed, where
+        # one of (host, sensor) tuples took ~0.7 ms, once a pose
+        self._host: deque[float] = deque(maxlen=window)
+        self._sensor: deque[float] = deque(maxlen=window)
 
     def add(self, host_s: float, sensor_s: float) -> None:
-        self._pairs.append((host_s, sensor_s))
+        self._host.append(float(host_s))
+        self._sensor.append(float(sensor_s))
 
     def sensor_time(self, host_s: Arr) -> Arr:
         """The IMU's clock at these host times."""
-        if not self._pairs:
+        if not self._host:
             raise ValueError("no (host, sensor) time pairs yet")
-        h, s = np.asarray(self._pairs).T
+        n = len(self._host)
+        h = np.fromiter(self._host, dtype=float, count=n)
+        s = np.fromiter(self._sensor, dtype=float, count=n)
         if len(h) < 3 or np.ptp(h) <= 0:
             return np.asarray(host_s) + float(np.mean(s - h))
         h0, s0 = float(h.mean()), float(s.mean())
