@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 
@@ -50,13 +51,24 @@ def sweep_from_rows(
     recorded in memory is the one its CSV file holds. `mountings` (mount → name) fills
     `mounting` as the CSV's column would. Rows are trusted: they come from the executor, so
     the CSV reader's checks on foreign files are not repeated."""
-    table = as_csv_keeps(np.array(rows, dtype=float).reshape(len(rows), len(COLUMNS)).T)
+    table = as_csv_keeps(_as_table(rows).T)
     data = sweep_from_columns(dict(zip(COLUMNS, table, strict=True)), source)
     if mountings is None:
         return data
     mounts, at = np.unique(data.mount, return_inverse=True)
     names = np.asarray([mountings.get(int(m), "").strip() for m in mounts], dtype=str)
     return replace(data, mounting=names[at])
+
+
+def _as_table(rows: Sequence[Row]) -> Arr:
+    """(rows, COLUMNS) floats, None as NaN; from the cells at C speed where none is None
+    (np.array over the row tuples took ~2.5x as long)."""
+    shape = (len(rows), len(COLUMNS))
+    try:
+        cells = itertools.chain.from_iterable(rows)
+        return np.fromiter(cells, dtype=float, count=shape[0] * shape[1]).reshape(shape)
+    except TypeError:  # an empty cell (old firmware's temperature)
+        return np.array(rows, dtype=float).reshape(shape)
 
 
 def record(
