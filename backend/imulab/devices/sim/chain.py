@@ -17,6 +17,7 @@ As built:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,12 +53,19 @@ def dh_link(theta_rad: Arr, link: DHLink) -> Arr:
     """(n, 4, 4) A = Rz(θ) Tz(d) Tx(a) Rx(α), composed as the definition reads; the part
     that does not turn, Tz(d) Tx(a) Rx(α), once (its entries are exact: d, a, cos α, sin α,
     so A is the same to the bit as the four products taken left to right)."""
+    return rotation_about(2, theta_rad) @ _fixed_part(link.d_m, link.a_m, link.alpha_rad)
+
+
+@lru_cache(maxsize=64)
+def _fixed_part(d_m: float, a_m: float, alpha_rad: float) -> Arr:
+    """Tz(d) Tx(a) Rx(α), 4×4 (read-only: shared by every call for the link)."""
     fixed = (
-        translation_along(2, link.d_m, 1)
-        @ translation_along(0, link.a_m, 1)
-        @ rotation_about(0, np.array([link.alpha_rad]))
-    )
-    return rotation_about(2, theta_rad) @ fixed[0]
+        translation_along(2, d_m, 1)
+        @ translation_along(0, a_m, 1)
+        @ rotation_about(0, np.array([alpha_rad]))
+    )[0]
+    fixed.flags.writeable = False
+    return fixed
 
 
 class BuiltChain:
