@@ -16,6 +16,7 @@ from imulab.so3 import (
     matrices_from_rotvecs,
     matrix_from_unit_wxyz,
     matrix_from_wxyz,
+    rotvecs_from_matrices,
     wxyz_from_matrix,
 )
 
@@ -134,3 +135,13 @@ def test_rotations_composed_in_pairs_are_the_ones_composed_one_by_one(n: int) ->
         for step in steps_rad[:, chain]:
             one_by_one = one_by_one * Rotation.from_rotvec(step)
         np.testing.assert_allclose(got[chain], one_by_one.as_matrix(), atol=1e-13)
+
+
+@pytest.mark.parametrize("scale_rad", [0.0, 1e-9, 1e-4, 0.03, 1.0, 3.0])
+def test_rotation_vectors_from_matrices_are_scipys(scale_rad: float) -> None:
+    """From none and the simulated IMU's one-line turns (~1e-4 to 0.03 rad) to past 90°,
+    where the skew part hands over to scipy."""
+    phi = np.random.default_rng(3).normal(scale=scale_rad, size=(500, 3))
+    R = Rotation.from_rotvec(phi).as_matrix()
+    expected = Rotation.from_matrix(R).as_rotvec()
+    np.testing.assert_allclose(rotvecs_from_matrices(R), expected, rtol=0, atol=1e-15)

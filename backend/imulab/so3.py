@@ -86,6 +86,24 @@ def angle_deg(R: Arr) -> float:
     return math.degrees(math.atan2(two_sin, two_cos))
 
 
+def rotvecs_from_matrices(R: Arr) -> Arr:
+    """Rotation vectors (n, 3), rad, of rotation matrices (n, 3, 3), in one call: the skew
+    part's axis at angle atan2(sin θ, cos θ) as `angle_deg` takes it (exact near 0); turns
+    past 90°, where the skew part loses the axis's precision, go through scipy."""
+    R = np.asarray(R, dtype=float)
+    two_v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+    two_sin = np.linalg.norm(two_v, axis=1)
+    two_cos = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0
+    theta = np.arctan2(two_sin, two_cos)
+    # θ / sin θ → 1 at 0; where sin θ is 0 the skew part is 0 too
+    scale = np.divide(2.0 * theta, two_sin, out=np.ones_like(theta), where=two_sin > 0)
+    out = two_v * (scale / 2.0)[:, None]
+    wide = np.flatnonzero(two_cos < 0)
+    if len(wide):
+        out[wide] = Rotation.from_matrix(R[wide]).as_rotvec()
+    return out
+
+
 def matrices_from_rotvecs(phi: Arr) -> Arr:
     """Rotation matrices (…, 3, 3) of rotation vectors (…, 3), rad, in one call."""
     flat = np.asarray(phi, dtype=float).reshape(-1, 3)

@@ -9,7 +9,6 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from imulab.devices.faults import StreamFaults
 from imulab.devices.imu_format import (
@@ -27,6 +26,7 @@ from imulab.devices.interfaces import Clock, DeviceError, ImuSample
 from imulab.devices.sim.bias_drift import BiasDrift
 from imulab.devices.sim.error_model import ImuErrorModel
 from imulab.devices.sim.thermal import TEMP_READ_NOISE_C, DieTemperature
+from imulab.so3 import rotvecs_from_matrices
 
 Arr = NDArray[np.float64]
 G_MPS2 = 9.80665
@@ -274,7 +274,7 @@ class SimImu:
         mean_rate = np.zeros((n, 3))
         if len(t_r):
             relative = np.einsum("kji,kjl->kil", R_then, R_now[turning])  # R_then^T R_now
-            mean_rate[turning] = np.degrees(Rotation.from_matrix(relative).as_rotvec()) / dt
+            mean_rate[turning] = np.degrees(rotvecs_from_matrices(relative)) / dt
         return (
             np.einsum("kji,kj->ki", R_now, accel + UP_LEVEL),
             omega,
