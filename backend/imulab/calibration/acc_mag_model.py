@@ -366,9 +366,11 @@ def _data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> tuple[Arr, Arr]:
     # the raw predictions T⁻¹ R_poseᵀ up_tool + …, M⁻¹ R_poseᵀ field_tool + …
     R_pose = u.R_tool_imu[model.mount_index]
     T_inv, M_inv = np.linalg.inv(u.acc_matrix), np.linalg.inv(u.mag_matrix)
-    D[:, 0:3, lay.imu_size :] = np.einsum("ij,klj,kln->kin", T_inv, R_pose, d_up)
-    D[:, 3:6, lay.imu_size :] = np.einsum("ij,klj,kln->kin", M_inv, R_pose, d_field)
-    J = -np.einsum("kij,kjp->kip", W, D).reshape(6 * k, size)
+    # batched matmul: einsum's loops over these (k, 3, 3) and (k, 6, 6) stacks took ~8x as long
+    R_imu_tool = R_pose.transpose(0, 2, 1)
+    D[:, 0:3, lay.imu_size :] = (T_inv @ R_imu_tool) @ d_up
+    D[:, 3:6, lay.imu_size :] = (M_inv @ R_imu_tool) @ d_field
+    J = -(W @ D).reshape(6 * k, size)
     return J, data_residuals(problem, p, W, frames)
 
 

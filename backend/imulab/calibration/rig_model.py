@@ -258,10 +258,11 @@ class RigModel:
         # per radian of the true joint angles
         z = np.array([0.0, 0.0, 1.0])
         field_tool = np.einsum("kji,j->ki", R_base_tool, field_base) + servo_tool
-        d_up_q1 = -np.einsum("kji,j->ki", R_base_tool, np.cross(z, up_base))
-        d_field_q1 = -np.einsum("kji,j->ki", R_base_tool, np.cross(z, field_base))
+        # a × v as v [a]×ᵀ: np.cross's setup costs more than the product at these sizes
+        d_up_q1 = -np.einsum("kji,j->ki", R_base_tool, skew(z) @ up_base)
+        d_field_q1 = -np.einsum("kji,j->ki", R_base_tool, skew(z) @ field_base)
         a2 = rot_x(np.array(l2.alpha_rad)).T @ z
-        d_up_q2, d_field_q2 = -np.cross(a2, up_tool), -np.cross(a2, field_tool)
+        d_up_q2, d_field_q2 = -up_tool @ skew(a2).T, -field_tool @ skew(a2).T
         for j, (cols, dq_dcol) in enumerate(self.joint_columns()):
             du, df = (d_up_q1, d_field_q1) if j == 0 else (d_up_q2, d_field_q2)
             d_up[:, :, cols] = du[:, :, None] * dq_dcol[:, None, :]
@@ -272,7 +273,7 @@ class RigModel:
         for vector, out in ((up_base, d_up), (field_base, d_field)):
             in_link1 = np.einsum("kji,j->ki", R_base_link1, vector)
             out[:, :, lay.axis.start] = (
-                -np.einsum("kij,kj->ki", R_tool_link1, np.cross(b, in_link1)) * per_deg
+                -np.einsum("kij,kj->ki", R_tool_link1, in_link1 @ skew(b).T) * per_deg
             )
         # the base's tilt: up_base = (Rx(tx) Ry(ty))ᵀ e_z, d Rx(a)/da = Rx(a) [e_x]×, …
         tx, ty = np.radians(tilt)
