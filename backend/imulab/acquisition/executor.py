@@ -8,6 +8,7 @@ at checkpoints between poses, and keeps reading the IMU while it waits so live v
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -316,7 +317,7 @@ class SweepExecutor:
             *s.acc_g,
             *s.gyro_dps,
             *s.mag_uT,
-            s.temp_c if np.isfinite(s.temp_c) else None,  # old firmware: no temperature
+            s.temp_c if math.isfinite(s.temp_c) else None,  # old firmware: no temperature
             self._torque,
         )
 

@@ -47,8 +47,7 @@ class SimClock:
 
     def now(self) -> float:
         """Simulated seconds since the rig was connected."""
-        with self._lock:
-            return self._t
+        return self._t  # one attribute read is atomic: no lock (it is read ~5x a line)
 
     def sleep(self, seconds: float) -> None:
         """Let `seconds` of simulated time pass."""
