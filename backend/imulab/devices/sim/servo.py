@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,8 +43,11 @@ def speed_units_per_s(speed_unit: int) -> float:
     return rpm_from_speed_unit(speed_unit) * 6.0 / AX12_DEG_PER_UNIT
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Segment:
+    """One move, never changed once made (a new command makes a new one): its derived figures
+    are computed once, as the bus reads them several times a line."""
+
     start_unit: float
     goal_unit: float
     t_start: float
@@ -53,15 +57,15 @@ class _Segment:
         None  # where the gear play rests after this move (None: its motion's side)
     )
 
-    @property
+    @cached_property
     def end_unit(self) -> float:
         return self.goal_unit + self.rest_offset_unit
 
-    @property
+    @cached_property
     def t_stop(self) -> float:
         return self.t_start + abs(self.end_unit - self.start_unit) / self.rate_units_s
 
-    @property
+    @cached_property
     def direction(self) -> float:
         return math.copysign(1.0, self.end_unit - self.start_unit)
 
