@@ -8,6 +8,7 @@ at checkpoints between poses, and keeps reading the IMU while it waits so live v
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -310,7 +311,7 @@ class SweepExecutor:
             *s.acc_g,
             *s.gyro_dps,
             *s.mag_uT,
-            s.temp_c if np.isfinite(s.temp_c) else None,  # old firmware: no temperature
+            s.temp_c if math.isfinite(s.temp_c) else None,  # old firmware: no temperature
             self._torque,
         )
 
@@ -325,7 +326,12 @@ class SweepExecutor:
         read_at = self._clock.sensor_time(host) + self.rig.imu.line_delay_s - self._progress.t0
         sample_at = np.array([r.t for r in rows])
         q = interpolate_joints(read_at, np.array([q for _, q in reads]), sample_at)
-        return [r._replace(q1=float(a), q2=float(b)) for r, (a, b) in zip(rows, q, strict=True)]
+        # the fields in order: _replace's keyword machinery cost ~9 µs a row
+        assert Row._fields[5:7] == ("q1", "q2")
+        return [
+            Row._make((*r[:5], float(a), float(b), *r[7:]))
+            for r, (a, b) in zip(rows, q.tolist(), strict=True)
+        ]
 
     def _measure_pose(self, pose: PlannedPose) -> PoseDone:
         """Move to the pose, settle, record; a torque-check pose is recorded with servo 2's

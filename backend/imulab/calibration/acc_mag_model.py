@@ -32,7 +32,6 @@ from imulab.rig.config import RigConfig
 Arr = NDArray[np.float64]
 Frames = tuple[Arr, Arr, Arr]  # RigModel.frames: (R_base_tool, up_tool, servo field_tool µT)
 TRIU = np.triu_indices(3)
-FD_STEP = float(np.finfo(float).eps) ** 0.5  # forward differences' relative step, as scipy's
 ROBUST_SCALE = 3.0  # whitened residuals beyond ~3σ count less than quadratically
 GAUGE_SCALE = 1e-4  # the gauge's relative σ: a constraint, not a prior
 
@@ -354,46 +353,30 @@ def _imu_prediction_jacobian(problem: AccMagProblem, p: Arr, frames: Frames, u: 
 
 
 def data_jacobian(problem: AccMagProblem, p: Arr, W: Arr) -> Arr:
-    """(6k, size) data_residuals' Jacobian (the robust loss aside): the IMU's block analytic;
-    the rig's by forward differences through its frames, the pots' gain and harmonics by the
-    chain rule from one step of each true joint angle."""
+    """(6k, size) data_residuals' Jacobian (the robust loss aside), analytic: the IMU's
+    block here, the rig's through its frames' derivatives (RigModel.frames_and_derivatives)."""
     return _data_jacobian(problem, p, W)[0]
 
 
 def _data_jacobian(
     problem: AccMagProblem, p: Arr, W: Arr, e0: Arr | None = None
 ) -> tuple[Arr, Arr]:
-    """data_jacobian and data_residuals at p (`e0`, where known), which it computes on the
-    way. The IMU's block is unpacked once: the differences step the rig's block alone."""
+    """(data_jacobian, data_residuals) at p (`e0`: the residuals there, where known)."""
     lay, model = problem.layout, problem.model
-    rig_p = p[problem.rig_block]
-    frames = model.frames(rig_p)
     u = unpack(problem, p)
+    frames, d_up, d_field = model.frames_and_derivatives(p[problem.rig_block], u.field_base)
     k, size = problem.n_poses, problem.size
-    J = np.zeros((6 * k, size))
-    D = _imu_prediction_jacobian(problem, p, frames, u)
-    J[:, : lay.imu_size] = -np.einsum("kij,kjp->kip", W, D).reshape(6 * k, lay.imu_size)
-    if e0 is None:
-        e0 = data_residuals(problem, p, W, frames, u)
-    if model.size == 0:
-        return J, e0
-    through_joints = model.joint_columns()
-    chained = {lay.imu_size + c for cols, _ in through_joints for c in cols}
-    for i in range(lay.imu_size, size):
-        if i in chained:
-            continue
-        p1 = p.copy()
-        p1[i] += FD_STEP * max(1.0, abs(p[i]))
-        J[:, i] = (data_residuals(problem, p1, W, u=u) - e0) / (p1[i] - p[i])
-    for j, (cols, dq_dcol) in enumerate(through_joints):
-        dq = np.zeros((k, 2))
-        dq[:, j] = FD_STEP
-        moved = model.frames(rig_p, dq_true_rad=dq)
-        de_dq = (data_residuals(problem, p, W, moved, u) - e0).reshape(k, 6) / FD_STEP
-        J[:, lay.imu_size + cols] = (de_dq[:, :, None] * dq_dcol[:, None, :]).reshape(
-            6 * k, len(cols)
-        )
-    return J, e0
+    D = np.empty((k, 6, size))
+    D[:, :, : lay.imu_size] = _imu_prediction_jacobian(problem, p, frames, u)
+    # the raw predictions T⁻¹ R_poseᵀ up_tool + …, M⁻¹ R_poseᵀ field_tool + …
+    R_pose = u.R_tool_imu[model.mount_index]
+    T_inv, M_inv = np.linalg.inv(u.acc_matrix), np.linalg.inv(u.mag_matrix)
+    # batched matmul: einsum's loops over these (k, 3, 3) and (k, 6, 6) stacks took ~8x as long
+    R_imu_tool = R_pose.transpose(0, 2, 1)
+    D[:, 0:3, lay.imu_size :] = (T_inv @ R_imu_tool) @ d_up
+    D[:, 3:6, lay.imu_size :] = (M_inv @ R_imu_tool) @ d_field
+    J = -(W @ D).reshape(6 * k, size)
+    return J, data_residuals(problem, p, W, frames, u) if e0 is None else e0
 
 
 def jacobian(problem: AccMagProblem, p: Arr, W: Arr, data: Arr | None = None) -> Arr:
