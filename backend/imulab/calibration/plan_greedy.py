@@ -143,18 +143,24 @@ def greedy(
     trace = _Trace(start.figures[:], start.steps[:], start.costs[:], start.needs[:], start.free[:])
     figures, steps = trace.figures, trace.steps
     spent = 0.0
-    for (best, before), step_cost in zip(steps, trace.costs, strict=True):
-        # the shared steps again, as they were taken (no gains needed)
+
+    def take(best: int, before: int) -> None:
+        """One step: candidate `best` in, the one it replaces at its pose (`before`, else −1)
+        out; a new pose is taken once, at one sample count."""
+        nonlocal info
         if before >= 0:
             chosen[chosen.index(before)] = best
             info -= J[before].T @ J[before]
         else:
             chosen.append(best)
             near.visit(best)
-            taken |= pose_key == pose_key[best]
+            taken[pose_key == pose_key[best]] = True
         at[pose_key[best]] = best
-        spent += step_cost
         info += J[best].T @ J[best]
+
+    for (best, before), step_cost in zip(steps, trace.costs, strict=True):
+        take(best, before)  # the shared steps again, as they were taken (no gains needed)
+        spent += step_cost
     if steps:
         cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
         open_ = np.flatnonzero(~taken)
@@ -195,20 +201,13 @@ def greedy(
                 break
             best = int(np.argmax(np.where(fits, score, -np.inf)))
         before = int(replaced[best])
-        if before >= 0:
-            chosen[chosen.index(before)] = best
-            info -= J[before].T @ J[before]
-        else:
-            chosen.append(best)
-            near.visit(best)
-            taken |= pose_key == pose_key[best]  # a pose once, at one sample count
+        take(best, before)
+        if before < 0:
             open_ = np.flatnonzero(~taken)
             J_open = J[open_]
-        at[pose_key[best]] = best
         steps.append((best, before))
         trace.costs.append(float(cost[best]))
         spent += float(cost[best])
-        info += J[best].T @ J[best]
         cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
         figures.append(_figure(cov, A))
     if memo is not None:
